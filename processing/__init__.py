@@ -1,0 +1,1 @@
+"""RoofRecon's Processing provider and its algorithms (one module per algorithm)."""

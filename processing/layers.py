@@ -1,0 +1,71 @@
+"""Loading results into the project, styled: rasters in grey/terrain ramps, roofs by shape with the
+paper's colours (flat blue, sloped orange, cylindrical green, spherical red)."""
+from __future__ import annotations
+
+import os
+
+from qgis.core import (
+    QgsCategorizedSymbolRenderer,
+    QgsFillSymbol,
+    QgsProcessingContext,
+    QgsProcessingLayerPostProcessorInterface,
+    QgsProject,
+    QgsRendererCategory,
+)
+from qgis.PyQt.QtGui import QColor
+
+from ..qgis_compat import has_las_provider
+
+SHAPE_COLOURS = {0: "#1f77b4", 1: "#ff7f0e", 2: "#2ca02c", 3: "#d62728"}
+SHAPE_NAMES = {0: "flat", 1: "sloped", 2: "cylindrical", 3: "spherical"}
+
+
+def shape_renderer(field: str = "roof_shape") -> QgsCategorizedSymbolRenderer:
+    """Polygons coloured by roof shape code with the paper's colours."""
+    categories = []
+    for code, colour in SHAPE_COLOURS.items():
+        symbol = QgsFillSymbol.createSimple({"color": colour, "outline_color": "#333333",
+                                             "outline_width": "0.2"})
+        categories.append(QgsRendererCategory(code, symbol, SHAPE_NAMES[code]))
+    return QgsCategorizedSymbolRenderer(field, categories)
+
+
+class StyleByShape(QgsProcessingLayerPostProcessorInterface):
+    """Post-processor that colours a loaded polygon layer by its roof_shape field."""
+
+    instances = []  # QGIS holds only a raw pointer: keep the Python objects alive
+
+    def __init__(self, field="roof_shape"):
+        super().__init__()
+        self.field = field
+
+    def postProcessLayer(self, layer, context, feedback):  # noqa: N802
+        if layer is not None and layer.fields().indexOf(self.field) >= 0:
+            layer.setRenderer(shape_renderer(self.field))
+            layer.triggerRepaint()
+
+    @classmethod
+    def create(cls, field="roof_shape"):
+        processor = cls(field)
+        cls.instances.append(processor)
+        return processor
+
+
+def load_on_completion(context, path: str, name: str, post_processor=None):
+    """Add a file an algorithm wrote (beyond its typed destinations) to the project when it finishes."""
+    project = context.project() or QgsProject.instance()
+    details = QgsProcessingContext.LayerDetails(name, project, name)
+    if post_processor is not None:
+        details.setPostProcessor(post_processor)
+    context.addLayerToLoadOnCompletion(path, details)
+
+
+def load_scene_layers(context, paths: dict, crs_wkt: str = None):
+    """The demo scene's rasters and truth outlines, plus the points where QGIS can read LAZ."""
+    for key, title in (("truth_dtm", "Reference DTM"), ("truth_dsm", "Reference DSM"),
+                       ("truth_mask", "Reference building mask"), ("building_mask", "Building mask"),
+                       ("truth_buildings", "Reference buildings")):
+        if key in paths and os.path.exists(paths[key]):
+            load_on_completion(context, paths[key], title)
+    if has_las_provider() and os.path.exists(paths.get("points", "")):
+        load_on_completion(context, paths["points"], "Points")

@@ -1,0 +1,66 @@
+"""Names that moved between QGIS 3.22 and 4.x, kept in one place.
+
+QGIS 3.30+ moved many enums into Qgis.*; Qt6 builds drop the unscoped Qt
+names. Everything version-dependent the plugin needs is looked up here.
+"""
+from __future__ import annotations
+
+from qgis.core import Qgis, QgsProcessing, QgsProcessingParameterFile, QgsWkbTypes
+
+QGIS_VERSION_INT = Qgis.QGIS_VERSION_INT if hasattr(Qgis, "QGIS_VERSION_INT") else Qgis.versionInt()
+
+
+def _enum(scoped_owner, scoped_name, member, legacy_owner, legacy_name):
+    """Qgis.<scoped_name>.<member> where it exists (3.30+), else legacy_owner.<legacy_name>."""
+    scoped = getattr(scoped_owner, scoped_name, None)
+    if scoped is not None and hasattr(scoped, member):
+        return getattr(scoped, member)
+    return getattr(legacy_owner, legacy_name)
+
+
+FILE_BEHAVIOR_FILE = _enum(Qgis, "ProcessingFileParameterBehavior", "File",
+                           QgsProcessingParameterFile, "File")
+FILE_BEHAVIOR_FOLDER = _enum(Qgis, "ProcessingFileParameterBehavior", "Folder",
+                             QgsProcessingParameterFile, "Folder")
+SOURCE_VECTOR_ANY = _enum(Qgis, "ProcessingSourceType", "VectorAnyGeometry",
+                          QgsProcessing, "TypeVectorAnyGeometry")
+SOURCE_VECTOR_POLYGON = _enum(Qgis, "ProcessingSourceType", "VectorPolygon",
+                              QgsProcessing, "TypeVectorPolygon")
+SOURCE_VECTOR = _enum(Qgis, "ProcessingSourceType", "Vector", QgsProcessing, "TypeVector")
+SOURCE_RASTER = _enum(Qgis, "ProcessingSourceType", "Raster", QgsProcessing, "TypeRaster")
+
+WKB_POLYGON = _enum(Qgis, "WkbType", "Polygon", QgsWkbTypes, "Polygon")
+WKB_POLYGONZ = _enum(Qgis, "WkbType", "PolygonZ", QgsWkbTypes, "PolygonZ")
+WKB_MULTIPOLYGONZ = _enum(Qgis, "WkbType", "MultiPolygonZ", QgsWkbTypes, "MultiPolygonZ")
+WKB_POINTZ = _enum(Qgis, "WkbType", "PointZ", QgsWkbTypes, "PointZ")
+WKB_NOGEOMETRY = _enum(Qgis, "WkbType", "NoGeometry", QgsWkbTypes, "NoGeometry")
+
+try:  # 3.38+: QgsField takes QMetaType.Type; older: QVariant.Type
+    from qgis.PyQt.QtCore import QMetaType
+    _mt = QMetaType.Type if hasattr(QMetaType, "Type") else QMetaType
+    FIELD_INT, FIELD_DOUBLE, FIELD_STRING = _mt.Int, _mt.Double, _mt.QString
+    if QGIS_VERSION_INT < 33800:
+        raise ImportError
+except (ImportError, AttributeError):
+    from qgis.PyQt.QtCore import QVariant
+    FIELD_INT, FIELD_DOUBLE, FIELD_STRING = QVariant.Int, QVariant.Double, QVariant.String
+
+try:
+    from qgis.core import QgsPolyhedralSurface  # noqa: F401 (3.40+)
+    HAS_POLYHEDRAL_SURFACE = True
+except ImportError:
+    HAS_POLYHEDRAL_SURFACE = False
+
+
+def point_cloud_layer_type():
+    """The Processing source type for point cloud layers, or None before it existed."""
+    scoped = getattr(Qgis, "ProcessingSourceType", None)
+    if scoped is not None and hasattr(scoped, "PointCloud"):
+        return scoped.PointCloud
+    return getattr(QgsProcessing, "TypePointCloud", None)
+
+
+def has_las_provider() -> bool:
+    """True where QGIS can open LAS/LAZ as a point cloud layer (pdal provider, 3.18+ builds with PDAL)."""
+    from qgis.core import QgsProviderRegistry
+    return "pdal" in QgsProviderRegistry.instance().providerList()

@@ -1,0 +1,93 @@
+"""Test set-up: import the checkout as the package `roofrecon` whatever its folder is called,
+QGIS offscreen, and shared fixtures (real lidar samples, processing, qgis_process)."""
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+PLUGINS = REPO / ".build" / "plugins"
+SHARED_DATA = REPO.parent / "shared" / "data"
+
+os.environ.setdefault("QT_QPA_PLATFORM", "offscreen")
+os.environ.setdefault("PROJ_DATA", "/usr/share/proj")
+
+
+def _link_plugin() -> None:
+    """.build/plugins/roofrecon -> the checkout, so `import roofrecon` works under any folder name."""
+    PLUGINS.mkdir(parents=True, exist_ok=True)
+    link = PLUGINS / "roofrecon"
+    if link.is_symlink() and link.resolve() != REPO:
+        link.unlink()
+    if not link.exists():
+        link.symlink_to(REPO, target_is_directory=True)
+
+
+_link_plugin()
+# The checkout's own processing/ must never shadow QGIS's `processing` package: drop the
+# checkout (and the '' that `python -m pytest` adds) from sys.path.
+sys.path[:] = [p for p in sys.path if p not in ("", ".") and Path(p).resolve() != REPO]
+if "processing" in sys.modules and str(REPO) in str(getattr(sys.modules["processing"], "__file__", "")):
+    del sys.modules["processing"]
+sys.path.insert(0, str(PLUGINS))
+for qgis_plugins in ("/usr/share/qgis/python/plugins", "/usr/lib/qgis/python/plugins"):
+    if os.path.isdir(qgis_plugins) and qgis_plugins not in sys.path:
+        sys.path.append(qgis_plugins)
+os.environ["QGIS_PLUGINPATH"] = str(PLUGINS)
+
+
+@pytest.fixture(scope="session")
+def shared_data() -> Path:
+    """../shared/data, the real lidar samples; tests using it skip where it is absent."""
+    if not SHARED_DATA.is_dir():
+        pytest.skip("../shared/data is not present in this checkout")
+    return SHARED_DATA
+
+
+@pytest.fixture(scope="session")
+def roofrecon_provider(qgis_processing):
+    """QGIS processing initialised with the RoofRecon provider registered."""
+    from qgis.core import QgsApplication
+
+    from roofrecon.processing.provider import RoofReconProvider
+
+    registry = QgsApplication.processingRegistry()
+    provider = registry.providerById("roofrecon")
+    if provider is None:
+        provider = RoofReconProvider()
+        registry.addProvider(provider)
+    return provider
+
+
+def clean_env() -> dict:
+    """Environment for QGIS subprocesses: no pyenv first in PATH (qgis_process segfaults on it)."""
+    env = dict(os.environ)
+    env["PATH"] = os.pathsep.join(p for p in env.get("PATH", "").split(os.pathsep) if ".pyenv" not in p)
+    env["QGIS_PLUGINPATH"] = str(PLUGINS)
+    env.pop("PYTHONPATH", None)
+    return env
+
+
+@pytest.fixture(scope="session")
+def qgis_process(tmp_path_factory):
+    """(command, env) to run qgis_process with the plugin enabled in a throw-away profile."""
+    exe = shutil.which("qgis_process.bin") or shutil.which("qgis_process")
+    if exe is None:
+        for candidate in ("/usr/bin/qgis_process.bin", "/usr/lib/qgis/qgis_process.bin", "/usr/bin/qgis_process"):
+            if os.path.exists(candidate):
+                exe = candidate
+                break
+    if exe is None:
+        pytest.skip("qgis_process is not installed")
+    env = clean_env()
+    env["HOME"] = str(tmp_path_factory.mktemp("qgis_home"))
+    env.pop("XDG_DATA_HOME", None)
+    result = subprocess.run([exe, "plugins", "enable", "roofrecon"], env=env, capture_output=True,
+                            text=True, timeout=300)
+    assert result.returncode == 0, result.stdout + result.stderr
+    return exe, env

@@ -1,0 +1,1 @@
+"""Dialogs and widgets; only this package and plugin.py touch iface."""

@@ -1,0 +1,33 @@
+# RoofRecon: `make demo` sets everything up and reconstructs the built-in demo scene;
+# `make test` runs the whole test suite. Both are safe to re-run.
+SHELL := /bin/bash
+PY := .venv/bin/python
+export PROJ_DATA := /usr/share/proj
+export QT_QPA_PLATFORM := offscreen
+export QGIS_PLUGINPATH := $(CURDIR)/.build/plugins
+# pyenv first in PATH breaks qgis_process and cannot import qgis
+export PATH := $(shell printf '%s' "$$PATH" | tr ':' '\n' | grep -v '\.pyenv' | paste -sd: -)
+
+.PHONY: setup demo test bench zip translations clean
+
+setup:
+	bash scripts/setup.sh
+
+demo: setup
+	$(PY) scripts/demo.py
+
+test: setup
+	$(PY) -m pytest
+
+bench: setup
+	$(PY) benchmarks/run_benchmarks.py
+
+translations:
+	pylupdate5 -noobsolete $$(git ls-files '*.py' | grep -v '^tests/') -ts i18n/roofrecon_fr.ts
+	lrelease i18n/roofrecon_fr.ts
+
+zip: setup
+	bash scripts/make_zip.sh
+
+clean:
+	rm -rf .build dist demo_output bench_output

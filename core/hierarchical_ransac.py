@@ -1,0 +1,162 @@
+"""Multi-cue hierarchical RANSAC for flat and sloped roofs (the paper's section 4.3).
+
+The point pyramid keeps, per 2 x 2 pooling cell, the point of median height; planes are fitted from
+the coarsest level down with strict thresholds high up, and a finer point whose parent was fitted and
+lies within the distance threshold of that model is taken as fitted, so only the rest is searched.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import List, Optional
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from .multicue_ransac import extract_planes, fit_plane_svd
+from .plane_cleanup import assign_to_nearest_plane, finish_planes
+from .ransac_parameters import RansacParameters
+
+
+@dataclass
+class PyramidLevel:
+    index: np.ndarray    # (N_l,) indices of this level's points into level 0
+    parent: np.ndarray   # (N_l,) index of each point's parent on the next coarser level (-1 on top)
+
+
+@dataclass
+class PlaneSegmentation:
+    labels: np.ndarray   # (N,) plane index per point, -1 unfitted
+    normals: np.ndarray  # (K, 3) unit, z >= 0
+    offsets: np.ndarray  # (K,) d of n . p + d = 0
+    levels: np.ndarray   # (K,) pyramid level each plane was found on
+    timed_out: bool = False
+
+
+def median_height_pooling(xyz: np.ndarray, cell_size_m: float):
+    """Per cell, the index of the point of median height, and each point's cell (= pooled index)."""
+    ij = np.floor((xyz[:, :2] - xyz[:, :2].min(axis=0)) / cell_size_m).astype(np.int64)
+    _, cell = np.unique(ij, axis=0, return_inverse=True)
+    cell = cell.reshape(-1)
+    order = np.lexsort((xyz[:, 2], cell))
+    counts = np.bincount(cell)
+    starts = np.cumsum(counts) - counts
+    return order[starts + (counts - 1) // 2], cell
+
+
+def point_pyramid(xyz: np.ndarray, levels: int, cell_size_m: float, min_points: int = 3) -> List[PyramidLevel]:
+    """Level 0 = the given points; level l keeps the median-height point per cell of cell_size_m * 2^(l-1).
+
+    A level with fewer than min_points points is not built (small buildings get fewer levels).
+    """
+    pyramid = [PyramidLevel(np.arange(len(xyz)), np.full(len(xyz), -1))]
+    for level in range(1, max(int(levels), 1)):
+        below = pyramid[-1]
+        keep, cell = median_height_pooling(xyz[below.index], cell_size_m * 2 ** (level - 1))
+        if len(keep) < min_points or len(keep) == len(below.index):
+            break
+        below.parent = cell
+        pyramid.append(PyramidLevel(below.index[keep], np.full(len(keep), -1)))
+    return pyramid
+
+
+def point_spacing(xy: np.ndarray, sample: int = 2000) -> float:
+    """Median distance in plan to the nearest other point (over an evenly spread sample)."""
+    if len(xy) < 2:
+        return 1.0
+    query = xy[:: max(1, len(xy) // sample)]
+    dist, _ = cKDTree(xy).query(query, k=2)
+    return float(max(np.median(dist[:, 1]), 1e-3))
+
+
+def normals_of(xyz: np.ndarray, which: np.ndarray, k: int) -> np.ndarray:
+    """Upward k-NN normals of the points `which` (from all points' neighbourhoods); NaN elsewhere.
+
+    Only the points still to be segmented need normals, which is where the pyramid saves time.
+    """
+    normals = np.full((len(xyz), 3), np.nan)
+    which = np.flatnonzero(which)
+    k = int(min(max(k, 3), len(xyz)))
+    if len(which) == 0 or len(xyz) < 3:
+        return normals
+    _, nb = cKDTree(xyz).query(xyz[which], k=k)
+    local = xyz[np.asarray(nb).reshape(len(which), k)]
+    local = local - local.mean(axis=1, keepdims=True)
+    _, vec = np.linalg.eigh(np.einsum("nki,nkj->nij", local, local))
+    n = vec[:, :, 0]
+    normals[which] = n * np.where(n[:, 2:3] < 0, -1.0, 1.0)
+    return normals
+
+
+def hierarchical_ransac(xyz: np.ndarray, rgb: Optional[np.ndarray], normals: Optional[np.ndarray],
+                        params: RansacParameters, seed: int = 0, weighted: bool = True,
+                        levels: Optional[int] = None) -> PlaneSegmentation:
+    """Planes of one building's flat/sloped points, coarse to fine; levels=1 is single-level RANSAC.
+
+    xyz should be local (centred) coordinates. weighted=False gives plain RANSAC (W = 1, no normal
+    test). Normals missing are estimated per level from that level's points (coarse levels thus get
+    smoother normals), only for the points still to be segmented; given normals are carried along.
+    """
+    rng = np.random.default_rng(seed)
+    deadline = time.monotonic() + params.max_seconds_per_building
+    levels = params.levels if levels is None else levels
+    min_top = max(3, params.min_points // 4)
+    pyramid = point_pyramid(xyz, levels, params.cell_size_m, min_top)
+    plane_n: List[np.ndarray] = []
+    plane_d: List[float] = []
+    plane_level: List[int] = []
+    labels_above = None
+    nrm = normals
+    for level in range(len(pyramid) - 1, -1, -1):
+        lvl = pyramid[level]
+        pts = xyz[lvl.index]
+        col = None if rgb is None else rgb[lvl.index]
+        labels = np.full(len(pts), -1, np.int64)
+        if labels_above is not None:
+            labels = propagate_labels(pts, labels_above[lvl.parent], plane_n, plane_d, params.distance_threshold_m)
+            refit_planes(pts, labels, plane_n, plane_d)
+        nrm = normals[lvl.index] if normals is not None else (
+            normals_of(pts, labels < 0, params.normal_neighbours) if weighted else None)
+        if plane_n and params.assign_leftovers:  # points next to a plane they fit are not new roofs
+            labels = assign_to_nearest_plane(pts, nrm, labels, np.array(plane_n), np.array(plane_d),
+                                             params, weighted)
+        strict = params.coarse_strictness ** level  # strict thresholds high up the pyramid
+        ratio = len(pts) / max(len(xyz), 1)
+        min_pts = max(3, int(round(params.min_points * ratio / strict)))
+        spacing = point_spacing(pts[:, :2])
+        found = extract_planes(pts, nrm, col, labels < 0, params, rng, weighted, min_pts,
+                               params.max_plane_mse_m2 * strict, params.segmented_ratio * strict,
+                               params.component_gap_factor * spacing, deadline,
+                               params.max_primitives_per_building - len(plane_n))
+        for n, d, members in found:
+            labels[members] = len(plane_n)
+            plane_n.append(n)
+            plane_d.append(d)
+            plane_level.append(level)
+        labels_above = labels
+    gap = params.component_gap_factor * point_spacing(xyz[:, :2])
+    labels, plane_n, plane_d, plane_level = finish_planes(xyz, nrm, labels_above, plane_level, params,
+                                                          weighted, gap)
+    return PlaneSegmentation(labels, plane_n, plane_d, plane_level, time.monotonic() > deadline)
+
+
+def propagate_labels(pts, parent_labels, plane_n, plane_d, threshold_m: float) -> np.ndarray:
+    """A point whose parent was fitted is fitted to the same plane when within the threshold of it."""
+    labels = np.full(len(pts), -1, np.int64)
+    has = np.flatnonzero(parent_labels >= 0)
+    if len(has) == 0:
+        return labels
+    lab = parent_labels[has]
+    n = np.asarray(plane_n)[lab]
+    d = np.asarray(plane_d)[lab]
+    close = np.abs(np.einsum("ij,ij->i", pts[has], n) + d) < threshold_m
+    labels[has[close]] = lab[close]
+    return labels
+
+
+def refit_planes(pts, labels, plane_n, plane_d) -> None:
+    """Least-squares refit of every plane on its points of the current level (in place)."""
+    for k in range(len(plane_n)):
+        members = labels == k
+        if members.sum() >= 3:
+            plane_n[k], plane_d[k] = fit_plane_svd(pts[members])

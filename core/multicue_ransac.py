@@ -1,0 +1,209 @@
+"""Multi-cue RANSAC for roof planes (the paper's section 4.2), on one set of points.
+
+A hypothesis a scores S = sum_i W(p_i, a) I(p_i, a) with W = W_dis * W_nv * W_rgb; plain RANSAC
+is the same with W = 1. Hypotheses are scored in batches as one (points x hypotheses) matrix.
+"""
+from __future__ import annotations
+
+import time
+from typing import List, Optional, Tuple
+
+import numpy as np
+from scipy import ndimage
+from scipy.spatial import cKDTree
+
+from .ransac_parameters import RansacParameters
+
+_CHUNK_ELEMENTS = 2_000_000  # points x hypotheses per matrix block: bounds memory on big roofs
+
+
+def fit_plane_svd(xyz: np.ndarray) -> Tuple[np.ndarray, float]:
+    """Least-squares plane (unit normal with z >= 0, offset d: n . p + d = 0) through the points."""
+    centre = xyz.mean(axis=0)
+    _, _, vt = np.linalg.svd(xyz - centre, full_matrices=False)
+    normal = vt[-1]
+    if normal[2] < 0:
+        normal = -normal
+    return normal, float(-normal @ centre)
+
+
+def plane_hypotheses(xyz: np.ndarray, tree: cKDTree, rng: np.random.Generator, count: int,
+                     sample_neighbours: int):
+    """Planes through minimal sets: a random seed point and two of its nearest neighbours.
+
+    Local minimal sets make most draws fall on one roof face, so few hypotheses are needed.
+    Returns normals (H, 3), offsets (H,), the seed indices (H, 3) and a validity mask.
+    """
+    m = len(xyz)
+    k = int(min(max(sample_neighbours, 3), m))
+    seeds = rng.integers(0, m, size=count)
+    _, nb = tree.query(xyz[seeds], k=k)
+    nb = np.asarray(nb).reshape(count, k)
+    pick = np.argsort(rng.random((count, k - 1)), axis=1)[:, :2] + 1
+    rows = np.arange(count)[:, None]
+    sample = np.concatenate([seeds[:, None], nb[rows, pick]], axis=1)
+    p = xyz[sample]
+    normals = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
+    norm = np.linalg.norm(normals, axis=1)
+    scale = np.maximum(np.linalg.norm(p[:, 1:] - p[:, :1], axis=2).max(axis=1), 1e-9)
+    valid = norm > 1e-3 * scale ** 2  # collinear minimal sets give no plane
+    normals = normals / np.maximum(norm, 1e-12)[:, None]
+    normals *= np.where(normals[:, 2:3] < 0, -1.0, 1.0)
+    d = -np.einsum("hi,hi->h", normals, p[:, 0])
+    return normals, d, sample, valid
+
+
+def multicue_weights(dist_m, point_normals, model_normals, point_rgb, model_rgb,
+                     params: RansacParameters) -> np.ndarray:
+    """W = W_dis * W_nv * W_rgb of points (rows) for hypotheses (columns), the paper's equations.
+
+    The normal difference uses the model normal signed like the point normal (planes have no
+    inside), so ||n(p) - n(a)||^2 = 2 - 2 |n(p) . n(a)|. NaN normals or no colour give weight 1.
+    """
+    w = np.exp(-(dist_m * dist_m) / np.float32(params.sigma_dis_m ** 2))
+    if point_normals is not None:
+        cos = np.abs(point_normals @ model_normals.T)
+        diff2 = np.where(np.isnan(cos), 0.0, 2.0 - 2.0 * np.minimum(cos, 1.0))
+        w *= np.exp(-diff2 / np.float32(params.sigma_nv ** 2)).astype(w.dtype)
+    if point_rgb is not None and model_rgb is not None:
+        c2 = (np.sum(point_rgb ** 2, axis=1)[:, None] - 2.0 * point_rgb @ model_rgb.T
+              + np.sum(model_rgb ** 2, axis=1)[None, :])
+        w *= np.exp(-np.maximum(c2, 0.0) / np.float32(params.sigma_rgb ** 2)).astype(w.dtype)
+    return w
+
+
+def score_hypotheses(xyz32, normals32, rgb32, hyp_normals, hyp_d, hyp_rgb, params: RansacParameters,
+                     weighted: bool, threshold_m: float):
+    """Scores S (H,) and inlier counts (H,) of plane hypotheses, in blocks of points."""
+    hn = hyp_normals.astype(np.float32)
+    hd = hyp_d.astype(np.float32)
+    hc = None if hyp_rgb is None else hyp_rgb.astype(np.float32)
+    scores = np.zeros(len(hn))
+    counts = np.zeros(len(hn))
+    step = max(1, _CHUNK_ELEMENTS // max(len(hn), 1))
+    for start in range(0, len(xyz32), step):
+        sl = slice(start, start + step)
+        dist = np.abs(xyz32[sl] @ hn.T + hd)
+        inlier = dist < threshold_m
+        counts += inlier.sum(axis=0)
+        if weighted:
+            w = multicue_weights(dist, None if normals32 is None else normals32[sl], hn,
+                                 None if rgb32 is None else rgb32[sl], hc, params)
+            scores += np.where(inlier, w, 0.0).sum(axis=0)
+        else:
+            scores += inlier.sum(axis=0)
+    return scores, counts
+
+
+def best_plane_hypothesis(xyz, normals, rgb, rng: np.random.Generator, params: RansacParameters,
+                          weighted: bool, threshold_m: float, deadline: float):
+    """The highest-scoring plane over batches of hypotheses, stopping adaptively (or None)."""
+    m = len(xyz)
+    tree = cKDTree(xyz)
+    score_idx = np.arange(m)
+    if m > params.score_sample_points:  # score on a fixed random subset: same ranking, bounded cost
+        score_idx = np.sort(rng.choice(m, params.score_sample_points, replace=False))
+    xyz32 = xyz[score_idx].astype(np.float32)
+    n32 = None if (normals is None or not weighted) else normals[score_idx].astype(np.float32)
+    c32 = None if (rgb is None or not weighted) else rgb[score_idx].astype(np.float32)
+    best, best_score, best_count, drawn = None, -1.0, 0.0, 0
+    min_nz = np.cos(np.radians(params.max_slope_deg))
+    needed = params.iterations
+    while drawn < min(needed, params.iterations):
+        count = int(min(params.batch_size, params.iterations - drawn))
+        hn, hd, sample, valid = plane_hypotheses(xyz, tree, rng, count, params.sample_neighbours)
+        valid &= hn[:, 2] >= min_nz
+        drawn += count
+        if valid.any():
+            hn, hd, sample = hn[valid], hd[valid], sample[valid]
+            hc = None if c32 is None else rgb[sample].mean(axis=1)  # c(a): mean colour of the seeds
+            s, c = score_hypotheses(xyz32, n32, c32, hn, hd, hc, params, weighted, threshold_m)
+            j = int(np.argmax(s))
+            if s[j] > best_score:
+                best, best_score, best_count = (hn[j], float(hd[j])), float(s[j]), float(c[j])
+        # local sampling succeeds when the seed lands on the plane and its neighbours follow
+        w = min(max(best_count / len(score_idx), 1e-6), 0.999) ** 2
+        needed = int(np.ceil(np.log(1.0 - params.confidence) / np.log(1.0 - w)))
+        if time.monotonic() > deadline:
+            break
+    return best
+
+
+def plane_inliers(xyz, normals, plane, threshold_m: float, max_angle_deg: Optional[float]):
+    """Mask of points within the distance threshold (and normal angle, when given) of a plane."""
+    normal, d = plane
+    ok = np.abs(xyz @ normal + d) < threshold_m
+    if max_angle_deg is not None and normals is not None:
+        cos = np.abs(normals @ normal)
+        ok &= np.isnan(cos) | (cos >= np.cos(np.radians(max_angle_deg)))
+    return ok
+
+
+def connected_parts(xy: np.ndarray, gap_m: float) -> np.ndarray:
+    """Component label per point: points in 8-adjacent cells of size gap_m are connected."""
+    if len(xy) == 0:
+        return np.zeros(0, np.int64)
+    lo = xy.min(axis=0)
+    extent = float(np.max(xy.max(axis=0) - lo))
+    gap = max(gap_m, extent / 4000.0, 1e-6)  # keep the grid bounded on huge roofs
+    ij = np.floor((xy - lo) / gap).astype(np.int64)
+    grid = np.zeros(ij.max(axis=0) + 1, bool)
+    grid[ij[:, 0], ij[:, 1]] = True
+    lab, _ = ndimage.label(grid, structure=np.ones((3, 3), bool))
+    return lab[ij[:, 0], ij[:, 1]] - 1
+
+
+def extract_planes(xyz, normals, rgb, active, params: RansacParameters, rng: np.random.Generator,
+                   weighted: bool, min_points: int, max_mse_m2: float, segmented_ratio: float,
+                   gap_m: float, deadline: float, max_planes: int) -> List[Tuple[np.ndarray, float, np.ndarray]]:
+    """Iterative RANSAC on the active points: find the best plane, keep its connected inliers, repeat.
+
+    Stops when the segmented ratio (of all points given, fitted before or now) is reached, when the
+    best plane has fewer than min_points connected inliers, or its MSE exceeds max_mse_m2.
+    Returns (normal, d, indices) per plane; a plane spanning separate roofs becomes one per part.
+    """
+    thr = params.distance_threshold_m
+    angle = params.max_normal_angle_deg if weighted else None
+    remaining = np.flatnonzero(active)
+    fitted = len(xyz) - len(remaining)
+    planes: List[Tuple[np.ndarray, float, np.ndarray]] = []
+    failures = 0
+    while (len(remaining) >= max(min_points, 3) and fitted < segmented_ratio * len(xyz)
+           and len(planes) < max_planes and failures < 3 and time.monotonic() < deadline):
+        pts = xyz[remaining]
+        nrm = None if normals is None else normals[remaining]
+        plane = best_plane_hypothesis(pts, nrm, None if rgb is None else rgb[remaining], rng, params,
+                                      weighted, thr, deadline)
+        if plane is None:
+            failures += 1
+            continue
+        for _ in range(2):  # refit on the inliers, then collect them again (local optimisation)
+            inl = plane_inliers(pts, nrm, plane, thr, angle)
+            if inl.sum() < 3:
+                break
+            plane = fit_plane_svd(pts[inl])
+        inl = np.flatnonzero(plane_inliers(pts, nrm, plane, thr, angle))
+        parts = connected_parts(pts[inl, :2], gap_m)
+        sizes = np.bincount(parts) if len(parts) else np.zeros(0, int)
+        keep = np.flatnonzero(sizes >= min_points)
+        if len(keep) == 0:
+            failures += 1
+            continue
+        biggest = inl[parts == keep[np.argmax(sizes[keep])]]
+        n, d = fit_plane_svd(pts[biggest])
+        if n[2] < np.cos(np.radians(params.max_slope_deg)):
+            failures += 1  # a wall or smeared edge, not a roof
+            continue
+        if np.mean((pts[biggest] @ n + d) ** 2) > max_mse_m2:
+            break
+        taken = []
+        for part in keep:
+            members = inl[parts == part]
+            n, d = fit_plane_svd(pts[members])
+            planes.append((n, d, remaining[members]))
+            taken.append(members)
+        taken = np.concatenate(taken)
+        fitted += len(taken)
+        remaining = np.delete(remaining, taken)
+        failures = 0
+    return planes

@@ -1,0 +1,166 @@
+"""Level-0 clean-up of a plane segmentation: merge coplanar fragments, give each point its nearest
+compatible plane, split planes that span separate roofs (connected-component check), refit.
+
+Satellite noise is spatially correlated, so RANSAC can cut one roof face into parallel slivers;
+merging adjacent, nearly coplanar planes whose joint fit is as good as the parts undoes that.
+"""
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from .multicue_ransac import connected_parts, fit_plane_svd
+from .ransac_parameters import RansacParameters
+
+
+def plane_moments(xyz, labels, k):
+    """Count, sum and sum of outer products of each plane's points (for joint fits without refitting)."""
+    sel = labels >= 0
+    lab, p = labels[sel], xyz[sel]
+    count = np.bincount(lab, minlength=k).astype(float)
+    s1 = np.stack([np.bincount(lab, p[:, i], minlength=k) for i in range(3)], axis=1)
+    outer = (p[:, :, None] * p[:, None, :]).reshape(-1, 9)
+    s2 = np.stack([np.bincount(lab, outer[:, i], minlength=k) for i in range(9)], axis=1).reshape(k, 3, 3)
+    return count, s1, s2
+
+
+def _fit_from_moments(count, s1, s2):
+    """Smallest eigenvalue (= plane MSE) and normal of the points summarised by the moments."""
+    m = s1 / np.maximum(count, 1)[..., None]
+    cov = s2 / np.maximum(count, 1)[..., None, None] - m[..., :, None] * m[..., None, :]
+    w, v = np.linalg.eigh(cov)
+    return np.maximum(w[..., 0], 0.0), v[..., :, 0]
+
+
+def _noise_bump(count, s1, s2, normal, a, b, params: RansacParameters, max_share: float = 0.25,
+                max_rms_factor: float = 1.5):
+    """Pairs where the smaller plane is a patch of correlated noise on the larger one: it holds at most
+    max_share of the larger plane's points and lies within max_rms_factor x the threshold (RMS) of it."""
+    big = np.where(count[a] >= count[b], a, b)
+    small = np.where(count[a] >= count[b], b, a)
+    n = normal[big]
+    d = -np.einsum("pi,pi->p", n, s1[big]) / np.maximum(count[big], 1)[:, None].reshape(-1)
+    c = np.maximum(count[small], 1)
+    ms = (np.einsum("pi,pij,pj->p", n, s2[small], n) + 2.0 * d * np.einsum("pi,pi->p", n, s1[small])) / c + d * d
+    return ((count[small] <= max_share * count[big])
+            & (np.sqrt(np.maximum(ms, 0.0)) <= max_rms_factor * params.distance_threshold_m))
+
+
+def adjacent_plane_pairs(xyz, labels, neighbours: int = 6, min_contacts: int = 3) -> np.ndarray:
+    """(P, 2) pairs a < b of planes whose points are k-nearest neighbours of each other in plan."""
+    fitted = np.flatnonzero(labels >= 0)
+    if len(fitted) < 2:
+        return np.zeros((0, 2), np.int64)
+    k = int(min(neighbours, len(fitted)))
+    _, nb = cKDTree(xyz[fitted, :2]).query(xyz[fitted, :2], k=k)
+    a = np.repeat(labels[fitted], k)
+    b = labels[fitted[np.asarray(nb).reshape(-1)]]
+    pair = np.stack([np.minimum(a, b), np.maximum(a, b)], axis=1)[a != b]
+    if len(pair) == 0:
+        return np.zeros((0, 2), np.int64)
+    uniq, counts = np.unique(pair, axis=0, return_counts=True)
+    return uniq[counts >= min_contacts]
+
+
+def merge_coplanar_planes(xyz, labels, levels, params: RansacParameters, merge_angle_deg: float = 10.0,
+                          mse_ratio: float = 1.5):
+    """Merge adjacent planes within merge_angle_deg whose joint MSE is within mse_ratio of the parts',
+    and small noise patches into the plane they sit on (joint MSE always within max_plane_mse_m2).
+
+    Returns the new labels and the pyramid level per plane (a merged plane keeps the coarser one).
+    """
+    labels = labels.copy()
+    levels = list(np.asarray(levels))
+    while True:
+        k = len(levels)
+        pairs = adjacent_plane_pairs(xyz, labels)
+        if k < 2 or len(pairs) == 0:
+            return labels, np.array(levels, np.int64)
+        count, s1, s2 = plane_moments(xyz, labels, k)
+        mse, normal = _fit_from_moments(count, s1, s2)
+        a, b = pairs[:, 0], pairs[:, 1]
+        joint_mse, _ = _fit_from_moments(count[a] + count[b], s1[a] + s1[b], s2[a] + s2[b])
+        parts_mse = (mse[a] * count[a] + mse[b] * count[b]) / np.maximum(count[a] + count[b], 1)
+        angle = np.degrees(np.arccos(np.clip(np.abs(np.einsum("pi,pi->p", normal[a], normal[b])), 0, 1)))
+        coplanar = (angle < merge_angle_deg) & (joint_mse <= mse_ratio * parts_mse + 1e-6)
+        ok = (coplanar | _noise_bump(count, s1, s2, normal, a, b, params)) & (joint_mse <= params.max_plane_mse_m2)
+        if not ok.any():
+            return labels, np.array(levels, np.int64)
+        j = np.flatnonzero(ok)[np.argmin(joint_mse[ok])]
+        keep, drop = (a[j], b[j]) if count[a[j]] >= count[b[j]] else (b[j], a[j])
+        labels[labels == drop] = keep
+        levels[keep] = max(levels[keep], levels[drop])
+        labels[labels == k - 1] = drop  # the last label takes the freed one: labels stay 0..k-2
+        levels[drop] = levels[k - 1]
+        levels.pop()
+
+
+def assign_to_nearest_plane(xyz, normals, labels, plane_n, plane_d, params: RansacParameters,
+                            weighted: bool, which=None, neighbours: int = 8) -> np.ndarray:
+    """Points `which` (default: unfitted ones) take the closest plane among their neighbours' planes.
+
+    Candidates are the planes of the k nearest fitted points in plan (and a point's own plane);
+    a candidate must be within the distance threshold and, for multi-cue, pass the normal test.
+    A point with no compatible candidate keeps its label.
+    """
+    which = np.flatnonzero(labels < 0 if which is None else which)
+    fitted = np.flatnonzero(labels >= 0)
+    if len(which) == 0 or len(fitted) == 0:
+        return labels
+    k = int(min(neighbours, len(fitted)))
+    _, nb = cKDTree(xyz[fitted, :2]).query(xyz[which, :2], k=k)
+    cand = labels[fitted[np.asarray(nb).reshape(len(which), k)]]  # (W, k) candidate planes
+    cand = np.concatenate([cand, np.where(labels[which] >= 0, labels[which], cand[:, 0])[:, None]], axis=1)
+    dist = np.abs(np.einsum("wi,wki->wk", xyz[which], plane_n[cand]) + plane_d[cand])
+    ok = dist < params.distance_threshold_m
+    if weighted and normals is not None:
+        cos = np.abs(np.einsum("wi,wki->wk", normals[which], plane_n[cand]))
+        ok &= np.isnan(cos) | (cos >= np.cos(np.radians(params.max_normal_angle_deg)))
+    dist = np.where(ok, dist, np.inf)
+    rows = np.arange(len(which))
+    best = np.argmin(dist, axis=1)
+    take = np.isfinite(dist[rows, best])
+    out = labels.copy()
+    out[which[take]] = cand[rows[take], best[take]]
+    return out
+
+
+def split_disconnected(xyz, labels, gap_m: float, min_points: int):
+    """Connected-component check: each plane's connected parts of min_points or more become planes
+    of their own (separate roofs are not one plane); smaller parts are unfitted. Returns labels, source plane."""
+    out = np.full(len(labels), -1, np.int64)
+    source = []
+    for k in range(int(labels.max()) + 1 if len(labels) else 0):
+        members = np.flatnonzero(labels == k)
+        if len(members) < 3:
+            continue
+        parts = connected_parts(xyz[members, :2], gap_m)
+        for part in np.flatnonzero(np.bincount(parts) >= min_points):
+            out[members[parts == part]] = len(source)
+            source.append(k)
+    return out, np.array(source, np.int64)
+
+
+def refit_all(xyz, labels):
+    """SVD plane per label: normals (K, 3), offsets (K,)."""
+    k = int(labels.max()) + 1 if len(labels) else 0
+    fits = [fit_plane_svd(xyz[labels == j]) for j in range(k)]
+    return np.array([f[0] for f in fits]).reshape(-1, 3), np.array([f[1] for f in fits])
+
+
+def finish_planes(xyz, normals, labels, levels, params: RansacParameters, weighted: bool, gap_m: float):
+    """The clean-up sequence on level-0 points; returns labels, normals, offsets, levels."""
+    labels, levels = merge_coplanar_planes(xyz, labels, levels, params)
+    labels, source = split_disconnected(xyz, labels, gap_m, 3)
+    levels = levels[source] if len(source) else np.zeros(0, np.int64)
+    plane_n, plane_d = refit_all(xyz, labels)
+    if len(plane_n) and params.assign_leftovers:
+        labels = assign_to_nearest_plane(xyz, normals, labels, plane_n, plane_d, params, weighted,
+                                         which=np.ones(len(labels), bool))
+    labels, source = split_disconnected(xyz, labels, gap_m, params.min_points)
+    levels = levels[source] if len(source) else np.zeros(0, np.int64)
+    plane_n, plane_d = refit_all(xyz, labels)
+    if len(plane_n) and params.assign_leftovers:
+        labels = assign_to_nearest_plane(xyz, normals, labels, plane_n, plane_d, params, weighted)
+        plane_n, plane_d = refit_all(xyz, labels)
+    return labels, plane_n, plane_d, levels

@@ -1,0 +1,38 @@
+"""Parameters of roof primitive fitting (stage 6), shared by the planar, curved and baseline fitters."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+@dataclass
+class RansacParameters:
+    """Metre/degree defaults tuned for satellite-stereo noise (0.3-0.5 m RMS raw, 0.15-0.3 m smoothed).
+
+    The multi-cue weights follow the paper (section 4.2):
+    W = exp(-d^2 / sigma_dis^2) * exp(-|n(p) - n(a)|^2 / sigma_nv^2) * exp(-|c(p) - c(a)|^2 / sigma_rgb^2).
+    """
+    distance_threshold_m: float = 0.8     # inlier indicator I(p, a): point-model distance below this
+    sigma_dis_m: float = 0.5              # trade-off of the distance weight
+    sigma_nv: float = 0.5                 # trade-off of the normal weight (on unit-vector differences)
+    sigma_rgb: float = 0.25               # trade-off of the colour weight (colours in [0, 1])
+    max_normal_angle_deg: float = 35.0    # multi-cue inliers also agree with the model normal
+    iterations: int = 512                 # hypotheses at most per extracted primitive
+    batch_size: int = 128                 # hypotheses scored together in one matrix operation
+    confidence: float = 0.99              # adaptive stop once a better hypothesis is this unlikely
+    min_points: int = 30                  # minimum points of one roof primitive (level-0 points)
+    levels: int = 3                       # pyramid levels (1 = level 0 only)
+    cell_size_m: float = 0.5              # 2 x 2 pooling cell on level 0; doubles per level
+    segmented_ratio: float = 0.95         # a level stops once this share of its points is fitted
+    max_plane_mse_m2: float = 0.25        # a level stops when its best plane is worse than this
+    coarse_strictness: float = 0.8        # thresholds x this (and min points / this) per level up
+    sample_neighbours: int = 24           # minimal sets drawn from a seed's k nearest neighbours
+    normal_neighbours: int = 16           # k of the k-NN normals when none are given
+    component_gap_factor: float = 2.5     # a plane's inliers are connected within this x spacing
+    assign_leftovers: bool = True         # unfitted points join the nearest compatible primitive
+    flat_max_slope_deg: float = 5.0       # planes flatter than this are 'flat' roofs
+    max_slope_deg: float = 70.0           # steeper planes are walls or smeared roof edges, not roofs
+    min_radius_m: float = 1.0             # curved primitives outside these radii are rejected
+    max_radius_m: float = 60.0
+    max_primitives_per_building: int = 60
+    max_seconds_per_building: float = 10.0
+    score_sample_points: int = 6000       # hypotheses are scored on at most this many points

@@ -1,0 +1,162 @@
+"""Stage 6: fit roof primitives per building, choosing the fitter by the points' roof shape.
+
+Points labelled flat/sloped go to multi-cue hierarchical RANSAC (or a baseline); cylindrical and
+spherical points go to curved RANSAC first and whatever it rejects joins the planar path.
+"""
+from __future__ import annotations
+
+import time
+from typing import List, Optional, Tuple
+
+import numpy as np
+
+from .curved_ransac import curved_ransac
+from .errors import RoofReconError
+from .hierarchical_ransac import PlaneSegmentation, hierarchical_ransac
+from .multicue_ransac import fit_plane_svd
+from .neighbourhood import estimate_normals
+from .primitives import CYLINDER, PLANE, SPHERE, RoofPrimitive, plane_slope_azimuth
+from .progress import NO_PROGRESS, Progress
+from .ransac_parameters import RansacParameters
+from .region_growing import LOOSE, STRICT, region_growing
+
+__all__ = ["METHODS", "RansacParameters", "fit_roof_primitives"]
+
+# hierarchical: the paper's method; multicue: the same on level 0 only; plain: W = 1, level 0 only;
+# region_growing (loose thresholds) and region_growing_strict: the PCL-style baseline.
+METHODS = ("hierarchical", "multicue", "plain", "region_growing", "region_growing_strict")
+FLAT, SLOPED, CYLINDRICAL, SPHERICAL, SHAPE_NONE = 0, 1, 2, 3, 255
+
+
+def fit_roof_primitives(xyz: np.ndarray, cluster_id: np.ndarray, roof_shape: np.ndarray,
+                        rgb: Optional[np.ndarray] = None, normals: Optional[np.ndarray] = None,
+                        params: RansacParameters = RansacParameters(), seed: int = 0,
+                        method: str = "hierarchical",
+                        progress: Progress = NO_PROGRESS) -> Tuple[np.ndarray, List[RoofPrimitive]]:
+    """primitive_id per point (int32, -1 = none) and the primitives of all buildings.
+
+    building_id = cluster_id; primitive ids are unique over the scene. Each building is seeded
+    from (seed, building id), so results do not depend on which other buildings are present.
+    """
+    xyz, cluster_id, roof_shape, rgb, normals = _checked(xyz, cluster_id, roof_shape, rgb, normals, method)
+    primitive_id = np.full(len(xyz), -1, np.int32)
+    primitives: List[RoofPrimitive] = []
+    usable = (cluster_id >= 0) & (roof_shape <= SPHERICAL) & np.isfinite(xyz).all(axis=1)
+    buildings, members = np.unique(cluster_id[usable], return_inverse=True)
+    order = np.argsort(members.reshape(-1), kind="stable")
+    bounds = np.cumsum(np.bincount(members.reshape(-1), minlength=len(buildings)))
+    usable_idx = np.flatnonzero(usable)[order]
+    slow = 0
+    for i, building in enumerate(buildings):
+        progress.update(i / max(len(buildings), 1))  # cancel works between buildings
+        idx = usable_idx[(bounds[i - 1] if i else 0):bounds[i]]
+        if len(idx) < max(params.min_points, 3):
+            continue
+        b_seed = int(np.random.SeedSequence([int(seed), int(building)]).generate_state(1)[0])
+        start = time.monotonic()
+        found = fit_building(xyz[idx], roof_shape[idx], None if rgb is None else rgb[idx],
+                             None if normals is None else normals[idx], params, b_seed, method)
+        if time.monotonic() - start > params.max_seconds_per_building:
+            slow += 1
+        for labels_local, prim in found:
+            prim.primitive_id = len(primitives)
+            prim.building_id = int(building)
+            primitive_id[idx[labels_local]] = prim.primitive_id
+            primitives.append(prim)
+    if slow:
+        progress.info(f"{slow} building(s) reached the time limit of {params.max_seconds_per_building:g} s; "
+                      "their remaining points were left unfitted")
+    progress.update(1.0)
+    return primitive_id, primitives
+
+
+def fit_building(xyz, roof_shape, rgb, normals, params: RansacParameters, seed: int, method: str):
+    """[(point indices, RoofPrimitive)] of one building (ids filled in by the caller)."""
+    centre = xyz.mean(axis=0)
+    local = xyz - centre  # float32 scoring stays precise at UTM offsets
+    found = []
+    planar = np.isin(roof_shape, (FLAT, SLOPED))
+    curved_normals = normals
+    if curved_normals is None and np.any(roof_shape >= CYLINDRICAL):
+        curved_normals = estimate_normals(local, params.normal_neighbours)
+    for shape, kind in ((CYLINDRICAL, CYLINDER), (SPHERICAL, SPHERE)):
+        idx = np.flatnonzero(roof_shape == shape)
+        if len(idx) < params.min_points:
+            planar[idx] = True
+            continue
+        labels, fitted = curved_ransac(local[idx], curved_normals[idx], kind, params, seed + shape)
+        planar[idx[labels < 0]] = True  # rejected by the curved fit: back to the planar path
+        for k, p in enumerate(fitted):
+            members = idx[labels == k]
+            found.append((members, _curved_primitive(kind, shape, p, centre, len(members))))
+    idx = np.flatnonzero(planar)
+    if len(idx) >= max(params.min_points, 3):
+        seg = segment_planes(local[idx], None if rgb is None else rgb[idx],
+                             None if normals is None else normals[idx], params, seed, method)
+        for k in range(len(seg.normals)):
+            members = idx[seg.labels == k]
+            found.append((members, _plane_primitive(seg, k, local[members], centre, params)))
+    return found
+
+
+def segment_planes(xyz, rgb, normals, params: RansacParameters, seed: int, method: str) -> PlaneSegmentation:
+    """Plane segmentation of planar points by the chosen method."""
+    if method == "hierarchical":
+        return hierarchical_ransac(xyz, rgb, normals, params, seed)
+    if method == "multicue":
+        return hierarchical_ransac(xyz, rgb, normals, params, seed, levels=1)
+    if method == "plain":
+        return hierarchical_ransac(xyz, None, None, params, seed, weighted=False, levels=1)
+    labels = region_growing(xyz, LOOSE if method == "region_growing" else STRICT, params.min_points,
+                            normals, params.max_seconds_per_building)
+    k = int(labels.max()) + 1
+    planes = [fit_plane_svd(xyz[labels == j]) for j in range(k)]
+    seg = PlaneSegmentation(labels, np.array([p[0] for p in planes]).reshape(-1, 3),
+                            np.array([p[1] for p in planes]), np.zeros(k, np.int64))
+    return seg
+
+
+def _plane_primitive(seg: PlaneSegmentation, k: int, local, centre, params: RansacParameters) -> RoofPrimitive:
+    n = seg.normals[k]
+    d_local = float(seg.offsets[k])
+    rmse = float(np.sqrt(np.mean((local @ n + d_local) ** 2)))
+    slope, azimuth = plane_slope_azimuth(n)
+    shape = FLAT if slope < params.flat_max_slope_deg else SLOPED
+    return RoofPrimitive(-1, -1, PLANE, shape, {"normal": n.copy(), "d": d_local - float(n @ centre)},
+                         len(local), rmse, int(seg.levels[k]), slope, azimuth)
+
+
+def _curved_primitive(kind, shape, p, centre, n_inliers) -> RoofPrimitive:
+    rmse = float(p.pop("rmse_m"))
+    if kind == CYLINDER:
+        p["axis_point"] = p["axis_point"] + centre
+        slope = float(np.degrees(np.arcsin(min(abs(p["axis_dir"][2]), 1.0))))  # of the axis
+        azimuth = float(np.degrees(np.arctan2(p["axis_dir"][0], p["axis_dir"][1])) % 180.0)
+    else:
+        p["center"] = p["center"] + centre
+        slope, azimuth = 0.0, 0.0
+    return RoofPrimitive(-1, -1, kind, shape, p, n_inliers, rmse, 0, slope, azimuth)
+
+
+def _checked(xyz, cluster_id, roof_shape, rgb, normals, method):
+    if method not in METHODS:
+        raise RoofReconError(f"Unknown primitive fitting method {method!r}; use one of {', '.join(METHODS)}")
+    xyz = np.asarray(xyz, dtype=np.float64)
+    if xyz.ndim != 2 or xyz.shape[1] != 3:
+        raise RoofReconError(f"Points must be an (N, 3) array, got shape {xyz.shape}")
+    n = len(xyz)
+    cluster_id = np.asarray(cluster_id).reshape(-1).astype(np.int64)
+    roof_shape = np.asarray(roof_shape).reshape(-1).astype(np.int64)
+    for name, arr in (("cluster_id", cluster_id), ("roof_shape", roof_shape)):
+        if len(arr) != n:
+            raise RoofReconError(f"'{name}' has {len(arr)} values for {n} points")
+    if rgb is not None:
+        rgb = np.asarray(rgb, dtype=np.float64).reshape(-1, 3)
+        if len(rgb) != n:
+            raise RoofReconError(f"Colours have {len(rgb)} values for {n} points")
+        rgb = np.nan_to_num(rgb)
+    if normals is not None:
+        normals = np.asarray(normals, dtype=np.float64).reshape(-1, 3)
+        if len(normals) != n:
+            raise RoofReconError(f"Normals have {len(normals)} values for {n} points")
+    return xyz, cluster_id, roof_shape, rgb, normals

@@ -1,0 +1,250 @@
+"""Closed solids from a plan partition: roof faces on top, walls draped down, a floor.
+
+Each face of the partition carries a height function. At every plan vertex the heights of the
+faces meeting there and the ground form a vertical stack; a wall piece along an edge spans the
+two heights on either side (the ground outside the footprint) and includes every stack level in
+between on its vertical sides, so all edges pair up and the solid is closed and consistently
+oriented by construction (outer rings counter-clockwise seen from outside).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Callable, Dict, List, Sequence, Tuple
+
+import numpy as np
+
+from .errors import RoofReconError
+from .plan_partition import PlanPartition, add_vertices_on_edges, densify_edges
+from .polygon_triangulation import points_in_rings, signed_area, triangulate_polygon
+
+ROOF, WALL, GROUND = "RoofSurface", "WallSurface", "GroundSurface"
+HeightFunction = Callable[[np.ndarray], np.ndarray]
+
+
+@dataclass
+class Surface:
+    semantic: str                       # RoofSurface, WallSurface or GroundSurface
+    ring: np.ndarray                    # (M, 3) outer ring, open, counter-clockwise seen from outside
+    holes: List[np.ndarray] = field(default_factory=list)
+
+
+def _split_crossings(part: PlanPartition, heights: Sequence[HeightFunction], tol_m: float) -> PlanPartition:
+    """Insert a vertex where two faces' heights cross along their shared edge (a wall changes side)."""
+    edges, faces, twin = part.directed_edges()
+    inner = (twin >= 0) & (edges[:, 0] < edges[:, 1])
+    points = {}
+    for e in np.flatnonzero(inner):  # loop over shared edges of one building
+        i, j = edges[e]
+        f, g = faces[e], faces[twin[e]]
+        xy = part.xy[[i, j]]
+        d = heights[f](xy) - heights[g](xy)
+        if d[0] * d[1] < 0 and min(abs(d[0]), abs(d[1])) > tol_m:
+            t = d[0] / (d[0] - d[1])
+            points[(int(i), int(j))] = xy[0] + t * (xy[1] - xy[0])
+    return add_vertices_on_edges(part, points)
+
+
+def _vertex_levels(part: PlanPartition, heights: Sequence[HeightFunction], ground_z: float,
+                   min_wall_m: float, z_merge_m: float):
+    """Height of every face at each of its vertices, merged per vertex into a stack of levels."""
+    rows_v, rows_f, rows_z = [], [], []
+    for f, rings in enumerate(part.rings):
+        ids = np.unique(np.concatenate(rings))
+        z = np.maximum(heights[f](part.xy[ids]), ground_z + min_wall_m)
+        if not np.all(np.isfinite(z)):
+            raise RoofReconError("Roof height undefined at a face vertex")
+        rows_v.append(ids)
+        rows_f.append(np.full(len(ids), f))
+        rows_z.append(z)
+    n = len(part.xy)
+    v = np.concatenate(rows_v + [np.arange(n)])
+    f = np.concatenate(rows_f + [np.full(n, -1)])
+    z = np.concatenate(rows_z + [np.full(n, ground_z)])
+    order = np.lexsort((z, v))
+    v, f, z = v[order], f[order], z[order]
+    new_group = np.ones(len(v), bool)
+    new_group[1:] = (v[1:] != v[:-1]) | (np.diff(z) > z_merge_m)
+    group = np.cumsum(new_group) - 1
+    level_z = np.bincount(group, weights=z) / np.bincount(group)
+    has_ground = np.zeros(group[-1] + 1, bool)
+    has_ground[group[f < 0]] = True
+    level_z[has_ground] = ground_z
+    face_z = {(int(a), int(b)): float(level_z[g]) for a, b, g in zip(f, v, group) if a >= 0}
+    stacks: Dict[int, np.ndarray] = {}
+    starts = np.flatnonzero(new_group)
+    gv = v[starts]
+    for vertex in np.unique(gv):
+        stacks[int(vertex)] = np.sort(level_z[group[starts[gv == vertex]]])
+    return face_z, stacks
+
+
+def _wall_ring(xy, i, j, a_i, a_j, b_i, b_j, stacks) -> np.ndarray:
+    """Wall piece along plan edge i->j: bottom b, top a; outward normal to the right of the edge."""
+    pts = [(xy[i], b_i), (xy[j], b_j)]
+    sj, si = stacks[j], stacks[i]
+    pts += [(xy[j], z) for z in sj[(sj > b_j) & (sj < a_j)]]
+    if a_j > b_j:
+        pts.append((xy[j], a_j))
+    if a_i > b_i:
+        pts.append((xy[i], a_i))
+    pts += [(xy[i], z) for z in si[(si > b_i) & (si < a_i)][::-1]]
+    return np.array([[p[0], p[1], z] for p, z in pts])
+
+
+def _boundary_loops(edges: np.ndarray, outside: np.ndarray) -> List[List[int]]:
+    """Chain the edges without a twin (face on the left) into closed vertex loops."""
+    nxt: Dict[int, List[int]] = {}
+    for k in np.flatnonzero(outside):
+        nxt.setdefault(int(edges[k, 0]), []).append(int(edges[k, 1]))
+    loops = []
+    while nxt:
+        start = next(iter(nxt))
+        loop, v = [start], start
+        while True:
+            w = nxt[v].pop()
+            if not nxt[v]:
+                del nxt[v]
+            if w == start:
+                break
+            loop.append(w)
+            v = w
+            if v not in nxt:
+                raise RoofReconError("Footprint boundary does not close")
+        loops.append(loop)
+    return loops
+
+
+def _curved_roof(part, f, face_z, height: HeightFunction, spacing_m: float) -> List[Surface]:
+    """Triangles of a curved face: its (densified) rings plus interior points on a grid."""
+    rings = part.rings[f]
+    xyz = [np.column_stack([part.xy[r], [face_z[(f, int(v))] for v in r]]) for r in rings]
+    xmin, ymin = part.xy[rings[0]].min(axis=0)
+    xmax, ymax = part.xy[rings[0]].max(axis=0)
+    g = np.mgrid[xmin + spacing_m / 2:xmax:spacing_m, ymin + spacing_m / 2:ymax:spacing_m].reshape(2, -1).T
+    plan = [part.xy[r] for r in rings]
+    g = g[points_in_rings(g, plan)] if len(g) else g
+    if len(g):
+        a = np.concatenate(plan)
+        b = np.concatenate([np.roll(p, -1, axis=0) for p in plan])
+        d = b - a
+        t = np.clip(((g[:, None, :] - a[None]) * d[None]).sum(-1) / np.maximum((d * d).sum(-1), 1e-12), 0, 1)
+        dist = np.linalg.norm(g[:, None, :] - (a[None] + t[..., None] * d[None]), axis=-1).min(axis=1)
+        g = g[dist > 0.5 * spacing_m]
+    interior = np.column_stack([g, height(g)]) if len(g) else None
+    if interior is not None:
+        interior[:, 2] = np.maximum(interior[:, 2], min(float(z[:, 2].min()) for z in xyz))
+    pts, tris = triangulate_polygon(xyz[0], xyz[1:], interior, conforming=False)
+    return [Surface(ROOF, pts[t]) for t in tris]
+
+
+def partition_solid(part: PlanPartition, heights: Sequence[HeightFunction], ground_z: float,
+                    curved: Sequence[int] = (), mesh_spacing_m: float = 1.0, min_wall_m: float = 0.1,
+                    z_merge_m: float = 0.02) -> Tuple[List[Surface], List[int]]:
+    """Roof, wall and floor surfaces of one closed solid over a plan partition.
+
+    heights[f] gives face f's roof height at (n, 2) plan points; curved faces are meshed at
+    mesh_spacing_m. Returns the surfaces and, per surface, the face it roofs (-1 for walls/floor).
+    """
+    if curved:
+        part = densify_edges(part, mesh_spacing_m, curved)
+    part = _split_crossings(part, heights, z_merge_m)
+    face_z, stacks = _vertex_levels(part, heights, ground_z, min_wall_m, z_merge_m)
+    xy = part.xy
+    surfaces: List[Surface] = []
+    owner: List[int] = []
+    curved = set(curved)
+    for f, rings in enumerate(part.rings):
+        if f in curved:
+            roof = _curved_roof(part, f, face_z, heights[f], mesh_spacing_m)
+        else:
+            xyz = [np.column_stack([xy[r], [face_z[(f, int(v))] for v in r]]) for r in rings]
+            roof = [Surface(ROOF, xyz[0], xyz[1:])]
+        surfaces += roof
+        owner += [f] * len(roof)
+    edges, faces, twin = part.directed_edges()
+    for e, (i, j) in enumerate(edges):
+        f = faces[e]
+        a_i, a_j = face_z[(f, int(i))], face_z[(f, int(j))]
+        if twin[e] >= 0:
+            g = faces[twin[e]]
+            b_i, b_j = face_z[(g, int(i))], face_z[(g, int(j))]
+        else:
+            b_i = b_j = ground_z
+        if a_i < b_i or a_j < b_j or (a_i == b_i and a_j == b_j):
+            continue  # built from the other side, or no step here
+        surfaces.append(Surface(WALL, _wall_ring(xy, i, j, a_i, a_j, b_i, b_j, stacks)))
+        owner.append(-1)
+    loops = _boundary_loops(edges, twin < 0)
+    outer = [lp for lp in loops if signed_area(xy[lp]) > 0]
+    inner = [lp for lp in loops if signed_area(xy[lp]) <= 0]
+    for lp in outer:
+        ring = xy[lp]
+        holes = [h for h in inner if points_in_rings(xy[h[:1]], [ring])[0]]
+        surfaces.append(Surface(GROUND, np.column_stack([ring[::-1], np.full(len(lp), ground_z)]),
+                                [np.column_stack([xy[h][::-1], np.full(len(h), ground_z)]) for h in holes]))
+        owner.append(-1)
+    return surfaces, owner
+
+
+def _weld(surfaces: Sequence[Surface], precision_m: float = 1e-5):
+    rings = [r for s in surfaces for r in [s.ring] + list(s.holes)]
+    allc = np.concatenate(rings)
+    _, inverse = np.unique(np.round(allc / precision_m).astype(np.int64), axis=0, return_inverse=True)
+    return rings, inverse.reshape(-1)
+
+
+def solid_is_closed(surfaces: Sequence[Surface]) -> bool:
+    """Every edge shared by exactly two surfaces, used once in each direction."""
+    if not surfaces:
+        return False
+    rings, ids = _weld(surfaces)
+    pairs, start = [], 0
+    for r in rings:
+        k = ids[start:start + len(r)]
+        start += len(r)
+        if len(np.unique(k)) < 3:
+            return False
+        pairs.append(np.stack([k, np.roll(k, -1)], axis=1))
+    pairs = np.concatenate(pairs)
+    pairs = pairs[pairs[:, 0] != pairs[:, 1]]
+    uniq, counts = np.unique(pairs, axis=0, return_counts=True)
+    if np.any(counts != 1):
+        return False
+    n = int(ids.max()) + 1
+    fwd = uniq[:, 0] * n + uniq[:, 1]
+    back = uniq[:, 1] * n + uniq[:, 0]
+    return bool(np.all(np.isin(back, fwd)))
+
+
+def newell_normal(ring: np.ndarray) -> np.ndarray:
+    nxt = np.roll(ring, -1, axis=0)
+    n = np.array([np.sum((ring[:, 1] - nxt[:, 1]) * (ring[:, 2] + nxt[:, 2])),
+                  np.sum((ring[:, 2] - nxt[:, 2]) * (ring[:, 0] + nxt[:, 0])),
+                  np.sum((ring[:, 0] - nxt[:, 0]) * (ring[:, 1] + nxt[:, 1]))])
+    return n / max(np.linalg.norm(n), 1e-300)
+
+
+def surface_triangles(surface: Surface) -> np.ndarray:
+    """(T, 3, 3) triangles of one planar surface, oriented like the surface."""
+    if len(surface.ring) == 3 and not surface.holes:
+        return surface.ring[None].copy()
+    normal = newell_normal(surface.ring)
+    axis = int(np.argmax(np.abs(normal)))
+    keep = [c for c in range(3) if c != axis]
+    perm = keep + [axis]
+    rings = [surface.ring[:, perm]] + [h[:, perm] for h in surface.holes]
+    pts, tris = triangulate_polygon(rings[0], rings[1:], conforming=True)
+    inv = np.argsort(perm)
+    tri = pts[tris][:, :, inv]
+    tn = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    flip = tn @ normal < 0
+    tri[flip] = tri[flip][:, [0, 2, 1]]
+    return tri
+
+
+def solid_volume_m3(surfaces: Sequence[Surface]) -> float:
+    """Signed volume (divergence theorem): positive when the surfaces face outwards."""
+    tri = np.concatenate([surface_triangles(s) for s in surfaces])
+    origin = tri.reshape(-1, 3).mean(axis=0)
+    t = tri - origin
+    return float(np.einsum("ij,ij->i", t[:, 0], np.cross(t[:, 1], t[:, 2])).sum() / 6.0)

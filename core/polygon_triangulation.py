@@ -1,0 +1,167 @@
+"""Triangulating plan-view polygons with holes (roof faces, floors, walls seen edge-on).
+
+No constrained Delaunay library ships with QGIS, so: a Delaunay triangulation of the ring
+vertices (plus optional interior points), filtered to triangles inside the polygon, checked to
+contain every ring edge; missing edges get their midpoints inserted (conforming Delaunay) when
+the caller allows extra boundary vertices; a simple polygon without holes falls back to ear clipping.
+"""
+from __future__ import annotations
+
+from typing import List, Optional, Sequence, Tuple
+
+import numpy as np
+from scipy.spatial import Delaunay
+
+from .errors import RoofReconError
+
+
+def signed_area(ring: np.ndarray) -> float:
+    """Shoelace area of an open ring (k, >=2); positive when counter-clockwise."""
+    x, y = ring[:, 0], ring[:, 1]
+    return 0.5 * float(np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y))
+
+
+def points_in_rings(points: np.ndarray, rings: Sequence[np.ndarray]) -> np.ndarray:
+    """Even-odd point-in-polygon test of (n, 2) points against open rings (exterior and holes)."""
+    points = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    a = np.concatenate([r[:, :2] for r in rings])
+    b = np.concatenate([np.roll(r[:, :2], -1, axis=0) for r in rings])
+    inside = np.zeros(len(points), bool)
+    for start in range(0, len(points), 4096):
+        p = points[start:start + 4096, None, :]
+        cond = (a[None, :, 1] > p[..., 1]) != (b[None, :, 1] > p[..., 1])
+        with np.errstate(divide="ignore", invalid="ignore"):
+            x_cross = a[None, :, 0] + (p[..., 1] - a[None, :, 1]) * (b[None, :, 0] - a[None, :, 0]) / (
+                b[None, :, 1] - a[None, :, 1])
+        crossings = cond & (p[..., 0] < x_cross)
+        inside[start:start + 4096] = (np.count_nonzero(crossings, axis=1) % 2) == 1
+    return inside
+
+
+def ear_clip(ring: np.ndarray) -> np.ndarray:
+    """Triangles (T, 3) of indices into a simple open ring without holes (either orientation)."""
+    pts = np.asarray(ring, dtype=np.float64)[:, :2]
+    idx = list(range(len(pts)))
+    if signed_area(pts) < 0:
+        idx.reverse()
+    tris: List[Tuple[int, int, int]] = []
+    scale = max(float(np.ptp(pts, axis=0).max()), 1e-9)
+    eps = 1e-12 * scale * scale
+    while len(idx) > 3:
+        m = len(idx)
+        clipped = False
+        for k in range(m):
+            a, b, c = idx[k - 1], idx[k], idx[(k + 1) % m]
+            pa, pb, pc = pts[a], pts[b], pts[c]
+            cross = (pb[0] - pa[0]) * (pc[1] - pb[1]) - (pb[1] - pa[1]) * (pc[0] - pb[0])
+            if cross <= eps:
+                continue
+            others = pts[[i for i in idx if i not in (a, b, c)]]
+            if len(others) and _in_triangle(others, pa, pb, pc).any():
+                continue
+            tris.append((a, b, c))
+            del idx[k]
+            clipped = True
+            break
+        if not clipped:
+            # Only flat or reflex corners left (collinear runs): drop a flat one.
+            flat = [k for k in range(m) if abs(_cross3(pts, idx[k - 1], idx[k], idx[(k + 1) % m])) <= eps]
+            if not flat:
+                raise RoofReconError("Cannot triangulate a self-intersecting polygon")
+            del idx[flat[0]]
+    tris.append(tuple(idx))
+    return np.asarray(tris, dtype=np.int64).reshape(-1, 3)
+
+
+def _cross3(pts, a, b, c) -> float:
+    return (pts[b, 0] - pts[a, 0]) * (pts[c, 1] - pts[b, 1]) - (pts[b, 1] - pts[a, 1]) * (pts[c, 0] - pts[b, 0])
+
+
+def _in_triangle(p: np.ndarray, a, b, c) -> np.ndarray:
+    """Points inside or on the counter-clockwise triangle abc."""
+    def side(u, v):
+        return (v[0] - u[0]) * (p[:, 1] - u[1]) - (v[1] - u[1]) * (p[:, 0] - u[0])
+    return (side(a, b) >= 0) & (side(b, c) >= 0) & (side(c, a) >= 0)
+
+
+def _ring_edges(rings: List[np.ndarray]) -> np.ndarray:
+    edges, start = [], 0
+    for r in rings:
+        i = np.arange(start, start + len(r))
+        edges.append(np.stack([i, np.roll(i, -1)], axis=1))
+        start += len(r)
+    return np.concatenate(edges)
+
+
+def triangulate_polygon(exterior: np.ndarray, holes: Sequence[np.ndarray] = (),
+                        interior_points: Optional[np.ndarray] = None,
+                        conforming: bool = True, max_rounds: int = 10) -> Tuple[np.ndarray, np.ndarray]:
+    """Triangles covering a polygon given as open rings (k, D>=2; x, y first).
+
+    Returns (points (n, D), triangles (T, 3)), triangles counter-clockwise in (x, y). With
+    conforming=False no point is added on the boundary (so neighbouring surfaces keep sharing
+    their edges); interior_points then only need D columns like the rings.
+    """
+    rings = [np.asarray(exterior, dtype=np.float64)] + [np.asarray(h, dtype=np.float64) for h in holes]
+    extra = np.zeros((0, rings[0].shape[1])) if interior_points is None else np.asarray(interior_points, float)
+    area = abs(signed_area(rings[0])) - sum(abs(signed_area(h)) for h in rings[1:])
+    origin = rings[0][:, :2].mean(axis=0)
+    for _ in range(max_rounds):
+        pts = np.concatenate(rings + [extra])
+        edges = _ring_edges(rings)
+        tris = _delaunay_inside(pts[:, :2] - origin, [r[:, :2] - origin for r in rings])
+        missing = _missing_edges(edges, tris)
+        tri_area = _triangle_areas(pts, tris).sum() if len(tris) else 0.0
+        if not missing.any() and abs(tri_area - area) <= 1e-6 * max(area, 1e-9):
+            return pts, tris
+        if not conforming or not missing.any():
+            break
+        rings = _insert_midpoints(rings, edges, missing)
+    if not holes and interior_points is None:
+        ring = rings[0]
+        return ring, ear_clip(ring)
+    raise RoofReconError("Cannot triangulate polygon")
+
+
+def _triangle_areas(pts: np.ndarray, tris: np.ndarray) -> np.ndarray:
+    a, b, c = (pts[tris[:, k], :2] for k in range(3))
+    return 0.5 * ((b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (b[:, 1] - a[:, 1]) * (c[:, 0] - a[:, 0]))
+
+
+def _delaunay_inside(xy: np.ndarray, rings: List[np.ndarray]) -> np.ndarray:
+    try:
+        simplices = Delaunay(xy).simplices
+    except Exception:
+        return np.zeros((0, 3), np.int64)
+    areas = _triangle_areas(xy, simplices)
+    simplices = np.where((areas < 0)[:, None], simplices[:, [0, 2, 1]], simplices)
+    areas = np.abs(areas)
+    centroids = xy[simplices].mean(axis=1)
+    keep = (areas > 1e-12 * max(float(np.ptp(xy, axis=0).max()), 1e-9) ** 2) & points_in_rings(centroids, rings)
+    return simplices[keep].astype(np.int64)
+
+
+def _missing_edges(edges: np.ndarray, tris: np.ndarray) -> np.ndarray:
+    n = int(edges.max()) + 1 if len(edges) else 1
+    if len(tris) == 0:
+        return np.ones(len(edges), bool)
+    t = np.concatenate([tris[:, [0, 1]], tris[:, [1, 2]], tris[:, [2, 0]]])
+    n = max(n, int(t.max()) + 1)
+    tkeys = np.minimum(t[:, 0], t[:, 1]) * n + np.maximum(t[:, 0], t[:, 1])
+    ekeys = np.minimum(edges[:, 0], edges[:, 1]) * n + np.maximum(edges[:, 0], edges[:, 1])
+    return ~np.isin(ekeys, tkeys)
+
+
+def _insert_midpoints(rings: List[np.ndarray], edges: np.ndarray, missing: np.ndarray) -> List[np.ndarray]:
+    out, start = [], 0
+    for r in rings:
+        miss = missing[start:start + len(r)]
+        start += len(r)
+        mids = (r + np.roll(r, -1, axis=0)) / 2.0
+        pieces = []
+        for k in range(len(r)):
+            pieces.append(r[k:k + 1])
+            if miss[k]:
+                pieces.append(mids[k:k + 1])
+        out.append(np.concatenate(pieces))
+    return out

@@ -1,0 +1,221 @@
+"""Roof boundaries: alpha-shape outlines of point sets, simplified and regularised.
+
+The paper traces each primitive's boundary with an alpha-shape hull (Sampath & Shan 2007) and
+regularises it; here the outline keeps courtyards as holes and snaps edges to the building's
+dominant directions (and right angles to them) only where an edge already runs close to one.
+"""
+from __future__ import annotations
+
+from typing import Optional
+
+import numpy as np
+from scipy.spatial import Delaunay, cKDTree
+from shapely.geometry import MultiLineString, MultiPolygon, Polygon
+from shapely.ops import polygonize, unary_union
+
+from .errors import RoofReconError
+
+
+def point_spacing_m(xy: np.ndarray) -> float:
+    """Median distance from each point to its nearest neighbour in plan (0 for < 2 points)."""
+    xy = np.unique(np.asarray(xy, dtype=np.float64).reshape(-1, 2), axis=0)
+    if len(xy) < 2:
+        return 0.0
+    d, _ = cKDTree(xy).query(xy, k=2)
+    return float(np.median(d[:, 1]))
+
+
+def default_alpha_m(spacing_m: float) -> float:
+    """Alpha (largest circumradius of a kept triangle) from the point spacing.
+
+    Three spacings bridge the voids of satellite clouds (a fifth of 0.5 m cells empty) while a
+    courtyard a few metres wide still opens up as a hole.
+    """
+    return max(3.0 * float(spacing_m), 0.5)
+
+
+def alpha_shape(xy: np.ndarray, alpha_m: float) -> Polygon | MultiPolygon:
+    """Union of the Delaunay triangles whose circumradius is at most alpha_m (holes kept)."""
+    xy = np.unique(np.asarray(xy, dtype=np.float64).reshape(-1, 2), axis=0)
+    if not alpha_m > 0:
+        raise RoofReconError(f"Alpha must be positive, got {alpha_m}")
+    if len(xy) < 3:
+        return Polygon()
+    origin = xy.mean(axis=0)
+    local = xy - origin  # keeps Delaunay well conditioned at UTM offsets
+    try:
+        tri = Delaunay(local)
+    except Exception:  # all points collinear
+        return Polygon()
+    a, b, c = (local[tri.simplices[:, k]] for k in range(3))
+    la = np.linalg.norm(b - c, axis=1)
+    lb = np.linalg.norm(c - a, axis=1)
+    lc = np.linalg.norm(a - b, axis=1)
+    area2 = np.abs((b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (b[:, 1] - a[:, 1]) * (c[:, 0] - a[:, 0]))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        radius = la * lb * lc / (2.0 * area2)
+    keep = (area2 > 1e-12) & (radius <= alpha_m)
+    if not keep.any():
+        return Polygon()
+    simplices = tri.simplices[keep]
+    edges = np.concatenate([simplices[:, [0, 1]], simplices[:, [1, 2]], simplices[:, [2, 0]]])
+    edges = np.sort(edges, axis=1)
+    uniq, counts = np.unique(edges, axis=0, return_counts=True)
+    boundary = uniq[counts == 1]
+    lines = MultiLineString([tuple(map(tuple, xy[e])) for e in boundary])
+    faces = list(polygonize(unary_union(lines)))
+    if not faces:
+        return Polygon()
+    # polygonize also returns the holes as faces: keep the faces covered by kept triangles.
+    reps = np.array([f.representative_point().coords[0] for f in faces]) - origin
+    simplex = tri.find_simplex(reps)
+    kept = np.zeros(len(tri.simplices) + 1, bool)
+    kept[:-1] = keep
+    inside = [f for f, s in zip(faces, simplex) if s >= 0 and kept[s]]
+    shape = unary_union(inside) if inside else Polygon()
+    return shape.buffer(0) if not shape.is_valid else shape
+
+
+def dominant_direction_deg(polygon: Polygon) -> float:
+    """Main direction of a building outline in [0, 90) degrees from the x axis.
+
+    Length-weighted circular mean of edge angles taken modulo 90 degrees (angle x 4), so walls
+    at right angles vote for the same direction.
+    """
+    rings = [np.asarray(polygon.exterior.coords)] + [np.asarray(r.coords) for r in polygon.interiors]
+    d = np.concatenate([np.diff(r, axis=0) for r in rings])
+    length = np.hypot(d[:, 0], d[:, 1])
+    angle = np.arctan2(d[:, 1], d[:, 0])
+    theta = np.arctan2(np.sum(length * np.sin(4 * angle)), np.sum(length * np.cos(4 * angle))) / 4.0
+    return float(np.degrees(theta) % 90.0)
+
+
+def _regularize_ring(coords: np.ndarray, direction_deg: float, tolerance_m: float,
+                     max_angle_deg: float) -> Optional[np.ndarray]:
+    """Snap a simplified ring's edges to the dominant directions; None when it degenerates."""
+    pts = coords[:-1] if np.allclose(coords[0], coords[-1]) else coords
+    n = len(pts)
+    if n < 3:
+        return None
+    theta = np.radians(direction_deg)
+    nxt = np.roll(pts, -1, axis=0)
+    d = nxt - pts
+    length = np.hypot(d[:, 0], d[:, 1])
+    angle = np.arctan2(d[:, 1], d[:, 0])
+    # Nearest multiple of 90 degrees from the dominant direction.
+    k = np.round((angle - theta) / (np.pi / 2))
+    snapped = theta + k * np.pi / 2
+    snap = np.abs(angle - snapped) <= np.radians(max_angle_deg)
+    if np.sum(length[snap]) < 0.6 * np.sum(length):
+        return coords  # mostly curved or free-form: the data does not support right angles
+    tolerance_m = 2.0 * tolerance_m  # jogs and corner cuts smaller than this are noise
+    direction = np.where(snap, snapped, angle)
+    # Short unsnapped edges are mostly corners the alpha shape rounded off: let neighbours meet.
+    keep = snap | (length >= 3.0 * tolerance_m)
+    if keep.sum() >= 3:
+        pts, nxt, length, direction = pts[keep], nxt[keep], length[keep], direction[keep]
+    lines = [[np.array([np.cos(a), np.sin(a)]), (pts[i] + nxt[i]) / 2.0, length[i]]
+             for i, a in enumerate(direction)]
+    # Merge neighbouring parallel edges that are offset by less than the tolerance.
+    changed = True
+    while changed and len(lines) > 3:
+        changed = False
+        for i in range(len(lines)):
+            j = (i + 1) % len(lines)
+            u1, m1, l1 = lines[i]
+            u2, m2, l2 = lines[j]
+            if abs(u1[0] * u2[1] - u1[1] * u2[0]) < 1e-6 and u1 @ u2 > 0:
+                offset = abs(np.cross(u1, m2 - m1))
+                if offset < tolerance_m or min(l1, l2) < 3.0 * tolerance_m:
+                    lines[i] = [u1, (m1 * l1 + m2 * l2) / (l1 + l2), l1 + l2]
+                    del lines[j]
+                    changed = True
+                    break
+    out = []
+    for i in range(len(lines)):
+        u1, m1, _ = lines[i - 1]
+        u2, m2, _ = lines[i]
+        det = u1[0] * (-u2[1]) - u1[1] * (-u2[0])
+        if abs(det) < np.sin(np.radians(10)):
+            # Nearly parallel but offset (a jog): step across at the gap between the two edges.
+            gap = (m1 + u1 * lines[i - 1][2] / 2.0 + m2 - u2 * lines[i][2] / 2.0) / 2.0
+            out.append(m1 + u1 * (u1 @ (gap - m1)))
+            out.append(m2 + u2 * (u2 @ (gap - m2)))
+            continue
+        t = np.linalg.solve(np.array([u1, -u2]).T, m2 - m1)
+        out.append(m1 + t[0] * u1)
+    ring = np.asarray(out)
+    if len(ring) < 3:
+        return None
+    return np.vstack([ring, ring[:1]])
+
+
+def regularize_outline(polygon: Polygon, tolerance_m: float, max_angle_deg: float = 15.0,
+                       direction_deg: Optional[float] = None) -> Polygon:
+    """Simplify (Douglas-Peucker) and snap edges to the dominant building directions.
+
+    An edge within max_angle_deg of the dominant direction or its perpendicular is turned onto
+    it; other edges keep their own direction. Falls back to the plain simplification when
+    regularising would change the outline by more than a few tolerances.
+    """
+    if polygon.is_empty or polygon.area <= 0:
+        return Polygon()
+    simple = polygon.simplify(tolerance_m, preserve_topology=True)
+    if simple.is_empty or not isinstance(simple, Polygon):
+        return polygon
+    if direction_deg is None:
+        direction_deg = dominant_direction_deg(simple)
+    rings = []
+    for ring in [simple.exterior] + list(simple.interiors):
+        r = _regularize_ring(np.asarray(ring.coords), direction_deg, tolerance_m, max_angle_deg)
+        if r is None:
+            if ring is simple.exterior:
+                return simple
+            continue
+        rings.append(r)
+    try:
+        result = Polygon(rings[0], rings[1:])
+    except ValueError:
+        return simple
+    if not result.is_valid:
+        result = result.buffer(0)
+    if isinstance(result, MultiPolygon):
+        result = max(result.geoms, key=lambda g: g.area)
+    if (result.is_empty or not isinstance(result, Polygon)
+            or abs(result.area - simple.area) > 0.15 * simple.area
+            or result.hausdorff_distance(simple) > 3.0 * tolerance_m):
+        return simple
+    return result
+
+
+def roof_outline(xy: np.ndarray, alpha_m: Optional[float] = None, tolerance_m: Optional[float] = None,
+                 min_hole_area_m2: float = 10.0, min_part_area_m2: float = 2.0,
+                 regularize: bool = True) -> Polygon | MultiPolygon:
+    """Outline of a primitive's or a building's points: alpha shape, simplified, regularised.
+
+    alpha_m defaults to default_alpha_m(point spacing); tolerance_m (simplification and snapping)
+    to one point spacing, at least 0.3 m. Holes larger than min_hole_area_m2 (courtyards) stay.
+    """
+    xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+    spacing = point_spacing_m(xy)
+    if alpha_m is None:
+        alpha_m = default_alpha_m(spacing)
+    if tolerance_m is None:
+        tolerance_m = max(spacing, 0.3)
+    shape = alpha_shape(xy, alpha_m)
+    parts = [g for g in getattr(shape, "geoms", [shape]) if not g.is_empty and g.area >= min_part_area_m2]
+    out = []
+    for part in parts:
+        holes = [h for h in part.interiors if Polygon(h).area >= min_hole_area_m2]
+        part = Polygon(part.exterior, holes)
+        if regularize:
+            part = regularize_outline(part, tolerance_m)
+        if not part.is_empty and part.is_valid and part.area >= min_part_area_m2:
+            out.append(part)
+    if not out:
+        return Polygon()
+    if len(out) == 1:
+        return out[0]
+    merged = unary_union(out)
+    return merged if merged.is_valid else merged.buffer(0)
+

@@ -1,0 +1,331 @@
+"""Roof topology: which primitives of a building touch, and how their faces meet.
+
+The footprint is partitioned among the building's primitives on a fine grid (majority of the
+nearest inliers), so faces tile it without gaps or overlaps. Where two
+adjacent planes intersect near their shared boundary (a ridge or a valley, the roof topology
+graph's intersection edges), the boundary is moved onto their intersection line; elsewhere the
+boundary is a step edge (vertical wall). The grid regions are polygonized, their shared arcs
+simplified once, and the faces rebuilt from those arcs so neighbours share every edge.
+"""
+from __future__ import annotations
+
+from collections import defaultdict
+from dataclasses import dataclass
+from typing import Dict, List, Optional, Sequence, Tuple
+
+import numpy as np
+from affine import Affine
+from scipy import ndimage
+from shapely.affinity import translate
+from shapely.geometry import LineString, Polygon, shape
+from shapely.ops import linemerge, polygonize, unary_union
+from shapely.prepared import prep
+
+from .primitives import PLANE, RoofPrimitive
+from .roof_boundary import point_spacing_m
+
+
+@dataclass
+class RoofEdge:
+    """An edge of the roof topology graph between two primitives (by primitive_id)."""
+    a: int
+    b: int
+    kind: str                        # "ridge", "valley" or "step"
+    length_m: float
+
+
+@dataclass
+class RoofTopology:
+    faces: List[Tuple[int, Polygon]]   # (index into the primitives list, plan polygon), tiling the footprint
+    edges: List[RoofEdge]
+
+
+def plane_height_coefficients(primitive: RoofPrimitive, origin: np.ndarray) -> Optional[np.ndarray]:
+    """(h0, dh/dx, dh/dy) of a plane about origin; None for curved or vertical primitives."""
+    if primitive.kind != PLANE:
+        return None
+    h = primitive.height_at(np.array([origin, origin + [1.0, 0.0], origin + [0.0, 1.0]]))
+    if not np.all(np.isfinite(h)):
+        return None
+    return np.array([h[0], h[1] - h[0], h[2] - h[0]])
+
+
+def intersection_line(coef_a: np.ndarray, coef_b: np.ndarray,
+                      min_angle_deg: float = 5.0) -> Optional[Tuple[np.ndarray, float]]:
+    """Plan line n . u = c (local coordinates) where two planes have equal height; None if ~parallel."""
+    f = coef_a - coef_b
+    g = float(np.hypot(f[1], f[2]))
+    if g < np.tan(np.radians(min_angle_deg)):
+        return None
+    return f[1:] / g, -f[0] / g
+
+
+class _Grid:
+    """Square cells over a building, row 0 at the north edge (rasterio convention)."""
+
+    def __init__(self, bounds, cell_m: float):
+        xmin, ymin, xmax, ymax = bounds
+        self.cell = cell_m
+        self.cols = int(np.ceil((xmax - xmin) / cell_m)) + 1
+        self.rows = int(np.ceil((ymax - ymin) / cell_m)) + 1
+        self.x0, self.y1 = xmin, ymin + self.rows * cell_m
+        self.transform = Affine(cell_m, 0.0, self.x0, 0.0, -cell_m, self.y1)
+
+    def index(self, xy: np.ndarray):
+        col = np.floor((xy[:, 0] - self.x0) / self.cell).astype(np.int64)
+        row = np.floor((self.y1 - xy[:, 1]) / self.cell).astype(np.int64)
+        inside = (row >= 0) & (row < self.rows) & (col >= 0) & (col < self.cols)
+        return np.clip(row, 0, self.rows - 1), np.clip(col, 0, self.cols - 1), inside
+
+    def centers(self):
+        c, r = np.meshgrid(np.arange(self.cols) + 0.5, np.arange(self.rows) + 0.5)
+        return self.x0 + c * self.cell, self.y1 - r * self.cell
+
+    def sample(self, labels: np.ndarray, xy: np.ndarray) -> np.ndarray:
+        row, col, inside = self.index(np.asarray(xy, dtype=np.float64).reshape(-1, 2))
+        return np.where(inside, labels[row, col], -1)
+
+
+def _fill_nearest(labels: np.ndarray) -> np.ndarray:
+    unknown = labels < 0
+    if not unknown.any() or unknown.all():
+        return labels
+    _, (ri, ci) = ndimage.distance_transform_edt(unknown, return_indices=True)
+    return labels[ri, ci]
+
+
+def _drop_small_regions(labels: np.ndarray, n_labels: int, min_cells: int) -> np.ndarray:
+    out = labels.copy()
+    for k in range(n_labels):
+        comp, n = ndimage.label(labels == k)
+        if n == 0:
+            continue
+        sizes = np.bincount(comp.ravel())
+        small = sizes < min_cells
+        small[0] = False
+        out[small[comp]] = -1
+    return _fill_nearest(out)
+
+
+def _adjacent_pairs(labels: np.ndarray) -> Dict[Tuple[int, int], int]:
+    """Label pairs sharing a cell edge, with the number of shared cell edges."""
+    a = np.concatenate([labels[:, :-1].ravel(), labels[:-1, :].ravel()])
+    b = np.concatenate([labels[:, 1:].ravel(), labels[1:, :].ravel()])
+    diff = (a != b) & (a >= 0) & (b >= 0)
+    pairs = np.stack([np.minimum(a[diff], b[diff]), np.maximum(a[diff], b[diff])], axis=1)
+    if len(pairs) == 0:
+        return {}
+    uniq, counts = np.unique(pairs, axis=0, return_counts=True)
+    return {(int(p[0]), int(p[1])): int(c) for p, c in zip(uniq, counts)}
+
+
+def label_roof_grid(grid: _Grid, xy: np.ndarray, point_label: np.ndarray, n_labels: int,
+                    min_face_area_m2: float, k_nearest: int = 7) -> np.ndarray:
+    """Each cell gets the primitive most of its k nearest inliers belong to (stray inliers lose)."""
+    from scipy.spatial import cKDTree
+
+    ok = point_label >= 0
+    cx, cy = grid.centers()
+    cells = np.column_stack([cx.ravel(), cy.ravel()])
+    k = int(min(k_nearest, ok.sum()))
+    _, nn = cKDTree(xy[ok]).query(cells, k=k)
+    nn = nn.reshape(len(cells), k)
+    votes = np.zeros((len(cells), n_labels), np.int32)
+    np.add.at(votes, (np.repeat(np.arange(len(cells)), k), point_label[ok][nn].ravel()), 1)
+    labels = np.argmax(votes, axis=1).reshape(grid.rows, grid.cols).astype(np.int64)
+    min_cells = max(4, int(min_face_area_m2 / grid.cell ** 2))
+    return _drop_small_regions(labels, n_labels, min_cells)
+
+
+def snap_ridges(grid: _Grid, labels: np.ndarray, xy: np.ndarray, point_label: np.ndarray,
+                coefs: Sequence[Optional[np.ndarray]], step_m: float,
+                reach_m: float) -> Tuple[np.ndarray, Dict[Tuple[int, int], Tuple[str, np.ndarray, float]]]:
+    """Move the boundary of intersecting adjacent planes onto their intersection line.
+
+    A pair qualifies when the two inlier sets lie on opposite sides of the line and the planes'
+    heights differ by less than step_m along their current boundary. Returns the new labels and
+    {pair: (kind "ridge"/"valley", line normal, line offset)}.
+    """
+    cx, cy = grid.centers()
+    dist = {}
+    ridges = {}
+    out = labels.copy()
+    for (a, b), _ in _adjacent_pairs(labels).items():
+        if coefs[a] is None or coefs[b] is None:
+            continue
+        line = intersection_line(coefs[a], coefs[b])
+        if line is None:
+            continue
+        f = coefs[a] - coefs[b]
+        fa = f[0] + xy[point_label == a] @ f[1:]
+        fb = f[0] + xy[point_label == b] @ f[1:]
+        if len(fa) == 0 or len(fb) == 0:
+            continue
+        side = np.sign(np.median(fa))
+        if side == 0 or np.mean(np.sign(fa) == side) < 0.75 or np.mean(np.sign(fb) == -side) < 0.75:
+            continue
+        boundary = _pair_boundary(labels, a, b)
+        fcell = f[0] + f[1] * cx[boundary] + f[2] * cy[boundary]
+        if not len(fcell) or np.median(np.abs(fcell)) > step_m:
+            continue
+        for k in (a, b):
+            if k not in dist:
+                dist[k] = ndimage.distance_transform_edt(labels != k) * grid.cell
+        contested = ((labels == a) & (dist[b] < reach_m)) | ((labels == b) & (dist[a] < reach_m))
+        fgrid = f[0] + f[1] * cx + f[2] * cy
+        out[contested] = np.where(np.sign(fgrid[contested]) == side, a, b)
+        # Side a holds where a is the lower plane: the roof is the lower envelope, a ridge.
+        ridges[(a, b)] = ("ridge" if side < 0 else "valley", line[0], line[1])
+    return out, ridges
+
+
+def _pair_boundary(labels: np.ndarray, a: int, b: int) -> np.ndarray:
+    """Cells of label a or b touching a cell of the other one."""
+    mask = np.zeros(labels.shape, bool)
+    for la, lb in ((a, b), (b, a)):
+        other = ndimage.binary_dilation(labels == lb)
+        mask |= (labels == la) & other
+    return mask
+
+
+def _arc_sides(grid: _Grid, labels: np.ndarray, coords: np.ndarray) -> Tuple[int, int]:
+    k = max((len(coords) - 1) // 2, 0)
+    p, q = coords[k], coords[min(k + 1, len(coords) - 1)]
+    d = q - p
+    d = d / max(np.linalg.norm(d), 1e-12)
+    mid = (p + q) / 2.0
+    normal = np.array([-d[1], d[0]]) * grid.cell * 0.5
+    left, right = grid.sample(labels, np.array([mid + normal, mid - normal]))
+    return int(left), int(right)
+
+
+def _node_key(p) -> Tuple[int, int]:
+    return int(round(p[0] * 1e6)), int(round(p[1] * 1e6))
+
+
+def _snapped_arcs(grid: _Grid, labels: np.ndarray, ridges: Dict, tolerance_m: float,
+                  reach_m: float) -> List[LineString]:
+    """Region boundaries as arcs: ridge arcs on their intersection lines, others simplified."""
+    from rasterio import features
+
+    regions = [shape(g) for g, _ in features.shapes(labels.astype(np.int32), connectivity=4,
+                                                    transform=grid.transform)]
+    noded = unary_union([r.boundary for r in regions])
+    merged = linemerge(noded) if hasattr(noded, "geoms") else noded
+    arcs = list(merged.geoms) if hasattr(merged, "geoms") else [merged]
+    node_lines = defaultdict(list)
+    kinds = []
+    for arc in arcs:
+        c = np.asarray(arc.coords)
+        left, right = _arc_sides(grid, labels, c)
+        pair = (min(left, right), max(left, right))
+        ridge = ridges.get(pair)
+        kinds.append(ridge)
+        if ridge is not None and not arc.is_ring:
+            for end in (c[0], c[-1]):
+                node_lines[_node_key(end)].append((ridge[1], ridge[2], end))
+    moved = {}
+    for key, lines in node_lines.items():
+        p = lines[0][2]
+        normals = np.array([ln[0] for ln in lines])
+        offsets = np.array([ln[1] for ln in lines])
+        if len(lines) > 1 and np.linalg.svd(normals, compute_uv=False)[-1] > 0.2:
+            q = np.linalg.lstsq(normals, offsets, rcond=None)[0]
+        else:
+            q = p - (normals[0] @ p - offsets[0]) * normals[0]
+        if np.linalg.norm(q - p) <= reach_m:
+            moved[key] = q
+    out = []
+    for arc, ridge in zip(arcs, kinds):
+        c = np.asarray(arc.coords)
+        if ridge is not None and not arc.is_ring:
+            c = np.array([c[0], c[-1]])
+        else:
+            s = np.asarray(arc.simplify(tolerance_m, preserve_topology=False).coords)
+            c = s if len(s) >= (4 if arc.is_ring else 2) else c
+        if not arc.is_ring:
+            c = c.copy()
+            c[0] = moved.get(_node_key(c[0]), c[0])
+            c[-1] = moved.get(_node_key(c[-1]), c[-1])
+        if len(c) >= 2 and np.linalg.norm(c[-1] - c[0]) + (len(c) > 2) > 0:
+            out.append(LineString(c))
+    return out
+
+
+def _faces_from_arcs(arcs: List[LineString], footprint: Polygon, grid: _Grid, labels: np.ndarray,
+                     min_face_area_m2: float) -> List[Tuple[int, Polygon]]:
+    rings = [LineString(footprint.exterior.coords)] + [LineString(r.coords) for r in footprint.interiors]
+    inside = prep(footprint)
+    cells = [p for p in polygonize(unary_union(arcs + rings))
+             if p.area > 1e-9 and inside.contains(p.representative_point())]
+    by_label = defaultdict(list)
+    for p in cells:
+        rp = p.representative_point()
+        by_label[int(grid.sample(labels, np.array([[rp.x, rp.y]]))[0])].append(p)
+    faces = []
+    for label, polys in by_label.items():
+        u = unary_union(polys)
+        faces.extend((label, g) for g in getattr(u, "geoms", [u]) if isinstance(g, Polygon))
+    return _merge_slivers(faces, min_face_area_m2)
+
+
+def _merge_slivers(faces: List[Tuple[int, Polygon]], min_area_m2: float) -> List[Tuple[int, Polygon]]:
+    """Small faces join the neighbour they share the longest edge with (when that stays one polygon)."""
+    faces = sorted(faces, key=lambda f: f[1].area, reverse=True)
+    i = len(faces) - 1
+    while i >= 0 and len(faces) > 1:
+        label, poly = faces[i]
+        if poly.area < min_area_m2:
+            best, best_len = None, 0.0
+            for j, (_, other) in enumerate(faces):
+                if j != i and other.intersects(poly):
+                    shared = other.boundary.intersection(poly.boundary).length
+                    if shared > best_len:
+                        best, best_len = j, shared
+            if best is not None:
+                merged = unary_union([faces[best][1], poly])
+                if isinstance(merged, Polygon):
+                    faces[best] = (faces[best][0], merged)
+                    del faces[i]
+        i -= 1
+    return faces
+
+
+def roof_topology(xy: np.ndarray, point_label: np.ndarray, primitives: Sequence[RoofPrimitive],
+                  footprint: Polygon, cell_m: Optional[float] = None, step_m: float = 0.5,
+                  min_face_area_m2: float = 1.0, max_cells: int = 400_000) -> RoofTopology:
+    """Partition a building's footprint among its roof primitives.
+
+    xy: the building's points in plan; point_label: index into `primitives` per point (-1: none).
+    Faces are plan polygons (map coordinates) that tile the footprint; edges are the roof
+    topology graph (adjacent primitives, by primitive_id, with ridge/valley/step kind).
+    """
+    xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+    point_label = np.asarray(point_label, dtype=np.int64)
+    origin = np.round(np.asarray(footprint.centroid.coords[0]))
+    local = xy - origin
+    fp = translate(footprint, -origin[0], -origin[1])
+    spacing = point_spacing_m(local[point_label >= 0]) or 0.5
+    if cell_m is None:
+        cell_m = float(np.clip(spacing / 2.0, 0.2, 0.5))
+    xmin, ymin, xmax, ymax = fp.bounds
+    cell_m = max(cell_m, float(np.sqrt((xmax - xmin + 1) * (ymax - ymin + 1) / max_cells)))
+    margin = 4 * cell_m
+    grid = _Grid((xmin - margin, ymin - margin, xmax + margin, ymax + margin), cell_m)
+    n = len(primitives)
+    labels = label_roof_grid(grid, local, point_label, n, min_face_area_m2)
+    coefs = [plane_height_coefficients(p, origin) for p in primitives]
+    reach = max(2.0, 4.0 * spacing)
+    labels, ridges = snap_ridges(grid, labels, local, point_label, coefs, step_m, reach)
+    labels = _drop_small_regions(labels, n, max(4, int(min_face_area_m2 / cell_m ** 2)))
+    arcs = _snapped_arcs(grid, labels, ridges, 1.5 * cell_m, reach)
+    faces = _faces_from_arcs(arcs, fp, grid, labels, min_face_area_m2)
+    faces = [(k, translate(p, origin[0], origin[1])) for k, p in faces if k >= 0]
+    edges = [RoofEdge(primitives[a].primitive_id, primitives[b].primitive_id,
+                      ridges[(a, b)][0] if (a, b) in ridges else "step", count * cell_m)
+             for (a, b), count in _adjacent_pairs(labels).items()]
+    return RoofTopology(faces, edges)
+
+
+__all__ = ["RoofEdge", "RoofTopology", "roof_topology", "intersection_line", "plane_height_coefficients",
+           "label_roof_grid", "snap_ridges"]

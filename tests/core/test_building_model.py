@@ -1,0 +1,117 @@
+"""Building models: closed outward solids at every LoD, heights from the primitives, defined fallbacks."""
+from __future__ import annotations
+
+import importlib.util
+from pathlib import Path
+
+import numpy as np
+import pytest
+from shapely.geometry import box
+
+from roofrecon.core.building_model import build_building_models, model_triangles, solid_is_closed
+from roofrecon.core.building_solid import ROOF, WALL, solid_volume_m3
+from roofrecon.core.errors import RoofReconError
+
+
+def load_model_roofs():
+    spec = importlib.util.spec_from_file_location("model_roofs", Path(__file__).with_name("model_roofs.py"))
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+mr = load_model_roofs()
+
+
+@pytest.fixture(scope="module")
+def built():
+    xyz, cid, pid, prims, truth = mr.scene(noise_m=0.05)
+    faces, models = build_building_models(xyz, cid, pid, prims, mr.flat_dtm())
+    return xyz, cid, prims, truth, faces, models
+
+
+def test_every_building_is_a_closed_outward_solid_at_every_lod(built):
+    _, _, _, truth, _, models = built
+    assert [m.building_id for m in models] == sorted(truth)
+    for m in models:
+        assert m.status == "ok" and m.lod == "2.2", (m.building_id, m.reason)
+        for lod in ("1.2", "1.3", "2.2"):
+            assert solid_is_closed(m.surfaces[lod]), (m.building_id, lod)
+            assert solid_volume_m3(m.surfaces[lod]) > 0
+        tri = model_triangles(m)
+        assert tri.ndim == 3 and tri.shape[1:] == (3, 3)
+
+
+def test_roof_heights_follow_the_primitives(built):
+    _, _, prims, truth, faces, models = built
+    by_id = {p.primitive_id: p for p in prims}
+    for m in models:
+        # A 4 m step smears a few points across its wall; elsewhere only the 5 cm noise remains.
+        assert m.rmse_m < (0.5 if m.building_id == 2 else 0.1), (m.building_id, m.rmse_m)
+    for f in faces:
+        xyz = np.asarray(f.polygon.exterior.coords)
+        np.testing.assert_allclose(xyz[:, 2], by_id[f.primitive_id].height_at(xyz[:, :2]), atol=0.05)
+        assert f.rmse_m < 0.1 and f.n_points > 0 and f.area_m2 > 0
+
+
+def test_gable_volume_matches_its_geometry(built):
+    _, _, _, _, _, models = built
+    gable = models[0]
+    fp = gable.footprint
+    # Volume of the true gable clipped to the reconstructed footprint, integrated on a fine grid.
+    xmin, ymin, xmax, ymax = fp.bounds
+    g = np.mgrid[xmin:xmax:0.05, ymin:ymax:0.05].reshape(2, -1).T
+    from roofrecon.core.polygon_triangulation import points_in_rings
+    g = g[points_in_rings(g, [np.asarray(fp.exterior.coords)[:-1]])]
+    t = np.tan(np.radians(30))
+    z = 16 + t * np.minimum(g[:, 1], 8 - g[:, 1])
+    expected = np.sum(z - mr.GROUND_Z) * 0.05 ** 2
+    assert solid_volume_m3(gable.surfaces["2.2"]) == pytest.approx(expected, rel=0.02)
+
+
+def test_lod1_blocks(built):
+    _, _, _, _, _, models = built
+    step = models[2]
+    roof12 = {round(float(z), 2) for s in step.surfaces["1.2"] if s.semantic == ROOF for z in s.ring[:, 2]}
+    roof13 = {round(float(z), 1) for s in step.surfaces["1.3"] if s.semantic == ROOF for z in s.ring[:, 2]}
+    assert len(roof12) == 1
+    assert roof13 == {15.0, 19.0}
+    assert any(s.semantic == WALL and s.ring[:, 2].min() > 14 for s in step.surfaces["1.3"])  # the step wall
+
+
+def test_curved_roofs_are_meshed_on_their_primitive(built):
+    _, _, prims, truth, _, models = built
+    for bid in (3, 4):
+        prim = truth[bid][0][0]
+        roof = [s.ring for s in models[bid].surfaces["2.2"] if s.semantic == ROOF]
+        assert len(roof) > 20
+        pts = np.concatenate(roof)
+        z = prim.height_at(pts[:, :2])
+        ok = np.isfinite(z)
+        np.testing.assert_allclose(pts[ok, 2], z[ok], atol=1e-6)
+
+
+def test_bad_buildings_get_a_row_with_a_reason():
+    xyz, cid, pid, prims, _ = mr.scene(names=("gable",))
+    wall = np.column_stack([np.full(50, 40.0), np.linspace(0, 5, 50), np.linspace(11, 15, 50)])
+    far = xyz[cid == 0] + [500.0, 0.0, 0.0]          # outside the DTM
+    xyz = np.vstack([xyz, wall, far])
+    cid = np.concatenate([cid, np.full(50, 1), np.full(len(far), 2)])
+    pid = np.concatenate([pid, np.full(50, -1), np.full(len(far), -1)])
+    footprints = {3: box(100, 100, 110, 110)}          # a mask building without points
+    faces, models = build_building_models(xyz, cid, pid, prims, mr.flat_dtm(), footprints=footprints)
+    by_id = {m.building_id: m for m in models}
+    assert sorted(by_id) == [0, 1, 2, 3]
+    assert by_id[0].status == "ok"
+    assert by_id[1].status == "failed" and by_id[1].reason
+    assert by_id[2].status == "fallback" and "DTM" in by_id[2].reason and "primitives" in by_id[2].reason
+    assert by_id[2].lod == "1.2" and solid_is_closed(by_id[2].surfaces["1.2"])
+    assert by_id[3].status == "failed" and "no points" in by_id[3].reason
+    assert all(f.building_id == 0 for f in faces)
+
+
+def test_input_checks():
+    with pytest.raises(RoofReconError):
+        build_building_models(np.zeros((3, 3)), np.zeros(2), np.zeros(3), [], mr.flat_dtm())
+    faces, models = build_building_models(np.zeros((0, 3)), np.zeros(0), np.zeros(0), [], mr.flat_dtm())
+    assert faces == [] and models == []

@@ -1,0 +1,106 @@
+"""Roof topology: faces tile the footprint, ridges follow plane intersections, steps stay steps."""
+from __future__ import annotations
+
+import importlib.util
+from pathlib import Path
+
+import numpy as np
+import pytest
+from shapely.geometry import box
+from shapely.ops import unary_union
+
+from roofrecon.core.roof_boundary import roof_outline
+from roofrecon.core.roof_topology import intersection_line, plane_height_coefficients, roof_topology
+
+
+def load_model_roofs():
+    spec = importlib.util.spec_from_file_location("model_roofs", Path(__file__).with_name("model_roofs.py"))
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+mr = load_model_roofs()
+
+
+def _topology(faces, noise_m=0.05, seed=0, footprint=None):
+    xyz, label = mr.sample_points(faces, noise_m=noise_m, seed=seed)
+    prims = [p for p, _ in faces]
+    fp = footprint if footprint is not None else roof_outline(xyz[:, :2])
+    return roof_topology(xyz[:, :2], label, prims, fp), fp, prims
+
+
+def _assert_tiles(topo, fp):
+    polys = [p for _, p in topo.faces]
+    assert all(p.is_valid for p in polys)
+    union = unary_union(polys)
+    assert sum(p.area for p in polys) == pytest.approx(union.area, rel=1e-9)  # no overlaps
+    assert union.symmetric_difference(fp).area < 1e-6 * fp.area            # no gaps
+
+
+def _shared_vertices(pa, pb):
+    a = {tuple(np.round(c, 9)) for c in pa.exterior.coords}
+    return np.array([c for c in pb.exterior.coords if tuple(np.round(c, 9)) in a])
+
+
+@pytest.mark.parametrize("noise_m", [0.05, 0.3])
+def test_gable_ridge_on_intersection_line(noise_m):
+    topo, fp, prims = _topology(mr.gable(), noise_m=noise_m)
+    _assert_tiles(topo, fp)
+    assert len(topo.faces) == 2
+    shared = _shared_vertices(topo.faces[0][1], topo.faces[1][1])
+    assert len(shared) >= 2
+    np.testing.assert_allclose(shared[:, 1], 4.0, atol=1e-6)   # the ridge y = 4
+    assert [e.kind for e in topo.edges] == ["ridge"]
+
+
+def test_hip_faces_meet_where_planes_have_equal_height():
+    topo, fp, prims = _topology(mr.hip(), noise_m=0.1)
+    _assert_tiles(topo, fp)
+    assert sorted(k for k, _ in topo.faces) == [0, 1, 2, 3]
+    for i, (ka, pa) in enumerate(topo.faces):
+        for kb, pb in topo.faces[i + 1:]:
+            shared = _shared_vertices(pa, pb)
+            if len(shared):
+                za = prims[ka].height_at(shared[:, :2])
+                zb = prims[kb].height_at(shared[:, :2])
+                np.testing.assert_allclose(za, zb, atol=1e-6)
+    assert {e.kind for e in topo.edges} == {"ridge"}
+    assert len(topo.edges) == 5  # 4 hips + the ridge
+
+
+def test_step_between_flat_roofs_stays_a_step():
+    topo, fp, prims = _topology(mr.stepped_flat())
+    _assert_tiles(topo, fp)
+    assert [e.kind for e in topo.edges] == ["step"]
+    low = [p for k, p in topo.faces if k == 0][0]
+    assert low.bounds[2] == pytest.approx(10.0, abs=0.5)
+
+
+def test_given_footprint_is_tiled_exactly():
+    fp = box(-0.5, -0.5, 12.5, 8.5)
+    topo, _, _ = _topology(mr.gable(), footprint=fp)
+    _assert_tiles(topo, fp)
+
+
+def test_parallel_planes_have_no_intersection_line():
+    a = mr.plane(0, 0, 10.0, 0.0, 0.3)
+    b = mr.plane(1, 0, 12.0, 0.0, 0.3)
+    origin = np.zeros(2)
+    assert intersection_line(plane_height_coefficients(a, origin), plane_height_coefficients(b, origin)) is None
+    n, c = intersection_line(plane_height_coefficients(a, origin),
+                             plane_height_coefficients(mr.plane(2, 0, 13.0, 0.0, -0.3), origin))
+    assert abs(n[1]) == pytest.approx(1.0) and c / n[1] == pytest.approx(5.0)
+
+
+def test_sliver_primitive_is_absorbed():
+    faces = mr.gable()
+    sliver = (mr.plane(9, 0, 30.0, 0.0, 0.0), box(5.0, 3.9, 5.3, 4.1))
+    xyz, label = mr.sample_points(faces, seed=3)
+    sx = np.array([[5.1, 4.0, 30.0]])
+    xyz = np.vstack([xyz, sx])
+    label = np.concatenate([label, [2]])
+    fp = roof_outline(xyz[:, :2])
+    topo = roof_topology(xyz[:, :2], label, [faces[0][0], faces[1][0], sliver[0]], fp)
+    _assert_tiles(topo, fp)
+    assert sorted(k for k, _ in topo.faces) == [0, 1]

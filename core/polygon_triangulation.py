@@ -17,7 +17,7 @@ from .errors import RoofReconError
 
 def signed_area(ring: np.ndarray) -> float:
     """Shoelace area of an open ring (k, >=2); positive when counter-clockwise."""
-    x, y = ring[:, 0], ring[:, 1]
+    x, y = ring[:, 0] - ring[0, 0], ring[:, 1] - ring[0, 1]  # no cancellation at map offsets
     return 0.5 * float(np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y))
 
 

@@ -1,0 +1,108 @@
+"""CityJSON 2.0 and OBJ exports: valid, closed after quantisation, faithful to the models."""
+from __future__ import annotations
+
+import copy
+import importlib.util
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from roofrecon.core.building_model import build_building_models
+from roofrecon.core.model_export import (cityjson_document, epsg_of, solid_multipolygon, validate_cityjson,
+                                         write_cityjson, write_obj)
+
+
+def load_model_roofs():
+    spec = importlib.util.spec_from_file_location("model_roofs", Path(__file__).with_name("model_roofs.py"))
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+mr = load_model_roofs()
+WKT_2154 = ('PROJCS["RGF93 v1 / Lambert-93",GEOGCS["RGF93 v1",DATUM["Reseau_Geodesique_Francais_1993_v1",'
+            'SPHEROID["GRS 1980",6378137,298.257222101]],PRIMEM["Greenwich",0],UNIT["degree",0.0174532925199433]],'
+            'PROJECTION["Lambert_Conformal_Conic_2SP"],PARAMETER["latitude_of_origin",46.5],'
+            'PARAMETER["central_meridian",3],PARAMETER["standard_parallel_1",49],PARAMETER["standard_parallel_2",44],'
+            'PARAMETER["false_easting",700000],PARAMETER["false_northing",6600000],UNIT["metre",1],'
+            'AUTHORITY["EPSG","2154"]]')
+
+
+@pytest.fixture(scope="module")
+def models():
+    xyz, cid, pid, prims, _ = mr.scene(names=("gable", "vault", "stepped_flat"))
+    xyz = xyz + [651000.0, 6862000.0, 0.0]
+    for p in prims:  # move the primitives with the points
+        if "d" in p.params:
+            p.params["d"] = p.params["d"] - np.asarray(p.params["normal"]) @ [651000.0, 6862000.0, 0.0]
+        if "axis_point" in p.params:
+            p.params["axis_point"] = p.params["axis_point"] + [651000.0, 6862000.0, 0.0]
+    dtm = mr.flat_dtm(bounds=(650980.0, 6861980.0, 651080.0, 6862060.0))
+    _, models = build_building_models(xyz, cid, pid, prims, dtm)
+    return models
+
+
+def _edges_pair_up(boundaries):
+    edges = {}
+    for surface in boundaries:
+        for ring in surface:
+            for a, b in zip(ring, ring[1:] + ring[:1]):
+                edges[(a, b)] = edges.get((a, b), 0) + 1
+    return all(c == 1 and edges.get((b, a)) == 1 for (a, b), c in edges.items())
+
+
+def test_cityjson_is_valid_and_closed(models, tmp_path):
+    assert all(m.status == "ok" for m in models)
+    path = write_cityjson(str(tmp_path / "b.city.json"), models, WKT_2154)
+    doc = json.loads(Path(path).read_text())
+    assert validate_cityjson(doc) == []
+    assert doc["version"] == "2.0"
+    assert doc["metadata"]["referenceSystem"] == "https://www.opengis.net/def/crs/EPSG/0/2154"
+    assert len(doc["CityObjects"]) == len(models)
+    for obj in doc["CityObjects"].values():
+        assert [g["lod"] for g in obj["geometry"]] == ["1.2", "1.3", "2.2"]
+        for g in obj["geometry"]:
+            assert _edges_pair_up(g["boundaries"][0])
+            types = [s["type"] for s in g["semantics"]["surfaces"]]
+            assert set(types) == {"RoofSurface", "WallSurface", "GroundSurface"}
+    # Vertices decode back to the models' coordinates (mm precision).
+    v = np.asarray(doc["vertices"]) * doc["transform"]["scale"] + doc["transform"]["translate"]
+    ring = models[0].surfaces["2.2"][0].ring
+    assert np.min(np.linalg.norm(v[:, None, :] - ring[None], axis=2), axis=0).max() < 1e-3
+
+
+def test_validator_finds_problems(models):
+    doc = cityjson_document(models)
+    assert "referenceSystem" not in doc["metadata"]
+    bad = copy.deepcopy(doc)
+    bad["version"] = "1.1"
+    assert validate_cityjson(bad)
+    bad = copy.deepcopy(doc)
+    first = next(iter(bad["CityObjects"].values()))
+    first["geometry"][0]["boundaries"][0][0][0][0] = len(bad["vertices"]) + 5
+    assert any("out of range" in p for p in validate_cityjson(bad))
+    bad = copy.deepcopy(doc)
+    next(iter(bad["CityObjects"].values()))["geometry"][0]["semantics"]["values"][0].pop()
+    assert any("semantics" in p for p in validate_cityjson(bad))
+    bad = copy.deepcopy(doc)
+    bad["vertices"][0][0] = 0.5
+    assert validate_cityjson(bad)
+
+
+def test_obj_has_a_group_per_building(models, tmp_path):
+    path = write_obj(str(tmp_path / "b.obj"), models)
+    lines = Path(path).read_text().splitlines()
+    groups = [ln for ln in lines if ln.startswith("g ")]
+    assert groups == [f"g building_{m.building_id}" for m in models]
+    n_v = sum(ln.startswith("v ") for ln in lines)
+    faces = np.array([[int(t) for t in ln.split()[1:]] for ln in lines if ln.startswith("f ")])
+    assert faces.min() >= 1 and faces.max() == n_v
+
+
+def test_multipolygon_and_epsg(models):
+    mp = solid_multipolygon(models[0])
+    assert mp.has_z and len(mp.geoms) == len(models[0].surfaces["2.2"])
+    assert epsg_of(WKT_2154) == 2154
+    assert epsg_of(None) is None and epsg_of("not a crs") is None

@@ -1,0 +1,247 @@
+"""Building points: points inside the building mask and above the DTM, split into buildings by
+Euclidean cluster extraction (the paper's step 1, PCL's algorithm; Danesfield: 2 m, 100 to 600,000
+points), and, when no mask is given, the mask itself derived from the points as Danesfield's height
+segmentation did (2 m for the mask, 4 m for seeds, vegetation removed by scatter and colour).
+"""
+from __future__ import annotations
+
+from typing import Dict, List, Optional
+
+import numpy as np
+from scipy import ndimage
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+from scipy.spatial import cKDTree
+from shapely.geometry import MultiPoint
+
+from .errors import RoofReconError
+from .neighbourhood import local_covariance
+from .point_cloud import PointCloud
+from .progress import NO_PROGRESS, Progress
+from .raster import Raster, grid_for_bounds
+
+CLUSTER_TILE_POINTS = 250_000  # points per clustering tile: bounds the pair list to a few 100 MB
+
+
+def height_above_dtm(xyz: np.ndarray, dtm: Raster) -> np.ndarray:
+    """z minus the DTM at each point (bilinear); NaN off the DTM."""
+    xyz = np.asarray(xyz, dtype=np.float64).reshape(-1, 3)
+    height = xyz[:, 2] - dtm.sample_bilinear(xyz[:, :2])
+    _, _, inside = dtm.cell_index(xyz[:, :2])
+    height[~inside] = np.nan
+    return height
+
+
+def same_crs(a: Optional[str], b: Optional[str]) -> bool:
+    """True when either CRS is unknown or both describe the same system."""
+    if not a or not b or a == b:
+        return True
+    from pyproj import CRS
+
+    try:
+        return CRS.from_wkt(a).equals(CRS.from_wkt(b), ignore_axis_order=True)
+    except Exception:  # an unreadable WKT: be strict rather than silently wrong
+        return False
+
+
+def building_points(xyz: np.ndarray, dtm: Raster, mask: Optional[Raster], min_height_m: float = 2.0,
+                    crs_wkt: Optional[str] = None, progress: Progress = NO_PROGRESS) -> np.ndarray:
+    """Bool (N,): inside the mask (any value > 0, sampled through its geotransform) and at least
+    `min_height_m` above the DTM. Without a mask, height alone decides."""
+    xyz = np.asarray(xyz, dtype=np.float64).reshape(-1, 3)
+    for raster, what in ((dtm, "DTM"), (mask, "building mask")):
+        if raster is not None and not same_crs(crs_wkt, raster.crs_wkt):
+            raise RoofReconError(f"The {what} is in another CRS than the points; reproject it to the "
+                                 f"points' CRS first")
+    if len(xyz) == 0:
+        return np.zeros(0, bool)
+    with np.errstate(invalid="ignore"):
+        selected = height_above_dtm(xyz, dtm) >= min_height_m
+    if mask is not None:
+        row, col, inside = mask.cell_index(xyz[:, :2])
+        if not inside.any():
+            raise RoofReconError(f"The building mask (extent {_extent(mask.bounds)}) does not overlap the "
+                                 f"point cloud (extent {_extent(_xy_bounds(xyz))})")
+        with np.errstate(invalid="ignore"):
+            in_mask = inside & mask.valid()[row, col] & (mask.array[row, col] > 0)
+        selected &= in_mask
+    if not selected.any():
+        progress.info(f"No point is inside the building mask and {min_height_m:g} m above the DTM: "
+                      f"no building points")
+    return selected
+
+
+def _xy_bounds(xyz):
+    return (*xyz[:, :2].min(axis=0), *xyz[:, :2].max(axis=0))
+
+
+def _extent(b) -> str:
+    return f"{b[0]:.1f}, {b[1]:.1f} - {b[2]:.1f}, {b[3]:.1f}"
+
+
+def euclidean_clusters(xyz: np.ndarray, tolerance_m: float = 2.0, min_points: int = 100,
+                       max_points: int = 600_000, progress: Progress = NO_PROGRESS) -> np.ndarray:
+    """Int32 cluster id per point (-1: in no cluster of min_points..max_points points): connected
+    components of the graph linking points closer than tolerance_m. Ids go by decreasing size.
+
+    Exact and bounded in memory: the cloud is cut into tiles with a tolerance-wide halo, so every
+    linked pair lies whole in some tile; each tile's components are joined through shared points."""
+    xyz = np.asarray(xyz, dtype=np.float64).reshape(-1, 3)
+    n = len(xyz)
+    labels = np.full(n, -1, np.int32)
+    if n == 0:
+        return labels
+    if not tolerance_m > 0:
+        raise RoofReconError(f"Cluster tolerance must be positive, got {tolerance_m}")
+    local = xyz - xyz.min(axis=0)
+    extent = np.maximum(local[:, :2].max(axis=0), tolerance_m)
+    side = max(np.sqrt(extent.prod() * CLUSTER_TILE_POINTS / n), 4.0 * tolerance_m)
+    n_tiles = np.maximum(np.ceil(extent / side).astype(int), 1)
+    sources, targets = [], []
+    total, done = int(n_tiles.prod()), 0
+    for i in range(n_tiles[0]):
+        for j in range(n_tiles[1]):
+            lo = np.array([i, j]) * side - tolerance_m
+            hi = lo + side + 2.0 * tolerance_m
+            ext = np.flatnonzero(np.all((local[:, :2] >= lo) & (local[:, :2] < hi), axis=1))
+            if len(ext) > 1:
+                pairs = cKDTree(local[ext]).query_pairs(tolerance_m, output_type="ndarray")
+                m = len(ext)
+                graph = coo_matrix((np.ones(len(pairs), np.int8), (pairs[:, 0], pairs[:, 1])), shape=(m, m))
+                _, tile_label = connected_components(graph, directed=False)
+                first = np.full(tile_label.max() + 1, m, np.int64)
+                np.minimum.at(first, tile_label, np.arange(m))
+                sources.append(ext)
+                targets.append(ext[first[tile_label]])
+            done += 1
+            progress.update(done / total)
+    if sources:
+        src = np.concatenate(sources)
+        dst = np.concatenate(targets)
+        graph = coo_matrix((np.ones(len(src), np.int8), (src, dst)), shape=(n, n))
+        _, component = connected_components(graph, directed=False)
+    else:
+        component = np.arange(n)
+    size = np.bincount(component)
+    keep = (size >= min_points) & (size <= max_points)
+    kept = np.flatnonzero(keep)
+    order = kept[np.argsort(-size[kept], kind="stable")]
+    new_id = np.full(len(size), -1, np.int32)
+    new_id[order] = np.arange(len(order), dtype=np.int32)
+    return new_id[component]
+
+
+def roughness_and_green(cloud: PointCloud, k: int = 24) -> tuple:
+    """Per point: roughness (RMS off the plane of its k neighbours, metres) and excess green
+    2g - r - b (zeros without RGB): foliage is rough, and green where colour exists."""
+    if len(cloud) == 0:
+        return np.zeros(0), np.zeros(0)
+    evals, _ = local_covariance(cloud.xyz, k)
+    roughness = np.sqrt(np.maximum(evals[:, 0], 0.0))
+    if cloud.rgb is None:
+        return roughness, np.zeros(len(cloud))
+    r, g, b = cloud.rgb[:, 0], cloud.rgb[:, 1], cloud.rgb[:, 2]
+    return roughness, 2.0 * g - r - b
+
+
+def derive_building_mask(cloud: PointCloud, dtm: Raster, cell_size_m: float = 0.5,
+                         mask_height_m: float = 2.0, seed_height_m: float = 4.0,
+                         min_area_m2: float = 20.0, min_width_m: float = 2.0,
+                         max_roughness_m: float = 0.35, min_excess_green: float = 0.15,
+                         green_roughness_share: float = 0.8,
+                         progress: Progress = NO_PROGRESS) -> Raster:
+    """Uint8 building mask (1 building, 0 not) from height above the DTM, roughness and colour:
+    cells mostly covered by points mask_height_m above the DTM whose mean roughness (over 3 x 3
+    cells) stays below max_roughness_m (green_roughness_share of it where most points are green),
+    grouped in regions that hold a cell seed_height_m high; small (< min_area_m2) and thin
+    (< min_width_m) parts dropped, holes smaller than min_area_m2 closed."""
+    if len(cloud) == 0:
+        raise RoofReconError("The point cloud is empty: cannot derive a building mask")
+    xyz = cloud.xyz
+    transform, shape = grid_for_bounds(*_xy_bounds(xyz), cell_size_m)
+    out = Raster(np.zeros(shape, np.uint8), transform, cloud.crs_wkt or dtm.crs_wkt, None)
+    with np.errstate(invalid="ignore"):
+        height = height_above_dtm(xyz, dtm)
+        above = np.flatnonzero(height >= mask_height_m)
+    progress.update(0.1)
+    if len(above) == 0:
+        progress.info(f"No point is {mask_height_m:g} m above the DTM: the building mask is empty")
+        return out
+    roughness, green = roughness_and_green(cloud.subset(above))
+    progress.update(0.7)
+    cells = shape[0] * shape[1]
+    row, col, _ = out.cell_index(xyz[:, :2])
+    key = row * shape[1] + col
+
+    def cell_sum(index, weights=None):
+        return np.bincount(key[index], weights, minlength=cells).reshape(shape).astype(np.float64)
+
+    n_above = cell_sum(above)
+    h_sum = cell_sum(above, height[above])
+    # Means over 3 x 3 cells: single noisy points neither make nor break a cell.
+    box = [ndimage.uniform_filter(a, 3, mode="nearest") for a in (
+        cell_sum(slice(None)), n_above, cell_sum(above, roughness), cell_sum(above, green > min_excess_green))]
+    n_box = np.maximum(box[1], 1e-9)
+    rough = box[2] / n_box
+    # Green lowers the roughness bar (not to zero: a green roof is green but smooth).
+    limit = np.where(box[3] / n_box > 0.5, green_roughness_share * max_roughness_m, max_roughness_m)
+    candidate = (n_above > 0) & (2 * box[1] >= box[0]) & (rough <= limit)
+    seed = candidate & (h_sum >= seed_height_m * np.maximum(n_above, 1))
+    # Close one-cell voids (matching gaps) before the opening drops thin structures.
+    candidate = ndimage.binary_closing(candidate, np.ones((3, 3), bool), border_value=0) | candidate
+    width = max(int(round(min_width_m / cell_size_m)), 1)
+    if width > 1:
+        candidate = ndimage.binary_opening(candidate, np.ones((width, width), bool))
+    regions, n_regions = ndimage.label(candidate, structure=np.ones((3, 3), bool))
+    if n_regions:
+        area = np.bincount(regions.ravel(), minlength=n_regions + 1) * cell_size_m ** 2
+        seeded = np.bincount(regions.ravel(), weights=seed.ravel(), minlength=n_regions + 1) > 0
+        keep = seeded & (area >= min_area_m2)
+        keep[0] = False
+        mask = keep[regions]
+        holes, n_holes = ndimage.label(ndimage.binary_fill_holes(mask) & ~mask)
+        if n_holes:  # small holes are voids; large ones are courtyards and stay open
+            hole_area = np.bincount(holes.ravel(), minlength=n_holes + 1) * cell_size_m ** 2
+            small = hole_area < min_area_m2
+            small[0] = False
+            mask |= small[holes]
+        out.array[mask] = 1
+    progress.update(1.0)
+    if not out.array.any():
+        progress.info("No building region found: the derived building mask is empty")
+    return out
+
+
+def cluster_footprints(xyz: np.ndarray, cluster_id: np.ndarray, dtm: Optional[Raster] = None,
+                       alpha_m: Optional[float] = None, thin_cell_m: float = 0.25) -> List[Dict[str, object]]:
+    """One concave-hull (alpha-shape) footprint per cluster with its point count and heights above
+    the DTM (absolute heights without one). alpha_m defaults to three point spacings."""
+    from .roof_boundary import alpha_shape, default_alpha_m, point_spacing_m
+
+    xyz = np.asarray(xyz, dtype=np.float64).reshape(-1, 3)
+    cluster_id = np.asarray(cluster_id).reshape(-1)
+    heights = xyz[:, 2] if dtm is None else height_above_dtm(xyz, dtm)
+    ids = cluster_id[cluster_id >= 0]
+    if len(ids) == 0:
+        return []
+    order = np.argsort(cluster_id, kind="stable")
+    ordered = cluster_id[order]
+    footprints = []
+    for cid in np.unique(ids):
+        members = order[np.searchsorted(ordered, cid, "left"):np.searchsorted(ordered, cid, "right")]
+        xy = xyz[members, :2]
+        # One point per small cell keeps the triangulation small on dense lidar.
+        _, first = np.unique(np.floor(xy / thin_cell_m).astype(np.int64), axis=0, return_index=True)
+        thin = xy[first]
+        alpha = alpha_m if alpha_m is not None else default_alpha_m(max(point_spacing_m(thin), thin_cell_m))
+        polygon = alpha_shape(thin, alpha)
+        if polygon.is_empty:
+            polygon = MultiPoint(thin.tolist()).convex_hull.buffer(thin_cell_m)
+        h = heights[members]
+        h = h[np.isfinite(h)]
+        footprints.append(dict(
+            cluster_id=int(cid), polygon=polygon, n_points=int(len(members)),
+            min_height_m=float(h.min()) if len(h) else float("nan"),
+            median_height_m=float(np.median(h)) if len(h) else float("nan"),
+            max_height_m=float(h.max()) if len(h) else float("nan")))
+    return footprints

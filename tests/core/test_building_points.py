@@ -1,0 +1,155 @@
+"""Building points, Euclidean clusters, derived building mask and cluster footprints."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from affine import Affine
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+from scipy.spatial import cKDTree
+
+from roofrecon.core import building_points as bp
+from roofrecon.core.building_points import (building_points, cluster_footprints, derive_building_mask,
+                                            euclidean_clusters)
+from roofrecon.core.errors import Canceled, RoofReconError
+from roofrecon.core.point_cloud import PointCloud
+from roofrecon.core.progress import Progress
+from roofrecon.core.raster import Raster
+
+X0, Y0 = 600000.0, 5000000.0
+UTM31 = "EPSG:32631"
+
+
+def flat_dtm(z=50.0, size=100.0, cell=0.5, crs=UTM31):
+    n = int(size / cell)
+    return Raster(np.full((n, n), z, np.float32), Affine(cell, 0, X0, 0, -cell, Y0 + size), crs, -9999.0)
+
+
+def box_points(x0, y0, w, d, z, spacing=0.5, noise=0.05, seed=0):
+    gx, gy = np.meshgrid(np.arange(x0, x0 + w, spacing), np.arange(y0, y0 + d, spacing))
+    rng = np.random.default_rng(seed)
+    return np.c_[gx.ravel() + X0, gy.ravel() + Y0, z + rng.normal(0, noise, gx.size)]
+
+
+def two_houses():
+    ground = box_points(0, 0, 100, 100, 50.0, spacing=1.0)
+    a = box_points(10, 10, 20, 15, 58.0)    # 8 m high
+    b = box_points(60, 60, 25, 20, 56.0)    # 6 m high
+    return np.concatenate([ground, a, b]), len(ground), len(a), len(b)
+
+
+def mask_over(x0, y0, w, d, size=100.0, cell=0.5, crs=UTM31):
+    n = int(size / cell)
+    array = np.zeros((n, n), np.uint8)
+    array[int((size - y0 - d) / cell):int((size - y0) / cell), int(x0 / cell):int((x0 + w) / cell)] = 1
+    return Raster(array, Affine(cell, 0, X0, 0, -cell, Y0 + size), crs, None)
+
+
+def test_points_in_mask_and_above_dtm():
+    xyz, n_ground, n_a, n_b = two_houses()
+    selected = building_points(xyz, flat_dtm(), mask_over(5, 5, 30, 25), 2.0, crs_wkt=UTM31)
+    assert not selected[:n_ground].any()
+    assert selected[n_ground:n_ground + n_a].all()
+    assert not selected[n_ground + n_a:].any()           # house b is outside the mask
+    everything = building_points(xyz, flat_dtm(), None, 2.0)
+    assert everything[n_ground:].all() and not everything[:n_ground].any()
+    assert not building_points(xyz, flat_dtm(), None, 7.0)[n_ground + n_a:].any()  # b is 6 m high
+
+
+def test_mask_in_another_crs_or_elsewhere_is_refused():
+    xyz, *_ = two_houses()
+    with pytest.raises(RoofReconError, match="CRS"):
+        building_points(xyz, flat_dtm(), mask_over(5, 5, 30, 25, crs="EPSG:4326"), crs_wkt=UTM31)
+    far = mask_over(5, 5, 30, 25)
+    far.transform = Affine(0.5, 0, X0 + 10000, 0, -0.5, Y0 + 100)
+    with pytest.raises(RoofReconError, match="does not overlap"):
+        building_points(xyz, flat_dtm(), far, crs_wkt=UTM31)
+
+
+def test_no_points_above_dtm_gives_empty_result_and_warning():
+    ground = box_points(0, 0, 50, 50, 50.0)
+    messages = []
+    selected = building_points(ground, flat_dtm(), mask_over(0, 0, 50, 50), progress=Progress(log=messages.append))
+    assert selected.shape == (len(ground),) and not selected.any()
+    assert messages and "no building points" in messages[0]
+
+
+def brute_force_clusters(xyz, tolerance):
+    pairs = cKDTree(xyz).query_pairs(tolerance, output_type="ndarray")
+    n = len(xyz)
+    graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
+    return connected_components(graph, directed=False)[1]
+
+
+def test_clusters_match_the_radius_graph_across_tiles(monkeypatch):
+    monkeypatch.setattr(bp, "CLUSTER_TILE_POINTS", 300)  # many tiles on a small cloud
+    rng = np.random.default_rng(3)
+    xyz = np.c_[rng.uniform(0, 60, (3000, 2)), rng.uniform(0, 3, 3000)] + [X0, Y0, 0]
+    labels = euclidean_clusters(xyz, tolerance_m=0.9, min_points=1, max_points=10**6)
+    truth = brute_force_clusters(xyz, 0.9)
+    assert labels.dtype == np.int32 and (labels >= 0).all()
+    # Same partition: every truth component maps to exactly one label and back.
+    pairs = np.unique(np.c_[labels, truth], axis=0)
+    assert len(pairs) == len(np.unique(truth)) == len(np.unique(labels))
+    sizes = np.bincount(labels)
+    assert np.all(np.diff(sizes) <= 0)  # ids by decreasing size
+
+
+def test_cluster_tolerance_and_size_limits():
+    a = box_points(0, 0, 10, 10, 60.0)
+    b = box_points(13, 0, 10, 10, 60.0)        # 3 m gap
+    c = box_points(40, 40, 2, 2, 60.0)         # 16 points
+    xyz = np.concatenate([a, b, c])
+    labels = euclidean_clusters(xyz, 2.0, min_points=100)
+    assert len(np.unique(labels[: len(a)])) == 1 and len(np.unique(labels[len(a):len(a) + len(b)])) == 1
+    assert labels[0] != labels[len(a)]
+    assert (labels[len(a) + len(b):] == -1).all()   # too small
+    assert len(np.unique(euclidean_clusters(xyz, 4.0, min_points=100)[: len(a) + len(b)])) == 1
+    assert (euclidean_clusters(xyz, 2.0, min_points=1, max_points=300) == -1).sum() == len(a) + len(b)
+    duplicated = euclidean_clusters(np.concatenate([a, a]), 2.0)
+    assert len(np.unique(duplicated)) == 1 and duplicated[0] == 0
+    with pytest.raises(Canceled):
+        euclidean_clusters(xyz, 2.0, progress=Progress(is_canceled=lambda: True))
+
+
+def test_derived_mask_keeps_buildings_and_drops_trees():
+    rng = np.random.default_rng(4)
+    ground = box_points(0, 0, 100, 100, 50.0, spacing=0.7)
+    house = box_points(20, 20, 20, 20, 58.0, spacing=0.4)
+    tree_xy = rng.uniform(0, 12, (2500, 2)) + [65, 65]
+    tree = np.c_[tree_xy + [X0, Y0], 50 + rng.uniform(3, 12, 2500)]       # a scattered crown
+    wall = box_points(5, 80, 30, 0.6, 53.0, spacing=0.3)                   # a 3 m high thin wall
+    xyz = np.concatenate([ground, house, tree, wall])
+    rgb = np.full((len(xyz), 3), 0.5, np.float32)
+    mask = derive_building_mask(PointCloud(xyz, rgb, crs_wkt=UTM31), flat_dtm())
+    assert mask.array.dtype == np.uint8 and mask.crs_wkt == UTM31
+    covered = mask.sample(xyz[:, :2], 0)
+    n0, n1, n2 = len(ground), len(ground) + len(house), len(ground) + len(house) + len(tree)
+    assert covered[n0:n1].mean() > 0.95
+    assert covered[n1:n2].mean() < 0.05
+    assert covered[n2:].mean() < 0.05
+    assert mask.array.sum() * 0.25 == pytest.approx(400.0, rel=0.15)
+
+
+def test_footprints_follow_an_l_shaped_building():
+    part1 = box_points(0, 0, 30, 10, 60.0)
+    part2 = box_points(0, 10, 10, 20, 60.0)
+    xyz = np.concatenate([part1, part2])
+    ids = np.zeros(len(xyz), np.int32)
+    ids[:50] = -1
+    out = cluster_footprints(xyz, ids, flat_dtm())
+    assert len(out) == 1
+    fp = out[0]
+    assert fp["cluster_id"] == 0 and fp["n_points"] == len(xyz) - 50
+    assert fp["polygon"].area == pytest.approx(500.0, rel=0.1)            # not the 900 m2 hull
+    assert fp["median_height_m"] == pytest.approx(10.0, abs=0.1)
+    assert cluster_footprints(xyz, np.full(len(xyz), -1)) == []
+
+
+def test_synthetic_scene_with_truth_mask():
+    synthetic_scene = pytest.importorskip("roofrecon.core.synthetic_scene")
+    scene = synthetic_scene.generate_scene(seed=2, size_m=100.0)
+    truth = scene.cloud.dimension("truth_building_id") >= 0 if "truth_building_id" in scene.cloud.extra else None
+    selected = building_points(scene.cloud.xyz, scene.truth_dtm, scene.truth_mask, crs_wkt=scene.crs_wkt)
+    tp = (selected & truth).sum()
+    assert tp / selected.sum() > 0.9 and tp / truth.sum() > 0.9

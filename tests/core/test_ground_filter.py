@@ -1,0 +1,104 @@
+"""Ground filter and DTM: cloth simulation on small synthetic terrains with buildings."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from roofrecon.core import ground_filter as gf
+from roofrecon.core.errors import Canceled, RoofReconError
+from roofrecon.core.ground_filter import dtm_from_ground, fill_voids, ground_filter
+from roofrecon.core.progress import Progress
+
+ORIGIN = np.array([500000.0, 4000000.0])
+
+
+def terrain(xy):
+    return 100.0 + 0.03 * xy[:, 0] + 2.0 * np.sin(xy[:, 1] / 40.0)
+
+
+def scene(size=200.0, density=2.0, noise=0.3, buildings=((100, 100, 100, 60, 15.0),), seed=0):
+    """Sloped terrain with box buildings (cx, cy, width, depth, height); returns xyz, is_building."""
+    rng = np.random.default_rng(seed)
+    n = int(size * size * density)
+    local = rng.uniform(0, size, (n, 2))
+    z = terrain(local) + rng.normal(0, noise, n)
+    building = np.zeros(n, bool)
+    for cx, cy, w, d, h in buildings:
+        inside = (np.abs(local[:, 0] - cx) < w / 2) & (np.abs(local[:, 1] - cy) < d / 2)
+        z[inside] += h
+        building |= inside
+    return np.c_[local + ORIGIN, z], building
+
+
+def test_wide_building_is_not_ground_and_terrain_is():
+    xyz, building = scene()
+    ground = ground_filter(xyz)
+    assert ground.dtype == bool and ground.shape == (len(xyz),)
+    assert ground[building].mean() < 0.001  # a 100 m x 60 m roof must not become ground
+    assert ground[~building].mean() > 0.85  # 0.3 m noise against a 0.5 m threshold
+
+
+def test_dtm_fills_the_void_under_the_building():
+    xyz, building = scene()
+    ground = ground_filter(xyz)
+    bounds = (*xyz[:, :2].min(axis=0), *xyz[:, :2].max(axis=0))
+    dtm = dtm_from_ground(xyz[ground], bounds, 1.0, crs_wkt="EPSG:32631")
+    assert dtm.array.dtype == np.float32
+    assert dtm.nodata is not None and dtm.valid().all()
+    assert dtm.crs_wkt == "EPSG:32631"
+    x, y = dtm.cell_centers()
+    truth = terrain(np.c_[x.ravel(), y.ravel()] - ORIGIN).reshape(x.shape)
+    err = np.abs(dtm.array - truth)
+    assert np.percentile(err, 68) < 0.3
+    assert (err < 1.0).mean() > 0.98
+    row, col, _ = dtm.cell_index(ORIGIN[None, :] + [[100.0, 100.0]])  # centre of the building
+    assert err[row[0], col[0]] < 1.0
+
+
+def test_single_flat_plane_is_all_ground():
+    rng = np.random.default_rng(1)
+    xyz = np.c_[rng.uniform(0, 80, (20000, 2)), np.full(20000, 12.0)]
+    assert ground_filter(xyz).all()
+
+
+def test_duplicated_points_get_the_same_flag():
+    xyz, building = scene(size=120, buildings=((60, 60, 30, 30, 8.0),))
+    doubled = np.concatenate([xyz, xyz])
+    ground = ground_filter(doubled)
+    assert np.array_equal(ground[: len(xyz)], ground[len(xyz):])
+    assert ground[: len(xyz)][building].mean() < 0.01
+
+
+def test_tiles_report_progress_and_cancel(monkeypatch):
+    monkeypatch.setattr(gf, "TILE_CORE_M", 60.0)
+    monkeypatch.setattr(gf, "TILE_MARGIN_M", 40.0)
+    xyz, building = scene(size=180, density=1.0, buildings=((90, 90, 50, 40, 10.0),))
+    reports = []
+    ground = ground_filter(xyz, progress=Progress(reports.append))
+    assert len(reports) >= 9 and reports[-1] == pytest.approx(1.0)
+    assert ground[building].mean() < 0.01 and ground[~building].mean() > 0.85
+    with pytest.raises(Canceled):
+        ground_filter(xyz, progress=Progress(is_canceled=lambda: True))
+
+
+def test_bad_parameters_are_refused():
+    with pytest.raises(RoofReconError):
+        ground_filter(np.zeros((0, 3)))
+    with pytest.raises(RoofReconError):
+        ground_filter(np.zeros((10, 3)), rigidness=5)
+    with pytest.raises(RoofReconError):
+        dtm_from_ground(np.array([[0.0, 0.0, 1.0]]), (100.0, 100.0, 200.0, 200.0))
+
+
+def test_fill_voids_interpolates_linearly_inside_and_nearest_outside():
+    rows, cols = np.mgrid[0:40, 0:50]
+    ramp = 2.0 * rows + 0.5 * cols
+    grid = ramp.astype(float)
+    grid[10:25, 15:35] = np.nan      # an inner void: a plane is reproduced exactly
+    grid[:, 45:] = np.nan            # a void on the edge: outside the border hull
+    filled = fill_voids(grid)
+    assert np.isfinite(filled).all()
+    assert np.allclose(filled[10:25, 15:35], ramp[10:25, 15:35], atol=1e-6)
+    assert np.all(filled[:, 45:] <= ramp[:, 44:45] + 1e-6)
+    with pytest.raises(RoofReconError):
+        fill_voids(np.full((3, 3), np.nan))

@@ -201,3 +201,21 @@ def test_scores_as_dict_is_json_and_grid_mismatch_is_refused():
     assert d["shape_accuracy"] == 0.5 and len(d["confusion"]) == 4
     with pytest.raises(RoofReconError):
         evaluate_reconstruction(dsm, dtm, mask, dsm[:5], mask[:5], CELL)
+
+
+def test_synthetic_truth_against_itself_and_shifted():
+    """CORE3D-style sanity figure on the generator's own truth rasters."""
+    synthetic_scene = pytest.importorskip("roofrecon.core.synthetic_scene")
+    scene = synthetic_scene.generate_scene(seed=3, size_m=40.0)
+    dsm, dtm = scene.truth_dsm.array, scene.truth_dtm.array
+    mask = scene.truth_mask.array > 0
+    cell = scene.truth_dsm.cell_size
+    s = evaluate_reconstruction(dsm, dtm, mask, dsm, mask, cell)
+    assert [s.comp_2d, s.corr_2d, s.iou_2d, s.comp_3d, s.corr_3d, s.iou_3d] == pytest.approx([1.0] * 6)
+    assert s.height_error_68_m == 0.0 and s.n_matched == s.n_ref_buildings >= 1
+    moved = evaluate_reconstruction(dsm, dtm, mask, shift_grid(dsm, 0, 4, np.nan), shift_grid(mask, 0, 4, False),
+                                    cell)
+    assert moved.iou_2d < 1.0
+    found = evaluate_reconstruction(dsm, dtm, mask, shift_grid(dsm, 0, 4, np.nan),
+                                    shift_grid(mask, 0, 4, False), cell, align=True)
+    assert found.shift_cells == (0, -4) and found.iou_2d == pytest.approx(1.0)

@@ -1,0 +1,156 @@
+"""Per-point input features of the roof shape network, computed once per sample.
+
+Roof shape is a property of local geometry, so the network sees features that
+survive satellite noise: xyz centred on the sample and divided by a FIXED metric
+scale (a slope stays a slope whatever the sample's extent), upward normals at a
+small and a large neighbourhood, and colour with a presence flag.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Optional
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+# Channel order of SampleFeatures.features; stored in the model's JSON.
+FEATURE_NAMES = ("x", "y", "z", "nx", "ny", "nz", "nx_large", "ny_large", "nz_large",
+                 "red", "green", "blue", "rgb_present",
+                 "nx_coarse", "ny_coarse", "nz_coarse", "variation_coarse", "z_above_coarse")
+N_FEATURES = len(FEATURE_NAMES)
+XYZ_SCALE_M = 15.0
+K_SMALL = 16          # neighbours of the edge convolution and the small-scale normal
+K_LARGE = 32          # neighbours of the large-scale normal and the dilated pooling
+CHUNK = 100_000
+COARSE_CELL_M = 1.5   # coarse level: one point per cell, k-NN there spans ~3-4 m of satellite noise
+DILATION = 2          # every 2nd of the K_LARGE neighbours: 16 points reaching ~1.4x further
+
+
+@dataclass
+class Neighbourhoods:
+    """k-NN and normals of a whole cluster, computed once and shared by its overlapping tiles."""
+    knn: np.ndarray        # (N, K_LARGE) int32, nearest first (self included)
+    normals_small: np.ndarray  # (N, 3) from the K_SMALL nearest
+    normals_large: np.ndarray  # (N, 3) from the K_LARGE nearest
+    coarse: np.ndarray     # (N, 5): normal, surface variation and height above the plane, coarse level
+
+
+@dataclass
+class SampleFeatures:
+    features: np.ndarray   # (N, N_FEATURES) float32
+    knn: np.ndarray        # (N, K_SMALL) int64 into the sample
+    knn_dilated: np.ndarray  # (N, K_LARGE // DILATION) int64 into the sample
+
+
+def _upward_normals(local: np.ndarray, idx: np.ndarray) -> np.ndarray:
+    nb = local[idx]
+    nb = nb - nb.mean(axis=1, keepdims=True)
+    cov = np.einsum("nki,nkj->nij", nb, nb)
+    _, v = np.linalg.eigh(cov)
+    normals = v[:, :, 0]
+    return normals * np.where(normals[:, 2:3] < 0, -1.0, 1.0)
+
+
+def cluster_neighbourhoods(xyz: np.ndarray) -> Neighbourhoods:
+    """One k-NN query and two normal estimates for all points of a cluster (or training roof)."""
+    xyz = np.asarray(xyz, dtype=np.float64)
+    n = len(xyz)
+    if n < 3:
+        up = np.tile([0.0, 0.0, 1.0], (n, 1))
+        coarse = np.column_stack([up, np.zeros((n, 2))])
+        return Neighbourhoods(np.zeros((n, K_LARGE), np.int32) + np.arange(n, dtype=np.int32)[:, None], up, up,
+                              coarse)
+    local = xyz - xyz.mean(axis=0)  # well conditioned at UTM offsets
+    k = min(K_LARGE, n)
+    tree = cKDTree(local)
+    knn = np.empty((n, K_LARGE), np.int32)
+    normals_small = np.empty((n, 3))
+    normals_large = np.empty((n, 3))
+    for start in range(0, n, CHUNK):  # chunks bound memory on million-point clusters
+        stop = min(start + CHUNK, n)
+        _, idx = tree.query(local[start:stop], k=k, workers=-1)
+        idx = idx.reshape(stop - start, k)
+        if k < K_LARGE:  # tiny clusters: repeat the farthest neighbour to keep shapes fixed
+            idx = np.concatenate([idx, np.repeat(idx[:, -1:], K_LARGE - k, axis=1)], axis=1)
+        knn[start:stop] = idx
+        normals_small[start:stop] = _upward_normals(local, idx[:, :K_SMALL])
+        normals_large[start:stop] = _upward_normals(local, idx)
+    return Neighbourhoods(knn, normals_small, normals_large, coarse_geometry(local))
+
+
+def coarse_geometry(local: np.ndarray) -> np.ndarray:
+    """Normal, surface variation and height above the fitted plane at a coarse level (one point per
+    COARSE_CELL_M cell, K_SMALL neighbours there), given to each point from its nearest coarse point:
+    slope and curvature over several metres, where satellite noise averages out."""
+    n = len(local)
+    cell = np.floor((local[:, :2] - local[:, :2].min(axis=0)) / COARSE_CELL_M).astype(np.int64)
+    _, first = np.unique(cell[:, 0] * (int(cell[:, 1].max()) + 1) + cell[:, 1], return_index=True)
+    coarse = local[first]
+    m = len(coarse)
+    out = np.zeros((n, 5))
+    out[:, 2] = 1.0
+    if m < 3:
+        return out
+    k = min(K_SMALL, m)
+    _, idx = cKDTree(coarse).query(coarse, k=k, workers=-1)
+    nb = coarse[idx.reshape(m, k)]
+    mean = nb.mean(axis=1)
+    nb = nb - mean[:, None]
+    w, v = np.linalg.eigh(np.einsum("nki,nkj->nij", nb, nb))
+    normal = v[:, :, 0] * np.where(v[:, 2:3, 0] < 0, -1.0, 1.0)
+    variation = w[:, 0] / np.maximum(w.sum(axis=1), 1e-12)
+    _, near = cKDTree(coarse[:, :2]).query(local[:, :2], workers=-1)
+    out[:, 0:3] = normal[near]
+    out[:, 3] = variation[near] * 10.0   # 0..~3, like the other channels
+    out[:, 4] = np.einsum("ni,ni->n", local - mean[near], normal[near])  # metres above the plane
+    return out
+
+
+def sample_features(xyz: np.ndarray, rgb: Optional[np.ndarray], nbhd: Neighbourhoods,
+                    sample: Optional[np.ndarray] = None,
+                    xyz_scale_m: float = XYZ_SCALE_M) -> SampleFeatures:
+    """Features of one sample (indices `sample` into the cluster; None = all of it).
+
+    Neighbours that fall outside the sample are replaced by the point itself, which
+    neither max pooling nor an offset of zero can mistake for geometry.
+    """
+    n_all = len(xyz)
+    if sample is None:
+        sample = np.arange(n_all)
+    pts = np.asarray(xyz, dtype=np.float64)[sample]
+    n = len(pts)
+    centre = np.array([pts[:, 0].mean(), pts[:, 1].mean(), np.median(pts[:, 2])])
+    feats = np.zeros((n, N_FEATURES), np.float32)
+    feats[:, 0:3] = (pts - centre) / xyz_scale_m
+    feats[:, 3:6] = nbhd.normals_small[sample]
+    feats[:, 6:9] = nbhd.normals_large[sample]
+    feats[:, 13:18] = nbhd.coarse[sample]
+    if rgb is not None:
+        feats[:, 9:12] = np.asarray(rgb, np.float32)[sample]
+        feats[:, 12] = 1.0
+    to_local = np.full(n_all, -1, np.int64)
+    to_local[sample] = np.arange(n)
+    knn = to_local[nbhd.knn[sample]]
+    knn = np.where(knn < 0, np.arange(n)[:, None], knn)
+    return SampleFeatures(feats, np.ascontiguousarray(knn[:, :K_SMALL]),
+                          np.ascontiguousarray(knn[:, ::DILATION][:, :K_LARGE // DILATION]))
+
+
+def rotate_features_z(features: np.ndarray, angle_rad: np.ndarray, scale: np.ndarray,
+                      shift: np.ndarray) -> np.ndarray:
+    """Augmentation on a batch (B, N, C): rotation about z and uniform scale of xyz, xy shift.
+
+    Neighbour indices stay valid: rotation about z and uniform scaling keep distances' order;
+    normals rotate with xy and do not change under a uniform scale (slopes are kept).
+    """
+    out = features.copy()
+    c = np.cos(angle_rad)[:, None]
+    s = np.sin(angle_rad)[:, None]
+    for cols in ((0, 1), (3, 4), (6, 7), (13, 14)):
+        x = features[:, :, cols[0]]
+        y = features[:, :, cols[1]]
+        out[:, :, cols[0]] = c * x - s * y
+        out[:, :, cols[1]] = s * x + c * y
+    out[:, :, 0:3] *= scale[:, None, None]
+    out[:, :, 0:2] += shift[:, None, :]
+    return out

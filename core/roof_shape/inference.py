@@ -1,0 +1,144 @@
+"""Roof shape segmentation of building clusters: every point of every cluster gets a shape and its
+probability.
+
+A cluster larger than the network's sample is covered by overlapping spatial tiles of a fixed point
+budget (the nearest points to centres on a grid), and each point's softmax votes from all tiles that
+hold it are averaged, weighted towards tile centres where the context is complete. (Danesfield drew
+one 3,500-point sample per building whatever its size, leaving most points of large roofs unlabelled.)
+"""
+from __future__ import annotations
+
+from typing import List, Optional, Tuple
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from ..errors import RoofReconError
+from ..point_cloud import SHAPE_NONE
+from ..progress import NO_PROGRESS, Progress
+from . import features as F
+
+MIN_CLUSTER_POINTS = 10
+MIN_WIDTH_M = 0.5          # a cluster thinner than this in plan is a line or a wall, not a roof
+TILE_SPACING = 1.4         # tile centres this many tile radii apart: every point in >= 1 tile
+TILES_PER_BATCH = 16
+
+
+def _import_torch():
+    try:
+        import torch
+    except ImportError as exc:
+        raise RoofReconError("Roof shape segmentation needs PyTorch, which is not installed: "
+                             "`pip install torch` (or the OS package, e.g. python3-torch)") from exc
+    return torch
+
+
+def degenerate_reason(xyz: np.ndarray) -> Optional[str]:
+    """Why a cluster cannot carry a roof shape, or None."""
+    if len(xyz) < MIN_CLUSTER_POINTS:
+        return f"{len(xyz)} points (fewer than {MIN_CLUSTER_POINTS})"
+    xy = xyz[:, :2] - xyz[:, :2].mean(axis=0)
+    width = np.sqrt(max(np.linalg.eigvalsh(xy.T @ xy / len(xy))[0], 0.0))
+    if width < MIN_WIDTH_M:
+        return f"degenerate in plan ({width:.2f} m wide: a line or a vertical wall)"
+    return None
+
+
+def cluster_tiles(xy: np.ndarray, budget: int, rng) -> List[np.ndarray]:
+    """Overlapping tiles (index arrays of `budget` points each) covering every point of a cluster."""
+    n = len(xy)
+    if n <= int(1.25 * budget):
+        return [np.arange(n)]
+    cells = np.unique(np.floor(xy - xy.min(axis=0)).astype(np.int64), axis=0)
+    density = n / max(len(cells), 1)   # points per occupied m2
+    radius = np.sqrt(budget / (np.pi * density))
+    spacing = TILE_SPACING * radius
+    lo, hi = xy.min(axis=0), xy.max(axis=0)
+    origin = lo - rng.uniform(0, spacing, 2)
+    gx = np.arange(origin[0], hi[0] + spacing, spacing)
+    gy = np.arange(origin[1], hi[1] + spacing, spacing)
+    centres = np.stack(np.meshgrid(gx, gy, indexing="ij"), -1).reshape(-1, 2)
+    tree = cKDTree(xy)
+    d, nearest = tree.query(centres)
+    centres = centres[d < 0.7 * spacing]   # only grid nodes over the building
+    _, tiles = tree.query(centres, k=budget)
+    tiles = [np.asarray(t) for t in np.atleast_2d(tiles)]
+    covered = np.zeros(n, bool)
+    for t in tiles:
+        covered[t] = True
+    while not covered.all():  # a few extra tiles where density varies (loop over tiles)
+        _, t = tree.query(xy[np.flatnonzero(~covered)[0]], k=budget)
+        tiles.append(np.asarray(t))
+        covered[t] = True
+    return tiles
+
+
+def _tile_weight(xy: np.ndarray) -> np.ndarray:
+    d2 = ((xy - xy.mean(axis=0)) ** 2).sum(axis=1)
+    return np.maximum(1.0 - d2 / max(float(d2.max()), 1e-9), 0.05)
+
+
+def _segment_cluster(torch, net, xyz, rgb, budget, rng) -> np.ndarray:
+    """Averaged softmax votes (n, 4) of the tiles covering one cluster."""
+    n = len(xyz)
+    nbhd = F.cluster_neighbourhoods(xyz)
+    tiles = cluster_tiles(xyz[:, :2], budget, rng)
+    votes = np.zeros((n, 4))
+    weights = np.zeros(n)
+    for start in range(0, len(tiles), TILES_PER_BATCH):  # loop over batches of tiles
+        batch = tiles[start:start + TILES_PER_BATCH]
+        sfs = [F.sample_features(xyz, rgb, nbhd, t) for t in batch]
+        feats = torch.from_numpy(np.stack([s.features for s in sfs]))
+        knn = torch.from_numpy(np.stack([s.knn for s in sfs]))
+        dil = torch.from_numpy(np.stack([s.knn_dilated for s in sfs]))
+        with torch.no_grad():
+            prob = torch.softmax(net(feats, knn, dil), dim=-1).numpy()
+        for t, p in zip(batch, prob):
+            w = _tile_weight(xyz[t, :2])
+            np.add.at(votes, t, p * w[:, None])
+            np.add.at(weights, t, w)
+    return votes / np.maximum(weights, 1e-12)[:, None]
+
+
+def segment_roof_shapes(xyz: np.ndarray, cluster_id: np.ndarray, rgb: Optional[np.ndarray] = None,
+                        model=None, seed: int = 0,
+                        progress: Progress = NO_PROGRESS) -> Tuple[np.ndarray, np.ndarray]:
+    """roof_shape (uint8, 0 flat, 1 sloped, 2 cylindrical, 3 spherical, 255 none) and roof_shape_prob
+    (float32) per point. Points with cluster_id < 0, and clusters too small or degenerate, get 255."""
+    torch = _import_torch()
+    xyz = np.asarray(xyz, dtype=np.float64).reshape(-1, 3)
+    cluster_id = np.asarray(cluster_id).reshape(-1)
+    if len(cluster_id) != len(xyz):
+        raise RoofReconError(f"{len(cluster_id)} cluster ids for {len(xyz)} points")
+    if rgb is not None:
+        rgb = np.asarray(rgb, dtype=np.float32).reshape(-1, 3)
+        if len(rgb) != len(xyz):
+            raise RoofReconError(f"{len(rgb)} colours for {len(xyz)} points")
+    if model is None:
+        from .model_file import load_roof_shape_model
+        model = load_roof_shape_model()
+    net = model.net
+    net.eval()
+    budget = model.points_per_sample
+    rng = np.random.default_rng(seed)
+    shape = np.full(len(xyz), SHAPE_NONE, np.uint8)
+    prob = np.zeros(len(xyz), np.float32)
+    in_cluster = np.flatnonzero(cluster_id >= 0)
+    order = in_cluster[np.argsort(cluster_id[in_cluster], kind="stable")]
+    ids, starts = np.unique(cluster_id[order], return_index=True)
+    bounds = np.append(starts, len(order))
+    total = max(len(order), 1)
+    done = 0
+    for k, cid in enumerate(ids):  # loop over clusters
+        idx = order[bounds[k]:bounds[k + 1]]
+        reason = degenerate_reason(xyz[idx])
+        if reason is not None:
+            progress.info(f"Cluster {int(cid)}: no roof shape, {reason}")
+        else:
+            pts = xyz[idx] - xyz[idx].mean(axis=0)  # local frame: UTM offsets cost float32 precision
+            votes = _segment_cluster(torch, net, pts, None if rgb is None else rgb[idx], budget, rng)
+            shape[idx] = votes.argmax(axis=1).astype(np.uint8)
+            prob[idx] = votes.max(axis=1).astype(np.float32)
+        done += len(idx)
+        progress.update(done / total)
+    return shape, prob

@@ -1,0 +1,312 @@
+"""Training roofs (paper section 3.3): realistic roofs synthesized from flat roof patches, and the
+"standard shape" baseline (ideal shapes plus Gaussian noise).
+
+Realistic: a flat roof patch keeps its own noise; a rectangle cropped from it is bent into a cylinder
+and a disc into a sphere, z' = z - h0 + g(x, y) with h0 the crop's mean height; sloped roofs come from
+the same patch tilted into shed, gable or hip planes. Flat patches come from the caller (real lidar made
+satellite-like, generated scenes) or are made here by the project's satellite-stereo model
+(core.satellite_noise) on flat buildings with clutter (HVAC boxes, parapets) that must stay "flat".
+1 to 3 simple roofs make a complex one; trees touching the roof and smeared ground are added.
+
+Label choice for non-roof points merged into a cluster (tree crowns, smeared edges): the label of the
+nearest roof point. Inference labels every cluster point, and the primitive fitting after it rejects
+such outliers by distance; training them as their roof keeps them from flipping the roof's label.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable, List, Optional, Sequence, Tuple
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from ..errors import RoofReconError
+from ..satellite_noise import StereoArtefacts, satellite_artefacts
+
+FLAT, SLOPED, CYLINDRICAL, SPHERICAL = 0, 1, 2, 3
+Roof = Tuple[np.ndarray, Optional[np.ndarray], np.ndarray]  # xyz, rgb or None, labels uint8
+FlatPatch = Tuple[np.ndarray, Optional[np.ndarray]]        # xyz, rgb or None
+
+
+@dataclass
+class SimpleRoof:
+    xyz: np.ndarray              # points in the complex roof's frame
+    rgb: np.ndarray
+    label: int
+    inside: Callable[[np.ndarray], np.ndarray]   # xy -> bool, the footprint
+    surface: Callable[[np.ndarray], np.ndarray]  # xy -> ideal roof height
+
+
+# ---------- flat roof patches ----------
+
+def _grid_points(half_w: float, half_l: float, density: float, rng) -> np.ndarray:
+    s = 1.0 / np.sqrt(density)
+    xs = np.arange(-half_w, half_w + 1e-9, s)
+    ys = np.arange(-half_l, half_l + 1e-9, s)
+    xy = np.stack(np.meshgrid(xs, ys, indexing="ij"), -1).reshape(-1, 2)
+    return xy + rng.uniform(-0.3 * s, 0.3 * s, xy.shape)
+
+
+def realistic_flat_patch(half_w_m: float, half_l_m: float, rng, clutter: bool = True) -> FlatPatch:
+    """A flat building roof (rectangle 2 half_w x 2 half_l, origin centred, z around 0) seen by the
+    satellite-stereo model, with its smeared edge, voids, shadows and, optionally, HVAC boxes and a
+    parapet. Points beyond the footprint are dropped except the smeared rim the roof bleeds into."""
+    density = rng.uniform(3.0, 10.0)
+    height = rng.uniform(4.0, 25.0)
+    margin = 4.0
+    xy = _grid_points(half_w_m + margin, half_l_m + margin, density * 1.35, rng)
+    inside = (np.abs(xy[:, 0]) <= half_w_m) & (np.abs(xy[:, 1]) <= half_l_m)
+    z = np.where(inside, height, 0.0)
+    if clutter and rng.random() < 0.7:
+        for _ in range(rng.integers(1, 5)):  # HVAC boxes, stair houses
+            c = rng.uniform([-half_w_m, -half_l_m], [half_w_m, half_l_m]) * 0.8
+            s = rng.uniform(0.8, 3.5, 2)
+            box = inside & (np.abs(xy[:, 0] - c[0]) < s[0]) & (np.abs(xy[:, 1] - c[1]) < s[1])
+            z[box] += rng.uniform(0.5, 2.5)
+    if clutter and rng.random() < 0.35:
+        rim = inside & ((half_w_m - np.abs(xy[:, 0]) < 0.6) | (half_l_m - np.abs(xy[:, 1]) < 0.6))
+        z[rim] += rng.uniform(0.3, 1.2)
+    params = StereoArtefacts(
+        noise_rms_m=rng.uniform(0.1, 0.55), correlation_length_m=rng.uniform(1.5, 6.0),
+        white_share=rng.uniform(0.2, 0.7), smear_m=rng.uniform(0.0, 1.2),
+        void_fraction=rng.uniform(0.0, 0.06), sun_azimuth_deg=rng.uniform(0, 360),
+        sun_elevation_deg=rng.uniform(35, 75),
+        density_variation=0.0)  # its random field degenerates on patches this small: thinned below
+    clean = np.column_stack([xy, z])
+    art = satellite_artefacts(clean, None, params, rng, target_points=int(len(xy) / 1.35))
+    pts = clean[art.index]
+    pts[:, 2] = art.z
+    keep = inside[art.index] | (pts[:, 2] > 0.5 * height)  # the rim that clusters pick up
+    keep &= rng.random(len(pts)) < 1.0 - rng.uniform(0.0, 0.3)
+    pts = pts[keep]
+    pts[:, 2] -= height
+    base = rng.uniform(0.2, 0.8, 3)
+    rgb = np.clip(base + rng.normal(0, 0.05, (len(pts), 3)) - 0.25 * art.in_shadow[keep, None], 0, 1)
+    return pts, rgb.astype(np.float32)
+
+
+def standard_flat_patch(half_w_m: float, half_l_m: float, rng, clutter: bool = False) -> FlatPatch:
+    """The baseline: points drawn uniformly on an ideal flat rectangle plus Gaussian noise."""
+    density = rng.uniform(3.0, 10.0)
+    n = max(int(density * 4 * half_w_m * half_l_m), 10)
+    xy = rng.uniform([-half_w_m, -half_l_m], [half_w_m, half_l_m], (n, 2))
+    z = rng.normal(0.0, rng.uniform(0.05, 0.3), n)
+    rgb = np.clip(rng.uniform(0.2, 0.8, 3) + rng.normal(0, 0.05, (n, 3)), 0, 1)
+    return np.column_stack([xy, z]), rgb.astype(np.float32)
+
+
+def _crop_from_given(patches: Sequence[FlatPatch], half_w: float, half_l: float, rng):
+    """A rectangle cut out of one of the caller's flat patches, centred at the origin, shrunk to fit
+    the patch when needed: (xyz, rgb, half_w, half_l), or None."""
+    for _ in range(4):
+        xyz, rgb = patches[int(rng.integers(len(patches)))]
+        lo, hi = xyz[:, :2].min(axis=0), xyz[:, :2].max(axis=0)
+        a = rng.uniform(0, np.pi)
+        c, s = np.cos(a), np.sin(a)
+        ext = np.array([abs(c) * half_w + abs(s) * half_l, abs(s) * half_w + abs(c) * half_l])
+        shrink = min(1.0, 0.95 * float(np.min((hi - lo) / (2 * ext))))
+        if shrink * min(half_w, half_l) < 2.5:
+            continue
+        hw, hl, ext = half_w * shrink, half_l * shrink, ext * shrink
+        centre = rng.uniform(lo + ext, hi - ext)
+        d = xyz[:, :2] - centre
+        u = c * d[:, 0] + s * d[:, 1]
+        v = -s * d[:, 0] + c * d[:, 1]
+        sel = (np.abs(u) <= hw) & (np.abs(v) <= hl)
+        if sel.sum() < 30:
+            continue
+        out = np.column_stack([u[sel], v[sel], xyz[sel, 2] - xyz[sel, 2].mean()])
+        return out, None if rgb is None else rgb[sel], hw, hl
+    return None
+
+
+def flat_roof_patches(xyz: np.ndarray, rgb: Optional[np.ndarray], building_id: np.ndarray,
+                      roof_shape: np.ndarray, min_points: int = 150) -> List[FlatPatch]:
+    """Flat roof patches for synthesis from a labelled cloud: the points of each building whose
+    labelled roof points are all flat (a generated scene's truth, or labels from real geometry)."""
+    patches = []
+    for b in np.unique(building_id[building_id >= 0]):  # loop over buildings
+        idx = np.flatnonzero(building_id == b)
+        shapes = roof_shape[idx]
+        shapes = shapes[shapes != 255]
+        if len(idx) < min_points or len(shapes) == 0 or np.any(shapes != FLAT):
+            continue
+        pts = xyz[idx] - np.array([*xyz[idx, :2].mean(axis=0), np.median(xyz[idx, 2])])
+        patches.append((pts, None if rgb is None else np.asarray(rgb[idx], np.float32)))
+    return patches
+
+
+# ---------- bending a flat patch into a shape: z' = z - h0 + g(x, y) ----------
+
+def _roof_surface(label: int, half_w: float, half_l: float, rng) -> Callable[[np.ndarray], np.ndarray]:
+    """g(x, y) in the simple roof's own frame (x across, y along), zero at the eaves."""
+    if label == FLAT:
+        t = np.tan(np.radians(rng.uniform(0.0, 2.0)))  # drainage slope is still "flat"
+        return lambda xy: t * (xy[:, 0] + half_w)
+    if label == SLOPED:
+        t = np.tan(np.radians(rng.uniform(10.0, 45.0)))
+        kind = rng.choice(["shed", "gable", "gable", "hip"])
+        if kind == "shed":
+            return lambda xy: t * (xy[:, 0] + half_w)
+        if kind == "gable":
+            return lambda xy: t * (half_w - np.abs(xy[:, 0]))
+        return lambda xy: t * np.minimum(half_w - np.abs(xy[:, 0]), half_l - np.abs(xy[:, 1]))
+    if label == CYLINDRICAL:  # the rectangle's width is a chord of the cylinder's cross-section
+        bays = int(rng.choice([1, 1, 2, 3])) if half_w > 6 else 1  # side-by-side barrel vaults
+        hb = half_w / bays
+        r = hb * rng.uniform(1.0, 2.5)
+        across = lambda x: np.mod(x + half_w, 2 * hb) - hb
+        return lambda xy: np.sqrt(np.maximum(r * r - across(xy[:, 0]) ** 2, 0)) - np.sqrt(r * r - hb ** 2)
+    r = half_w * rng.uniform(1.0, 2.0)  # spherical: the disc is a cap of the sphere
+    return lambda xy: np.sqrt(np.maximum(r * r - (xy ** 2).sum(1), 0)) - np.sqrt(r * r - half_w ** 2)
+
+
+def synthesize_simple_roof(label: int, rng, source: str = "realistic",
+                           flat_patches: Optional[Sequence[FlatPatch]] = None) -> SimpleRoof:
+    """One simple roof of the given shape in its own frame (origin at the footprint centre)."""
+    if label == SPHERICAL:
+        half_w = half_l = rng.uniform(4.0, 16.0)
+    else:
+        half_w = rng.uniform(3.0, 12.0)
+        half_l = half_w * rng.uniform(1.0, 3.0)
+    make = realistic_flat_patch if source == "realistic" else standard_flat_patch
+    patch = None
+    if flat_patches and source == "realistic" and rng.random() < 0.5:
+        patch = _crop_from_given(flat_patches, half_w, half_l, rng)
+        if patch is not None:
+            if label == SPHERICAL:
+                half_l = half_w = min(patch[2], patch[3])
+            else:
+                half_w, half_l = patch[2], patch[3]
+            patch = patch[:2]
+    if patch is None:
+        patch = make(half_w, half_l, rng, clutter=(label == FLAT))
+    xyz, rgb = patch
+    if rgb is None:
+        rgb = np.full((len(xyz), 3), -1.0, np.float32)  # marks "no colour" through the merge
+    if label == SPHERICAL:
+        keep = (xyz[:, :2] ** 2).sum(1) <= (half_w + 0.3) ** 2  # the disc crop (plus smeared rim)
+        xyz, rgb = xyz[keep], rgb[keep]
+        inside = lambda xy, a=half_w: (xy ** 2).sum(1) <= a * a
+    else:
+        inside = lambda xy, a=half_w, b=half_l: (np.abs(xy[:, 0]) <= a) & (np.abs(xy[:, 1]) <= b)
+    g = _roof_surface(label, half_w, half_l, rng)
+    # The smeared rim outside the footprint follows the eave height of its edge.
+    edge_g = lambda xy: g(np.clip(xy, [-half_w, -half_l], [half_w, half_l]))
+    return SimpleRoof(bend_flat_roof(xyz, edge_g, inside(xyz[:, :2])), rgb, label, inside, g)
+
+
+def bend_flat_roof(xyz: np.ndarray, surface: Callable[[np.ndarray], np.ndarray],
+                   crop: Optional[np.ndarray] = None) -> np.ndarray:
+    """The paper's equation: each point (x, y, z) of a flat crop moves to (x, y, z - h0 + g(x, y)),
+    h0 the mean height of the crop (`crop`: the points that define h0; default all), so the flat
+    roof's own noise rides on the new shape."""
+    xyz = np.asarray(xyz, dtype=np.float64)
+    crop = np.ones(len(xyz), bool) if crop is None else crop
+    h0 = xyz[crop, 2].mean() if crop.any() else 0.0
+    bent = xyz.copy()
+    bent[:, 2] = xyz[:, 2] - h0 + surface(xyz[:, :2])
+    return bent
+
+
+# ---------- complex roofs ----------
+
+def _place(roof: SimpleRoof, angle: float, offset: np.ndarray, base_m: float) -> SimpleRoof:
+    c, s = np.cos(angle), np.sin(angle)
+    rot = np.array([[c, -s], [s, c]])
+    xyz = roof.xyz.copy()
+    xyz[:, :2] = roof.xyz[:, :2] @ rot.T + offset
+    xyz[:, 2] += base_m
+    to_local = lambda xy: (xy - offset) @ rot
+    return SimpleRoof(xyz, roof.rgb, roof.label, lambda xy: roof.inside(to_local(xy)),
+                      lambda xy: base_m + roof.surface(to_local(xy)))
+
+
+def _tree_crowns(xyz: np.ndarray, rng) -> np.ndarray:
+    """Tree crowns touching the roof edge, at heights like the roof's: rough, noisy blobs."""
+    out = []
+    lo, hi = xyz[:, :2].min(axis=0), xyz[:, :2].max(axis=0)
+    for _ in range(rng.integers(1, 3)):
+        edge = rng.integers(4)
+        t = rng.random()
+        p = np.array([lo[0] + t * (hi[0] - lo[0]), lo[1] + t * (hi[1] - lo[1])])
+        p[edge % 2] = (lo if edge < 2 else hi)[edge % 2]
+        radius = rng.uniform(2.0, 5.0)
+        n = int(rng.uniform(3, 8) * np.pi * radius ** 2)
+        r = radius * np.sqrt(rng.random(n))
+        a = rng.uniform(0, 2 * np.pi, n)
+        top = np.quantile(xyz[:, 2], rng.uniform(0.2, 0.9))
+        z = top - 0.5 * radius * (r / radius) ** 2 + rng.normal(0, 0.6, n)
+        out.append(np.column_stack([p[0] + r * np.cos(a), p[1] + r * np.sin(a), z]))
+    return np.concatenate(out)
+
+
+def synthesize_complex_roof(rng, source: str = "realistic",
+                            flat_patches: Optional[Sequence[FlatPatch]] = None) -> Roof:
+    """1 to 3 simple roofs of random shapes, adjoining or overlapping (the higher surface wins)."""
+    parts: List[SimpleRoof] = []
+    for _ in range(int(rng.integers(1, 4))):
+        simple = synthesize_simple_roof(int(rng.integers(4)), rng, source, flat_patches)
+        if len(simple.xyz) < 10:
+            continue
+        angle = rng.uniform(0, np.pi) if (not parts or rng.random() < 0.3) else 0.0
+        offset = np.zeros(2)
+        if parts:
+            ref = parts[0].xyz[:, :2]
+            size = 0.5 * ((ref.max(0) - ref.min(0)).mean() + (simple.xyz[:, :2].max(0) - simple.xyz[:, :2].min(0)).mean())
+            d = rng.uniform(0, 2 * np.pi)
+            offset = ref.mean(axis=0) + size * rng.uniform(0.3, 0.9) * np.array([np.cos(d), np.sin(d)])
+        parts.append(_place(simple, angle, offset, rng.uniform(-4.0, 6.0) if parts else 0.0))
+    if not parts:
+        return np.zeros((0, 3)), None, np.zeros(0, np.uint8)
+    kept = []
+    for i, part in enumerate(parts):
+        keep = np.ones(len(part.xyz), bool)
+        for j, other in enumerate(parts):
+            if i != j:
+                over = other.inside(part.xyz[:, :2])
+                keep &= ~(over & (other.surface(part.xyz[:, :2]) > part.surface(part.xyz[:, :2])))
+        kept.append(keep)
+    xyz = np.concatenate([p.xyz[k] for p, k in zip(parts, kept)])
+    rgb = np.concatenate([p.rgb[k] for p, k in zip(parts, kept)])
+    labels = np.concatenate([np.full(int(k.sum()), p.label, np.uint8) for p, k in zip(parts, kept)])
+    if source == "realistic" and rng.random() < 0.3 and len(xyz):
+        trees = _tree_crowns(xyz, rng)
+        _, near = cKDTree(xyz[:, :2]).query(trees[:, :2])
+        green = np.clip(np.array([0.25, 0.4, 0.2]) + rng.normal(0, 0.07, (len(trees), 3)), 0, 1)
+        xyz = np.concatenate([xyz, trees])
+        rgb = np.concatenate([rgb, np.where(rgb[near] < 0, -1.0, green).astype(np.float32)])
+        labels = np.concatenate([labels, labels[near]])
+    has_rgb = len(rgb) and rgb[:, 0].min() >= 0
+    return xyz, (rgb if has_rgb else None), labels
+
+
+def _window(roof: Roof, n_points: int, rng) -> Roof:
+    """At most n_points of the roof: the nearest to a random point, like an inference tile."""
+    xyz, rgb, labels = roof
+    if len(xyz) <= n_points:
+        return roof
+    centre = xyz[rng.integers(len(xyz)), :2]
+    _, idx = cKDTree(xyz[:, :2]).query(centre, k=n_points)
+    idx = np.sort(idx)
+    return xyz[idx], None if rgb is None else rgb[idx], labels[idx]
+
+
+def synthesize_training_roofs(n_roofs: int, seed: int, source: str = "realistic",
+                              flat_patches: Optional[Sequence[FlatPatch]] = None,
+                              points_per_roof: int = 1024) -> List[Roof]:
+    """`n_roofs` labelled complex roofs (xyz centred near the origin, rgb or None, labels uint8),
+    each at most `points_per_roof` points. source: "realistic" (bent flat patches) or "standard"."""
+    if source not in ("realistic", "standard"):
+        raise RoofReconError(f"Unknown roof source '{source}': use 'realistic' or 'standard'")
+    if n_roofs < 0 or points_per_roof < 16:
+        raise RoofReconError("Need n_roofs >= 0 and points_per_roof >= 16")
+    rng = np.random.default_rng(seed)
+    roofs = []
+    while len(roofs) < n_roofs:
+        xyz, rgb, labels = _window(synthesize_complex_roof(rng, source, flat_patches), points_per_roof, rng)
+        if len(xyz) < 16:
+            continue
+        xyz = xyz - np.array([xyz[:, 0].mean(), xyz[:, 1].mean(), 0.0])
+        roofs.append((xyz, rgb, labels.astype(np.uint8)))
+    return roofs

@@ -19,23 +19,27 @@ from .point_cloud import CLASS_VEGETATION, PointCloud
 from .raster import Raster, grid_for_bounds
 
 SURFACE_CELL_M = 0.5
+GRID_MARGIN = 1.03  # sampling grid a little denser than the voids need: never short of the target
 
 
 @dataclass(frozen=True)
 class StereoArtefacts:
     """Parameters of the satellite-stereo artefact model (metres and degrees)."""
     noise_rms_m: float = 0.4             # total height noise, correlated + white
-    correlation_length_m: float = 3.0    # Gaussian smoothing length of the correlated part
-    white_share: float = 0.45            # share of the noise variance that is uncorrelated per point
+    correlation_length_m: float = 1.5    # Gaussian smoothing length of the correlated part (matching window)
+    white_share: float = 0.75            # share of the noise variance that is uncorrelated per point
     vegetation_noise_m: float = 0.7      # extra white noise on trees (matching fails on foliage)
     smear_m: float = 0.5                 # blur length of height jumps (correlation window of matching)
-    void_fraction: float = 0.025         # area share of matching failures (glass, water, no texture)
+    void_fraction: float = 0.015         # area share of matching failures (glass, water, no texture)
     void_size_m: float = 2.5             # typical size of those voids
     sun_azimuth_deg: float = 160.0       # where the sun is, clockwise from north; shadows fall opposite
     sun_elevation_deg: float = 55.0
-    shadow_void_share: float = 0.6       # share of points lost inside cast shadows
-    density_variation: float = 0.3       # relative spread of the local point density
+    shadow_void_share: float = 0.15      # share of the cast shadows where matching fails
+    noise_variation: float = 0.45        # log-spread of the noise amplitude between areas
+    shadow_noise_factor: float = 1.5     # matching in shadows is noisier
+    density_variation: float = 0.15      # relative spread of the local point density
     density_length_m: float = 12.0       # size of the denser / sparser patches
+    patch_length_m: float = 15.0         # size of the noisier / cleaner areas
 
 
 @dataclass
@@ -74,8 +78,8 @@ def correlated_noise(xy: np.ndarray, rms_m: float, correlation_length_m: float, 
     cell = float(np.clip(correlation_length_m / 3.0, 0.25, 2.0))
     field = _field_raster(xy, cell, correlation_length_m, rng)
     smooth = field.sample_bilinear(xy)
-    # Bilinear sampling of a smooth field keeps its variance; renormalise anyway for short lengths.
-    smooth = smooth / max(float(smooth.std()), 1e-12)
+    # Standardised over the points: on a small tile the field's own mean and spread wander.
+    smooth = (smooth - smooth.mean()) / max(float(smooth.std()), 1e-12)
     white = rng.standard_normal(n)
     return rms_m * (np.sqrt(1.0 - white_share) * smooth + np.sqrt(white_share) * white)
 
@@ -132,24 +136,56 @@ def smear_edges(xyz: np.ndarray, surface: Raster, smear_m: float, jump_m: float 
     return (1.0 - w) * xyz[:, 2] + w * Raster(blurred, surface.transform).sample_bilinear(xy)
 
 
-def matching_voids(xy: np.ndarray, params: StereoArtefacts, rng: np.random.Generator) -> np.ndarray:
-    """Boolean per point: lost to a matching failure (blobs of the given area share) or to the
-    uneven density of stereo matching."""
+def matching_voids(xy: np.ndarray, in_shadow: np.ndarray, params: StereoArtefacts,
+                   rng: np.random.Generator) -> np.ndarray:
+    """Boolean per point: lost where matching fails (blobs covering `void_fraction` of the area,
+    holes covering `shadow_void_share` of the cast shadows) or to the uneven density of matching."""
     n = len(xy)
     lost = np.zeros(n, bool)
     if n == 0:
         return lost
+    cell = float(np.clip(params.void_size_m / 3.0, 0.25, 2.0))
     if params.void_fraction > 0:
-        cell = float(np.clip(params.void_size_m / 3.0, 0.25, 2.0))
         blobs = _field_raster(xy, cell, params.void_size_m, rng)
-        level = np.quantile(blobs.array, 1.0 - params.void_fraction)
-        lost |= blobs.sample_bilinear(xy) > level
+        lost |= blobs.sample_bilinear(xy) > np.quantile(blobs.array, 1.0 - params.void_fraction)
+    if params.shadow_void_share > 0 and in_shadow.any():
+        holes = _field_raster(xy, cell, params.void_size_m, rng)
+        level = np.quantile(holes.array, 1.0 - params.shadow_void_share)
+        lost |= in_shadow & (holes.sample_bilinear(xy) > level)
     if params.density_variation > 0:
         cell = float(np.clip(params.density_length_m / 3.0, 0.5, 4.0))
         patches = _field_raster(xy, cell, params.density_length_m, rng).sample_bilinear(xy)
         keep_prob = np.clip(1.0 - params.density_variation * (1.0 + patches) / 2.0, 0.0, 1.0)
         lost |= rng.random(n) >= keep_prob
     return lost
+
+
+def expected_keep_fraction(params: StereoArtefacts, shadow_share: float) -> float:
+    """Share of the points of a clean surface that survive the voids (to size the sampling grid)."""
+    return ((1.0 - params.void_fraction) * (1.0 - shadow_share * params.shadow_void_share)
+            * (1.0 - 0.5 * params.density_variation))
+
+
+def shadow_share(xyz: np.ndarray, params: StereoArtefacts) -> float:
+    """Share of the area in cast shadow, from the top surface of the points."""
+    if len(xyz) == 0:
+        return 0.0
+    return float(cast_shadow(top_surface(xyz), params.sun_azimuth_deg, params.sun_elevation_deg).mean())
+
+
+def noise_amplitude(xy: np.ndarray, in_shadow: np.ndarray, params: StereoArtefacts,
+                    rng: np.random.Generator) -> np.ndarray:
+    """Relative noise amplitude per point, mean square 1 in the open: some areas match worse
+    (poor texture, radiometric differences between views), shadows worst."""
+    amplitude = np.ones(len(xy))
+    if params.noise_variation > 0 and len(xy):
+        cell = float(np.clip(params.patch_length_m / 3.0, 0.5, 4.0))
+        s = params.noise_variation
+        f = _field_raster(xy, cell, params.patch_length_m, rng).sample_bilinear(xy)
+        amplitude = np.exp(s * f)
+        # normalised over the points, not in expectation: small tiles see only a few patches
+        amplitude /= np.sqrt(np.mean(amplitude ** 2))
+    return np.where(in_shadow, params.shadow_noise_factor, 1.0) * amplitude
 
 
 def satellite_artefacts(xyz: np.ndarray, classification: Optional[np.ndarray], params: StereoArtefacts,
@@ -168,13 +204,13 @@ def satellite_artefacts(xyz: np.ndarray, classification: Optional[np.ndarray], p
     shadow_grid = Raster(cast_shadow(surface, params.sun_azimuth_deg, params.sun_elevation_deg),
                          surface.transform)
     in_shadow = shadow_grid.sample(xy, outside=0.0) > 0.5
-    lost = matching_voids(xy, params, rng)
-    lost |= in_shadow & (rng.random(n) < params.shadow_void_share)
+    lost = matching_voids(xy, in_shadow, params, rng)
     index = np.flatnonzero(~lost)
     if target_points is not None and len(index) > target_points:
         index = np.sort(rng.choice(index, int(target_points), replace=False))
-    z = z[index] + correlated_noise(xy[index], params.noise_rms_m, params.correlation_length_m,
-                                    params.white_share, rng)
+    noise = correlated_noise(xy[index], params.noise_rms_m, params.correlation_length_m,
+                             params.white_share, rng)
+    z = z[index] + noise * noise_amplitude(xy[index], in_shadow[index], params, rng)
     if classification is not None and params.vegetation_noise_m > 0:
         veg = classification[index] == CLASS_VEGETATION
         z[veg] += params.vegetation_noise_m * rng.standard_normal(int(veg.sum()))
@@ -203,9 +239,9 @@ def occupied_area_m2(xy: np.ndarray, cell_m: float = 1.0) -> float:
 
 
 def degrade_to_satellite(cloud: PointCloud, seed: int = 0, density_per_m2: float = 6.0,
-                         noise_rms_m: float = 0.35, correlation_length_m: float = 3.0,
-                         void_fraction: float = 0.025, smear_m: float = 0.5,
-                         shadow_void_share: float = 0.6, density_variation: float = 0.3,
+                         noise_rms_m: float = 0.35, correlation_length_m: float = 1.5,
+                         void_fraction: float = 0.015, smear_m: float = 0.5,
+                         shadow_void_share: float = 0.15, density_variation: float = 0.15,
                          params: Optional[StereoArtefacts] = None) -> PointCloud:
     """Make airborne lidar satellite-like: top points on a near-regular grid at about
     `density_per_m2`, smeared edges, voids, shadows, uneven density and correlated height noise.
@@ -221,11 +257,18 @@ def degrade_to_satellite(cloud: PointCloud, seed: int = 0, density_per_m2: float
         return cloud.subset(np.zeros(0, np.int64))
     rng = np.random.default_rng(seed)
     area = occupied_area_m2(cloud.xyz[:, :2])
-    # Oversample the grid so that voids and thinning land on the target density, not below it.
-    spacing = 1.0 / np.sqrt(density_per_m2 * 1.35)
-    top = near_regular_top_points(cloud.xyz, spacing)
+    # Sample densely enough that the voids leave the target density (a few % are thinned at random).
+    keep = expected_keep_fraction(params, shadow_share(cloud.xyz, params))
+    target = int(round(density_per_m2 * area))
+    spacing = 1.0 / np.sqrt(density_per_m2 / keep * GRID_MARGIN)
+    for _ in range(4):  # sparse lidar leaves grid cells empty: refine the grid until enough survive
+        top = near_regular_top_points(cloud.xyz, spacing)
+        shortfall = target * GRID_MARGIN / max(len(top) * keep, 1.0)
+        if shortfall <= 1.0 or len(top) >= 0.9 * len(cloud):
+            break
+        spacing /= np.sqrt(shortfall)
     result = satellite_artefacts(cloud.xyz[top], cloud.classification[top], params, rng,
-                                 target_points=int(round(density_per_m2 * area)))
+                                 target_points=target)
     out = cloud.subset(top[result.index])
     out.xyz = out.xyz.copy()
     out.xyz[:, 2] = result.z

@@ -18,7 +18,8 @@ from .errors import RoofReconError
 from .point_cloud import CLASS_BUILDING, CLASS_GROUND, CLASS_UNCLASSIFIED, CLASS_VEGETATION, PointCloud
 from .progress import NO_PROGRESS, Progress
 from .raster import Raster, grid_for_bounds
-from .satellite_noise import StereoArtefacts, satellite_artefacts, smooth_random_field, top_surface
+from .satellite_noise import (GRID_MARGIN, StereoArtefacts, cast_shadow, expected_keep_fraction,
+                              satellite_artefacts, smooth_random_field, top_surface)
 from .synthetic_buildings import TruthBuilding
 from .synthetic_ground import crown_height, ground_colour, in_box, lambert_shade
 from .synthetic_layout import SceneLayout, finish_truth, make_layout, wrong_mask_shapes
@@ -38,7 +39,6 @@ RASTER_CELL_M = 0.5
 TRUTH_BUILDING_ID = "truth_building_id"
 TRUTH_ROOF_SHAPE = "truth_roof_shape"
 TRUTH_PLANE_ID = "truth_plane_id"
-GRID_OVERSAMPLE = 1.3  # base grid denser than the target: voids and thinning bring it down
 
 
 @dataclass
@@ -70,7 +70,11 @@ def generate_scene(seed: int = 0, size_m: float = 300.0, density_per_m2: float =
     progress.update(0.1)
     params = StereoArtefacts(noise_rms_m=noise_rms_m)
 
-    x, y, spacing = _stereo_grid(size_m, density_per_m2 * GRID_OVERSAMPLE, rng)
+    truth_dtm, truth_dsm, truth_mask = _truth_rasters(layout, size_m)
+    # The sampling grid is denser than the target by what the voids will take.
+    shadow = cast_shadow(truth_dsm, params.sun_azimuth_deg, params.sun_elevation_deg).mean()
+    keep = expected_keep_fraction(params, float(shadow))
+    x, y, spacing = _stereo_grid(size_m, density_per_m2 / keep * GRID_MARGIN, rng)
     labels = _clean_surface(layout, x, y, spacing, rng, progress.part(0.1, 0.6))
     xyz = np.column_stack([x.ravel(), y.ravel(), labels["z"].ravel()])
     flat = {k: v.ravel() if v.ndim == 2 else v.reshape(-1, v.shape[-1]) for k, v in labels.items()}
@@ -90,7 +94,6 @@ def generate_scene(seed: int = 0, size_m: float = 300.0, density_per_m2: float =
     }, UTM11N_WKT)
     progress.update(0.85)
 
-    truth_dtm, truth_dsm, truth_mask = _truth_rasters(layout, size_m)
     building_mask, errors = _input_mask(layout, truth_mask, rng)
     finish_truth(layout, SCENE_ORIGIN)
     progress.update(1.0)

@@ -108,7 +108,8 @@ def test_noise_is_spatially_correlated_with_the_requested_rms(scene, clean_scene
     xy = a.xyz[ground, :2]
     _, nn = cKDTree(xy).query(xy, k=2)
     near = np.corrcoef(dz[ground], dz[ground][nn[:, 1]])[0, 1]
-    assert near > 0.3
+    far = np.corrcoef(dz[ground], np.roll(dz[ground], len(xy) // 2))[0, 1]
+    assert near > 0.15 and abs(far) < 0.05
 
 
 def test_truth_rasters_aligned_with_crs(scene):

@@ -1,0 +1,165 @@
+"""Processing algorithm: Build 3D models (roof boundaries, roof topology, closed solids, exports)."""
+from __future__ import annotations
+
+import json
+import os
+
+from qgis.core import (
+    QgsFeatureRequest,
+    QgsGeometry,
+    QgsProcessingParameterFeatureSink,
+    QgsProcessingParameterFeatureSource,
+    QgsProcessingParameterFileDestination,
+    QgsProcessingParameterNumber,
+    QgsProcessingParameterRasterLayer,
+)
+
+from . import common
+from ..qgis_compat import SOURCE_VECTOR, WKB_MULTIPOLYGONZ, WKB_POLYGON, WKB_POLYGONZ
+
+ALPHA = "ALPHA"
+CITYJSON = "CITYJSON"
+OBJ = "OBJ"
+ROOF_FIELDS = [("building_id", int), ("primitive_id", int), ("roof_shape", int), ("shape", str), ("kind", str),
+               ("slope_deg", float), ("azimuth_deg", float), ("rmse_m", float), ("area_m2", float),
+               ("n_points", int), ("params", str)]
+BUILDING_FIELDS = [("building_id", int), ("lod", str), ("status", str), ("reason", str), ("ground_z_m", float),
+                   ("roof_z_min", float), ("roof_z_median", float), ("roof_z_max", float), ("height_m", float),
+                   ("roof_shapes", str), ("rmse_m", float), ("n_points", int)]
+FOOTPRINT_FIELDS = [("building_id", int), ("status", str), ("area_m2", float)]
+
+
+def _geometry(shape):
+    return None if shape is None or shape.is_empty else QgsGeometry.fromWkt(shape.wkt)
+
+
+def _plain(v):
+    """A field value as plain Python (NULL QVariants become None)."""
+    return None if v is None or (hasattr(v, "isNull") and v.isNull()) else v
+
+
+def _value(v):
+    return None if isinstance(v, float) and v != v else v
+
+
+class BuildModelsAlgorithm(common.RoofReconAlgorithm):
+    NAME = "buildmodels"
+    DISPLAY_NAME = "Build 3D models"
+    GROUP = "Building models"
+    GROUP_ID = "models"
+    HELP = ("Turns fitted roof primitives into 3D building models. Each primitive's points get an "
+            "alpha-shape outline; the building footprint (the outline of all its points, regularised to "
+            "its main directions) is split among its primitives so that neighbouring roof faces share "
+            "their edges, with ridges and valleys on the intersection lines of adjacent planes and step "
+            "edges (vertical walls) where heights jump. Walls are draped down to the DTM and closed by a "
+            "floor: one closed solid per building at LoD2.2, plus LoD1.2 (footprint extruded to the median "
+            "roof height) and LoD1.3 (one block per roof level), which stand in when the roof fit fails. "
+            "Every building gets a row in BUILDINGS with its status and the reason for a fallback. "
+            "PRIMITIVES is the layer written by 'Fit roof primitives'; without it, planes, cylinders and "
+            "spheres are re-fitted by least squares to the points of each primitive_id.")
+
+    def initAlgorithm(self, config=None):
+        common.add_points_parameter(self, "Labelled points (with cluster_id and primitive_id)")
+        self.addParameter(QgsProcessingParameterFeatureSource(
+            common.PRIMITIVES, self.tr("Roof primitives"), [SOURCE_VECTOR], optional=True))
+        self.addParameter(QgsProcessingParameterRasterLayer(common.DTM, self.tr("DTM")))
+        self.addParameter(QgsProcessingParameterNumber(
+            ALPHA, self.tr("Alpha-shape radius (m, 0 = from the point spacing)"),
+            QgsProcessingParameterNumber.Double, 0.0, minValue=0.0, maxValue=50.0))
+        self.addParameter(QgsProcessingParameterFeatureSink(common.ROOFS, self.tr("Roof faces")))
+        self.addParameter(QgsProcessingParameterFeatureSink(common.BUILDINGS, self.tr("Buildings (3D solids)")))
+        self.addParameter(QgsProcessingParameterFeatureSink(common.FOOTPRINTS, self.tr("Footprints")))
+        self.addParameter(QgsProcessingParameterFileDestination(
+            CITYJSON, self.tr("CityJSON file"), "CityJSON (*.city.json *.json)", optional=True))
+        self.addParameter(QgsProcessingParameterFileDestination(
+            OBJ, self.tr("OBJ file"), "Wavefront OBJ (*.obj)", optional=True, createByDefault=False))
+
+    def processAlgorithm(self, parameters, context, feedback):
+        from ..core.building_model import build_building_models
+        from ..core.model_export import model_attributes, solid_multipolygon, write_cityjson, write_obj
+        from ..core.point_cloud import CLUSTER_ID, PRIMITIVE_ID, ROOF_SHAPES
+        from ..core.primitive_records import primitive_record
+
+        cloud = common.read_points(self, parameters, context)
+        if CLUSTER_ID not in cloud.extra or PRIMITIVE_ID not in cloud.extra:
+            raise common.QgsProcessingException(self.tr(
+                "The points have no cluster_id and primitive_id: run 'Extract building points' and "
+                "'Fit roof primitives' first"))
+        dtm = common.read_raster_parameter(self, parameters, context, common.DTM)
+        common.check_same_crs(self, cloud, dtm, self.tr("DTM"))
+        primitives = self.primitives(parameters, context, cloud, feedback)
+        alpha = self.parameterAsDouble(parameters, ALPHA, context) or None
+        with common.core_errors():
+            faces, models = build_building_models(
+                cloud.xyz, cloud.dimension(CLUSTER_ID), cloud.dimension(PRIMITIVE_ID), primitives, dtm,
+                alpha_m=alpha, progress=common.core_progress(feedback).part(0.0, 0.9))
+        crs = common.qgis_crs(cloud.crs_wkt)
+        params = {p.primitive_id: p for p in primitives}
+        roof_rows = [(_geometry(f.polygon), [f.building_id, f.primitive_id, f.roof_shape, ROOF_SHAPES[f.roof_shape]
+                                             if 0 <= f.roof_shape < 4 else "", f.kind, f.slope_deg, f.azimuth_deg,
+                                             _value(f.rmse_m), f.area_m2, f.n_points,
+                                             primitive_record(params[f.primitive_id])["params"]])
+                     for f in faces]
+        building_rows, footprint_rows = [], []
+        for m in models:
+            a = model_attributes(m)
+            height = None if a["roof_z_median"] is None or a["ground_z_m"] is None else \
+                a["roof_z_median"] - a["ground_z_m"]
+            building_rows.append((_geometry(solid_multipolygon(m)) if m.lod else None,
+                                  [a[k] for k, _ in BUILDING_FIELDS[:8]] + [height] +
+                                  [a["roof_shapes"], a["rmse_m"], a["n_points"]]))
+            footprint_rows.append((_geometry(m.footprint), [m.building_id, m.status, float(m.footprint.area)]))
+        results = {}
+        for name, spec, wkb, rows in ((common.ROOFS, ROOF_FIELDS, WKB_POLYGONZ, roof_rows),
+                                      (common.BUILDINGS, BUILDING_FIELDS, WKB_MULTIPOLYGONZ, building_rows),
+                                      (common.FOOTPRINTS, FOOTPRINT_FIELDS, WKB_POLYGON, footprint_rows)):
+            results[name] = common.write_features(self, parameters, context, name, common.make_fields(spec),
+                                                  wkb, crs, rows)
+        for name, writer in ((CITYJSON, lambda p: write_cityjson(p, models, cloud.crs_wkt)),
+                             (OBJ, lambda p: write_obj(p, models))):
+            path = self.parameterAsFileOutput(parameters, name, context)
+            if path:
+                with common.core_errors():
+                    results[name] = writer(path)
+        counts = {s: sum(m.status == s for m in models) for s in ("ok", "fallback", "failed")}
+        feedback.pushInfo(self.tr("{} buildings: {} LoD2.2, {} fallback, {} failed; {} roof faces").format(
+            len(models), counts["ok"], counts["fallback"], counts["failed"], len(faces)))
+        for m in models:
+            if m.status != "ok":
+                feedback.pushInfo(self.tr("building {}: {} ({})").format(m.building_id, m.status, m.reason))
+        return results
+
+    def primitives(self, parameters, context, cloud, feedback):
+        """Primitives from the PRIMITIVES layer (or its JSON sidecar), refitted where none is given."""
+        from ..core.point_cloud import CLUSTER_ID, PRIMITIVE_ID, ROOF_SHAPE
+        from ..core.primitive_records import primitive_from_record, refit_primitives
+
+        found = {}
+        source = self.parameterAsSource(parameters, common.PRIMITIVES, context) \
+            if parameters.get(common.PRIMITIVES) else None
+        if source is not None:
+            names = source.fields().names()
+            for feature in source.getFeatures(QgsFeatureRequest()):
+                p = primitive_from_record({n: _plain(v) for n, v in zip(names, feature.attributes())})
+                if p is not None:
+                    found[p.primitive_id] = p
+            sidecar = os.path.splitext(str(parameters.get(common.PRIMITIVES)).split("|")[0])[0] + ".json"
+            if not found and os.path.isfile(sidecar):
+                with open(sidecar, encoding="utf-8") as f:
+                    data = json.load(f)
+                for rec in data.get("primitives", data) if isinstance(data, dict) else data:
+                    p = primitive_from_record(rec)
+                    if p is not None:
+                        found[p.primitive_id] = p
+        pid = cloud.dimension(PRIMITIVE_ID)
+        refit = refit_primitives(cloud.xyz, cloud.dimension(CLUSTER_ID), pid, cloud.dimension(ROOF_SHAPE))
+        missing = [p for p in refit if p.primitive_id not in found]
+        if missing and found:
+            feedback.pushInfo(self.tr("{} primitives not in the layer were re-fitted to their points").format(
+                len(missing)))
+        for p in missing:
+            found[p.primitive_id] = p
+        return list(found.values())
+
+
+ALGORITHMS = [BuildModelsAlgorithm]

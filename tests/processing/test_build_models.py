@@ -1,0 +1,110 @@
+"""'Build 3D models' through processing.run: layers, CityJSON and OBJ from labelled points."""
+from __future__ import annotations
+
+import importlib.util
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from roofrecon.core.point_cloud import PointCloud
+from roofrecon.core.point_cloud_io import write_point_cloud
+from roofrecon.core.raster import write_raster
+
+
+def load_model_roofs():
+    path = Path(__file__).resolve().parents[1] / "core" / "model_roofs.py"
+    spec = importlib.util.spec_from_file_location("model_roofs", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.fixture(scope="module")
+def inputs(tmp_path_factory):
+    mr = load_model_roofs()
+    folder = tmp_path_factory.mktemp("models_in")
+    xyz, cid, pid, prims, _ = mr.scene(names=("gable", "stepped_flat", "dome"))
+    shape = np.array([{p.primitive_id: p.roof_shape for p in prims}[i] for i in pid], np.uint8)
+    cloud = PointCloud(xyz, extra={"cluster_id": cid, "primitive_id": pid, "roof_shape": shape})
+    points = write_point_cloud(str(folder / "labelled.laz"), cloud)
+    dtm = write_raster(str(folder / "dtm.tif"), mr.flat_dtm())
+    return points, dtm, prims
+
+
+def _layer(path):
+    from qgis.core import QgsVectorLayer
+    layer = QgsVectorLayer(path, "out", "ogr")
+    assert layer.isValid(), path
+    return layer
+
+
+def test_build_models_writes_solids_roofs_footprints_and_files(roofrecon_provider, inputs, tmp_path):
+    import processing
+
+    from roofrecon.core.model_export import validate_cityjson
+
+    points, dtm, _ = inputs
+    result = processing.run("roofrecon:buildmodels", {
+        "POINTS": points, "CRS": "EPSG:2154", "DTM": dtm,
+        "ROOFS": str(tmp_path / "roofs.gpkg"), "BUILDINGS": str(tmp_path / "buildings.gpkg"),
+        "FOOTPRINTS": str(tmp_path / "footprints.gpkg"), "CITYJSON": str(tmp_path / "b.city.json"),
+        "OBJ": str(tmp_path / "b.obj")})
+    buildings = _layer(result["BUILDINGS"])
+    rows = list(buildings.getFeatures())
+    assert len(rows) == 3
+    assert {f["status"] for f in rows} == {"ok"}
+    for f in rows:
+        g = f.geometry()
+        assert g.constGet().is3D() and g.isMultipart()
+        assert f["height_m"] > 3
+    roofs = _layer(result["ROOFS"])
+    assert roofs.featureCount() == 5  # 2 gable planes, 2 flat levels, 1 dome
+    assert {f["shape"] for f in roofs.getFeatures()} == {"sloped", "flat", "spherical"}
+    assert _layer(result["FOOTPRINTS"]).featureCount() == 3
+    doc = json.loads(Path(result["CITYJSON"]).read_text())
+    assert validate_cityjson(doc) == []
+    assert doc["metadata"]["referenceSystem"].endswith("/2154")
+    assert Path(result["OBJ"]).read_text().count("g building_") == 3
+
+
+def test_build_models_reads_the_primitives_layer(roofrecon_provider, inputs, tmp_path):
+    import processing
+    from qgis.core import QgsFeature, QgsField, QgsVectorLayer
+    from qgis.PyQt.QtCore import QVariant
+
+    from roofrecon.core.primitive_records import primitive_record
+
+    points, dtm, prims = inputs
+    records = [primitive_record(p) for p in prims]
+    layer = QgsVectorLayer("None", "primitives", "memory")
+    names = list(records[0])
+    kinds = {int: QVariant.Int, float: QVariant.Double, str: QVariant.String}
+    layer.dataProvider().addAttributes([QgsField(n, kinds[type(records[0][n])]) for n in names])
+    layer.updateFields()
+    for rec in records:
+        feature = QgsFeature(layer.fields())
+        feature.setAttributes([rec.get(n) for n in names])
+        layer.dataProvider().addFeature(feature)
+    result = processing.run("roofrecon:buildmodels", {
+        "POINTS": points, "CRS": "EPSG:2154", "DTM": dtm, "PRIMITIVES": layer,
+        "ROOFS": "memory:", "BUILDINGS": "memory:", "FOOTPRINTS": "memory:"})
+    roofs = result["ROOFS"]
+    by_id = {p.primitive_id: p for p in prims}
+    for f in roofs.getFeatures():  # the layer's exact primitives were used, not a refit
+        assert json.loads(f["params"]) == json.loads(primitive_record(by_id[f["primitive_id"]])["params"])
+
+
+def test_points_without_labels_are_refused(roofrecon_provider, tmp_path):
+    import processing
+    from qgis.core import QgsProcessingException
+
+    mr = load_model_roofs()
+    cloud = PointCloud(np.random.default_rng(0).random((50, 3)))
+    points = write_point_cloud(str(tmp_path / "raw.laz"), cloud)
+    dtm = write_raster(str(tmp_path / "dtm.tif"), mr.flat_dtm())
+    with pytest.raises(QgsProcessingException, match="cluster_id"):
+        processing.run("roofrecon:buildmodels", {"POINTS": points, "CRS": "EPSG:2154", "DTM": dtm,
+                                                 "ROOFS": "memory:", "BUILDINGS": "memory:",
+                                                 "FOOTPRINTS": "memory:"})

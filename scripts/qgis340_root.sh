@@ -1,0 +1,204 @@
+#!/usr/bin/env bash
+# Run the test suite on QGIS 3.40 LTR / Python 3.13 / numpy 2 / shapely 2 / torch 2: a Debian 13
+# (trixie) root, built once with debootstrap and cached in .cache/ (git-ignored), with this checkout
+# bind-mounted at its own path so tests, conftest's plugin link and ../shared/data work unchanged.
+#
+#   scripts/qgis340_root.sh [test] [PYTEST_ARGS...]   build if needed, run `python -m pytest` inside
+#   scripts/qgis340_root.sh build                     build (or bring up to date) only
+#   scripts/qgis340_root.sh run CMD [ARGS...]         any command inside (e.g. run qgis_process list)
+#   scripts/qgis340_root.sh shell                     interactive shell inside
+#   scripts/qgis340_root.sh clean                     delete the cached root
+#
+# Environment: QGIS340_ROOT (default .cache/qgis340-root), DEBIAN_MIRROR (default: the host's own
+# Debian mirror from /etc/apt). Needs root (debootstrap, chroot, mount). Mounts live in a private
+# mount namespace (unshare) and are also unmounted by a trap, so none outlive the run.
+set -euo pipefail
+
+REPO=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd -P)
+SHARED=$(dirname "$REPO")/shared
+ROOT=${QGIS340_ROOT:-$REPO/.cache/qgis340-root}
+SUITE=trixie
+VENV=/opt/roofrecon-venv
+# Debian packages first (numpy 2, shapely 2, torch 2 come from here); pip only for what Debian lacks.
+# g++/python3-dev: cloth-simulation-filter has no cp313 wheel and builds from source.
+APT_PACKAGES="qgis python3-qgis qgis-providers python3-torch python3-open3d python3-rasterio
+  python3-shapely python3-scipy python3-laspy python3-matplotlib python3-jsonschema python3-pytest
+  python3-venv python3-pip g++ python3-dev ca-certificates"
+APT_MARKER=.roofrecon-apt-complete
+PIP_MARKER=.roofrecon-pip-complete
+
+log() { echo "[qgis340] $*" >&2; }
+die() { log "error: $*"; exit 1; }
+now() { date +%s; }
+
+host_debian_mirror() {
+  # First Debian archive URI the host's apt uses (deb822 .sources or one-line sources.list).
+  local files=() f uri
+  for f in /etc/apt/sources.list.d/*.sources /etc/apt/sources.list /etc/apt/sources.list.d/*.list; do
+    [ -f "$f" ] && files+=("$f")
+  done
+  [ ${#files[@]} -gt 0 ] || { echo http://deb.debian.org/debian; return; }
+  uri=$( { sed -n 's/^[[:space:]]*URIs:[[:space:]]*//p' "${files[@]}" | tr ' ' '\n'
+           sed -n 's/^[[:space:]]*deb[[:space:]]\+\(\[[^]]*\][[:space:]]\+\)\?\([^[:space:]]\+\).*/\2/p' "${files[@]}"
+         } 2>/dev/null | grep -E '/debian/?$' | head -n 1 || true)
+  echo "${uri:-http://deb.debian.org/debian}"
+}
+MIRROR=${DEBIAN_MIRROR:-$(host_debian_mirror)}
+MIRROR=${MIRROR%/}
+
+recipe_hash() { printf '%s\n' "$@" | sha256sum | cut -c1-16; }
+APT_HASH=$(recipe_hash "$SUITE" "$MIRROR" $APT_PACKAGES)
+pip_hash() { recipe_hash "$APT_HASH" "$VENV" "$(cat "$REPO/requirements.txt" "$REPO/requirements-dev.txt")"; }
+
+mounts_under() { awk -v r="$1" '$5 == r || index($5, r "/") == 1 { print $5 }' /proc/self/mountinfo; }
+
+# Run "$@" chrooted in the root, inside a private mount namespace with /proc, /sys, /dev/shm and,
+# with BIND_CHECKOUT=1, the checkout (read-write) and ../shared (read-only) at their host paths.
+in_root() {
+  unshare --mount --propagation private -- bash -euo pipefail -c '
+    R=$1 REPO=$2 SHARED=$3 BIND=$4; shift 4
+    mounted=()
+    cleanup() {
+      local i
+      for (( i=${#mounted[@]}-1; i>=0; i-- )); do umount -l "${mounted[i]}" 2>/dev/null || true; done
+    }
+    trap cleanup EXIT
+    mnt() { mount "$@"; mounted+=("${!#}"); }
+    mnt -t proc proc "$R/proc"
+    mnt -t sysfs -o ro sysfs "$R/sys"
+    mkdir -p "$R/dev/shm"; mnt -t tmpfs -o mode=1777 tmpfs "$R/dev/shm"
+    if [ "$BIND" = 1 ]; then
+      mkdir -p "$R$REPO"; mnt --bind "$REPO" "$R$REPO"
+      if [ -d "$SHARED" ]; then
+        mkdir -p "$R$SHARED"; mnt --bind "$SHARED" "$R$SHARED"
+        mount -o remount,bind,ro "$R$SHARED"
+      fi
+    fi
+    chroot "$R" "$@"
+  ' in_root "$ROOT" "$REPO" "$SHARED" "${BIND_CHECKOUT:-0}" "$@"
+}
+
+root_env() {
+  # A clean environment (sets ENV_CMD): nothing of the host's PATH, PYTHONPATH or pyenv leaks in.
+  local home=$1
+  ENV_CMD=(env -i PATH="$VENV/bin:/usr/local/sbin:/usr/local/bin:/usr/sbin:/usr/bin:/sbin:/bin"
+    HOME="$home" XDG_RUNTIME_DIR="$home/runtime" LANG=C.UTF-8 LC_ALL=C.UTF-8
+    QT_QPA_PLATFORM=offscreen PROJ_DATA=/usr/share/proj PYTHONDONTWRITEBYTECODE=1
+    DEBIAN_FRONTEND=noninteractive CI="${CI:-}")
+}
+
+build_apt() {
+  local t0 t1
+  if [ -e "$ROOT" ]; then
+    [ -z "$(mounts_under "$ROOT")" ] || die "something is mounted under $ROOT; not deleting it"
+    log "removing incomplete or outdated root $ROOT"
+    rm -rf --one-file-system "$ROOT"
+  fi
+  if ! command -v debootstrap >/dev/null 2>&1; then
+    log "installing debootstrap on the host"
+    apt-get update -qq
+    DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends debootstrap >/dev/null
+  fi
+  mkdir -p "$(dirname "$ROOT")"
+  t0=$(now)
+  log "debootstrap --variant=minbase $SUITE from $MIRROR"
+  debootstrap --variant=minbase "$SUITE" "$ROOT" "$MIRROR" > "$ROOT.debootstrap.log" 2>&1 \
+    || { tail -n 20 "$ROOT.debootstrap.log" >&2; die "debootstrap failed (log: $ROOT.debootstrap.log)"; }
+  t1=$(now); log "debootstrap took $((t1 - t0)) s"
+  cp -L /etc/resolv.conf "$ROOT/etc/resolv.conf"
+  log "apt-get install (QGIS 3.40, torch, open3d, ...)"
+  root_env /root; in_root "${ENV_CMD[@]}" bash -c "apt-get update -qq && apt-get install -y -qq --no-install-recommends $(echo $APT_PACKAGES) && apt-get clean" \
+    > "$ROOT.apt.log" 2>&1 || { tail -n 20 "$ROOT.apt.log" >&2; die "apt-get in the root failed (log: $ROOT.apt.log)"; }
+  log "apt-get took $(( $(now) - t1 )) s"
+  echo "$APT_HASH" > "$ROOT/$APT_MARKER"
+}
+
+build_pip() {
+  local t0 cert
+  t0=$(now)
+  rm -f "$ROOT/$PIP_MARKER"
+  # pip in the root trusts what the host's pip trusts (a TLS-inspecting proxy's CA, if any).
+  cert=${PIP_CERT:-${REQUESTS_CA_BUNDLE:-/etc/ssl/certs/ca-certificates.crt}}
+  [ -f "$cert" ] && cp -L "$cert" "$ROOT/etc/ssl/certs/roofrecon-host-ca.crt"
+  mkdir -p "$ROOT/tmp/roofrecon-req"
+  cp "$REPO/requirements.txt" "$REPO/requirements-dev.txt" "$ROOT/tmp/roofrecon-req/"
+  log "venv $VENV (--system-site-packages) and pip packages Debian lacks"
+  # requirements.txt minus what Debian provides (pip sees it as satisfied), plus pytest-qgis from
+  # requirements-dev.txt; pytest and jsonschema stay Debian's. The constraint keeps Debian's numpy 2.
+  root_env /root; in_root "${ENV_CMD[@]}" bash -euo pipefail -c '
+    VENV=$1; cd /tmp/roofrecon-req
+    [ -f /etc/ssl/certs/roofrecon-host-ca.crt ] && export PIP_CERT=/etc/ssl/certs/roofrecon-host-ca.crt
+    export PIP_DISABLE_PIP_VERSION_CHECK=1 PIP_DEFAULT_TIMEOUT=120
+    rm -rf "$VENV"; python3 -m venv --system-site-packages "$VENV"
+    python3 -c "import numpy; print(\"numpy==\" + numpy.__version__)" > constraints.txt
+    grep -iE "^pytest-qgis[=<>~ ]" requirements-dev.txt > dev-only.txt
+    "$VENV/bin/pip" install -q -c constraints.txt -r requirements.txt -r dev-only.txt
+    "$VENV/bin/python" -c "import numpy, sys; sys.exit(0 if numpy.__file__.startswith(\"/usr/lib/python3/\") else \"pip replaced Debian numpy: \" + numpy.__file__)"
+  ' pip "$VENV" > "$ROOT.pip.log" 2>&1 || { tail -n 30 "$ROOT.pip.log" >&2; die "pip in the root failed (log: $ROOT.pip.log)"; }
+  rm -rf "$ROOT/tmp/roofrecon-req"
+  pip_hash > "$ROOT/$PIP_MARKER"
+  log "pip took $(( $(now) - t0 )) s"
+}
+
+ensure_root() {
+  [ "$(id -u)" -eq 0 ] || die "needs root (debootstrap, chroot, mount): run it with sudo"
+  mkdir -p "$(dirname "$ROOT")"
+  # Runs hold a shared lock, a build an exclusive one: no build deletes a root that is in use.
+  exec 9>"$ROOT.lock"
+  flock -s 9
+  root_complete && return 0
+  flock -u 9; flock -x 9
+  local t0; t0=$(now)
+  if [ "$(cat "$ROOT/$APT_MARKER" 2>/dev/null)" != "$APT_HASH" ]; then
+    rm -f "$ROOT/$PIP_MARKER"
+    build_apt
+  fi
+  if [ "$(cat "$ROOT/$PIP_MARKER" 2>/dev/null)" != "$(pip_hash)" ]; then
+    build_pip
+  fi
+  log "root ready in $(( $(now) - t0 )) s: $ROOT"
+  flock -s 9
+}
+
+root_complete() {
+  [ "$(cat "$ROOT/$APT_MARKER" 2>/dev/null)" = "$APT_HASH" ] &&
+    [ "$(cat "$ROOT/$PIP_MARKER" 2>/dev/null)" = "$(pip_hash)" ]
+}
+
+run_inside() {
+  # $1: working directory inside; rest: command. HOME is a fresh temp dir, removed afterwards.
+  local wd=$1; shift
+  local home rc=0
+  home=$(mktemp -d "$ROOT/tmp/home.XXXXXX")
+  mkdir -m 700 "$home/runtime"
+  root_env "${home#"$ROOT"}"
+  BIND_CHECKOUT=1 in_root "${ENV_CMD[@]}" bash -c 'cd "$1"; shift; exec "$@"' run "$wd" "$@" || rc=$?
+  rm -rf --one-file-system "$home"
+  return "$rc"
+}
+
+versions() {
+  run_inside / python -c '
+import sys, numpy, shapely, torch, scipy
+from qgis.core import Qgis
+print(f"[qgis340] QGIS {Qgis.version()}, Python {sys.version.split()[0]}, numpy {numpy.__version__}, "
+      f"shapely {shapely.__version__}, torch {torch.__version__}, scipy {scipy.__version__}")' >&2
+}
+
+cmd=${1:-test}
+[ $# -gt 0 ] && shift
+case "$cmd" in
+  build) ensure_root; versions ;;
+  test)
+    ensure_root; versions
+    t0=$(now); rc=0
+    run_inside "$REPO" python -m pytest "$@" || rc=$?
+    log "test suite took $(( $(now) - t0 )) s (exit $rc)"
+    exit "$rc" ;;
+  run) [ $# -gt 0 ] || die "run needs a command"; ensure_root; run_inside "$REPO" "$@" ;;
+  shell) ensure_root; run_inside "$REPO" bash -i ;;
+  clean)
+    [ -z "$(mounts_under "$ROOT")" ] || die "something is mounted under $ROOT"
+    rm -rf --one-file-system "$ROOT" "$ROOT".*.log; log "removed $ROOT" ;;
+  *) sed -n '2,15p' "$0"; exit 2 ;;
+esac

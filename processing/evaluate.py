@@ -22,6 +22,7 @@ from .rasterize_models import ID_FIELD, rasterize_layer, resample_to_grid
 from ..core.evaluation import evaluate_reconstruction
 from ..core.evaluation_report import write_evaluation_report
 from ..core.files import atomic_output
+from ..core.raster import Raster
 from ..qgis_compat import SOURCE_VECTOR, SOURCE_VECTOR_POLYGON, WKB_NOGEOMETRY
 
 REFERENCE_DSM, REFERENCE_DTM, REFERENCE_MASK = "REFERENCE_DSM", "REFERENCE_DTM", "REFERENCE_MASK"
@@ -80,9 +81,9 @@ class EvaluateReconstructionAlgorithm(common.RoofReconAlgorithm):
     def processAlgorithm(self, parameters, context, feedback):
         ref_dsm = common.read_raster_parameter(self, parameters, context, REFERENCE_DSM)
         ref_dtm = resample_to_grid(common.read_raster_parameter(self, parameters, context, REFERENCE_DTM), ref_dsm)
-        ref_mask_r = common.read_raster_parameter(self, parameters, context, REFERENCE_MASK)
-        ref_mask = np.nan_to_num(resample_to_grid(ref_mask_r, ref_dsm), nan=0.0) != 0
-        ref_valid = ref_dsm.valid() & np.isfinite(ref_dtm) & np.isfinite(resample_to_grid(ref_mask_r, ref_dsm))
+        mask_values = mask_on_grid(common.read_raster_parameter(self, parameters, context, REFERENCE_MASK), ref_dsm)
+        ref_mask = np.nan_to_num(mask_values, nan=0.0) != 0
+        ref_valid = ref_dsm.valid() & np.isfinite(ref_dtm) & np.isfinite(mask_values)
         test_dsm, test_mask, test_ids = self.test_rasters(parameters, context, feedback, ref_dsm, ref_dtm)
         truth, predicted = self.shapes(parameters, context, feedback)
         with common.core_errors():
@@ -128,7 +129,7 @@ class EvaluateReconstructionAlgorithm(common.RoofReconAlgorithm):
         if mask_r is None:
             feedback.pushInfo(self.tr("No test mask: buildings are cells {} m above the DTM").format(TEST_HEIGHT_M))
             return dsm, np.nan_to_num(dsm - ref_dtm, nan=0.0) > TEST_HEIGHT_M, None
-        return dsm, np.nan_to_num(resample_to_grid(mask_r, grid), nan=0.0) != 0, None
+        return dsm, np.nan_to_num(mask_on_grid(mask_r, grid), nan=0.0) != 0, None
 
     def shapes(self, parameters, context, feedback):
         """(true, predicted) roof shape per point, or (None, None)."""
@@ -141,6 +142,13 @@ class EvaluateReconstructionAlgorithm(common.RoofReconAlgorithm):
             feedback.reportError(self.tr("No roof-shape accuracy: the points lack {}").format(", ".join(missing)))
             return None, None
         return cloud.extra[truth_name], cloud.extra["roof_shape"]
+
+
+def mask_on_grid(mask: Raster, grid: Raster) -> np.ndarray:
+    """Mask values on the grid; NaN where unknown. A nodata of 0 means "no building", not unknown."""
+    if mask.nodata is not None and mask.nodata == 0:
+        mask = Raster(mask.array, mask.transform, mask.crs_wkt, None)
+    return resample_to_grid(mask, grid)
 
 
 ALGORITHMS = [EvaluateReconstructionAlgorithm]

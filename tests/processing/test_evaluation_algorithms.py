@@ -203,3 +203,25 @@ def test_rasterize_then_evaluate_chain_in_the_graphical_modeler(roofrecon_provid
     html = open(result["evaluate:report"]).read()
     tp, fn = 20 * 16, 24 * 20
     assert f"<td>{tp / (tp + fn):.2f}</td>" in html and "2 / 1 / 1" in html   # ref / test / matched
+
+
+def test_rasterize_polygonz_faces_without_an_id_field(roofrecon_provider, reference, tmp_path):
+    import processing
+    from qgis.core import QgsFeature, QgsGeometry, QgsVectorLayer
+
+    layer = QgsVectorLayer("PolygonZ?crs=EPSG:32611&field=name:string", "roofs", "memory")
+    f = QgsFeature(layer.fields())
+    # A shed roof over x 2-10 m, y 2-10 m (local), rising from 25 m in the south to 29 m in the north.
+    ring = [(2, 2, 25), (10, 2, 25), (10, 10, 29), (2, 10, 29), (2, 2, 25)]
+    f.setGeometry(QgsGeometry.fromWkt("POLYGON Z ((" + ",".join(
+        f"{X0 + x} {Y1 - 40 + y} {z}" for x, y, z in ring) + "))"))
+    f.setAttributes(["shed"])
+    layer.dataProvider().addFeatures([f])
+    result = processing.run("roofrecon:rasterizemodels", {
+        "BUILDINGS": layer, "REFERENCE": reference["dsm"], "OUTPUT_DSM": str(tmp_path / "dsm.tif"),
+        "OUTPUT_MASK": str(tmp_path / "mask.tif")})
+    dsm, mask = read_raster(result["OUTPUT_DSM"]), read_raster(result["OUTPUT_MASK"])
+    assert mask.array.sum() == 16 * 16
+    assert (~dsm.valid()).sum() == 80 * 80 - 16 * 16          # no DTM given: nodata elsewhere
+    # Row 60's centre lies at local y = 40 - 60.5 * 0.5 = 9.75 m: z = 25 + 4 * (9.75 - 2) / 8.
+    assert dsm.array[60, 10] == pytest.approx(25 + 4 * (40 - 60.5 * CELL - 2) / 8, abs=1e-4)

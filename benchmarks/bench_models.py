@@ -1,0 +1,177 @@
+"""Benchmark of stages 7-8 (boundaries, topology, building models) on held-out synthetic scenes
+and on real lidar from ../shared/data.
+
+    PROJ_DATA=/usr/share/proj .venv/bin/python benchmarks/bench_models.py [--size 300] [--seed 101]
+
+Prints Markdown tables and writes bench_output/bench_models.json. Modes:
+- "truth primitives": the scene's true clusters, plane labels and face parameters (stages 7-8 alone);
+- "RANSAC primitives": the true clusters and roof shapes, primitives from fit_roof_primitives;
+- lidar (IGN LiDAR HD sample): class-6 points clustered on a 1 m grid, RANSAC primitives, DTM from
+  class 2; footprints scored against the BD TOPO outlines.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+
+import numpy as np
+
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, os.path.join(REPO, ".build", "plugins"))
+if not os.path.exists(os.path.join(REPO, ".build", "plugins", "roofrecon")):
+    os.makedirs(os.path.join(REPO, ".build", "plugins"), exist_ok=True)
+    os.symlink(REPO, os.path.join(REPO, ".build", "plugins", "roofrecon"))
+
+from roofrecon.core.building_model import build_building_models, solid_is_closed  # noqa: E402
+from roofrecon.core.primitives import RoofPrimitive, plane_slope_azimuth  # noqa: E402
+
+
+def _iou(a, b) -> float:
+    if a.is_empty or b.is_empty:
+        return 0.0
+    return float(a.intersection(b).area / a.union(b).area)
+
+
+def score(faces, models, prims, truth_footprints, seconds) -> dict:
+    by_id = {p.primitive_id: p for p in prims}
+    closed = [solid_is_closed(m.surfaces[m.lod]) for m in models if m.lod]
+    closed_all = [solid_is_closed(s) for m in models for s in m.surfaces.values()]
+    within = [f.rmse_m <= 1.1 * by_id[f.primitive_id].rmse_m + 0.01 for f in faces
+              if np.isfinite(f.rmse_m) and by_id[f.primitive_id].rmse_m > 0]
+    ious = [_iou(m.footprint, truth_footprints[m.building_id]) for m in models if m.building_id in truth_footprints]
+    rmse = [m.rmse_m for m in models if np.isfinite(m.rmse_m)]
+    return {"buildings": len(models), "ok": sum(m.status == "ok" for m in models),
+            "fallback": sum(m.status == "fallback" for m in models),
+            "failed": sum(m.status == "failed" for m in models),
+            "closed_share": float(np.mean(closed)) if closed else 0.0,
+            "closed_share_all_lods": float(np.mean(closed_all)) if closed_all else 0.0,
+            "faces": len(faces), "face_within_primitive_rmse_share": float(np.mean(within)) if within else None,
+            "median_face_rmse_m": float(np.median([f.rmse_m for f in faces if np.isfinite(f.rmse_m)])) if faces else None,
+            "median_model_rmse_m": float(np.median(rmse)) if rmse else None,
+            "median_footprint_iou": float(np.median(ious)) if ious else None,
+            "footprint_iou_ge_085_share": float(np.mean(np.array(ious) >= 0.85)) if ious else None,
+            "seconds": seconds}
+
+
+def truth_primitives(scene):
+    prims = []
+    for b in scene.buildings:
+        for f in b.faces:
+            params = {k: np.asarray(v) if np.ndim(v) else v for k, v in f["params"].items()}
+            slope, az = plane_slope_azimuth(params["normal"]) if f["kind"] == "plane" else (0.0, 0.0)
+            prims.append(RoofPrimitive(int(f["plane_id"]), b.building_id, f["kind"], int(f["roof_shape"]),
+                                       params, 0, 0.0, slope_deg=slope, azimuth_deg=az))
+    return prims
+
+
+def synthetic(args) -> list:
+    from roofrecon.core.roof_primitives import fit_roof_primitives
+    from roofrecon.core.synthetic_scene import TRUTH_BUILDING_ID, TRUTH_PLANE_ID, TRUTH_ROOF_SHAPE, generate_scene
+
+    rows = []
+    scene = generate_scene(seed=args.seed, size_m=args.size, density_per_m2=6.0, noise_rms_m=0.4)
+    cloud = scene.cloud
+    cid = cloud.extra[TRUTH_BUILDING_ID].astype(np.int32)
+    truth_fp = {b.building_id: b.footprint for b in scene.buildings}
+    # Truth primitives: labels from the true faces (and each primitive's rmse measured on its points).
+    prims = truth_primitives(scene)
+    pid = np.where(cid >= 0, cloud.extra[TRUTH_PLANE_ID], -1).astype(np.int32)
+    for p in prims:
+        sel = pid == p.primitive_id
+        p.n_inliers = int(sel.sum())
+        p.rmse_m = float(np.sqrt(np.mean(p.distance(cloud.xyz[sel]) ** 2))) if sel.any() else 0.0
+    t = time.perf_counter()
+    faces, models = build_building_models(cloud.xyz, cid, pid, prims, scene.truth_dtm)
+    rows.append(("synthetic, truth primitives", score(faces, models, prims, truth_fp, time.perf_counter() - t)))
+    shape = cloud.extra[TRUTH_ROOF_SHAPE].astype(np.uint8)
+    t = time.perf_counter()
+    pid, prims = fit_roof_primitives(cloud.xyz, cid, shape, cloud.rgb, seed=args.seed)
+    t_fit = time.perf_counter() - t
+    t = time.perf_counter()
+    faces, models = build_building_models(cloud.xyz, cid, pid, prims, scene.truth_dtm)
+    row = score(faces, models, prims, truth_fp, time.perf_counter() - t)
+    row["ransac_seconds"] = t_fit
+    rows.append(("synthetic, RANSAC primitives", row))
+    return rows
+
+
+def lidar(args) -> list:
+    from scipy import ndimage
+    from scipy.interpolate import griddata
+    from shapely import wkt as shapely_wkt
+
+    from roofrecon.core.point_cloud_io import read_point_cloud
+    from roofrecon.core.raster import Raster, grid_for_bounds
+    from roofrecon.core.roof_primitives import fit_roof_primitives
+
+    folder = os.path.join(os.path.dirname(REPO), "shared", "data", "ign_lidarhd_rgb")
+    laz = os.path.join(folder, "870000_6618000.subset.postValidation.laz")
+    shp = os.path.join(folder, "870000_6618000.subset.postIA.shp")
+    if not os.path.isfile(laz):
+        return []
+    cloud = read_point_cloud(laz)
+    ground = cloud.classification == 2
+    transform, shape = grid_for_bounds(cloud.xyz[:, 0].min(), cloud.xyz[:, 1].min(),
+                                       cloud.xyz[:, 0].max(), cloud.xyz[:, 1].max(), 0.5)
+    dtm = Raster(np.zeros(shape, np.float32), transform, cloud.crs_wkt, -9999.0)
+    cx, cy = dtm.cell_centers()
+    g = cloud.xyz[ground]
+    dtm.array[:] = griddata(g[:, :2], g[:, 2], (cx, cy), method="nearest").astype(np.float32)
+    bld = np.flatnonzero(cloud.classification == 6)
+    # Euclidean-style clusters: connected 1 m cells of building points.
+    x0, y0 = cloud.xyz[bld, 0].min(), cloud.xyz[bld, 1].min()
+    ij = np.floor((cloud.xyz[bld, :2] - [x0, y0]) / 1.0).astype(int)
+    occ = np.zeros(ij.max(axis=0) + 1, bool)
+    occ[ij[:, 0], ij[:, 1]] = True
+    comp, _ = ndimage.label(ndimage.binary_closing(occ, iterations=1) | occ)
+    cid = np.full(len(cloud), -1, np.int32)
+    cid[bld] = comp[ij[:, 0], ij[:, 1]] - 1
+    sizes = np.bincount(cid[cid >= 0])
+    cid[(cid >= 0) & (sizes[np.maximum(cid, 0)] < 100)] = -1
+    t = time.perf_counter()
+    pid, prims = fit_roof_primitives(cloud.xyz, cid, np.ones(len(cloud), np.uint8), cloud.rgb, seed=args.seed)
+    t_fit = time.perf_counter() - t
+    t = time.perf_counter()
+    faces, models = build_building_models(cloud.xyz, cid, pid, prims, dtm)
+    seconds = time.perf_counter() - t
+    truth = []
+    try:
+        from osgeo import ogr
+        ds = ogr.Open(shp)
+        truth = [shapely_wkt.loads(f.GetGeometryRef().ExportToWkt()) for f in ds.GetLayer()]
+    except Exception:
+        pass
+    matched = {}
+    for m in models:  # the outline overlapping each model most
+        best = max(truth, key=lambda t: t.intersection(m.footprint).area, default=None) if truth else None
+        if best is not None and best.intersection(m.footprint).area > 0:
+            matched[m.building_id] = best.buffer(0)
+    row = score(faces, models, prims, matched, seconds)
+    row["ransac_seconds"] = t_fit
+    return [("lidar IGN LiDAR HD, RANSAC primitives", row)]
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--size", type=float, default=150.0)
+    ap.add_argument("--seed", type=int, default=101)
+    args = ap.parse_args()
+    rows = synthetic(args) + lidar(args)
+    keys = ["buildings", "ok", "fallback", "failed", "closed_share", "closed_share_all_lods", "faces",
+            "face_within_primitive_rmse_share", "median_face_rmse_m", "median_model_rmse_m",
+            "median_footprint_iou", "footprint_iou_ge_085_share", "seconds"]
+    print("| scene | " + " | ".join(keys) + " |")
+    print("|---" * (len(keys) + 1) + "|")
+    for name, r in rows:
+        cells = [("-" if r[k] is None else f"{r[k]:.3f}" if isinstance(r[k], float) else str(r[k])) for k in keys]
+        print(f"| {name} | " + " | ".join(cells) + " |")
+    os.makedirs(os.path.join(REPO, "bench_output"), exist_ok=True)
+    with open(os.path.join(REPO, "bench_output", "bench_models.json"), "w") as f:
+        json.dump({name: r for name, r in rows}, f, indent=1)
+
+
+if __name__ == "__main__":
+    main()

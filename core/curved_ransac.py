@@ -13,7 +13,7 @@ import numpy as np
 from scipy.optimize import least_squares
 from scipy.spatial import cKDTree
 
-from .multicue_ransac import connected_parts
+from .multicue_ransac import connected_parts, multicue_weights, normal_agrees
 from .ransac_parameters import RansacParameters
 
 _CHUNK_ELEMENTS = 2_000_000
@@ -27,7 +27,7 @@ def _unit(v):
 def _local_samples(xyz, tree, rng, count: int, size: int):
     """Minimal sets of `size` points: a random seed and neighbours from a wide neighbourhood."""
     m = len(xyz)
-    k = int(min(m, max(64, m // 3)))
+    k = int(min(m, max(48, m // 10)))
     seeds = rng.integers(0, m, size=count)
     _, nb = tree.query(xyz[seeds], k=k)
     nb = np.asarray(nb).reshape(count, k)
@@ -93,27 +93,46 @@ def sphere_hypotheses(xyz, tree, rng, count, params: RansacParameters):
     return centre, radius, valid
 
 
-def cylinder_distance(xyz, axes, points, radius):
-    """|distance to axis - radius| of points (rows) for cylinders (columns)."""
+def cylinder_distance(xyz, axes, points, radius, normals=None):
+    """|distance to axis - radius| of points (rows) for cylinders (columns), and the cosine between
+    each point's normal and the cylinder's normal at it (None without normals)."""
     pa = xyz @ axes.T
     qa = np.einsum("hi,hi->h", points, axes)
     radial2 = (np.sum(xyz * xyz, axis=1)[:, None] - 2.0 * xyz @ points.T
                + np.sum(points * points, axis=1)[None, :] - (pa - qa) ** 2)
-    return np.abs(np.sqrt(np.maximum(radial2, 0.0)) - radius)
+    rad = np.sqrt(np.maximum(radial2, 0.0))
+    cos = None
+    if normals is not None:  # n(p) . (v - (v . a) a) / |...| with v = p - q
+        nv = np.sum(normals * xyz, axis=1)[:, None] - normals @ points.T
+        cos = (nv - (pa - qa) * (normals @ axes.T)) / np.maximum(rad, 1e-9)
+    return np.abs(rad - radius), cos
 
 
-def sphere_distance(xyz, centres, radius):
+def sphere_distance(xyz, centres, radius, normals=None):
     d2 = (np.sum(xyz * xyz, axis=1)[:, None] - 2.0 * xyz @ centres.T
           + np.sum(centres * centres, axis=1)[None, :])
-    return np.abs(np.sqrt(np.maximum(d2, 0.0)) - radius)
+    dist = np.sqrt(np.maximum(d2, 0.0))
+    cos = None
+    if normals is not None:
+        cos = (np.sum(normals * xyz, axis=1)[:, None] - normals @ centres.T) / np.maximum(dist, 1e-9)
+    return np.abs(dist - radius), cos
 
 
-def _inlier_counts(xyz, distance, threshold_m, n_hyp):
-    counts = np.zeros(n_hyp)
+def _scores(xyz, normals, distance, params: RansacParameters, weighted: bool, n_hyp: int):
+    """S = sum I W per hypothesis: W = W_dis * W_nv when weighted (multi-cue), else 1."""
+    scores = np.zeros(n_hyp)
     step = max(1, _CHUNK_ELEMENTS // max(n_hyp, 1))
     for start in range(0, len(xyz), step):
-        counts += (distance(xyz[start:start + step]) < threshold_m).sum(axis=0)
-    return counts
+        sl = slice(start, start + step)
+        dist, cos = distance(xyz[sl], None if (normals is None or not weighted) else normals[sl])
+        inlier = dist < params.distance_threshold_m
+        if weighted:
+            if cos is not None:
+                inlier &= normal_agrees(cos, params.max_normal_angle_deg)
+            scores += np.where(inlier, multicue_weights(dist, cos, None, params), 0.0).sum(axis=0)
+        else:
+            scores += inlier.sum(axis=0)
+    return scores
 
 
 def refit_cylinder(xyz, axis, point, radius):
@@ -144,76 +163,99 @@ def refit_sphere(xyz, centre, radius):
 
 
 def curved_ransac(xyz: np.ndarray, normals, kind: str, params: RansacParameters, seed: int = 0,
-                  gap_m: float = 1.5) -> Tuple[np.ndarray, List[Dict[str, object]]]:
+                  weighted: bool = True, gap_m: float = 1.5) -> Tuple[np.ndarray, List[Dict[str, object]]]:
     """Iterative RANSAC for 'cylinder' or 'sphere' on one building's curved points (local coords).
 
-    Returns a label per point (-1 = rejected, for the planar path) and per primitive its params dict
-    (RoofPrimitive conventions) with 'rmse_m'.
+    weighted=False is the paper's conventional RANSAC (W = 1); weighted adds the distance and normal
+    weights of the multi-cue score and the normal test. Points near an accepted primitive that no new
+    primitive of min_points takes join it. Returns a label per point (-1 = rejected, for the planar
+    path) and per primitive its params dict (RoofPrimitive conventions) with 'rmse_m'.
     """
     rng = np.random.default_rng(seed)
     deadline = time.monotonic() + params.max_seconds_per_building
-    thr = params.distance_threshold_m
     labels = np.full(len(xyz), -1, np.int64)
     found: List[Dict[str, object]] = []
+    models = []
     remaining = np.arange(len(xyz))
     failures = 0
-    while len(remaining) >= max(params.min_points, 5) and failures < 3 and time.monotonic() < deadline:
+    use_normals = normals if weighted else None
+    # a second vault or dome of one building is a real part of it, not a sliver of noise
+    min_points = max(params.min_points, 5, int(params.curved_min_share * len(xyz)))
+    while len(remaining) >= min_points and failures < 3 and time.monotonic() < deadline:
         pts = xyz[remaining]
-        nrm = None if normals is None else normals[remaining]
-        tree = cKDTree(pts)
-        best, best_count = None, 0.0
-        for _ in range(max(1, params.iterations // params.batch_size)):
-            if kind == "cylinder":
-                axes, points, radius, valid = cylinder_hypotheses(pts, nrm, tree, rng, params.batch_size, params)
-                axes, points, radius = axes[valid], points[valid], radius[valid]
-                dist = lambda q: cylinder_distance(q, axes, points, radius)  # noqa: E731
-            else:
-                centres, radius, valid = sphere_hypotheses(pts, tree, rng, params.batch_size, params)
-                centres, radius = centres[valid], radius[valid]
-                dist = lambda q: sphere_distance(q, centres, radius)  # noqa: E731
-            if not valid.any():
-                continue
-            counts = _inlier_counts(pts, dist, thr, int(valid.sum()))
-            j = int(np.argmax(counts))
-            if counts[j] > best_count:
-                best_count = counts[j]
-                best = (axes[j], points[j], radius[j]) if kind == "cylinder" else (centres[j], radius[j])
-            if time.monotonic() > deadline:
-                break
-        if best is None or best_count < params.min_points:
+        nrm = None if use_normals is None else use_normals[remaining]
+        best = _best_curved_hypothesis(pts, nrm, normals, remaining, kind, params, rng, weighted, deadline)
+        if best is None:
             failures += 1
             continue
-        model, inl = _refine(pts, kind, best, thr, rng)
-        if len(inl) < params.min_points:
-            failures += 1
-            continue
-        parts = connected_parts(pts[inl, :2], gap_m)
-        sizes = np.bincount(parts)
-        inl = inl[parts == int(np.argmax(sizes))]
-        radius = model[-1]
-        if len(inl) < params.min_points or not (params.min_radius_m <= radius <= params.max_radius_m):
+        model, inl = _refine(pts, nrm, kind, best, params, rng)
+        if len(inl) >= min_points:
+            parts = connected_parts(pts[inl, :2], gap_m)
+            inl = inl[parts == int(np.argmax(np.bincount(parts)))]
+        if len(inl) < min_points or not (params.min_radius_m <= model[-1] <= params.max_radius_m):
             failures += 1
             continue
         labels[remaining[inl]] = len(found)
         found.append(_describe(pts[inl], kind, model))
+        models.append(model)
         remaining = np.delete(remaining, inl)
         failures = 0
+    if models and len(remaining):  # leftovers of a fitted roof (noise, edges) join it when close
+        dist = np.stack([_model_distance(xyz[remaining], None, kind, m)[0] for m in models], axis=1)
+        j = np.argmin(dist, axis=1)
+        close = dist[np.arange(len(remaining)), j] < 1.5 * params.distance_threshold_m
+        labels[remaining[close]] = j[close]
     return labels, found
 
 
-def _refine(pts, kind, model, thr, rng):
+def _best_curved_hypothesis(pts, nrm, normals, remaining, kind, params, rng, weighted, deadline):
+    tree = cKDTree(pts)
+    axis_normals = None if normals is None else normals[remaining]
+    best, best_score = None, 0.0
+    for _ in range(max(1, params.iterations // params.batch_size)):
+        if kind == "cylinder":
+            axes, points, radius, valid = cylinder_hypotheses(pts, axis_normals, tree, rng, params.batch_size, params)
+            axes, points, radius = axes[valid], points[valid], radius[valid]
+            dist = lambda q, n: cylinder_distance(q, axes, points, radius, n)  # noqa: E731
+        else:
+            centres, radius, valid = sphere_hypotheses(pts, tree, rng, params.batch_size, params)
+            centres, radius = centres[valid], radius[valid]
+            dist = lambda q, n: sphere_distance(q, centres, radius, n)  # noqa: E731
+        if valid.any():
+            scores = _scores(pts, nrm, dist, params, weighted, int(valid.sum()))
+            j = int(np.argmax(scores))
+            if scores[j] > best_score:
+                best_score = scores[j]
+                best = (axes[j], points[j], radius[j]) if kind == "cylinder" else (centres[j], radius[j])
+        if time.monotonic() > deadline:
+            break
+    return best
+
+
+def _model_distance(pts, nrm, kind, model):
+    if kind == "cylinder":
+        d, c = cylinder_distance(pts, model[0][None], model[1][None], np.array([model[2]]), nrm)
+    else:
+        d, c = sphere_distance(pts, model[0][None], np.array([model[1]]), nrm)
+    return d[:, 0], None if c is None else c[:, 0]
+
+
+def _refine(pts, nrm, kind, model, params: RansacParameters, rng):
     """Two rounds of least-squares refit on the inliers (a random subset of them when many)."""
+    def inliers(m):
+        d, c = _model_distance(pts, nrm, kind, m)
+        ok = d < params.distance_threshold_m
+        if c is not None:
+            ok &= normal_agrees(c, params.max_normal_angle_deg)
+        return np.flatnonzero(ok)
+
     for _ in range(2):
-        d = (cylinder_distance(pts, model[0][None], model[1][None], np.array([model[2]])) if kind == "cylinder"
-             else sphere_distance(pts, model[0][None], np.array([model[1]])))[:, 0]
-        inl = np.flatnonzero(d < thr)
+        inl = inliers(model)
         if len(inl) < 5:
             break
         fit = inl if len(inl) <= _REFIT_POINTS else rng.choice(inl, _REFIT_POINTS, replace=False)
         model = refit_cylinder(pts[fit], *model) if kind == "cylinder" else refit_sphere(pts[fit], *model)
-    d = (cylinder_distance(pts, model[0][None], model[1][None], np.array([model[2]])) if kind == "cylinder"
-         else sphere_distance(pts, model[0][None], np.array([model[1]])))[:, 0]
-    return model, np.flatnonzero(d < thr)
+    return model, inliers(model)
 
 
 def _describe(pts, kind, model) -> Dict[str, object]:

@@ -90,13 +90,15 @@ def normals_of(xyz: np.ndarray, which: np.ndarray, k: int) -> np.ndarray:
 
 def hierarchical_ransac(xyz: np.ndarray, rgb: Optional[np.ndarray], normals: Optional[np.ndarray],
                         params: RansacParameters, seed: int = 0, weighted: bool = True,
-                        levels: Optional[int] = None) -> PlaneSegmentation:
+                        levels: Optional[int] = None, slope_range_deg=None) -> PlaneSegmentation:
     """Planes of one building's flat/sloped points, coarse to fine; levels=1 is single-level RANSAC.
 
     xyz should be local (centred) coordinates. weighted=False gives plain RANSAC (W = 1, no normal
     test). Normals missing are estimated per level from that level's points (coarse levels thus get
     smoother normals), only for the points still to be segmented; given normals are carried along.
+    Planes found keep a slope within slope_range_deg (default: 0 to params.max_slope_deg).
     """
+    slope_range_deg = (0.0, params.max_slope_deg) if slope_range_deg is None else slope_range_deg
     rng = np.random.default_rng(seed)
     deadline = time.monotonic() + params.max_seconds_per_building
     levels = params.levels if levels is None else levels
@@ -127,7 +129,7 @@ def hierarchical_ransac(xyz: np.ndarray, rgb: Optional[np.ndarray], normals: Opt
         found = extract_planes(pts, nrm, col, labels < 0, params, rng, weighted, min_pts,
                                params.max_plane_mse_m2 * strict, params.segmented_ratio * strict,
                                params.component_gap_factor * spacing, deadline,
-                               params.max_primitives_per_building - len(plane_n))
+                               params.max_primitives_per_building - len(plane_n), slope_range_deg)
         for n, d, members in found:
             labels[members] = len(plane_n)
             plane_n.append(n)
@@ -136,7 +138,7 @@ def hierarchical_ransac(xyz: np.ndarray, rgb: Optional[np.ndarray], normals: Opt
         labels_above = labels
     gap = params.component_gap_factor * point_spacing(xyz[:, :2])
     labels, plane_n, plane_d, plane_level = finish_planes(xyz, nrm, labels_above, plane_level, params,
-                                                          weighted, gap)
+                                                          weighted, gap, slope_range_deg)
     return PlaneSegmentation(labels, plane_n, plane_d, plane_level, time.monotonic() > deadline)
 
 

@@ -53,23 +53,31 @@ def plane_hypotheses(xyz: np.ndarray, tree: cKDTree, rng: np.random.Generator, c
     return normals, d, sample, valid
 
 
-def multicue_weights(dist_m, point_normals, model_normals, point_rgb, model_rgb,
-                     params: RansacParameters) -> np.ndarray:
+def multicue_weights(dist_m, cos_nv, colour_dist2, params: RansacParameters) -> np.ndarray:
     """W = W_dis * W_nv * W_rgb of points (rows) for hypotheses (columns), the paper's equations.
 
-    The normal difference uses the model normal signed like the point normal (planes have no
-    inside), so ||n(p) - n(a)||^2 = 2 - 2 |n(p) . n(a)|. NaN normals or no colour give weight 1.
+    dist_m: d(p, a); cos_nv: n(p) . n(a, p) (None: no normals); colour_dist2: ||c(p) - c(a)||^2
+    (None: no colour). Normals are unit, so ||n(p) - n(a, p)||^2 = 2 - 2 |cos| with the model normal
+    signed like the point's (a roof surface has no inside); a NaN normal or no colour gives weight 1.
     """
     w = np.exp(-(dist_m * dist_m) / np.float32(params.sigma_dis_m ** 2))
-    if point_normals is not None:
-        cos = np.abs(point_normals @ model_normals.T)
-        diff2 = np.where(np.isnan(cos), 0.0, 2.0 - 2.0 * np.minimum(cos, 1.0))
+    if cos_nv is not None:
+        diff2 = np.where(np.isnan(cos_nv), 0.0, 2.0 - 2.0 * np.minimum(np.abs(cos_nv), 1.0))
         w *= np.exp(-diff2 / np.float32(params.sigma_nv ** 2)).astype(w.dtype)
-    if point_rgb is not None and model_rgb is not None:
-        c2 = (np.sum(point_rgb ** 2, axis=1)[:, None] - 2.0 * point_rgb @ model_rgb.T
-              + np.sum(model_rgb ** 2, axis=1)[None, :])
-        w *= np.exp(-np.maximum(c2, 0.0) / np.float32(params.sigma_rgb ** 2)).astype(w.dtype)
+    if colour_dist2 is not None:
+        w *= np.exp(-np.maximum(colour_dist2, 0.0) / np.float32(params.sigma_rgb ** 2)).astype(w.dtype)
     return w
+
+
+def colour_distance2(point_rgb, model_rgb):
+    """||c(p) - c(a)||^2 of points (rows) to hypothesis colours (columns)."""
+    return (np.sum(point_rgb ** 2, axis=1)[:, None] - 2.0 * point_rgb @ model_rgb.T
+            + np.sum(model_rgb ** 2, axis=1)[None, :])
+
+
+def normal_agrees(cos_nv, max_angle_deg: float):
+    """Inlier test on normals: within max_angle_deg of the model (NaN normals pass)."""
+    return np.isnan(cos_nv) | (np.abs(cos_nv) >= np.cos(np.radians(max_angle_deg)))
 
 
 def score_hypotheses(xyz32, normals32, rgb32, hyp_normals, hyp_d, hyp_rgb, params: RansacParameters,
@@ -87,17 +95,24 @@ def score_hypotheses(xyz32, normals32, rgb32, hyp_normals, hyp_d, hyp_rgb, param
         inlier = dist < threshold_m
         counts += inlier.sum(axis=0)
         if weighted:
-            w = multicue_weights(dist, None if normals32 is None else normals32[sl], hn,
-                                 None if rgb32 is None else rgb32[sl], hc, params)
-            scores += np.where(inlier, w, 0.0).sum(axis=0)
+            cos = None if normals32 is None else normals32[sl] @ hn.T
+            c2 = None if (rgb32 is None or hc is None) else colour_distance2(rgb32[sl], hc)
+            scores += np.where(inlier, multicue_weights(dist, cos, c2, params), 0.0).sum(axis=0)
         else:
             scores += inlier.sum(axis=0)
     return scores, counts
 
 
+def slope_ok(nz, slope_range_deg) -> np.ndarray:
+    """Whether planes with normal z-components nz have a slope within (min, max) degrees."""
+    lo, hi = slope_range_deg
+    return (nz >= np.cos(np.radians(hi)) - 1e-12) & (nz <= np.cos(np.radians(lo)) + 1e-12)
+
+
 def best_plane_hypothesis(xyz, normals, rgb, rng: np.random.Generator, params: RansacParameters,
-                          weighted: bool, threshold_m: float, deadline: float):
-    """The highest-scoring plane over batches of hypotheses, stopping adaptively (or None)."""
+                          weighted: bool, threshold_m: float, deadline: float, slope_range_deg=(0.0, 90.0)):
+    """The highest-scoring plane with a slope in range over batches of hypotheses, stopping
+    adaptively (or None)."""
     m = len(xyz)
     tree = cKDTree(xyz)
     score_idx = np.arange(m)
@@ -107,12 +122,11 @@ def best_plane_hypothesis(xyz, normals, rgb, rng: np.random.Generator, params: R
     n32 = None if (normals is None or not weighted) else normals[score_idx].astype(np.float32)
     c32 = None if (rgb is None or not weighted) else rgb[score_idx].astype(np.float32)
     best, best_score, best_count, drawn = None, -1.0, 0.0, 0
-    min_nz = np.cos(np.radians(params.max_slope_deg))
     needed = params.iterations
     while drawn < min(needed, params.iterations):
         count = int(min(params.batch_size, params.iterations - drawn))
         hn, hd, sample, valid = plane_hypotheses(xyz, tree, rng, count, params.sample_neighbours)
-        valid &= hn[:, 2] >= min_nz
+        valid &= slope_ok(hn[:, 2], slope_range_deg)
         drawn += count
         if valid.any():
             hn, hd, sample = hn[valid], hd[valid], sample[valid]
@@ -134,8 +148,7 @@ def plane_inliers(xyz, normals, plane, threshold_m: float, max_angle_deg: Option
     normal, d = plane
     ok = np.abs(xyz @ normal + d) < threshold_m
     if max_angle_deg is not None and normals is not None:
-        cos = np.abs(normals @ normal)
-        ok &= np.isnan(cos) | (cos >= np.cos(np.radians(max_angle_deg)))
+        ok &= normal_agrees(normals @ normal, max_angle_deg)
     return ok
 
 
@@ -155,11 +168,13 @@ def connected_parts(xy: np.ndarray, gap_m: float) -> np.ndarray:
 
 def extract_planes(xyz, normals, rgb, active, params: RansacParameters, rng: np.random.Generator,
                    weighted: bool, min_points: int, max_mse_m2: float, segmented_ratio: float,
-                   gap_m: float, deadline: float, max_planes: int) -> List[Tuple[np.ndarray, float, np.ndarray]]:
+                   gap_m: float, deadline: float, max_planes: int,
+                   slope_range_deg=(0.0, 90.0)) -> List[Tuple[np.ndarray, float, np.ndarray]]:
     """Iterative RANSAC on the active points: find the best plane, keep its connected inliers, repeat.
 
     Stops when the segmented ratio (of all points given, fitted before or now) is reached, when the
-    best plane has fewer than min_points connected inliers, or its MSE exceeds max_mse_m2.
+    best plane has fewer than min_points connected inliers, or its MSE exceeds max_mse_m2. Planes
+    keep a slope within slope_range_deg (the roof shape label tells flat from sloped roofs).
     Returns (normal, d, indices) per plane; a plane spanning separate roofs becomes one per part.
     """
     thr = params.distance_threshold_m
@@ -173,7 +188,7 @@ def extract_planes(xyz, normals, rgb, active, params: RansacParameters, rng: np.
         pts = xyz[remaining]
         nrm = None if normals is None else normals[remaining]
         plane = best_plane_hypothesis(pts, nrm, None if rgb is None else rgb[remaining], rng, params,
-                                      weighted, thr, deadline)
+                                      weighted, thr, deadline, slope_range_deg)
         if plane is None:
             failures += 1
             continue
@@ -191,8 +206,8 @@ def extract_planes(xyz, normals, rgb, active, params: RansacParameters, rng: np.
             continue
         biggest = inl[parts == keep[np.argmax(sizes[keep])]]
         n, d = fit_plane_svd(pts[biggest])
-        if n[2] < np.cos(np.radians(params.max_slope_deg)):
-            failures += 1  # a wall or smeared edge, not a roof
+        if not slope_ok(n[2], slope_range_deg):
+            failures += 1  # e.g. a wall or smeared edge, not a roof
             continue
         if np.mean((pts[biggest] @ n + d) ** 2) > max_mse_m2:
             break

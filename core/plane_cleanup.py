@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
-from .multicue_ransac import connected_parts, fit_plane_svd
+from .multicue_ransac import connected_parts, fit_plane_svd, normal_agrees
 from .ransac_parameters import RansacParameters
 
 
@@ -114,8 +114,7 @@ def assign_to_nearest_plane(xyz, normals, labels, plane_n, plane_d, params: Rans
     dist = np.abs(np.einsum("wi,wki->wk", xyz[which], plane_n[cand]) + plane_d[cand])
     ok = dist < params.distance_threshold_m
     if weighted and normals is not None:
-        cos = np.abs(np.einsum("wi,wki->wk", normals[which], plane_n[cand]))
-        ok &= np.isnan(cos) | (cos >= np.cos(np.radians(params.max_normal_angle_deg)))
+        ok &= normal_agrees(np.einsum("wi,wki->wk", normals[which], plane_n[cand]), params.max_normal_angle_deg)
     dist = np.where(ok, dist, np.inf)
     rows = np.arange(len(which))
     best = np.argmin(dist, axis=1)
@@ -148,7 +147,20 @@ def refit_all(xyz, labels):
     return np.array([f[0] for f in fits]).reshape(-1, 3), np.array([f[1] for f in fits])
 
 
-def finish_planes(xyz, normals, labels, levels, params: RansacParameters, weighted: bool, gap_m: float):
+def drop_planes_out_of_range(labels, levels, plane_n, plane_d, slope_range_deg):
+    """Planes whose refit left the slope range lose their points (to the next path)."""
+    lo, hi = slope_range_deg
+    nz = plane_n[:, 2] if len(plane_n) else np.zeros(0)
+    keep = (nz >= np.cos(np.radians(hi)) - 1e-9) & (nz <= np.cos(np.radians(lo)) + 1e-9)
+    if keep.all():
+        return labels, levels, plane_n, plane_d
+    new_id = np.where(keep, np.cumsum(keep) - 1, -1)
+    labels = np.where(labels >= 0, new_id[np.maximum(labels, 0)], -1)
+    return labels, levels[keep], plane_n[keep], plane_d[keep]
+
+
+def finish_planes(xyz, normals, labels, levels, params: RansacParameters, weighted: bool, gap_m: float,
+                  slope_range_deg=(0.0, 90.0)):
     """The clean-up sequence on level-0 points; returns labels, normals, offsets, levels."""
     labels, levels = merge_coplanar_planes(xyz, labels, levels, params)
     labels, source = split_disconnected(xyz, labels, gap_m, 3)
@@ -163,4 +175,5 @@ def finish_planes(xyz, normals, labels, levels, params: RansacParameters, weight
     if len(plane_n) and params.assign_leftovers:
         labels = assign_to_nearest_plane(xyz, normals, labels, plane_n, plane_d, params, weighted)
         plane_n, plane_d = refit_all(xyz, labels)
+    labels, levels, plane_n, plane_d = drop_planes_out_of_range(labels, levels, plane_n, plane_d, slope_range_deg)
     return labels, plane_n, plane_d, levels

@@ -29,10 +29,12 @@ class RansacParameters:
     normal_neighbours: int = 16           # k of the k-NN normals when none are given
     component_gap_factor: float = 2.5     # a plane's inliers are connected within this x spacing
     assign_leftovers: bool = True         # unfitted points join the nearest compatible primitive
-    flat_max_slope_deg: float = 5.0       # planes flatter than this are 'flat' roofs
+    flat_max_slope_deg: float = 6.0       # planes of points labelled flat are at most this steep
+    sloped_min_slope_deg: float = 4.0     # planes of points labelled sloped are at least this steep
     max_slope_deg: float = 70.0           # steeper planes are walls or smeared roof edges, not roofs
     min_radius_m: float = 1.0             # curved primitives outside these radii are rejected
     max_radius_m: float = 60.0
+    curved_min_share: float = 0.2         # a curved primitive holds at least this share of its shape's points
     max_primitives_per_building: int = 60
     max_seconds_per_building: float = 10.0
     score_sample_points: int = 6000       # hypotheses are scored on at most this many points

@@ -71,57 +71,69 @@ def fit_roof_primitives(xyz: np.ndarray, cluster_id: np.ndarray, roof_shape: np.
 
 
 def fit_building(xyz, roof_shape, rgb, normals, params: RansacParameters, seed: int, method: str):
-    """[(point indices, RoofPrimitive)] of one building (ids filled in by the caller)."""
+    """[(point indices, RoofPrimitive)] of one building (ids filled in by the caller).
+
+    As the paper, each roof shape is fitted on its own points: curved first, then flat points with
+    near-horizontal planes; what those reject joins the sloped points, fitted with tilted planes.
+    """
     centre = xyz.mean(axis=0)
     local = xyz - centre  # float32 scoring stays precise at UTM offsets
     found = []
-    planar = np.isin(roof_shape, (FLAT, SLOPED))
+    free = np.zeros(len(xyz), bool)  # points rejected by an earlier fit
     curved_normals = normals
-    if curved_normals is None and np.any(roof_shape >= CYLINDRICAL):
+    if curved_normals is None and np.any((roof_shape == CYLINDRICAL) | (roof_shape == SPHERICAL)):
         curved_normals = estimate_normals(local, params.normal_neighbours)
     for shape, kind in ((CYLINDRICAL, CYLINDER), (SPHERICAL, SPHERE)):
         idx = np.flatnonzero(roof_shape == shape)
         if len(idx) < params.min_points:
-            planar[idx] = True
+            free[idx] = True
             continue
-        labels, fitted = curved_ransac(local[idx], curved_normals[idx], kind, params, seed + shape)
-        planar[idx[labels < 0]] = True  # rejected by the curved fit: back to the planar path
+        labels, fitted = curved_ransac(local[idx], curved_normals[idx], kind, params, seed + shape,
+                                       weighted=method != "plain")
+        free[idx[labels < 0]] = True  # rejected by the curved fit: back to the planar path
         for k, p in enumerate(fitted):
             members = idx[labels == k]
             found.append((members, _curved_primitive(kind, shape, p, centre, len(members))))
-    idx = np.flatnonzero(planar)
-    if len(idx) >= max(params.min_points, 3):
+    passes = ((FLAT, roof_shape == FLAT, (0.0, params.flat_max_slope_deg)),
+              (SLOPED, (roof_shape == SLOPED) | free, (params.sloped_min_slope_deg, params.max_slope_deg)))
+    for shape, use, slope_range in passes:
+        idx = np.flatnonzero(use | (free & (shape == SLOPED)))
+        if len(idx) < max(params.min_points, 3):
+            free[idx] = True
+            continue
         seg = segment_planes(local[idx], None if rgb is None else rgb[idx],
-                             None if normals is None else normals[idx], params, seed, method)
+                             None if normals is None else normals[idx], params, seed + shape, method, slope_range)
+        free[idx[seg.labels < 0]] = True
         for k in range(len(seg.normals)):
             members = idx[seg.labels == k]
-            found.append((members, _plane_primitive(seg, k, local[members], centre, params)))
+            free[members] = False
+            found.append((members, _plane_primitive(seg, k, local[members], centre, shape)))
     return found
 
 
-def segment_planes(xyz, rgb, normals, params: RansacParameters, seed: int, method: str) -> PlaneSegmentation:
+def segment_planes(xyz, rgb, normals, params: RansacParameters, seed: int, method: str,
+                   slope_range_deg=None) -> PlaneSegmentation:
     """Plane segmentation of planar points by the chosen method."""
     if method == "hierarchical":
-        return hierarchical_ransac(xyz, rgb, normals, params, seed)
+        return hierarchical_ransac(xyz, rgb, normals, params, seed, slope_range_deg=slope_range_deg)
     if method == "multicue":
-        return hierarchical_ransac(xyz, rgb, normals, params, seed, levels=1)
+        return hierarchical_ransac(xyz, rgb, normals, params, seed, levels=1, slope_range_deg=slope_range_deg)
     if method == "plain":
-        return hierarchical_ransac(xyz, None, None, params, seed, weighted=False, levels=1)
+        return hierarchical_ransac(xyz, None, None, params, seed, weighted=False, levels=1,
+                                   slope_range_deg=slope_range_deg)
     labels = region_growing(xyz, LOOSE if method == "region_growing" else STRICT, params.min_points,
                             normals, params.max_seconds_per_building)
     k = int(labels.max()) + 1
     planes = [fit_plane_svd(xyz[labels == j]) for j in range(k)]
-    seg = PlaneSegmentation(labels, np.array([p[0] for p in planes]).reshape(-1, 3),
-                            np.array([p[1] for p in planes]), np.zeros(k, np.int64))
-    return seg
+    return PlaneSegmentation(labels, np.array([p[0] for p in planes]).reshape(-1, 3),
+                             np.array([p[1] for p in planes]), np.zeros(k, np.int64))
 
 
-def _plane_primitive(seg: PlaneSegmentation, k: int, local, centre, params: RansacParameters) -> RoofPrimitive:
+def _plane_primitive(seg: PlaneSegmentation, k: int, local, centre, shape: int) -> RoofPrimitive:
     n = seg.normals[k]
     d_local = float(seg.offsets[k])
     rmse = float(np.sqrt(np.mean((local @ n + d_local) ** 2)))
     slope, azimuth = plane_slope_azimuth(n)
-    shape = FLAT if slope < params.flat_max_slope_deg else SLOPED
     return RoofPrimitive(-1, -1, PLANE, shape, {"normal": n.copy(), "d": d_local - float(n @ centre)},
                          len(local), rmse, int(seg.levels[k]), slope, azimuth)
 

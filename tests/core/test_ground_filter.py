@@ -102,3 +102,19 @@ def test_fill_voids_interpolates_linearly_inside_and_nearest_outside():
     assert np.all(filled[:, 45:] <= ramp[:, 44:45] + 1e-6)
     with pytest.raises(RoofReconError):
         fill_voids(np.full((3, 3), np.nan))
+
+
+def test_cloth_simulation_prints_nothing_on_stdout():
+    """qgis_process --json reads standard output: CSF's own printf must not reach it."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    plugins = Path(__file__).resolve().parents[2] / ".build" / "plugins"
+    code = ("import numpy as np; from roofrecon.core.ground_filter import ground_filter; "
+            "rng = np.random.default_rng(0); xyz = np.c_[rng.uniform(0, 50, (5000, 2)), rng.normal(0, .1, 5000)]; "
+            "print('ground', int(ground_filter(xyz).sum()))")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120,
+                          env={**__import__("os").environ, "PYTHONPATH": str(plugins)})
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.startswith("ground ") and "Configuring" not in proc.stdout

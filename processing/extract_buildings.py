@@ -1,0 +1,119 @@
+"""Processing algorithm: Extract building points (mask + height above DTM, Euclidean clusters)."""
+from __future__ import annotations
+
+import numpy as np
+from qgis.core import (
+    QgsGeometry,
+    QgsProcessingException,
+    QgsProcessingParameterFeatureSink,
+    QgsProcessingParameterNumber,
+    QgsProcessingParameterRasterDestination,
+    QgsProcessingParameterRasterLayer,
+)
+
+from . import common
+from ..core.building_points import building_points, cluster_footprints, derive_building_mask, euclidean_clusters
+from ..core.point_cloud import CLASS_BUILDING, CLASS_UNCLASSIFIED, CLUSTER_ID
+from ..qgis_compat import WKB_POLYGON
+
+MIN_HEIGHT = "MIN_HEIGHT"
+TOLERANCE = "TOLERANCE"
+MIN_POINTS = "MIN_POINTS"
+MAX_POINTS = "MAX_POINTS"
+SEED_HEIGHT = "SEED_HEIGHT"
+MASK_CELL = "MASK_CELL"
+FOOTPRINT_FIELDS = [("cluster_id", int), ("n_points", int), ("min_height", float), ("median_height", float),
+                    ("max_height", float)]
+
+
+class ExtractBuildingsAlgorithm(common.RoofReconAlgorithm):
+    NAME = "extractbuildings"
+    DISPLAY_NAME = "Extract building points"
+    GROUP = "Point cloud preparation"
+    GROUP_ID = "preparation"
+    HELP = ("Building points are the points inside the building mask (any cell value > 0) and at least the "
+            "minimum height above the DTM; they get class 6 and are split into buildings by Euclidean cluster "
+            "extraction (points closer than the tolerance are linked; clusters outside the size limits get "
+            "cluster_id -1). Without a mask, one is derived as Danesfield's height segmentation did: cells "
+            "above the minimum height whose points are smooth (trees are rough and green), grown from seeds "
+            "above the seed height, small and thin regions dropped; it can be saved as a GeoTIFF. Optional "
+            "output: a concave-hull footprint per cluster with its point count and heights above the DTM.")
+
+    def initAlgorithm(self, config=None):
+        common.add_points_parameter(self)
+        self.addParameter(QgsProcessingParameterRasterLayer(common.DTM, self.tr("DTM")))
+        self.addParameter(QgsProcessingParameterRasterLayer(
+            common.MASK, self.tr("Building mask (empty: derive one from the points)"), optional=True))
+        number = QgsProcessingParameterNumber
+        self.addParameter(number(MIN_HEIGHT, self.tr("Minimum height above the DTM (m)"), number.Double, 2.0,
+                                 minValue=0.0))
+        self.addParameter(number(TOLERANCE, self.tr("Cluster tolerance (m)"), number.Double, 2.0, minValue=0.01))
+        self.addParameter(number(MIN_POINTS, self.tr("Minimum points per cluster"), number.Integer, 100, minValue=1))
+        self.addParameter(number(MAX_POINTS, self.tr("Maximum points per cluster"), number.Integer, 600000,
+                                 minValue=1))
+        self.addParameter(number(SEED_HEIGHT, self.tr("Seed height of a derived mask (m)"), number.Double, 4.0,
+                                 minValue=0.0))
+        self.addParameter(number(MASK_CELL, self.tr("Cell size of a derived mask (m)"), number.Double, 0.5,
+                                 minValue=0.05))
+        common.add_points_destination(self, "Points with building class and cluster_id")
+        self.addParameter(QgsProcessingParameterFeatureSink(
+            common.FOOTPRINTS, self.tr("Cluster footprints"), optional=True, createByDefault=False))
+        self.addParameter(QgsProcessingParameterRasterDestination(
+            common.OUTPUT_MASK, self.tr("Derived building mask"), optional=True, createByDefault=False))
+
+    def processAlgorithm(self, parameters, context, feedback):
+        cloud = common.read_points(self, parameters, context, require_crs=False)
+        dtm = common.read_raster_parameter(self, parameters, context, common.DTM)
+        if dtm is None:
+            raise QgsProcessingException(self.tr("A DTM is required: run 'Ground filter and DTM' first"))
+        common.check_same_crs(self, cloud, dtm, "DTM")
+        mask = common.read_raster_parameter(self, parameters, context, common.MASK)
+        if mask is not None:
+            common.check_same_crs(self, cloud, mask, "building mask")
+        min_height = self.parameterAsDouble(parameters, MIN_HEIGHT, context)
+        progress = common.core_progress(feedback)
+        results = {}
+        with common.core_errors():
+            if mask is None:
+                mask = derive_building_mask(cloud, dtm, self.parameterAsDouble(parameters, MASK_CELL, context),
+                                            min_height, self.parameterAsDouble(parameters, SEED_HEIGHT, context),
+                                            progress=progress.part(0.0, 0.4))
+                if parameters.get(common.OUTPUT_MASK):
+                    results[common.OUTPUT_MASK] = common.write_raster_output(
+                        mask, self.parameterAsOutputLayer(parameters, common.OUTPUT_MASK, context))
+            selected = building_points(cloud.xyz, dtm, mask, min_height, cloud.crs_wkt, progress)
+            index = np.flatnonzero(selected)
+            ids = np.full(len(cloud), -1, np.int32)
+            ids[index] = euclidean_clusters(
+                cloud.xyz[index], self.parameterAsDouble(parameters, TOLERANCE, context),
+                self.parameterAsInt(parameters, MIN_POINTS, context),
+                self.parameterAsInt(parameters, MAX_POINTS, context), progress.part(0.4, 0.85))
+        if len(index) == 0:
+            feedback.pushWarning(self.tr("No building points found: the output has no cluster"))
+        classes = cloud.classification.copy()
+        classes[(classes == CLASS_BUILDING) & ~selected] = CLASS_UNCLASSIFIED
+        classes[selected] = CLASS_BUILDING
+        cloud.classification = classes
+        cloud = cloud.with_dimension(CLUSTER_ID, ids)
+        n_clusters = int(ids.max()) + 1
+        feedback.pushInfo(self.tr("{} building points, {} clusters").format(len(index), n_clusters))
+        if parameters.get(common.FOOTPRINTS):
+            results[common.FOOTPRINTS] = self.footprints(parameters, context, cloud, ids, dtm)
+        progress.update(0.95)
+        results[common.OUTPUT_POINTS] = common.write_points(
+            cloud, self.parameterAsFileOutput(parameters, common.OUTPUT_POINTS, context))
+        return results
+
+    def footprints(self, parameters, context, cloud, ids, dtm):
+        rows = []
+        for fp in cluster_footprints(cloud.xyz, ids, dtm):
+            attributes = [fp["cluster_id"], fp["n_points"], fp["min_height_m"], fp["median_height_m"],
+                          fp["max_height_m"]]
+            for part in getattr(fp["polygon"], "geoms", [fp["polygon"]]):  # Polygon layer: one row per part
+                rows.append((QgsGeometry.fromWkt(part.wkt), attributes))
+        return common.write_features(self, parameters, context, common.FOOTPRINTS,
+                                     common.make_fields(FOOTPRINT_FIELDS), WKB_POLYGON,
+                                     common.qgis_crs(cloud.crs_wkt), rows)
+
+
+ALGORITHMS = [ExtractBuildingsAlgorithm]

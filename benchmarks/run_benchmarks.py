@@ -75,6 +75,23 @@ def synthetic_scenes(seeds, sizes):
         yield f"synthetic seed {seed}, {size:g} m", scene, float(size)
 
 
+def error_budget(scores) -> dict:
+    """Where the 2D errors are (m2): whole buildings missed or invented vs the edges of matched ones."""
+    b = scores.per_building
+    matched = [r for r in b if r["matched"]]
+    fn_missed = sum(r["area_ref_m2"] * (1 - (r["comp_2d"] if r["comp_2d"] == r["comp_2d"] else 0.0))
+                    for r in b if r["ref_building"] > 0 and not r["matched"])
+    fp_invented = sum(r["area_test_m2"] for r in b if r["ref_building"] < 0)
+    ratio = [r["area_test_m2"] / r["area_ref_m2"] for r in matched if r["area_ref_m2"] > 0]
+    return dict(fn_m2=scores.counts["fn_2d_m2"], fn_missed_buildings_m2=fn_missed,
+                fp_m2=scores.counts["fp_2d_m2"], fp_invented_buildings_m2=fp_invented,
+                n_missed=sum(1 for r in b if r["ref_building"] > 0 and not r["matched"]),
+                n_invented=sum(1 for r in b if r["ref_building"] < 0),
+                matched_area_ratio=float(np.median(ratio)) if ratio else None,
+                matched_height_error_68_m=float(np.median([r["height_error_68_m"] for r in matched]))
+                if matched else None)
+
+
 def score_scene(name, result, truth_dsm, truth_dtm, truth_mask, out_dir):
     """Render the models on the reference grid and score them; writes the scene's HTML report."""
     ref_dsm = truth_dsm.array.astype(np.float64)
@@ -115,6 +132,7 @@ def run_scene(name, cloud, input_mask, truth, seed, models, out_dir, tile_size=N
     if scored is not None:
         scores, _, report = scored
         entry["scores"] = {k: v for k, v in scores.as_dict().items() if k not in ("per_building",)}
+        entry["error_budget"] = error_budget(scores)
         entry["report"] = os.path.relpath(report, REPO)
     entry["seconds_total"] = time.perf_counter() - t0
     for r in entry["stages"]:
@@ -152,6 +170,19 @@ def markdown(entries, commit, models):
                      f" / {s['n_matched']} |")
     for aoi, s in PAPER_SCORES.items():
         lines.append(f"| paper {aoi} | " + " | ".join(fmt(s[k]) for k in SCORE_KEYS) + " | - | - |")
+    lines += ["", "## Where the 2D error is (from the per-building matching)", "",
+              "| scene | FN m2 | of it in missed buildings | FP m2 | of it in invented buildings |"
+              " matched: median area test/ref | matched: median height err 68% (m) |",
+              "|---|---|---|---|---|---|---|"]
+    for e in entries:
+        b = e.get("error_budget")
+        if b:
+            lines.append(f"| {e['scene']} | {b['fn_m2']:.0f} | {b['fn_missed_buildings_m2']:.0f} "
+                         f"({b['n_missed']} bldg) | {b['fp_m2']:.0f} | {b['fp_invented_buildings_m2']:.0f} "
+                         f"({b['n_invented']} bldg) | {fmt(b['matched_area_ratio'])} | "
+                         f"{fmt(b['matched_height_error_68_m'])} |")
+    lines += ["", "The synthetic scenes' input mask misses one building and adds one false polygon on purpose "
+              "(core/synthetic_scene.py); the real scenes get the reference mask itself as input."]
     sized = [e for e in entries if e.get("tile_size_m")]
     if sized:
         stage_names = list(dict.fromkeys(r["name"] for e in sized for r in e["stages"]))

@@ -225,3 +225,22 @@ def test_rasterize_polygonz_faces_without_an_id_field(roofrecon_provider, refere
     assert (~dsm.valid()).sum() == 80 * 80 - 16 * 16          # no DTM given: nodata elsewhere
     # Row 60's centre lies at local y = 40 - 60.5 * 0.5 = 9.75 m: z = 25 + 4 * (9.75 - 2) / 8.
     assert dsm.array[60, 10] == pytest.approx(25 + 4 * (40 - 60.5 * CELL - 2) / 8, abs=1e-4)
+
+
+@pytest.mark.slow
+def test_evaluate_through_qgis_process(qgis_process, reference, tmp_path):
+    """Headless, as scripts/demo.py runs it: the reference against itself scores 1.0."""
+    import subprocess
+
+    exe, env = qgis_process
+    html = tmp_path / "report.html"
+    proc = subprocess.run([exe, "run", "roofrecon:evaluate", "--json", "--",
+                           f"REFERENCE_DSM={reference['dsm']}", f"REFERENCE_DTM={reference['dtm']}",
+                           f"REFERENCE_MASK={reference['mask']}", f"TEST_DSM={reference['dsm']}",
+                           f"TEST_MASK={reference['mask']}", f"OUTPUT_TABLE={tmp_path / 'table.gpkg'}",
+                           f"OUTPUT_JSON={tmp_path / 's.json'}", f"OUTPUT_HTML={html}"],
+                          env=env, capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
+    results = json.loads(proc.stdout[proc.stdout.index("{"):])["results"]
+    assert results["IOU_3D"] == pytest.approx(1.0) and results["N_MATCHED"] == 2
+    assert html.exists() and json.load(open(tmp_path / "s.json"))["iou_2d"] == pytest.approx(1.0)

@@ -19,7 +19,7 @@ from .point_cloud import CLASS_VEGETATION, PointCloud
 from .raster import Raster, grid_for_bounds
 
 SURFACE_CELL_M = 0.5
-GRID_MARGIN = 1.03  # sampling grid a little denser than the voids need: never short of the target
+GRID_MARGIN = 1.06  # sampling grid a little denser than the voids need: never short of the target
 
 
 @dataclass(frozen=True)
@@ -109,12 +109,14 @@ def cast_shadow(surface: Raster, sun_azimuth_deg: float, sun_elevation_deg: floa
     steps = int(min(np.ceil(relief / rise), 400))
     az = np.radians(sun_azimuth_deg)
     dc, dr = np.sin(az), -np.cos(az)   # towards the sun; rows grow southwards
-    rr, cc = np.mgrid[0:rows, 0:cols]
+    pad = steps + 1
+    padded = np.pad(a, pad, mode="edge")
     shadow = np.zeros(a.shape, bool)
+    threshold = a + min_depth_m
     for k in range(1, steps + 1):  # loop over march steps, vectorised over cells
-        r2 = np.clip(np.round(rr + k * dr).astype(np.int64), 0, rows - 1)
-        c2 = np.clip(np.round(cc + k * dc).astype(np.int64), 0, cols - 1)
-        shadow |= a[r2, c2] - k * rise > a + min_depth_m
+        r0 = pad + int(round(k * dr))
+        c0 = pad + int(round(k * dc))
+        shadow |= padded[r0:r0 + rows, c0:c0 + cols] - k * rise > threshold
     return shadow
 
 
@@ -189,11 +191,13 @@ def noise_amplitude(xy: np.ndarray, in_shadow: np.ndarray, params: StereoArtefac
 
 
 def satellite_artefacts(xyz: np.ndarray, classification: Optional[np.ndarray], params: StereoArtefacts,
-                        rng: np.random.Generator, target_points: Optional[int] = None) -> ArtefactResult:
+                        rng: np.random.Generator, target_points: Optional[int] = None,
+                        known_voids: Optional[np.ndarray] = None) -> ArtefactResult:
     """Apply the stereo model to a clean, near-regular, wall-free top surface.
 
-    Order: smear edges on the clean surface, drop points in voids and shadows, thin at random to
-    `target_points`, then add correlated height noise (extra noise on vegetation).
+    Order: smear edges on the clean surface, drop points in voids and shadows (and where
+    `known_voids` is set: glass, water the caller knows of), thin at random to `target_points`,
+    then add correlated height noise (extra noise on vegetation).
     """
     n = len(xyz)
     if n == 0:
@@ -205,6 +209,8 @@ def satellite_artefacts(xyz: np.ndarray, classification: Optional[np.ndarray], p
                          surface.transform)
     in_shadow = shadow_grid.sample(xy, outside=0.0) > 0.5
     lost = matching_voids(xy, in_shadow, params, rng)
+    if known_voids is not None:
+        lost |= known_voids
     index = np.flatnonzero(~lost)
     if target_points is not None and len(index) > target_points:
         index = np.sort(rng.choice(index, int(target_points), replace=False))

@@ -16,6 +16,8 @@ SOIL = np.array([0.56, 0.48, 0.37])
 GRASS = np.array([0.36, 0.50, 0.26])
 FOLIAGE = np.array([0.20, 0.38, 0.16])
 CLUTTER = np.array([0.62, 0.62, 0.63])
+WATER = np.array([0.16, 0.25, 0.30])
+GLASS = np.array([0.25, 0.32, 0.38])
 
 
 @dataclass

@@ -12,7 +12,8 @@ from shapely.geometry import Point, box
 from shapely.ops import unary_union
 
 from .synthetic_buildings import (ROOF_KINDS, RoofModel, TruthBuilding, design_roof, face_roof_shape)
-from .synthetic_ground import (CLUTTER, ROOF_MATERIALS, Terrain, Tree, car_boxes, make_terrain, make_tree)
+from .synthetic_ground import (CLUTTER, GLASS, ROOF_MATERIALS, WATER, Terrain, Tree, car_boxes, make_terrain,
+                               make_tree)
 
 KIND_WEIGHTS = {"flat": 0.3, "shed": 0.1, "gable": 0.2, "hip": 0.14, "multi_plane": 0.1,
                 "vault": 0.08, "dome": 0.08}
@@ -36,6 +37,10 @@ class SceneLayout:
     car_colour_index: list = field(default_factory=list)
     spare_cells: list = field(default_factory=list)        # (x0, y0) of cells without a building
     false_polygon: object = None          # what the user's mask wrongly calls a building
+    glass: list = field(default_factory=list)   # (building index, (u0, u1, v0, v1)) skylights
+    ponds: list = field(default_factory=list)   # (x, y, semi_a, semi_b) water
+    water_colour_index: int = 0
+    glass_colour_index: int = 0
 
 
 def _building_specs(n: int, rng: np.random.Generator):
@@ -105,7 +110,25 @@ def make_layout(size_m: float, n_buildings: int, rng: np.random.Generator) -> Sc
     layout.colours = np.concatenate(palette)
     _add_trees(layout, rng)
     _add_cars_and_false_building(layout, rng, street_angle)
+    _add_glass_and_water(layout, rng)
     return layout
+
+
+def _add_glass_and_water(layout: SceneLayout, rng) -> None:
+    """Surfaces stereo matching fails on: glass skylights on large flat roofs, a pond in a park."""
+    layout.water_colour_index, layout.glass_colour_index = len(layout.colours), len(layout.colours) + 1
+    layout.colours = np.concatenate([layout.colours, WATER[None], GLASS[None]])
+    flat = [b for b, m in enumerate(layout.models) if m.kind == "flat" and layout.local_footprints[b].area > 150]
+    for b in list(rng.permutation(flat))[:2]:
+        u0, u1, v0, v1 = layout.models[b].wings[0][0]
+        fu, fv = rng.uniform(0.3, 0.5), rng.uniform(0.3, 0.5)
+        cu, cv = rng.uniform(u0 + fu * (u1 - u0) / 2 + 1, u1 - fu * (u1 - u0) / 2 - 1), 0.0
+        layout.glass.append((int(b), (cu - fu * (u1 - u0) / 2, cu + fu * (u1 - u0) / 2,
+                                      cv - fv * (v1 - v0) / 2, cv + fv * (v1 - v0) / 2)))
+    if len(layout.spare_cells) > 1:
+        x0, y0 = layout.spare_cells[1]
+        c = layout.cell_m
+        layout.ponds.append((x0 + c / 2, y0 + c / 2, rng.uniform(0.15, 0.3) * c, rng.uniform(0.1, 0.2) * c))
 
 
 def _place_building(b, kind, size, x0, y0, cell, street_angle, layout, rng, plane_id):

@@ -73,7 +73,7 @@ def generate_scene(seed: int = 0, size_m: float = 300.0, density_per_m2: float =
     truth_dtm, truth_dsm, truth_mask = _truth_rasters(layout, size_m)
     # The sampling grid is denser than the target by what the voids will take.
     shadow = cast_shadow(truth_dsm, params.sun_azimuth_deg, params.sun_elevation_deg).mean()
-    keep = expected_keep_fraction(params, float(shadow))
+    keep = expected_keep_fraction(params, float(shadow)) * (1.0 - _known_void_area(layout) / size_m ** 2)
     x, y, spacing = _stereo_grid(size_m, density_per_m2 / keep * GRID_MARGIN, rng)
     labels = _clean_surface(layout, x, y, spacing, rng, progress.part(0.1, 0.6))
     xyz = np.column_stack([x.ravel(), y.ravel(), labels["z"].ravel()])
@@ -82,7 +82,8 @@ def generate_scene(seed: int = 0, size_m: float = 300.0, density_per_m2: float =
     progress.update(0.7)
 
     result = satellite_artefacts(xyz, flat["cls"], params, rng,
-                                 target_points=int(round(density_per_m2 * size_m * size_m)))
+                                 target_points=int(round(density_per_m2 * size_m * size_m)),
+                                 known_voids=flat["glass_or_water"] & (rng.random(len(xyz)) < 0.9))
     idx = result.index
     xyz = np.column_stack([xyz[idx, 0] + SCENE_ORIGIN[0], xyz[idx, 1] + SCENE_ORIGIN[1], result.z])
     rgb = rgb[idx] * np.where(result.in_shadow, 0.45, 1.0)[:, None]
@@ -161,8 +162,25 @@ def _clean_surface(layout: SceneLayout, x, y, spacing, rng, progress: Progress) 
         shape[rs, cs][hit] = 255
         pid[rs, cs][hit] = -1
         colour_key[rs, cs][hit] = layout.tree_colour_index[t]
+    void = np.zeros(x.shape, bool)
+    for b, rect in layout.glass:  # skylights: the roof stays, matching fails on it
+        rs, cs = _block(layout.local_bounds[b], spacing, x.shape)
+        u, v = layout.models[b].to_local(x[rs, cs], y[rs, cs])
+        glass = (u >= rect[0]) & (u <= rect[1]) & (v >= rect[2]) & (v <= rect[3]) & (bid[rs, cs] == b)
+        void[rs, cs] |= glass
+        colour_key[rs, cs][glass] = layout.glass_colour_index
+    for px, py, a, b in layout.ponds:
+        water = ((x - px) / a) ** 2 + ((y - py) / b) ** 2 <= 1.0
+        void |= water & (cls == CLASS_GROUND)
+        colour_key[water & (cls == CLASS_GROUND)] = layout.water_colour_index
     progress.update(1.0)
-    return {"z": z, "cls": cls, "bid": bid, "shape": shape, "pid": pid, "colour_key": colour_key}
+    return {"z": z, "cls": cls, "bid": bid, "shape": shape, "pid": pid, "colour_key": colour_key,
+            "glass_or_water": void}
+
+
+def _known_void_area(layout: SceneLayout) -> float:
+    glass = sum((r[1] - r[0]) * (r[3] - r[2]) for _, r in layout.glass)
+    return 0.9 * (glass + sum(np.pi * a * b for _, _, a, b in layout.ponds))
 
 
 def _colours(xyz, labels, layout: SceneLayout, params: StereoArtefacts, rng) -> np.ndarray:

@@ -12,6 +12,7 @@ import os
 import shutil
 import subprocess
 import sys
+import sysconfig
 import time
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -30,6 +31,8 @@ def environment() -> dict:
     env["QGIS_PLUGINPATH"] = os.path.join(REPO, ".build", "plugins")
     env.setdefault("QT_QPA_PLATFORM", "offscreen")
     env.setdefault("PROJ_DATA", "/usr/share/proj")
+    # qgis_process embeds the system Python: let it see the venv's pip packages (laspy, lazrs, CSF)
+    env["PYTHONPATH"] = sysconfig.get_paths()["purelib"]
     return env
 
 

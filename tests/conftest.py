@@ -6,6 +6,7 @@ import os
 import shutil
 import subprocess
 import sys
+import sysconfig
 from pathlib import Path
 
 import pytest
@@ -69,7 +70,8 @@ def clean_env() -> dict:
     env = dict(os.environ)
     env["PATH"] = os.pathsep.join(p for p in env.get("PATH", "").split(os.pathsep) if ".pyenv" not in p)
     env["QGIS_PLUGINPATH"] = str(PLUGINS)
-    env.pop("PYTHONPATH", None)
+    # qgis_process embeds the system Python: let it see the venv's pip packages (laspy, lazrs, CSF)
+    env["PYTHONPATH"] = sysconfig.get_paths()["purelib"]
     return env
 
 
@@ -85,9 +87,11 @@ def qgis_process(tmp_path_factory):
     if exe is None:
         pytest.skip("qgis_process is not installed")
     env = clean_env()
-    env["HOME"] = str(tmp_path_factory.mktemp("qgis_home"))
+    home = tmp_path_factory.mktemp("qgis_home")
+    env["HOME"] = str(home)
+    env["QGIS_CUSTOM_CONFIG_PATH"] = str(home / "qgis-profile")  # never the user's profile
     env.pop("XDG_DATA_HOME", None)
     result = subprocess.run([exe, "plugins", "enable", "roofrecon"], env=env, capture_output=True,
                             text=True, timeout=300)
-    assert result.returncode == 0, result.stdout + result.stderr
+    assert result.returncode == 0 or "already enabled" in result.stdout, result.stdout + result.stderr
     return exe, env

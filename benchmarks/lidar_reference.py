@@ -13,6 +13,7 @@ from scipy import ndimage
 from roofrecon.core.point_cloud import CLASS_BUILDING, CLASS_GROUND
 from roofrecon.core.raster import Raster, grid_for_bounds
 
+FLAT_MAX_SLOPE_DEG = 5.0  # lidar roof points flatter than this are "flat", the rest "sloped"
 NOISE_CLASSES = (7, 18)   # ASPRS low and high noise: never part of a surface
 SAMPLES = (  # (scene name, file under ../shared/data)
     ("IGN LiDAR HD (RGB)", "ign_lidarhd_rgb/870000_6618000.subset.postValidation.laz"),
@@ -77,6 +78,19 @@ def reference_rasters(cloud, cell_size_m: float = 0.5):
             Raster(building.astype(np.uint8), transform, cloud.crs_wkt, None))
 
 
+def lidar_roof_shapes(cloud) -> np.ndarray:
+    """Per-point roof shape truth from the clean lidar's own slope (these samples have no curved
+    roofs): 0 flat, 1 sloped on class-6 points, 255 elsewhere (as benchmarks/bench_roof_shape.py)."""
+    from roofrecon.core.neighbourhood import estimate_normals
+
+    truth = np.full(len(cloud), 255, np.uint8)
+    roof = np.flatnonzero(cloud.classification == CLASS_BUILDING)
+    if len(roof) >= 24:
+        normal_z = np.clip(estimate_normals(cloud.xyz[roof], 24)[:, 2], -1.0, 1.0)
+        truth[roof] = np.where(np.degrees(np.arccos(normal_z)) < FLAT_MAX_SLOPE_DEG, 0, 1)
+    return truth
+
+
 def lidar_scenes(shared_data: str, seed: int, density_per_m2: float = 6.0) -> List[LidarScene]:
     """The real samples that exist, made satellite-like; empty without ../shared/data."""
     from roofrecon.core.point_cloud_io import read_point_cloud
@@ -92,6 +106,7 @@ def lidar_scenes(shared_data: str, seed: int, density_per_m2: float = 6.0) -> Li
             continue
         lidar = read_point_cloud(path)
         dsm, dtm, mask = reference_rasters(lidar)
+        lidar = lidar.with_dimension("truth_roof_shape", lidar_roof_shapes(lidar))
         satellite = degrade_to_satellite(lidar, seed=seed, density_per_m2=density_per_m2)
         satellite.classification[:] = 1   # the input carries no lidar classes
         area = float(np.prod(np.ptp(lidar.xyz[:, :2], axis=0)))

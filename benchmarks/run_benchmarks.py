@@ -151,8 +151,9 @@ def markdown(entries, commit, models):
               "| scene | " + " | ".join(names) + " |", "|---|" + "---|" * len(names)]
     for e in entries:
         acc = e.get("shape_accuracy", {})
-        why = "" if acc else (" (no per-point truth)" if "synthetic" not in e["scene"] else
-                              f" ({e.get('shape_source') or 'classifier missing'})")
+        why = "" if "synthetic" in e["scene"] else " (truth: lidar slope)"
+        if not acc:
+            why += f" ({e.get('shape_source') or 'classifier missing'})"
         lines.append(f"| {e['scene']}{why} | " + " | ".join(fmt(acc.get(n), 1) for n in names) + " |")
     for aoi, (standard, ours) in PAPER_SHAPE_ACCURACY.items():
         lines.append(f"| paper {aoi} | " + " | ".join(fmt(ours if n == "synthesized" else standard, 1)

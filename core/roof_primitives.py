@@ -74,7 +74,8 @@ def fit_building(xyz, roof_shape, rgb, normals, params: RansacParameters, seed: 
     """[(point indices, RoofPrimitive)] of one building (ids filled in by the caller).
 
     As the paper, each roof shape is fitted on its own points: curved first, then flat points with
-    near-horizontal planes; what those reject joins the sloped points, fitted with tilted planes.
+    near-horizontal planes; what those reject joins the sloped points, fitted with tilted planes;
+    last, what the curved fit rejected, with planes of any roof slope.
     """
     centre = xyz.mean(axis=0)
     local = xyz - centre  # float32 scoring stays precise at UTM offsets
@@ -94,20 +95,26 @@ def fit_building(xyz, roof_shape, rgb, normals, params: RansacParameters, seed: 
         for k, p in enumerate(fitted):
             members = idx[labels == k]
             found.append((members, _curved_primitive(kind, shape, p, centre, len(members))))
+    curved_rejects = free.copy()
     passes = ((FLAT, roof_shape == FLAT, (0.0, params.flat_max_slope_deg)),
-              (SLOPED, (roof_shape == SLOPED) | free, (params.sloped_min_slope_deg, params.max_slope_deg)))
+              (SLOPED, roof_shape == SLOPED, (params.sloped_min_slope_deg, params.max_slope_deg)),
+              (None, curved_rejects, (0.0, params.max_slope_deg)))
     for shape, use, slope_range in passes:
-        idx = np.flatnonzero(use | (free & (shape == SLOPED)))
+        # what the flat pass rejects (roof furniture, misclassified slopes) is tried as sloped
+        idx = np.flatnonzero(use | (free & ~curved_rejects & (shape == SLOPED)))
         if len(idx) < max(params.min_points, 3):
             free[idx] = True
             continue
         seg = segment_planes(local[idx], None if rgb is None else rgb[idx],
-                             None if normals is None else normals[idx], params, seed + shape, method, slope_range)
+                             None if normals is None else normals[idx], params, seed + len(found) + 7, method,
+                             slope_range)
         free[idx[seg.labels < 0]] = True
         for k in range(len(seg.normals)):
             members = idx[seg.labels == k]
             free[members] = False
-            found.append((members, _plane_primitive(seg, k, local[members], centre, shape)))
+            slope = plane_slope_azimuth(seg.normals[k])[0]
+            kind = shape if shape is not None else (FLAT if slope < params.flat_max_slope_deg else SLOPED)
+            found.append((members, _plane_primitive(seg, k, local[members], centre, kind)))
     return found
 
 

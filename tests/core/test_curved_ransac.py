@@ -1,0 +1,94 @@
+"""RANSAC for cylinders (barrel vaults) and spheres (domes) on noisy roofs with known shape."""
+from __future__ import annotations
+
+import importlib.util
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from roofrecon.core.curved_ransac import curved_ransac
+from roofrecon.core.neighbourhood import estimate_normals
+from roofrecon.core.ransac_parameters import RansacParameters
+from roofrecon.core.roof_primitives import fit_roof_primitives
+
+_spec = importlib.util.spec_from_file_location("known_roofs", Path(__file__).with_name("known_roofs.py"))
+KR = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(KR)
+OFFSET = np.array([300_000.0, 4_000_000.0, 20.0])
+
+
+def vault(seed, radius=8.0, chord=10.0, length=24.0, azimuth_deg=35.0, noise=0.3):
+    """Barrel vault: axis horizontal at azimuth, axis at z = 5, upper arc of the given chord."""
+    rng = np.random.default_rng(seed)
+    n = int(6 * length * chord)
+    u, v = rng.uniform(-length / 2, length / 2, n), rng.uniform(-chord / 2, chord / 2, n)
+    a = np.radians(azimuth_deg)
+    axis = np.array([np.cos(a), np.sin(a), 0.0])
+    xy = np.outer(u, axis[:2]) + np.outer(v, [-axis[1], axis[0]])
+    xyz = np.column_stack([xy, 5.0 + np.sqrt(radius ** 2 - v ** 2)])
+    xyz[:, 2] += KR.correlated_noise(xy, noise, 3.0, rng)
+    return xyz, axis
+
+
+def dome(seed, radius=10.0, plan_radius=7.0, noise=0.3):
+    rng = np.random.default_rng(seed)
+    n = int(6 * np.pi * plan_radius ** 2)
+    r, t = plan_radius * np.sqrt(rng.random(n)), rng.random(n) * 2 * np.pi
+    xy = np.column_stack([r * np.cos(t), r * np.sin(t)])
+    xyz = np.column_stack([xy, 2.0 + np.sqrt(radius ** 2 - r ** 2)])
+    xyz[:, 2] += KR.correlated_noise(xy, noise, 3.0, rng)
+    return xyz
+
+
+@pytest.mark.parametrize("radius,chord", [(8.0, 10.0), (4.0, 7.0)])
+def test_cylinder_axis_radius_and_extent(radius, chord):
+    xyz, axis = vault(1, radius, chord)
+    pid, prims = fit_roof_primitives(xyz + OFFSET, np.zeros(len(xyz)), np.full(len(xyz), 2))
+    assert len(prims) == 1 and prims[0].kind == "cylinder" and prims[0].roof_shape == 2
+    p = prims[0].params
+    assert abs(p["radius"] - radius) / radius < 0.1
+    assert abs(np.dot(p["axis_dir"], axis)) > np.cos(np.radians(3.0))
+    assert abs(p["t_max"] - p["t_min"] - 24.0) < 1.5
+    assert (pid == 0).mean() > 0.9
+    # the axis lies 5 m + offset high under the vault's centre line
+    q = np.asarray(p["axis_point"]) - OFFSET
+    assert abs(q[2] - 5.0) < 0.1 * radius
+    assert np.linalg.norm(q[:2] - np.dot(q[:2], axis[:2]) * axis[:2]) < 0.5
+    # the surface model gives the vault's height back
+    z = prims[0].height_at((xyz + OFFSET)[:, :2]) - OFFSET[2]
+    assert np.nanmedian(np.abs(z - (5.0 + np.sqrt(radius ** 2 - 0.0)))) < 3.0
+
+
+def test_sphere_centre_and_radius():
+    xyz = dome(2)
+    pid, prims = fit_roof_primitives(xyz + OFFSET, np.zeros(len(xyz)), np.full(len(xyz), 3))
+    assert len(prims) == 1 and prims[0].kind == "sphere"
+    p = prims[0].params
+    assert abs(p["radius"] - 10.0) / 10.0 < 0.1
+    assert np.linalg.norm(np.asarray(p["center"]) - OFFSET - [0.0, 0.0, 2.0]) < 1.5
+    assert (pid == 0).mean() > 0.9 and prims[0].rmse_m < 0.4
+
+
+def test_radius_bounds_and_rejected_points_go_to_the_planar_path():
+    # a flat roof labelled cylindrical: no cylinder within the radius bounds fits, a plane does
+    flat, _, _, _ = KR.gable_wings([(0.0, 0.0, 16.0, 10.0, 6.0, 0.0, False, False)], 6.0, 0.2, 0, False)
+    params = RansacParameters(max_radius_m=30.0)
+    pid, prims = fit_roof_primitives(flat, np.zeros(len(flat)), np.full(len(flat), 2), params=params)
+    assert [p.kind for p in prims] == ["plane"]
+    assert (pid == 0).mean() > 0.9
+    xyz, _ = vault(3, radius=8.0)
+    labels, found = curved_ransac(xyz - xyz.mean(axis=0), estimate_normals(xyz, 16), "cylinder",
+                                  RansacParameters(min_radius_m=12.0, max_radius_m=40.0))
+    assert all(12.0 <= f["radius"] <= 40.0 for f in found)
+
+
+def test_plain_and_multicue_curved_are_deterministic():
+    xyz = dome(4)
+    local = xyz - xyz.mean(axis=0)
+    normals = estimate_normals(local, 16)
+    for weighted in (True, False):
+        a, fa = curved_ransac(local, normals, "sphere", RansacParameters(), seed=5, weighted=weighted)
+        b, fb = curved_ransac(local, normals, "sphere", RansacParameters(), seed=5, weighted=weighted)
+        assert np.array_equal(a, b) and fa[0]["radius"] == fb[0]["radius"]
+        assert abs(fa[0]["radius"] - 10.0) < 1.0

@@ -1,0 +1,159 @@
+"""Multi-cue hierarchical RANSAC: planes found on roofs with known planes and satellite-like noise."""
+from __future__ import annotations
+
+import importlib.util
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from roofrecon.core.errors import Canceled, RoofReconError
+from roofrecon.core.hierarchical_ransac import hierarchical_ransac, median_height_pooling, point_pyramid
+from roofrecon.core.multicue_ransac import fit_plane_svd, multicue_weights
+from roofrecon.core.progress import Progress
+from roofrecon.core.ransac_parameters import RansacParameters
+from roofrecon.core.roof_primitives import fit_roof_primitives
+from roofrecon.core.segmentation_quality import segmentation_quality
+
+
+def _known_roofs():
+    spec = importlib.util.spec_from_file_location("known_roofs", Path(__file__).with_name("known_roofs.py"))
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+KR = _known_roofs()
+OFFSET = np.array([500_000.0, 6_600_000.0, 40.0])  # real clouds sit at UTM offsets
+
+
+def _angle_deg(a, b):
+    return float(np.degrees(np.arccos(min(abs(float(np.dot(a, b))), 1.0))))
+
+
+@pytest.mark.parametrize("roof", ["gable", "hip", "l_shape"])
+def test_hierarchical_finds_the_true_planes(roof):
+    xyz, rgb, truth, planes = getattr(KR, roof)(seed=1, noise_rms_m=0.3)
+    xyz = xyz + OFFSET
+    pid, prims = fit_roof_primitives(xyz, np.zeros(len(xyz), int), np.ones(len(xyz), int), rgb, seed=1)
+    q = segmentation_quality(truth, pid)
+    assert q.completeness == 1.0 and q.correctness == 1.0, (roof, q)
+    for t, f in q.matches:
+        prim = prims[f]
+        n_true, d_true = planes[t]
+        # correlated noise tilts a face; the fit must be as close as a least-squares fit of its true points
+        oracle, oracle_d = fit_plane_svd(xyz[truth == t] - OFFSET)
+        assert _angle_deg(prim.params["normal"], n_true) < _angle_deg(oracle, n_true) + 1.5
+        c0 = xyz[truth == t].mean(axis=0) - OFFSET
+        true_z = -(n_true[:2] @ c0[:2] + d_true) / n_true[2]
+        oracle_z = -(oracle[:2] @ c0[:2] + oracle_d) / oracle[2]
+        # the fitted plane passes near the true plane at the face's centre
+        fitted_z = prim.height_at((c0 + OFFSET)[None, :2])[0] - OFFSET[2]
+        assert abs(fitted_z - true_z) < abs(oracle_z - true_z) + 0.2
+        assert prim.params["normal"][2] > 0 and 0.1 < prim.rmse_m < 0.5
+        assert abs(prim.slope_deg - 30.0) < 5.0 and prim.roof_shape == 1
+
+
+def test_deterministic_for_a_seed_and_independent_of_other_buildings():
+    xyz, rgb, _, _ = KR.hip(seed=4)
+    cid = np.zeros(len(xyz), int)
+    a, pa = fit_roof_primitives(xyz, cid, np.ones(len(xyz)), rgb, seed=7)
+    b, pb = fit_roof_primitives(xyz, cid, np.ones(len(xyz)), rgb, seed=7)
+    assert np.array_equal(a, b) and [p.params["d"] for p in pa] == [p.params["d"] for p in pb]
+    other, _, _, _ = KR.gable(seed=5)
+    both = np.concatenate([xyz, other + [100.0, 0.0, 0.0]])
+    cid2 = np.r_[cid, np.ones(len(other), int)]
+    c, _ = fit_roof_primitives(both, cid2, np.ones(len(both)), None if rgb is None else np.r_[rgb, rgb[:len(other)]],
+                               seed=7)
+    assert np.array_equal(c[:len(xyz)], a)  # seeded per building
+
+
+def test_pyramid_keeps_the_median_height_point_per_cell():
+    rng = np.random.default_rng(0)
+    xyz = np.column_stack([rng.random((4000, 2)) * 20.0, rng.normal(5.0, 1.0, 4000)])
+    keep, cell = median_height_pooling(xyz, 1.0)
+    assert len(keep) == len(np.unique(cell)) <= 400
+    for c in (0, 17, 123):
+        z = np.sort(xyz[cell == c, 2])
+        assert xyz[keep[c], 2] == z[(len(z) - 1) // 2]
+    pyramid = point_pyramid(xyz, 3, 0.5)
+    sizes = [len(level.index) for level in pyramid]
+    assert sizes[0] == 4000 and sizes[0] > sizes[1] > sizes[2]
+    # every level-l point's parent is a level-(l+1) point in the same 2^l x 0.5 m cell
+    assert pyramid[1].parent.max() == sizes[2] - 1
+
+
+def test_multicue_weights_follow_the_paper():
+    params = RansacParameters(sigma_dis_m=0.5, sigma_nv=0.5, sigma_rgb=0.2)
+    dist = np.array([[0.0], [0.5]])
+    cos = np.array([[1.0], [np.cos(np.radians(60))]])
+    c2 = np.array([[0.0], [0.04]])
+    w = multicue_weights(dist, cos, c2, params)
+    assert w[0, 0] == pytest.approx(1.0)
+    expected = np.exp(-0.25 / 0.25) * np.exp(-(2 - 2 * 0.5) / 0.25) * np.exp(-0.04 / 0.04)
+    assert w[1, 0] == pytest.approx(expected)
+    assert multicue_weights(dist, np.array([[np.nan], [np.nan]]), None, params)[1, 0] == pytest.approx(np.exp(-1.0))
+
+
+def test_hierarchical_is_at_least_as_good_as_plain_ransac():
+    xyz, rgb, truth, _ = KR.l_shape(seed=8, noise_rms_m=0.4)
+    xyz = xyz - xyz.mean(axis=0)
+    params = RansacParameters()
+    hier = segmentation_quality(truth, hierarchical_ransac(xyz, rgb, None, params, 2).labels)
+    plain = segmentation_quality(truth, hierarchical_ransac(xyz, None, None, params, 2, weighted=False,
+                                                            levels=1).labels)
+    assert hier.completeness >= plain.completeness and hier.correctness >= plain.correctness
+    assert hier.completeness >= 0.75
+
+
+def test_planes_spanning_separate_roofs_are_split():
+    # two coplanar flat roofs 6 m apart in one cluster: two primitives, not one
+    a, _, _, _ = KR.gable_wings([(0.0, 0.0, 10.0, 10.0, 6.0, 0.0, False, False)], 6.0, 0.1, 0, False)
+    b = a + [16.0, 0.0, 0.0]
+    xyz = np.concatenate([a, b])
+    pid, prims = fit_roof_primitives(xyz, np.zeros(len(xyz)), np.zeros(len(xyz)))
+    assert len(prims) == 2
+    assert len(np.unique(pid[:len(a)])) == 1 and pid[0] != pid[-1]
+    assert all(p.roof_shape == 0 and p.slope_deg < 3.0 for p in prims)
+
+
+def test_bad_input_gives_defined_results():
+    rng = np.random.default_rng(1)
+    params = RansacParameters(max_seconds_per_building=2.0)
+    # few points, collinear points, NaN normals and coordinates, no planar points
+    few = rng.random((10, 3))
+    pid, prims = fit_roof_primitives(few, np.zeros(10), np.ones(10), params=params)
+    assert (pid == -1).all() and prims == []
+    line = np.column_stack([np.linspace(0, 10, 200), np.zeros(200), np.full(200, 5.0)])
+    pid, prims = fit_roof_primitives(line, np.zeros(200), np.ones(200), params=params)
+    assert prims == [] and (pid == -1).all()
+    xyz, _, _, _ = KR.gable(seed=2)
+    normals = np.full((len(xyz), 3), np.nan)
+    xyz_nan = xyz.copy()
+    xyz_nan[:5] = np.nan
+    pid, prims = fit_roof_primitives(xyz_nan, np.zeros(len(xyz)), np.ones(len(xyz)), normals=normals, params=params)
+    assert len(prims) == 2 and (pid[:5] == -1).all()
+    shapes = np.full(len(xyz), 255)
+    pid, prims = fit_roof_primitives(xyz, np.zeros(len(xyz)), shapes)
+    assert prims == [] and (pid == -1).all()
+    pid, _ = fit_roof_primitives(xyz, np.full(len(xyz), -1), np.ones(len(xyz)))
+    assert (pid == -1).all()
+    with pytest.raises(RoofReconError):
+        fit_roof_primitives(xyz, np.zeros(3), np.ones(len(xyz)))
+    with pytest.raises(RoofReconError):
+        fit_roof_primitives(xyz, np.zeros(len(xyz)), np.ones(len(xyz)), method="magic")
+
+
+def test_time_cap_and_cancel_between_buildings():
+    xyz, rgb, _, _ = KR.hip(seed=6)
+    params = RansacParameters(max_seconds_per_building=0.0)
+    messages = []
+    pid, prims = fit_roof_primitives(xyz, np.zeros(len(xyz)), np.ones(len(xyz)), rgb, params=params,
+                                     progress=Progress(log=messages.append))
+    assert len(prims) <= 1 and any("time limit" in m for m in messages)
+    calls = []
+    progress = Progress(report=calls.append, is_canceled=lambda: len(calls) >= 2)
+    both = np.concatenate([xyz, xyz + [100.0, 0.0, 0.0], xyz + [200.0, 0.0, 0.0]])
+    with pytest.raises(Canceled):
+        fit_roof_primitives(both, np.repeat([0, 1, 2], len(xyz)), np.ones(len(both)), progress=progress)
+    assert len(calls) == 2

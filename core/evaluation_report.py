@@ -134,7 +134,8 @@ def report_html(scores: ReconstructionScores, images: dict, title: str) -> str:
     facts += [[k, _fmt(v, 1)] for k, v in scores.counts.items()]
     keys = ("ref_building", "test_building", "matched", "area_ref_m2", "area_test_m2", "iou_2d",
             "comp_3d", "corr_3d", "iou_3d", "height_error_68_m")
-    buildings = [[_fmt(b[k], 2) for k in keys] for b in scores.per_building]
+    worst_first = sorted(scores.per_building, key=lambda b: b["iou_2d"] if _finite(b["iou_2d"]) else -1.0)
+    buildings = [[_fmt(b[k], 2) for k in keys] for b in worst_first]
     figures = "".join(f'<figure><img alt="{html.escape(name)}" src="data:image/png;base64,{png}">'
                       f"<figcaption>{html.escape(name)}</figcaption></figure>"
                       for name, png in images.items())
@@ -147,7 +148,7 @@ def report_html(scores: ReconstructionScores, images: dict, title: str) -> str:
             "<h2>Completeness, correctness and IoU (Bosch et al. 2017)</h2>"
             + _table(("",) + SCORE_KEYS, summary) + _table(("figure", "value"), facts)
             + f"<h2>Maps and plots</h2>{figures}"
-            + f"<h2>Per building</h2>{_table(keys, buildings)}</body></html>")
+            + f"<h2>Per building (worst 2D IoU first)</h2>{_table(keys, buildings)}</body></html>")
 
 
 def write_evaluation_report(path_html: str, scores: ReconstructionScores,

@@ -35,6 +35,20 @@ def _iou(a, b) -> float:
     return float(a.intersection(b).area / a.union(b).area)
 
 
+def dsm_error(models, truth_dsm, truth_mask) -> dict:
+    """Models rendered on the truth grid: |model DSM - truth DSM| over true building cells."""
+    from roofrecon.core.building_model import model_triangles
+    from roofrecon.core.rasterize_models import rasterize_building_ids
+
+    tri = [model_triangles(m) for m in models if m.lod]
+    tri = np.concatenate([t for t in tri if len(t)]) if tri else np.zeros((0, 3, 3))
+    dsm, _ = rasterize_building_ids(tri, truth_dsm.transform, truth_dsm.shape)
+    cells = (truth_mask.array > 0) & np.isfinite(dsm)
+    err = np.abs(dsm[cells] - truth_dsm.array[cells])
+    return {"dsm_rmse_m": float(np.sqrt(np.mean(err ** 2))) if len(err) else None,
+            "dsm_le68_m": float(np.percentile(err, 68)) if len(err) else None}
+
+
 def score(faces, models, prims, truth_footprints, seconds) -> dict:
     by_id = {p.primitive_id: p for p in prims}
     closed = [solid_is_closed(m.surfaces[m.lod]) for m in models if m.lod]
@@ -85,7 +99,9 @@ def synthetic(args) -> list:
         p.rmse_m = float(np.sqrt(np.mean(p.distance(cloud.xyz[sel]) ** 2))) if sel.any() else 0.0
     t = time.perf_counter()
     faces, models = build_building_models(cloud.xyz, cid, pid, prims, scene.truth_dtm)
-    rows.append(("synthetic, truth primitives", score(faces, models, prims, truth_fp, time.perf_counter() - t)))
+    row = score(faces, models, prims, truth_fp, time.perf_counter() - t)
+    row.update(dsm_error(models, scene.truth_dsm, scene.truth_mask))
+    rows.append(("synthetic, truth primitives", row))
     shape = cloud.extra[TRUTH_ROOF_SHAPE].astype(np.uint8)
     t = time.perf_counter()
     pid, prims = fit_roof_primitives(cloud.xyz, cid, shape, cloud.rgb, seed=args.seed)
@@ -94,6 +110,7 @@ def synthetic(args) -> list:
     faces, models = build_building_models(cloud.xyz, cid, pid, prims, scene.truth_dtm)
     row = score(faces, models, prims, truth_fp, time.perf_counter() - t)
     row["ransac_seconds"] = t_fit
+    row.update(dsm_error(models, scene.truth_dsm, scene.truth_mask))
     rows.append(("synthetic, RANSAC primitives", row))
     return rows
 
@@ -162,11 +179,11 @@ def main():
     rows = synthetic(args) + lidar(args)
     keys = ["buildings", "ok", "fallback", "failed", "closed_share", "closed_share_all_lods", "faces",
             "face_within_primitive_rmse_share", "median_face_rmse_m", "median_model_rmse_m",
-            "median_footprint_iou", "footprint_iou_ge_085_share", "seconds"]
+            "median_footprint_iou", "footprint_iou_ge_085_share", "dsm_rmse_m", "dsm_le68_m", "seconds"]
     print("| scene | " + " | ".join(keys) + " |")
     print("|---" * (len(keys) + 1) + "|")
     for name, r in rows:
-        cells = [("-" if r[k] is None else f"{r[k]:.3f}" if isinstance(r[k], float) else str(r[k])) for k in keys]
+        cells = [("-" if r.get(k) is None else f"{r[k]:.3f}" if isinstance(r[k], float) else str(r[k])) for k in keys]
         print(f"| {name} | " + " | ".join(cells) + " |")
     os.makedirs(os.path.join(REPO, "bench_output"), exist_ok=True)
     with open(os.path.join(REPO, "bench_output", "bench_models.json"), "w") as f:

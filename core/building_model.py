@@ -160,15 +160,12 @@ def _lod2(bid, xyz, point_label, prims, footprint, ground_z, z_cap):
         inside = points_in_rings(xyz[sel, :2], [part.xy[r] for r in rings])
         pts = xyz[sel][inside]
         rmse = float(np.sqrt(np.mean(prim.distance(pts) ** 2))) if len(pts) else float("nan")
-        area = float(sum(_area3d(t) for s in roofs for t in surface_triangles(s)))
+        tri = np.concatenate([surface_triangles(s) for s in roofs])
+        area = 0.5 * float(np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1).sum())
         faces.append(RoofFace(bid, prim.primitive_id, prim.roof_shape, prim.kind,
                               Polygon(ring_z[0], ring_z[1:]), float(prim.slope_deg), float(prim.azimuth_deg),
                               rmse, area, int(len(pts))))
     return part, heights, surfaces, faces
-
-
-def _area3d(tri: np.ndarray) -> float:
-    return 0.5 * float(np.linalg.norm(np.cross(tri[1] - tri[0], tri[2] - tri[0])))
 
 
 def _lod13(part: PlanPartition, face_prims: List[int], xyz, point_label, ground_z):
@@ -260,8 +257,11 @@ def _model_building(bid: int, xyz: np.ndarray, pids: np.ndarray, prims: List[Roo
     model.roof_z_min, model.roof_z_max = float(roof_z.min()), float(roof_z.max())
     model.roof_z_median = float(np.median(z_in))
     model.roof_shapes = tuple(sorted({f.roof_shape for f in faces}))
-    zm = _roof_height_at(best[0], best[1], xyz[inside, :2]) if inside.any() else np.zeros(0)
-    dz = (xyz[inside, 2] - zm)[np.isfinite(zm)] if len(zm) else zm
+    # Fit quality on the roof points (primitive inliers) when there are any: trees and clutter
+    # over a roof are not the model's error.
+    scored = inside & (point_label >= 0) if np.any(inside & (point_label >= 0)) else inside
+    zm = _roof_height_at(best[0], best[1], xyz[scored, :2]) if scored.any() else np.zeros(0)
+    dz = (xyz[scored, 2] - zm)[np.isfinite(zm)] if len(zm) else zm
     model.rmse_m = float(np.sqrt(np.mean(dz ** 2))) if len(dz) else float("nan")
     return faces, model
 

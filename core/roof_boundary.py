@@ -62,8 +62,8 @@ def alpha_shape(xy: np.ndarray, alpha_m: float) -> Polygon | MultiPolygon:
     edges = np.sort(edges, axis=1)
     uniq, counts = np.unique(edges, axis=0, return_counts=True)
     boundary = uniq[counts == 1]
-    lines = MultiLineString([tuple(map(tuple, xy[e])) for e in boundary])
-    faces = list(polygonize(unary_union(lines)))
+    # Boundary edges of a triangulation meet only at vertices: already noded for polygonize.
+    faces = list(polygonize(MultiLineString(list(xy[boundary]))))
     if not faces:
         return Polygon()
     # polygonize also returns the holes as faces: keep the faces covered by kept triangles.
@@ -190,11 +190,13 @@ def regularize_outline(polygon: Polygon, tolerance_m: float, max_angle_deg: floa
 
 def roof_outline(xy: np.ndarray, alpha_m: Optional[float] = None, tolerance_m: Optional[float] = None,
                  min_hole_area_m2: float = 10.0, min_part_area_m2: float = 2.0,
-                 regularize: bool = True) -> Polygon | MultiPolygon:
+                 regularize: bool = True, edge_offset_m: Optional[float] = None) -> Polygon | MultiPolygon:
     """Outline of a primitive's or a building's points: alpha shape, simplified, regularised.
 
     alpha_m defaults to default_alpha_m(point spacing); tolerance_m (simplification and snapping)
     to one point spacing, at least 0.3 m. Holes larger than min_hole_area_m2 (courtyards) stay.
+    The outermost points sit about half a point spacing inside the real roof edge, so the outline
+    is pushed out by edge_offset_m (default: half of sqrt(area per point); 0 keeps it on the points).
     """
     xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
     spacing = point_spacing_m(xy)
@@ -210,6 +212,9 @@ def roof_outline(xy: np.ndarray, alpha_m: Optional[float] = None, tolerance_m: O
         part = Polygon(part.exterior, holes)
         if regularize:
             part = regularize_outline(part, tolerance_m)
+        offset = edge_offset_m if edge_offset_m is not None else 0.5 * np.sqrt(shape.area / max(len(xy), 1))
+        if offset > 0:
+            part = part.buffer(offset, join_style=2, mitre_limit=3.0)  # mitre: corners stay square
         if not part.is_empty and part.is_valid and part.area >= min_part_area_m2:
             out.append(part)
     if not out:

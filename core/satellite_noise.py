@@ -30,13 +30,15 @@ class StereoArtefacts:
     white_share: float = 0.75            # share of the noise variance that is uncorrelated per point
     vegetation_noise_m: float = 0.7      # extra white noise on trees (matching fails on foliage)
     smear_m: float = 0.5                 # blur length of height jumps (correlation window of matching)
-    void_fraction: float = 0.015         # area share of matching failures (glass, water, no texture)
+    void_fraction: float = 0.02          # area share of matching failures (glass, water, no texture)
     void_size_m: float = 2.5             # typical size of those voids
     sun_azimuth_deg: float = 160.0       # where the sun is, clockwise from north; shadows fall opposite
     sun_elevation_deg: float = 55.0
     shadow_void_share: float = 0.15      # share of the cast shadows where matching fails
-    noise_variation: float = 0.45        # log-spread of the noise amplitude between areas
+    noise_variation: float = 0.5         # log-spread of the noise amplitude between areas
     shadow_noise_factor: float = 1.5     # matching in shadows is noisier
+    blunder_share: float = 0.01          # mismatched points far off the surface
+    blunder_m: float = 1.5               # their typical error (Laplace scale)
     density_variation: float = 0.15      # relative spread of the local point density
     density_length_m: float = 12.0       # size of the denser / sparser patches
     patch_length_m: float = 15.0         # size of the noisier / cleaner areas
@@ -217,6 +219,9 @@ def satellite_artefacts(xyz: np.ndarray, classification: Optional[np.ndarray], p
     noise = correlated_noise(xy[index], params.noise_rms_m, params.correlation_length_m,
                              params.white_share, rng)
     z = z[index] + noise * noise_amplitude(xy[index], in_shadow[index], params, rng)
+    if params.blunder_share > 0:
+        blunder = rng.random(len(z)) < params.blunder_share
+        z[blunder] += rng.laplace(0.0, params.blunder_m, int(blunder.sum()))
     if classification is not None and params.vegetation_noise_m > 0:
         veg = classification[index] == CLASS_VEGETATION
         z[veg] += params.vegetation_noise_m * rng.standard_normal(int(veg.sum()))
@@ -246,7 +251,7 @@ def occupied_area_m2(xy: np.ndarray, cell_m: float = 1.0) -> float:
 
 def degrade_to_satellite(cloud: PointCloud, seed: int = 0, density_per_m2: float = 6.0,
                          noise_rms_m: float = 0.35, correlation_length_m: float = 1.5,
-                         void_fraction: float = 0.015, smear_m: float = 0.5,
+                         void_fraction: float = 0.02, smear_m: float = 0.5,
                          shadow_void_share: float = 0.15, density_variation: float = 0.15,
                          params: Optional[StereoArtefacts] = None) -> PointCloud:
     """Make airborne lidar satellite-like: top points on a near-regular grid at about

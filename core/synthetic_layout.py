@@ -86,8 +86,14 @@ def _dimensions(kind: str, size: str, cell: float, rng):
     return length, width, eave
 
 
+def blocks_per_side(n_buildings: int) -> int:
+    """Blocks along a side of the tile: one per building plus about 20 % spare (parks, parking)."""
+    per_side = max(int(round(np.sqrt(n_buildings * 1.2) + 0.25)), 1)
+    return per_side + 1 if per_side * per_side < n_buildings else per_side
+
+
 def make_layout(size_m: float, n_buildings: int, rng: np.random.Generator) -> SceneLayout:
-    per_side = int(np.ceil(np.sqrt(n_buildings * 1.2)))
+    per_side = blocks_per_side(n_buildings)
     cell = size_m / per_side
     layout = SceneLayout(size_m, cell, make_terrain(size_m, rng))
     cells = [(i * cell, j * cell) for j in range(per_side) for i in range(per_side)]

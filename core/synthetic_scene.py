@@ -22,7 +22,7 @@ from .satellite_noise import (GRID_MARGIN, StereoArtefacts, cast_shadow, expecte
                               satellite_artefacts, smooth_random_field, top_surface)
 from .synthetic_buildings import TruthBuilding
 from .synthetic_ground import crown_height, ground_colour, in_box, lambert_shade
-from .synthetic_layout import SceneLayout, finish_truth, make_layout, wrong_mask_shapes
+from .synthetic_layout import SceneLayout, blocks_per_side, finish_truth, make_layout, wrong_mask_shapes
 
 UTM11N_WKT = (
     'PROJCS["WGS 84 / UTM zone 11N",GEOGCS["WGS 84",DATUM["WGS_1984",SPHEROID["WGS 84",6378137,'
@@ -35,6 +35,8 @@ UTM11N_WKT = (
 )
 SCENE_ORIGIN = (478000.0, 3638000.0)  # south-west corner; UTM offsets make float64 necessary
 RASTER_CELL_M = 0.5
+MAX_POINTS = 30_000_000
+MIN_CELL_M = 12.0  # a block must hold a small building and its street margins
 # Extra dimensions with the truth per point.
 TRUTH_BUILDING_ID = "truth_building_id"
 TRUTH_ROOF_SHAPE = "truth_roof_shape"
@@ -63,9 +65,15 @@ def generate_scene(seed: int = 0, size_m: float = 300.0, density_per_m2: float =
         raise RoofReconError(f"Point density must be between 0.5 and 100 points per m2, got {density_per_m2}")
     if not 0.0 <= noise_rms_m <= 5.0:
         raise RoofReconError(f"Noise RMS must be between 0 and 5 m, got {noise_rms_m}")
-    rng = np.random.default_rng(seed)
+    if density_per_m2 * size_m * size_m > MAX_POINTS:
+        raise RoofReconError(f"A {size_m:g} m tile at {density_per_m2:g} points per m2 would hold more than "
+                             f"{MAX_POINTS:,} points; choose a smaller tile or a lower density")
     if n_buildings is None:
         n_buildings = max(1, int(round(size_m * size_m / 2200.0)))
+    if n_buildings < 0 or size_m / blocks_per_side(n_buildings) < MIN_CELL_M:
+        raise RoofReconError(f"Cannot place {n_buildings} buildings on a {size_m:g} m tile; "
+                             f"at most about {int((size_m / MIN_CELL_M) ** 2 / 1.2)} fit")
+    rng = np.random.default_rng(seed)
     layout = make_layout(size_m, int(n_buildings), rng)
     progress.update(0.1)
     params = StereoArtefacts(noise_rms_m=noise_rms_m)

@@ -103,7 +103,8 @@ def test_noise_is_spatially_correlated_with_the_requested_rms(scene, clean_scene
     assert len(a) == len(b)
     dz = a.xyz[:, 2] - b.xyz[:, 2]
     ground = (a.classification == CLASS_GROUND)
-    assert 0.3 < dz[ground].std() < 0.5
+    trimmed = np.abs(dz[ground]) < np.quantile(np.abs(dz[ground]), 0.99)  # without the blunders
+    assert 0.3 < dz[ground][trimmed].std() < 0.5
     from scipy.spatial import cKDTree
     xy = a.xyz[ground, :2]
     _, nn = cKDTree(xy).query(xy, k=2)
@@ -183,6 +184,17 @@ def test_bad_parameters_are_refused():
         generate_scene(size_m=5.0)
     with pytest.raises(RoofReconError, match="density"):
         generate_scene(size_m=40.0, density_per_m2=0.0)
+    with pytest.raises(RoofReconError, match="buildings"):
+        generate_scene(size_m=40.0, n_buildings=50)
+    with pytest.raises(RoofReconError, match="points"):
+        generate_scene(size_m=3000.0, density_per_m2=6.0)
+
+
+def test_tiny_and_empty_scenes_work():
+    for n in (0, 1):
+        s = generate_scene(seed=5, size_m=20.0, n_buildings=n)
+        assert len(s.buildings) == n and len(s.cloud) > 1000
+        assert (s.truth_mask.array.sum() > 0) == (n > 0)
 
 
 def _lidar_like(seed=0):

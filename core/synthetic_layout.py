@@ -59,14 +59,14 @@ def _building_specs(n: int, rng: np.random.Generator):
     for i in extra[2 * n_special:3 * n_special]:
         kinds[i], sizes[i] = "flat", "tall"
     order = rng.permutation(n)
-    return [kinds[i] for i in order], [sizes[i] for i in order]
+    return [str(kinds[i]) for i in order], [sizes[i] for i in order]
 
 
 def _dimensions(kind: str, size: str, cell: float, rng):
     room = cell - 2 * MARGIN_M
     if size == "tiny":
         length = rng.uniform(3.5, 6.0)
-        return length, length * rng.uniform(0.7, 1.0), rng.uniform(2.5, 3.5)
+        return length, length * rng.uniform(0.7, 1.0), rng.uniform(3.0, 4.0)
     if size == "large":
         length = room * rng.uniform(0.85, 0.97)
         return length, length * rng.uniform(0.55, 0.85), rng.uniform(6.0, 14.0)

@@ -46,7 +46,7 @@ def test_default_layout_has_every_roof_kind_without_overlaps():
         for j in range(i + 1, len(fps)):
             assert fps[i].intersection(fps[j]).area < 1e-6, (i, j)
     heights = [b.top_z_m - b.ground_z_m for b in layout.buildings]
-    assert min(heights) >= 2.5 and max(heights) > 30.0
+    assert min(heights) >= 3.0 and max(heights) > 30.0
     areas = [fp.area for fp in fps]
     assert min(areas) < 40.0 and max(areas) > 500.0
 

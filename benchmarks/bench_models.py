@@ -26,6 +26,7 @@ if not os.path.exists(os.path.join(REPO, ".build", "plugins", "roofrecon")):
     os.symlink(REPO, os.path.join(REPO, ".build", "plugins", "roofrecon"))
 
 from roofrecon.core.building_model import build_building_models, solid_is_closed  # noqa: E402
+from roofrecon.core.building_solid import solid_problems  # noqa: E402
 from roofrecon.core.primitives import RoofPrimitive, plane_slope_azimuth  # noqa: E402
 
 
@@ -53,6 +54,7 @@ def score(faces, models, prims, truth_footprints, seconds) -> dict:
     by_id = {p.primitive_id: p for p in prims}
     closed = [solid_is_closed(m.surfaces[m.lod]) for m in models if m.lod]
     closed_all = [solid_is_closed(s) for m in models for s in m.surfaces.values()]
+    valid = [not solid_problems(m.surfaces[m.lod]) for m in models if m.lod]
     within = [f.rmse_m <= 1.1 * by_id[f.primitive_id].rmse_m + 0.01 for f in faces
               if np.isfinite(f.rmse_m) and by_id[f.primitive_id].rmse_m > 0]
     ious = [_iou(m.footprint, truth_footprints[m.building_id]) for m in models if m.building_id in truth_footprints]
@@ -62,6 +64,7 @@ def score(faces, models, prims, truth_footprints, seconds) -> dict:
             "failed": sum(m.status == "failed" for m in models),
             "closed_share": float(np.mean(closed)) if closed else 0.0,
             "closed_share_all_lods": float(np.mean(closed_all)) if closed_all else 0.0,
+            "valid_share": float(np.mean(valid)) if valid else 0.0,
             "faces": len(faces), "face_within_primitive_rmse_share": float(np.mean(within)) if within else None,
             "median_face_rmse_m": float(np.median([f.rmse_m for f in faces if np.isfinite(f.rmse_m)])) if faces else None,
             "median_model_rmse_m": float(np.median(rmse)) if rmse else None,
@@ -177,7 +180,7 @@ def main():
     ap.add_argument("--seed", type=int, default=101)
     args = ap.parse_args()
     rows = synthetic(args) + lidar(args)
-    keys = ["buildings", "ok", "fallback", "failed", "closed_share", "closed_share_all_lods", "faces",
+    keys = ["buildings", "ok", "fallback", "failed", "closed_share", "closed_share_all_lods", "valid_share", "faces",
             "face_within_primitive_rmse_share", "median_face_rmse_m", "median_model_rmse_m",
             "median_footprint_iou", "footprint_iou_ge_085_share", "dsm_rmse_m", "dsm_le68_m", "seconds"]
     print("| scene | " + " | ".join(keys) + " |")

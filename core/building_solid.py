@@ -39,9 +39,21 @@ def _split_crossings(part: PlanPartition, heights: Sequence[HeightFunction], tol
         xy = part.xy[[i, j]]
         d = heights[f](xy) - heights[g](xy)
         if d[0] * d[1] < 0 and min(abs(d[0]), abs(d[1])) > tol_m:
-            t = d[0] / (d[0] - d[1])
-            points[(int(i), int(j))] = xy[0] + t * (xy[1] - xy[0])
+            points[(int(i), int(j))] = _crossing(xy, heights[f], heights[g], d[0])
     return add_vertices_on_edges(part, points)
+
+
+def _crossing(xy: np.ndarray, hf: HeightFunction, hg: HeightFunction, d0: float) -> np.ndarray:
+    """Where hf - hg changes sign along segment xy[0] -> xy[1] (bisection: curved roofs are not linear)."""
+    lo, hi = 0.0, 1.0
+    for _ in range(40):
+        mid = 0.5 * (lo + hi)
+        p = xy[0] + mid * (xy[1] - xy[0])
+        d = float(hf(p[None])[0] - hg(p[None])[0])
+        if d == 0.0:
+            break
+        lo, hi = (mid, hi) if (d > 0) == (d0 > 0) else (lo, mid)
+    return xy[0] + 0.5 * (lo + hi) * (xy[1] - xy[0])
 
 
 def _vertex_levels(part: PlanPartition, heights: Sequence[HeightFunction], ground_z: float,
@@ -248,3 +260,24 @@ def solid_volume_m3(surfaces: Sequence[Surface]) -> float:
     origin = tri.reshape(-1, 3).mean(axis=0)
     t = tri - origin
     return float(np.einsum("ij,ij->i", t[:, 0], np.cross(t[:, 1], t[:, 2])).sum() / 6.0)
+
+
+def solid_problems(surfaces: Sequence[Surface], planarity_m: float = 0.02) -> List[str]:
+    """What keeps surfaces from being a valid solid: open edges, inward orientation, surfaces that
+    self-intersect (seen along their normal) or are not planar; [] for a valid solid."""
+    from shapely.geometry import Polygon
+
+    if not solid_is_closed(surfaces):
+        return ["not closed"]
+    problems = []
+    for k, s in enumerate(surfaces):
+        normal = newell_normal(s.ring)
+        keep = [c for c in range(3) if c != int(np.argmax(np.abs(normal)))]
+        if not Polygon(s.ring[:, keep], [h[:, keep] for h in s.holes]).is_valid:
+            problems.append(f"surface {k} self-intersects")
+        pts = np.concatenate([s.ring] + list(s.holes))
+        if np.abs((pts - pts.mean(axis=0)) @ normal).max() > planarity_m:
+            problems.append(f"surface {k} is not planar")
+    if solid_volume_m3(surfaces) <= 0:
+        problems.append("faces point inwards")
+    return problems

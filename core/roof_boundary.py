@@ -68,12 +68,19 @@ def alpha_shape(xy: np.ndarray, alpha_m: float) -> Polygon | MultiPolygon:
         return Polygon()
     # polygonize also returns the holes as faces: keep the faces covered by kept triangles.
     reps = np.array([f.representative_point().coords[0] for f in faces]) - origin
-    simplex = tri.find_simplex(reps)
-    kept = np.zeros(len(tri.simplices) + 1, bool)
-    kept[:-1] = keep
-    inside = [f for f, s in zip(faces, simplex) if s >= 0 and kept[s]]
+    inside = [f for f, ok in zip(faces, _in_any_triangle(reps, a[keep], b[keep], c[keep])) if ok]
     shape = unary_union(inside) if inside else Polygon()
     return shape.buffer(0) if not shape.is_valid else shape
+
+
+def _in_any_triangle(p: np.ndarray, a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
+    """Whether each point lies in at least one of the triangles (a, b, c), either orientation."""
+    def side(u, v):
+        return (v[None, :, 0] - u[None, :, 0]) * (p[:, None, 1] - u[None, :, 1]) - \
+            (v[None, :, 1] - u[None, :, 1]) * (p[:, None, 0] - u[None, :, 0])
+    s1, s2, s3 = side(a, b), side(b, c), side(c, a)
+    inside = ((s1 >= 0) & (s2 >= 0) & (s3 >= 0)) | ((s1 <= 0) & (s2 <= 0) & (s3 <= 0))
+    return inside.any(axis=1)
 
 
 def dominant_direction_deg(polygon: Polygon) -> float:

@@ -9,7 +9,7 @@ import pytest
 from shapely.geometry import box
 
 from roofrecon.core.building_model import build_building_models, model_triangles, solid_is_closed
-from roofrecon.core.building_solid import ROOF, WALL, solid_volume_m3
+from roofrecon.core.building_solid import ROOF, WALL, solid_problems, solid_volume_m3
 from roofrecon.core.errors import RoofReconError
 
 
@@ -38,6 +38,7 @@ def test_every_building_is_a_closed_outward_solid_at_every_lod(built):
         for lod in ("1.2", "1.3", "2.2"):
             assert solid_is_closed(m.surfaces[lod]), (m.building_id, lod)
             assert solid_volume_m3(m.surfaces[lod]) > 0
+            assert solid_problems(m.surfaces[lod]) == [], (m.building_id, lod)
         tri = model_triangles(m)
         assert tri.ndim == 3 and tri.shape[1:] == (3, 3)
 
@@ -115,3 +116,11 @@ def test_input_checks():
         build_building_models(np.zeros((3, 3)), np.zeros(2), np.zeros(3), [], mr.flat_dtm())
     faces, models = build_building_models(np.zeros((0, 3)), np.zeros(0), np.zeros(0), [], mr.flat_dtm())
     assert faces == [] and models == []
+
+
+def test_solid_problems_sees_a_flipped_or_open_solid(built):
+    from roofrecon.core.building_solid import Surface
+    surfaces = built[5][0].surfaces["2.2"]
+    flipped = [Surface(s.semantic, s.ring[::-1], [h[::-1] for h in s.holes]) for s in surfaces]
+    assert solid_problems(flipped) == ["faces point inwards"]
+    assert solid_problems(surfaces[1:]) == ["not closed"]

@@ -52,13 +52,20 @@ class ArtefactResult:
 
 
 def smooth_random_field(shape, sigma_cells: float, rng: np.random.Generator) -> np.ndarray:
-    """Gaussian-filtered white noise with unit standard deviation."""
-    white = rng.standard_normal(shape)
-    if sigma_cells > 0:
-        field = ndimage.gaussian_filter(white, sigma_cells, mode="wrap")
-    else:
-        field = white
-    return field / max(float(field.std()), 1e-12)
+    """Gaussian-filtered white noise with unit variance (stationary, also on small grids).
+
+    The white noise extends 4 sigma beyond the grid, and the scale comes from the filter kernel,
+    not from the sample, so a grid not much larger than the correlation length stays unbiased.
+    """
+    if sigma_cells <= 0:
+        return rng.standard_normal(shape)
+    half = int(np.ceil(4.0 * sigma_cells))
+    white = rng.standard_normal((shape[0] + 2 * half, shape[1] + 2 * half))
+    impulse = np.zeros((2 * half + 1, 2 * half + 1))
+    impulse[half, half] = 1.0
+    kernel_norm = np.sqrt(np.sum(ndimage.gaussian_filter(impulse, sigma_cells, mode="constant") ** 2))
+    field = ndimage.gaussian_filter(white, sigma_cells, mode="constant")
+    return field[half:half + shape[0], half:half + shape[1]] / kernel_norm
 
 
 def _field_raster(xy: np.ndarray, cell_m: float, length_m: float, rng: np.random.Generator) -> Raster:
@@ -80,8 +87,6 @@ def correlated_noise(xy: np.ndarray, rms_m: float, correlation_length_m: float, 
     cell = float(np.clip(correlation_length_m / 3.0, 0.25, 2.0))
     field = _field_raster(xy, cell, correlation_length_m, rng)
     smooth = field.sample_bilinear(xy)
-    # Standardised over the points: on a small tile the field's own mean and spread wander.
-    smooth = (smooth - smooth.mean()) / max(float(smooth.std()), 1e-12)
     white = rng.standard_normal(n)
     return rms_m * (np.sqrt(1.0 - white_share) * smooth + np.sqrt(white_share) * white)
 
@@ -266,20 +271,17 @@ def degrade_to_satellite(cloud: PointCloud, seed: int = 0, density_per_m2: float
                                  shadow_void_share=shadow_void_share, density_variation=density_variation)
     if len(cloud) == 0:
         return cloud.subset(np.zeros(0, np.int64))
-    rng = np.random.default_rng(seed)
     area = occupied_area_m2(cloud.xyz[:, :2])
-    # Sample densely enough that the voids leave the target density (a few % are thinned at random).
     keep = expected_keep_fraction(params, shadow_share(cloud.xyz, params))
     target = int(round(density_per_m2 * area))
     spacing = 1.0 / np.sqrt(density_per_m2 / keep * GRID_MARGIN)
-    for _ in range(4):  # sparse lidar leaves grid cells empty: refine the grid until enough survive
+    for _ in range(4):  # lidar leaves grid cells empty: refine the grid until enough points survive
         top = near_regular_top_points(cloud.xyz, spacing)
-        shortfall = target * GRID_MARGIN / max(len(top) * keep, 1.0)
-        if shortfall <= 1.0 or len(top) >= 0.9 * len(cloud):
+        result = satellite_artefacts(cloud.xyz[top], cloud.classification[top], params,
+                                     np.random.default_rng(seed), target_points=target)
+        if len(result.index) >= 0.99 * target or len(top) >= 0.9 * len(cloud):
             break
-        spacing /= np.sqrt(shortfall)
-    result = satellite_artefacts(cloud.xyz[top], cloud.classification[top], params, rng,
-                                 target_points=target)
+        spacing /= np.sqrt(target / max(len(result.index), 1) * GRID_MARGIN)
     out = cloud.subset(top[result.index])
     out.xyz = out.xyz.copy()
     out.xyz[:, 2] = result.z

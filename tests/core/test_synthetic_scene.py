@@ -103,8 +103,9 @@ def test_noise_is_spatially_correlated_with_the_requested_rms(scene, clean_scene
     assert len(a) == len(b)
     dz = a.xyz[:, 2] - b.xyz[:, 2]
     ground = (a.classification == CLASS_GROUND)
-    trimmed = np.abs(dz[ground]) < np.quantile(np.abs(dz[ground]), 0.99)  # without the blunders
-    assert 0.3 < dz[ground][trimmed].std() < 0.5
+    # without the blunders (mismatched points) in the tail
+    ground &= np.abs(dz) < np.quantile(np.abs(dz[ground]), 0.99)
+    assert 0.3 < dz[ground].std() < 0.5
     from scipy.spatial import cKDTree
     xy = a.xyz[ground, :2]
     _, nn = cKDTree(xy).query(xy, k=2)

@@ -55,7 +55,9 @@ mounts_under() { awk -v r="$1" '$5 == r || index($5, r "/") == 1 { print $5 }' /
 # Run "$@" chrooted in the root, inside a private mount namespace with /proc, /sys, /dev/shm and,
 # with BIND_CHECKOUT=1, the checkout (read-write) and ../shared (read-only) at their host paths.
 in_root() {
-  unshare --mount --propagation private -- bash -euo pipefail -c '
+  # A PID namespace too: when the run ends or is killed, nothing started inside outlives it.
+  local pid rc=0
+  unshare --mount --propagation private --pid --fork --kill-child -- bash -euo pipefail -c '
     R=$1 REPO=$2 SHARED=$3 BIND=$4; shift 4
     mounted=()
     cleanup() {
@@ -75,14 +77,24 @@ in_root() {
       fi
     fi
     chroot "$R" "$@"
-  ' in_root "$ROOT" "$REPO" "$SHARED" "${BIND_CHECKOUT:-0}" "$@"
+  ' in_root "$ROOT" "$REPO" "$SHARED" "${BIND_CHECKOUT:-0}" "$@" <&0 &
+  pid=$!
+  # unshare ignores SIGTERM while it waits; its death SIGKILLs the namespace (--kill-child)
+  trap 'kill -KILL "$pid" 2>/dev/null || true' INT TERM HUP
+  while :; do
+    wait "$pid" && rc=0 || rc=$?
+    kill -0 "$pid" 2>/dev/null || break
+  done
+  trap - INT TERM HUP
+  return "$rc"
 }
 
 root_env() {
   # A clean environment (sets ENV_CMD): nothing of the host's PATH, PYTHONPATH or pyenv leaks in.
-  local home=$1
+  local home=$1 tmp=$1/tmp
+  [ -d "$ROOT$tmp" ] || tmp=/tmp
   ENV_CMD=(env -i PATH="$VENV/bin:/usr/local/sbin:/usr/local/bin:/usr/sbin:/usr/bin:/sbin:/bin"
-    HOME="$home" XDG_RUNTIME_DIR="$home/runtime" LANG=C.UTF-8 LC_ALL=C.UTF-8
+    HOME="$home" XDG_RUNTIME_DIR="$home/runtime" TMPDIR="$tmp" LANG=C.UTF-8 LC_ALL=C.UTF-8
     QT_QPA_PLATFORM=offscreen PROJ_DATA=/usr/share/proj PYTHONDONTWRITEBYTECODE=1
     DEBIAN_FRONTEND=noninteractive CI="${CI:-}")
 }
@@ -170,7 +182,7 @@ run_inside() {
   local wd=$1; shift
   local home rc=0
   home=$(mktemp -d "$ROOT/tmp/home.XXXXXX")
-  mkdir -m 700 "$home/runtime"
+  mkdir -m 700 "$home/runtime" "$home/tmp"
   root_env "${home#"$ROOT"}"
   BIND_CHECKOUT=1 in_root "${ENV_CMD[@]}" bash -c 'cd "$1"; shift; exec "$@"' run "$wd" "$@" || rc=$?
   rm -rf --one-file-system "$home"

@@ -236,3 +236,29 @@ def test_degrade_real_lidar(shared_data):
     sat = degrade_to_satellite(cloud, seed=0)
     assert len(sat) < 0.8 * len(cloud)
     assert sat.has_rgb and sat.crs_wkt == cloud.crs_wkt
+
+
+def test_truth_dsm_is_the_roof_faces(scene):
+    """Cell centres well inside a curved or sloped face carry that face's height in the DSM."""
+    from shapely.prepared import prep
+
+    cx, cy = scene.truth_dsm.cell_centers()
+    checked = 0
+    for b in scene.buildings:
+        for f in b.faces:
+            if f["roof_shape"] == 0:  # flat faces carry parapets and HVAC boxes
+                continue
+            inner = f["polygon"].buffer(-0.6)
+            if inner.is_empty:
+                continue
+            x0, y0, x1, y1 = inner.bounds
+            sel = (cx >= x0) & (cx <= x1) & (cy >= y0) & (cy <= y1)
+            poly = prep(inner)
+            pts = [(x, y) for x, y in zip(cx[sel][:400], cy[sel][:400]) if poly.contains(_pt((x, y)))]
+            if not pts:
+                continue
+            xy = np.array(pts)
+            prim = RoofPrimitive(f["plane_id"], b.building_id, f["kind"], f["roof_shape"], f["params"], 0, 0.0)
+            np.testing.assert_allclose(scene.truth_dsm.sample(xy), prim.height_at(xy), atol=2e-3)
+            checked += 1
+    assert checked >= 5

@@ -1,0 +1,727 @@
+<?xml version="1.0" encoding="utf-8"?>
+<!DOCTYPE TS>
+<TS version="2.1" language="fr">
+  <context>
+    <name>RoofRecon</name>
+    <message>
+      <location filename="../plugin.py" line="50" />
+      <source>Reconstruct buildings…</source>
+      <translation>Reconstruire les bâtiments…</translation>
+    </message>
+    <message>
+      <location filename="../plugin.py" line="51" />
+      <source>Generate synthetic satellite scene…</source>
+      <translation>Générer une scène satellite synthétique…</translation>
+    </message>
+    <message>
+      <location filename="../processing/build_models.py" line="47" />
+      <source>Build 3D models</source>
+      <translation>Construire les modèles 3D</translation>
+    </message>
+    <message>
+      <location filename="../processing/build_models.py" line="48" />
+      <source>Building models</source>
+      <translation>Modèles de bâtiments</translation>
+    </message>
+    <message>
+      <location filename="../processing/build_models.py" line="50" />
+      <source>Turns fitted roof primitives into 3D building models. Each primitive's points get an alpha-shape outline; the building footprint (the outline of all its points, regularised to its main directions) is split among its primitives so that neighbouring roof faces share their edges, with ridges and valleys on the intersection lines of adjacent planes and step edges (vertical walls) where heights jump. Walls are draped down to the DTM and closed by a floor: one closed solid per building at LoD2.2, plus LoD1.2 (footprint extruded to the median roof height) and LoD1.3 (one block per roof level), which stand in when the roof fit fails. Every building gets a row in BUILDINGS with its status and the reason for a fallback. PRIMITIVES is the layer written by 'Fit roof primitives'; without it, planes, cylinders and spheres are re-fitted by least squares to the points of each primitive_id.</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/build_models.py" line="89" />
+      <source>DTM</source>
+      <translation>MNT</translation>
+    </message>
+    <message>
+      <location filename="../processing/build_models.py" line="64" />
+      <source>Roof primitives</source>
+      <translation>Primitives de toit</translation>
+    </message>
+    <message>
+      <location filename="../processing/build_models.py" line="67" />
+      <source>Alpha-shape radius (m, 0 = from the point spacing)</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/build_models.py" line="69" />
+      <source>Roof faces</source>
+      <translation>Pans de toit</translation>
+    </message>
+    <message>
+      <location filename="../processing/build_models.py" line="70" />
+      <source>Buildings (3D solids)</source>
+      <translation>Bâtiments (solides 3D)</translation>
+    </message>
+    <message>
+      <location filename="../processing/build_models.py" line="71" />
+      <source>Footprints</source>
+      <translation>Emprises</translation>
+    </message>
+    <message>
+      <location filename="../processing/build_models.py" line="73" />
+      <source>CityJSON file</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/build_models.py" line="75" />
+      <source>OBJ file</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/build_models.py" line="85" />
+      <source>The points have no cluster_id and primitive_id: run 'Extract building points' and 'Fit roof primitives' first</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/build_models.py" line="125" />
+      <source>{} buildings: {} LoD2.2, {} fallback, {} failed; {} roof faces</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/build_models.py" line="158" />
+      <source>{} primitives not in the layer were re-fitted to their points</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/build_models.py" line="129" />
+      <source>building {}: {} ({})</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/common.py" line="113" />
+      <source>Random seed</source>
+      <translation>Graine aléatoire</translation>
+    </message>
+    <message>
+      <location filename="../processing/common.py" line="132" />
+      <source>No point cloud given</source>
+      <translation>Aucun nuage de points fourni</translation>
+    </message>
+    <message>
+      <location filename="../processing/common.py" line="103" />
+      <source>CRS of the points (only used when the file has none)</source>
+      <translation>SCR des points (utilisé seulement si le fichier n'en a pas)</translation>
+    </message>
+    <message>
+      <location filename="../processing/common.py" line="133" />
+      <source>Point cloud file not found: {}</source>
+      <translation>Fichier de nuage de points introuvable : {}</translation>
+    </message>
+    <message>
+      <location filename="../processing/common.py" line="203" />
+      <source>Canceled: no output was written</source>
+      <translation>Annulé : aucune sortie n'a été écrite</translation>
+    </message>
+    <message>
+      <location filename="../processing/common.py" line="207" />
+      <source>Out of memory; process a smaller tile</source>
+      <translation>Mémoire insuffisante ; traitez une dalle plus petite</translation>
+    </message>
+    <message>
+      <location filename="../processing/common.py" line="171" />
+      <source>The {} is in {} but the points are in {}; reproject it first (Raster &gt; Projections &gt; Warp)</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/evaluate.py" line="40" />
+      <source>Evaluate reconstruction</source>
+      <translation>Évaluer la reconstruction</translation>
+    </message>
+    <message>
+      <location filename="../processing/evaluate.py" line="41" />
+      <source>Evaluation</source>
+      <translation>Évaluation</translation>
+    </message>
+    <message>
+      <location filename="../processing/evaluate.py" line="43" />
+      <source>Scores a reconstruction against a reference DSM, DTM and building mask (e.g. from airborne lidar, as CORE3D supplies it), as in the paper's section 5 and Bosch et al. 2017: 2D and 3D completeness, correctness and IoU, the height error (68th percentile of |dDSM|), per-building matching at IoU 0.5, and per-point roof-shape accuracy when a point cloud with truth and predicted roof_shape is given. The test is the BUILDINGS layer (rendered on the reference grid) or a test DSM with its mask. ALIGN first searches the XY shift (up to the maximum shift) and the median Z offset that fit the reference best. Writes a table, a JSON file and an HTML report with error maps.</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/evaluate.py" line="57" />
+      <source>Building models to evaluate</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/evaluate.py" line="59" />
+      <source>Building id field</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/evaluate.py" line="61" />
+      <source>Test DSM (instead of building models)</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/evaluate.py" line="63" />
+      <source>Test building mask (with the test DSM)</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/evaluate.py" line="67" />
+      <source>Dimension with the true roof shape</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/evaluate.py" line="68" />
+      <source>Align XY and Z first</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/evaluate.py" line="70" />
+      <source>Maximum alignment shift (m)</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/evaluate.py" line="73" />
+      <source>Evaluation table</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/evaluate.py" line="75" />
+      <source>Scores (JSON)</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/evaluate.py" line="77" />
+      <source>Evaluation report</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/evaluate.py" line="126" />
+      <source>Give the building models or a test DSM to evaluate</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/evaluate.py" line="130" />
+      <source>No test mask: buildings are cells {} m above the DTM</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/evaluate.py" line="142" />
+      <source>No roof-shape accuracy: the points lack {}</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/extract_buildings.py" line="31" />
+      <source>Extract building points</source>
+      <translation>Extraire les points des bâtiments</translation>
+    </message>
+    <message>
+      <location filename="../processing/extract_buildings.py" line="32" />
+      <source>Point cloud preparation</source>
+      <translation>Préparation du nuage de points</translation>
+    </message>
+    <message>
+      <location filename="../processing/extract_buildings.py" line="34" />
+      <source>Building points are the points inside the building mask (any cell value &gt; 0) and at least the minimum height above the DTM; they get class 6 and are split into buildings by Euclidean cluster extraction (points closer than the tolerance are linked; clusters outside the size limits get cluster_id -1). Without a mask, one is derived as Danesfield's height segmentation did: cells above the minimum height whose points are smooth (trees are rough and green), grown from seeds above the seed height, small and thin regions dropped; it can be saved as a GeoTIFF. Optional output: a concave-hull footprint per cluster with its point count and heights above the DTM.</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/extract_buildings.py" line="46" />
+      <source>Building mask (empty: derive one from the points)</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/extract_buildings.py" line="48" />
+      <source>Minimum height above the DTM (m)</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/extract_buildings.py" line="50" />
+      <source>Cluster tolerance (m)</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/extract_buildings.py" line="51" />
+      <source>Minimum points per cluster</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/extract_buildings.py" line="52" />
+      <source>Maximum points per cluster</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/extract_buildings.py" line="54" />
+      <source>Seed height of a derived mask (m)</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/extract_buildings.py" line="56" />
+      <source>Cell size of a derived mask (m)</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/extract_buildings.py" line="60" />
+      <source>Cluster footprints</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/extract_buildings.py" line="62" />
+      <source>Derived building mask</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/extract_buildings.py" line="68" />
+      <source>A DTM is required: run 'Ground filter and DTM' first</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/extract_buildings.py" line="92" />
+      <source>No building points found: the output has no cluster</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/extract_buildings.py" line="99" />
+      <source>{} building points, {} clusters</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/fit_primitives.py" line="56" />
+      <source>Fit roof primitives</source>
+      <translation>Ajuster les primitives de toit</translation>
+    </message>
+    <message>
+      <location filename="../processing/fit_primitives.py" line="59" />
+      <source>Fits roof primitives per building to points labelled with cluster_id and roof_shape (the paper's section 4): flat and sloped points get planes by multi-cue hierarchical RANSAC (score weighted by point-plane distance, normal and colour agreement, fitted coarse to fine on a median-height point pyramid, each plane checked for connectedness); cylindrical and spherical points get cylinders and spheres by RANSAC, and what those reject is fitted with planes. Outputs the points with primitive_id and one row per primitive (parameters, slope, azimuth, RMSE, inlier count, pyramid level; geometry: convex hull of its points). METHOD also offers the baselines the paper compares with. Same seed, same result.</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/fit_primitives.py" line="70" />
+      <source>Method</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/fit_primitives.py" line="92" />
+      <source>The minimum radius is larger than the maximum radius</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/fit_primitives.py" line="99" />
+      <source>{} primitives; {:.1f} % of the labelled points fitted</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/fit_primitives.py" line="85" />
+      <source>The points have no {} dimension: run '{}' first</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/generate_scene.py" line="20" />
+      <source>Generate synthetic satellite scene</source>
+      <translation>Générer une scène satellite synthétique</translation>
+    </message>
+    <message>
+      <location filename="../processing/generate_scene.py" line="21" />
+      <source>Demo data</source>
+      <translation>Données de démonstration</translation>
+    </message>
+    <message>
+      <location filename="../processing/generate_scene.py" line="23" />
+      <source>Writes a synthetic tile that looks like a point cloud made from multi-view satellite images (correlated height noise, voids, smeared edges, almost no walls, RGB by material) with buildings of every roof kind (flat, shed, gable, hip, multi-plane, barrel vault, dome), trees and sloped terrain; an input building mask with realistic errors; and the ground truth: reference DSM, DTM and building mask rasters, per-point roof shape labels (extra dimension truth_roof_shape) and the true building outlines. Use it to try the plugin without data; the same seed always gives the same scene.</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/generate_scene.py" line="39" />
+      <source>Tile size (m)</source>
+      <translation>Taille de la dalle (m)</translation>
+    </message>
+    <message>
+      <location filename="../processing/generate_scene.py" line="42" />
+      <source>Point density (points per m²)</source>
+      <translation>Densité de points (points par m²)</translation>
+    </message>
+    <message>
+      <location filename="../processing/generate_scene.py" line="45" />
+      <source>Height noise RMS (m)</source>
+      <translation>Bruit altimétrique RMS (m)</translation>
+    </message>
+    <message>
+      <location filename="../processing/generate_scene.py" line="48" />
+      <source>Output folder</source>
+      <translation>Dossier de sortie</translation>
+    </message>
+    <message>
+      <location filename="../processing/generate_scene.py" line="49" />
+      <source>Points (LAZ)</source>
+      <translation>Points (LAZ)</translation>
+    </message>
+    <message>
+      <location filename="../processing/generate_scene.py" line="50" />
+      <source>Building mask</source>
+      <translation>Masque des bâtiments</translation>
+    </message>
+    <message>
+      <location filename="../processing/generate_scene.py" line="51" />
+      <source>Reference DSM</source>
+      <translation>MNS de référence</translation>
+    </message>
+    <message>
+      <location filename="../processing/generate_scene.py" line="52" />
+      <source>Reference DTM</source>
+      <translation>MNT de référence</translation>
+    </message>
+    <message>
+      <location filename="../processing/generate_scene.py" line="53" />
+      <source>Reference building mask</source>
+      <translation>Masque des bâtiments de référence</translation>
+    </message>
+    <message>
+      <location filename="../processing/generate_scene.py" line="54" />
+      <source>Reference buildings</source>
+      <translation>Bâtiments de référence</translation>
+    </message>
+    <message>
+      <location filename="../processing/generate_scene.py" line="69" />
+      <source>{} points, {} buildings</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/ground_filter.py" line="26" />
+      <source>Ground filter and DTM</source>
+      <translation>Filtre du sol et MNT</translation>
+    </message>
+    <message>
+      <location filename="../processing/ground_filter.py" line="29" />
+      <source>Separates ground from everything above it with the Cloth Simulation Filter (Zhang et al. 2016): the cloud is turned upside down and a cloth of the given resolution and rigidness settles on it; points within the class threshold of the cloth are ground (class 2). Noisy satellite clouds are thinned to a low point per cell before the cloth is dropped. Writes the classified points and a DTM GeoTIFF (mean ground height per cell, voids under buildings filled by interpolation, same CRS as the points). Rigidness: 1 steep terrain, 2 relief, 3 flat city.</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/ground_filter.py" line="39" />
+      <source>Cloth resolution (m)</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/ground_filter.py" line="42" />
+      <source>Cloth rigidness</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/ground_filter.py" line="45" />
+      <source>Class threshold: largest height of a ground point above the cloth (m)</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/ground_filter.py" line="48" />
+      <source>Slope smoothing (post-processing on steep slopes)</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/ground_filter.py" line="50" />
+      <source>Maximum cloth iterations</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/ground_filter.py" line="53" />
+      <source>DTM cell size (m)</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/ground_filter.py" line="43" />
+      <source>1: steep slopes</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/ground_filter.py" line="43" />
+      <source>2: relief</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/ground_filter.py" line="43" />
+      <source>3: flat terrain</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/ground_filter.py" line="78" />
+      <source>{} of {} points are ground</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/provider.py" line="42" />
+      <source>RoofRecon: 3D buildings from satellite point clouds</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/rasterize_models.py" line="89" />
+      <source>Rasterize building models</source>
+      <translation>Rastériser les modèles de bâtiments</translation>
+    </message>
+    <message>
+      <location filename="../processing/rasterize_models.py" line="92" />
+      <source>Renders 3D building solids (the BUILDINGS layer of 'Build building models', or any PolygonZ/MultiPolygonZ faces) to a DSM and a building mask on the grid of a reference raster, the way the paper renders its models for evaluation: each cell takes the highest roof above its centre. Cells without a model take the DTM when one is given, else nodata.</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/rasterize_models.py" line="82" />
+      <source>The building layer holds no polygons: empty DSM and mask</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/rasterize_models.py" line="99" />
+      <source>Building models (3D polygons)</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/rasterize_models.py" line="102" />
+      <source>Grid of this raster</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/rasterize_models.py" line="104" />
+      <source>DTM for cells without a model</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/rasterize_models.py" line="105" />
+      <source>Model DSM</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/rasterize_models.py" line="106" />
+      <source>Model building mask</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/rasterize_models.py" line="108" />
+      <source>Model building ids</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/rasterize_models.py" line="67" />
+      <source>Some buildings have no Z: they render at height 0</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/rasterize_models.py" line="120" />
+      <source>{} buildings over {} cells</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/segment_roof_shapes.py" line="49" />
+      <source>Segment roof shapes</source>
+      <translation>Segmenter les formes de toit</translation>
+    </message>
+    <message>
+      <location filename="../processing/segment_roof_shapes.py" line="50" />
+      <source>Roof shape</source>
+      <translation>Forme de toit</translation>
+    </message>
+    <message>
+      <location filename="../processing/segment_roof_shapes.py" line="52" />
+      <source>Labels every point of every building cluster (cluster_id &gt;= 0) with its roof shape: 0 flat, 1 sloped, 2 cylindrical, 3 spherical (extra dimensions roof_shape and roof_shape_prob; 255 for points outside clusters and for clusters too small or degenerate to carry a roof). A PointNet-style network trained on synthesized roofs (the paper's section 3) runs on overlapping tiles of each cluster and averages their votes, so large buildings are covered whole. MODEL: weights made by 'Train roof shape model' (default: the shipped model). FOOTPRINTS: optional cluster footprints; the output footprints get each building's majority shape.</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/segment_roof_shapes.py" line="27" />
+      <source>Roof shape segmentation needs PyTorch, which is not installed in QGIS's Python: run `pip install torch` in it (or install the OS package, e.g. python3-torch)</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/segment_roof_shapes.py" line="63" />
+      <source>Roof shape model (.pt; empty: the shipped model)</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/segment_roof_shapes.py" line="68" />
+      <source>Cluster id field of the footprints</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/segment_roof_shapes.py" line="73" />
+      <source>Footprints with roof shapes</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/segment_roof_shapes.py" line="80" />
+      <source>The points have no cluster_id dimension: run 'Extract building points' first</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/segment_roof_shapes.py" line="92" />
+      <source>Labelled points: </source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/segment_roof_shapes.py" line="106" />
+      <source>The footprints have no field '{}'</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/smooth_fill.py" line="40" />
+      <source>Smooth and fill roofs</source>
+      <translation>Lisser et combler les toits</translation>
+    </message>
+    <message>
+      <location filename="../processing/smooth_fill.py" line="43" />
+      <source>The paper's pre-processing of building points (those with cluster_id &gt;= 0, or class 6 without clusters): moving least squares smoothing (a polynomial z = f(x, y) fitted to the neighbours within the radius), then median filtering of heights. Neighbourhoods stay inside a cluster and a height band, so walls, lower roofs and ground are not smeared into a roof. Hole filling triangulates each building's points and fills triangles larger than the threshold with points on a fixed grid (flagged synthetic in the LAS file); voids open to the outline or wider than the longest edge (courtyards, gaps between buildings) stay open. Other points pass unchanged.</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/smooth_fill.py" line="54" />
+      <source>MLS radius (m)</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/smooth_fill.py" line="55" />
+      <source>MLS polynomial order</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/smooth_fill.py" line="56" />
+      <source>Median filter radius (m, 0: off)</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/smooth_fill.py" line="58" />
+      <source>Height band of a neighbourhood (m)</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/smooth_fill.py" line="60" />
+      <source>Fill holes</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/smooth_fill.py" line="61" />
+      <source>Fill triangles larger than (m²)</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/smooth_fill.py" line="63" />
+      <source>Grid step of the filling points (m)</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/smooth_fill.py" line="65" />
+      <source>Longest triangle edge inside a building (m)</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/smooth_fill.py" line="77" />
+      <source>No building points: the points need a cluster_id dimension or class 6; run 'Extract building points' first</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/smooth_fill.py" line="101" />
+      <source>{} roof points smoothed, {} points added in holes</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/synthesize_roofs.py" line="34" />
+      <source>Synthesize training roofs</source>
+      <translation>Synthétiser des toits d'entraînement</translation>
+    </message>
+    <message>
+      <location filename="../processing/synthesize_roofs.py" line="37" />
+      <source>Writes labelled complex roofs (1 to 3 simple roofs each) for training the roof shape model. Realistic: flat roof patches with satellite-stereo noise (and the flat clusters of POINTS, if given: roofs you picked as flat) are bent into cylinders and spheres, z' = z - h0 + g(x, y), keeping their own noise, or tilted into sloped planes; flat roofs keep HVAC boxes and parapets; trees and smeared edges are added. Standard: the paper's baseline, ideal shapes plus Gaussian noise. Each roof is a cluster (cluster_id) with its label in truth_roof_shape (0 flat, 1 sloped, 2 cylindrical, 3 spherical).</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/synthesize_roofs.py" line="49" />
+      <source>Number of roofs</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/synthesize_roofs.py" line="51" />
+      <source>Roof source</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/synthesize_roofs.py" line="53" />
+      <source>Points per roof (at most)</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/train_roof_shape.py" line="28" />
+      <source>Train roof shape model</source>
+      <translation>Entraîner le modèle de forme de toit</translation>
+    </message>
+    <message>
+      <location filename="../processing/train_roof_shape.py" line="31" />
+      <source>Trains the per-point roof shape network as the paper did (Adam, learning rate 0.001 times 0.7 every 20,000 steps, batch 32, cross-entropy, rotation/scaling/translation augmentation) and writes a .pt weights file with a .json description beside it, for 'Segment roof shapes'. Training roofs: POINTS with cluster_id and a label dimension (0 flat, 1 sloped, 2 cylindrical, 3 spherical; e.g. the output of 'Synthesize training roofs' or your own labelled roofs), or, without POINTS, roofs synthesized here. INITIAL_MODEL fine-tunes existing weights.</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/train_roof_shape.py" line="41" />
+      <source>Label dimension</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/train_roof_shape.py" line="43" />
+      <source>Roofs to synthesize (without POINTS)</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/train_roof_shape.py" line="45" />
+      <source>Synthesized roof source</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/train_roof_shape.py" line="48" />
+      <source>Epochs</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/train_roof_shape.py" line="50" />
+      <source>Batch size</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/train_roof_shape.py" line="52" />
+      <source>Learning rate</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/train_roof_shape.py" line="55" />
+      <source>Learning rate decay factor</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/train_roof_shape.py" line="58" />
+      <source>Decay every (steps)</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/train_roof_shape.py" line="60" />
+      <source>Share of roofs kept for validation</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/train_roof_shape.py" line="63" />
+      <source>Model to fine-tune (optional)</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/train_roof_shape.py" line="67" />
+      <source>Roof shape model</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/train_roof_shape.py" line="68" />
+      <source>Validation accuracy</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/train_roof_shape.py" line="102" />
+      <source>{} training and {} validation roofs</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/train_roof_shape.py" line="97" />
+      <source>Need at least 2 training roofs, found {}</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/train_roof_shape.py" line="85" />
+      <source>The training points have no '{}' dimension</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../ui/dependency_dialog.py" line="21" />
+      <source>Missing Python packages: {}. {}</source>
+      <translation>Paquets Python manquants : {}. {}</translation>
+    </message>
+  </context>
+</TS>

@@ -44,13 +44,15 @@ class SceneLayout:
 
 
 def _building_specs(n: int, rng: np.random.Generator):
-    """(kind, size class) per building: every kind once when n >= 7, a few large and tiny ones."""
-    kinds = list(ROOF_KINDS[:min(n, len(ROOF_KINDS))])
+    """(kind, size class) per building: every kind at least once when n >= 7 (twice from 21),
+    a few large, tiny and tall ones."""
+    repeats = 2 if n >= 3 * len(ROOF_KINDS) else 1  # big tiles: at least two of each kind
+    kinds = list(ROOF_KINDS * repeats)[:n]
+    extra = list(range(len(kinds), n))  # buildings free to become large, tiny or tall
     names, weights = zip(*KIND_WEIGHTS.items())
     kinds += list(rng.choice(names, n - len(kinds), p=np.asarray(weights) / sum(weights)))
     sizes = ["normal"] * n
     n_special = max(n // 12, 1) if n >= 7 else 0
-    extra = list(range(len(ROOF_KINDS), n))
     rng.shuffle(extra)
     for i in extra[:n_special]:
         kinds[i], sizes[i] = str(rng.choice(["flat", "vault", "hip"])), "large"

@@ -96,7 +96,7 @@ root_env() {
   ENV_CMD=(env -i PATH="$VENV/bin:/usr/local/sbin:/usr/local/bin:/usr/sbin:/usr/bin:/sbin:/bin"
     HOME="$home" XDG_RUNTIME_DIR="$home/runtime" TMPDIR="$tmp" LANG=C.UTF-8 LC_ALL=C.UTF-8
     QT_QPA_PLATFORM=offscreen PROJ_DATA=/usr/share/proj PYTHONDONTWRITEBYTECODE=1
-    DEBIAN_FRONTEND=noninteractive CI="${CI:-}")
+    DEBIAN_FRONTEND=noninteractive QGIS_PLUGINPATH="$REPO/.build/plugins" CI="${CI:-}")
 }
 
 build_apt() {
@@ -207,8 +207,15 @@ case "$cmd" in
     run_inside "$REPO" python -m pytest "$@" || rc=$?
     log "test suite took $(( $(now) - t0 )) s (exit $rc)"
     exit "$rc" ;;
-  run) [ $# -gt 0 ] || die "run needs a command"; ensure_root; run_inside "$REPO" "$@" ;;
-  shell) ensure_root; run_inside "$REPO" bash -i ;;
+  run | shell)
+    # As after `make setup`: the plugin linked where QGIS_PLUGINPATH points and enabled for qgis_process
+    # (in this run's fresh profile; the test suite's conftest does that itself).
+    [ "$cmd" = shell ] && set -- bash -i
+    [ $# -gt 0 ] || die "run needs a command"
+    ensure_root
+    mkdir -p "$REPO/.build/plugins"; ln -sfn "$REPO" "$REPO/.build/plugins/roofrecon"
+    run_inside "$REPO" bash -c 'qgis_process.bin plugins enable roofrecon >/dev/null 2>&1 || true; exec "$@"' \
+      enable "$@" ;;
   clean)
     [ -z "$(mounts_under "$ROOT")" ] || die "something is mounted under $ROOT"
     rm -rf --one-file-system "$ROOT" "$ROOT".*.log; log "removed $ROOT" ;;

@@ -2,6 +2,7 @@
 and on real lidar from ../shared/data.
 
     PROJ_DATA=/usr/share/proj .venv/bin/python benchmarks/bench_models.py [--size 300] [--seed 101]
+                                                                         [--only synthetic|lidar]
 
 Prints Markdown tables and writes bench_output/bench_models.json. Modes:
 - "truth primitives": the scene's true clusters, plane labels and face parameters (stages 7-8 alone);
@@ -118,71 +119,103 @@ def synthetic(args) -> list:
     return rows
 
 
-def lidar(args) -> list:
-    from scipy import ndimage
-    from scipy.interpolate import griddata
+LIDAR = (  # (name, laz under ../shared/data, reference outlines or None)
+    ("lidar IGN LiDAR HD", "ign_lidarhd_rgb/870000_6618000.subset.postValidation.laz",
+     "ign_lidarhd_rgb/870000_6618000.subset.postIA.shp"),
+    ("lidar IGN St Barth", "ign_st_barth/St_Barth_RGAF09_UTM20N_IGN_1988_SB_subset_100m.laz", None),
+    ("lidar AHN Amsterdam 1", "ahn_amsterdam/ahn_2386_9702.laz", "ahn_amsterdam/bag_buildings_demo.csv"),
+    ("lidar AHN Amsterdam 2", "ahn_amsterdam/ahn_2397_9705.laz", "ahn_amsterdam/bag_buildings_demo.csv"),
+)
+
+
+def _outlines(path):
+    from shapely.geometry import Polygon
     from shapely import wkt as shapely_wkt
 
-    from roofrecon.core.point_cloud_io import read_point_cloud
-    from roofrecon.core.raster import Raster, grid_for_bounds
-    from roofrecon.core.roof_primitives import fit_roof_primitives
-
-    folder = os.path.join(os.path.dirname(REPO), "shared", "data", "ign_lidarhd_rgb")
-    laz = os.path.join(folder, "870000_6618000.subset.postValidation.laz")
-    shp = os.path.join(folder, "870000_6618000.subset.postIA.shp")
-    if not os.path.isfile(laz):
+    if path is None or not os.path.isfile(path):
         return []
-    cloud = read_point_cloud(laz)
-    ground = cloud.classification == 2
-    transform, shape = grid_for_bounds(cloud.xyz[:, 0].min(), cloud.xyz[:, 1].min(),
-                                       cloud.xyz[:, 0].max(), cloud.xyz[:, 1].max(), 0.5)
+    if path.endswith(".csv"):
+        import csv
+        with open(path, newline="") as f:
+            return [Polygon(json.loads(row["polygon"])).buffer(0) for row in csv.DictReader(f)]
+    from osgeo import ogr
+    ds = ogr.Open(path)
+    return [shapely_wkt.loads(f.GetGeometryRef().ExportToWkt()).buffer(0) for f in ds.GetLayer()]
+
+
+def _lidar_inputs(cloud):
+    """DTM from class 2 (nearest), clusters = connected 1 m cells of class-6 points (>= 100 points)."""
+    from scipy import ndimage
+    from scipy.interpolate import griddata
+
+    from roofrecon.core.raster import Raster, grid_for_bounds
+
+    xyz = cloud.xyz
+    transform, shape = grid_for_bounds(xyz[:, 0].min(), xyz[:, 1].min(), xyz[:, 0].max(), xyz[:, 1].max(), 0.5)
     dtm = Raster(np.zeros(shape, np.float32), transform, cloud.crs_wkt, -9999.0)
     cx, cy = dtm.cell_centers()
-    g = cloud.xyz[ground]
+    g = xyz[cloud.classification == 2]
     dtm.array[:] = griddata(g[:, :2], g[:, 2], (cx, cy), method="nearest").astype(np.float32)
     bld = np.flatnonzero(cloud.classification == 6)
-    # Euclidean-style clusters: connected 1 m cells of building points.
-    x0, y0 = cloud.xyz[bld, 0].min(), cloud.xyz[bld, 1].min()
-    ij = np.floor((cloud.xyz[bld, :2] - [x0, y0]) / 1.0).astype(int)
+    ij = np.floor((xyz[bld, :2] - xyz[bld, :2].min(axis=0)) / 1.0).astype(int)
     occ = np.zeros(ij.max(axis=0) + 1, bool)
     occ[ij[:, 0], ij[:, 1]] = True
-    comp, _ = ndimage.label(ndimage.binary_closing(occ, iterations=1) | occ)
-    cid = np.full(len(cloud), -1, np.int32)
+    comp, _ = ndimage.label(occ)
+    cid = np.full(len(xyz), -1, np.int32)
     cid[bld] = comp[ij[:, 0], ij[:, 1]] - 1
     sizes = np.bincount(cid[cid >= 0])
     cid[(cid >= 0) & (sizes[np.maximum(cid, 0)] < 100)] = -1
-    t = time.perf_counter()
-    pid, prims = fit_roof_primitives(cloud.xyz, cid, np.ones(len(cloud), np.uint8), cloud.rgb, seed=args.seed)
-    t_fit = time.perf_counter() - t
-    t = time.perf_counter()
-    faces, models = build_building_models(cloud.xyz, cid, pid, prims, dtm)
-    seconds = time.perf_counter() - t
-    truth = []
-    try:
-        from osgeo import ogr
-        ds = ogr.Open(shp)
-        truth = [shapely_wkt.loads(f.GetGeometryRef().ExportToWkt()) for f in ds.GetLayer()]
-    except Exception:
-        pass
-    matched = {}
-    for m in models:  # the outline overlapping each model most
-        best = max(truth, key=lambda t: t.intersection(m.footprint).area, default=None) if truth else None
-        if best is not None and best.intersection(m.footprint).area > 0:
-            matched[m.building_id] = best.buffer(0)
-    row = score(faces, models, prims, matched, seconds)
-    row["ransac_seconds"] = t_fit
-    return [("lidar IGN LiDAR HD, RANSAC primitives", row)]
+    return dtm, cid
+
+
+def lidar(args) -> list:
+    from shapely.geometry import box
+    from shapely.ops import unary_union
+
+    from roofrecon.core.point_cloud_io import read_point_cloud
+    from roofrecon.core.roof_primitives import fit_roof_primitives
+
+    data = os.path.join(os.path.dirname(REPO), "shared", "data")
+    rows = []
+    for name, laz, ref in LIDAR:
+        if not os.path.isfile(os.path.join(data, laz)):
+            continue
+        cloud = read_point_cloud(os.path.join(data, laz), require_crs=False)
+        dtm, cid = _lidar_inputs(cloud)
+        t = time.perf_counter()
+        pid, prims = fit_roof_primitives(cloud.xyz, cid, np.ones(len(cloud), np.uint8), cloud.rgb, seed=args.seed)
+        t_fit = time.perf_counter() - t
+        t = time.perf_counter()
+        faces, models = build_building_models(cloud.xyz, cid, pid, prims, dtm)
+        seconds = time.perf_counter() - t
+        extent = box(cloud.xyz[:, 0].min(), cloud.xyz[:, 1].min(), cloud.xyz[:, 0].max(), cloud.xyz[:, 1].max())
+        truth = [t.intersection(extent) for t in _outlines(os.path.join(data, ref) if ref else None)
+                 if t.intersects(extent)]
+        matched = {}
+        for m in models:  # the reference outlines a model overlaps, merged (clusters join terraced houses)
+            hits = [t for t in truth if t.intersection(m.footprint).area > 0.3 * t.area]
+            if hits:
+                matched[m.building_id] = unary_union(hits)
+        row = score(faces, models, prims, matched, seconds)
+        row["ransac_seconds"] = t_fit
+        if truth:
+            row["scene_footprint_iou"] = _iou(unary_union([m.footprint for m in models if not m.footprint.is_empty]),
+                                              unary_union(truth))
+        rows.append((name + ", RANSAC primitives", row))
+    return rows
 
 
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--size", type=float, default=150.0)
     ap.add_argument("--seed", type=int, default=101)
+    ap.add_argument("--only", choices=("synthetic", "lidar"), default=None)
     args = ap.parse_args()
-    rows = synthetic(args) + lidar(args)
+    rows = (synthetic(args) if args.only != "lidar" else []) + (lidar(args) if args.only != "synthetic" else [])
     keys = ["buildings", "ok", "fallback", "failed", "closed_share", "closed_share_all_lods", "valid_share", "faces",
             "face_within_primitive_rmse_share", "median_face_rmse_m", "median_model_rmse_m",
-            "median_footprint_iou", "footprint_iou_ge_085_share", "dsm_rmse_m", "dsm_le68_m", "seconds"]
+            "median_footprint_iou", "footprint_iou_ge_085_share", "scene_footprint_iou", "dsm_rmse_m",
+            "dsm_le68_m", "seconds"]
     print("| scene | " + " | ".join(keys) + " |")
     print("|---" * (len(keys) + 1) + "|")
     for name, r in rows:

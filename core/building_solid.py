@@ -149,9 +149,17 @@ def _curved_roof(part, f, face_z, height: HeightFunction, spacing_m: float) -> L
     return [Surface(ROOF, pts[t]) for t in tris]
 
 
+def _planarity_m(rings: Sequence[np.ndarray]) -> float:
+    """Largest distance of the rings' vertices from their best-fit plane."""
+    pts = np.concatenate(rings)
+    q = pts - pts.mean(axis=0)
+    normal = np.linalg.svd(q, full_matrices=False)[2][-1]
+    return float(np.abs(q @ normal).max())
+
+
 def partition_solid(part: PlanPartition, heights: Sequence[HeightFunction], ground_z: float,
                     curved: Sequence[int] = (), mesh_spacing_m: float = 1.0, min_wall_m: float = 0.1,
-                    z_merge_m: float = 0.02) -> Tuple[List[Surface], List[int]]:
+                    z_merge_m: float = 0.02, planarity_m: float = 0.01) -> Tuple[List[Surface], List[int]]:
     """Roof, wall and floor surfaces of one closed solid over a plan partition.
 
     heights[f] gives face f's roof height at (n, 2) plan points; curved faces are meshed at
@@ -171,6 +179,10 @@ def partition_solid(part: PlanPartition, heights: Sequence[HeightFunction], grou
         else:
             xyz = [np.column_stack([xy[r], [face_z[(f, int(v))] for v in r]]) for r in rings]
             roof = [Surface(ROOF, xyz[0], xyz[1:])]
+            if _planarity_m(xyz) > planarity_m:
+                # Clamped or merged vertex heights bent the face: planar triangles on the same edges.
+                pts, tris = triangulate_polygon(xyz[0], xyz[1:], conforming=False)
+                roof = [Surface(ROOF, pts[t]) for t in tris]
         surfaces += roof
         owner += [f] * len(roof)
     edges, faces, twin = part.directed_edges()

@@ -1,7 +1,7 @@
 """Roof topology: which primitives of a building touch, and how their faces meet.
 
-The footprint is partitioned among the building's primitives on a fine grid (majority of the
-nearest inliers), so faces tile it without gaps or overlaps. Where two
+The footprint is partitioned among the building's primitives on a fine grid (nearest inlier,
+small islands removed), so faces tile it without gaps or overlaps. Where two
 adjacent planes intersect near their shared boundary (a ridge or a valley, the roof topology
 graph's intersection edges), the boundary is moved onto their intersection line; elsewhere the
 boundary is a step edge (vertical wall). The grid regions are polygonized, their shared arcs
@@ -120,8 +120,10 @@ def _adjacent_pairs(labels: np.ndarray) -> Dict[Tuple[int, int], int]:
 
 
 def label_roof_grid(grid: _Grid, xy: np.ndarray, point_label: np.ndarray, n_labels: int,
-                    min_face_area_m2: float, k_nearest: int = 7) -> np.ndarray:
-    """Each cell gets the primitive most of its k nearest inliers belong to (stray inliers lose)."""
+                    min_face_area_m2: float, k_nearest: int = 1) -> np.ndarray:
+    """Each cell gets the primitive most of its k nearest inliers belong to (k = 1: the Voronoi
+    partition of the inliers, which keeps step edges sharpest; stray inliers only make islands,
+    and islands smaller than min_face_area_m2 are given to their surroundings)."""
     from scipy.spatial import cKDTree
 
     ok = point_label >= 0
@@ -307,7 +309,7 @@ def roof_topology(xy: np.ndarray, point_label: np.ndarray, primitives: Sequence[
     fp = translate(footprint, -origin[0], -origin[1])
     spacing = point_spacing_m(local[point_label >= 0]) or 0.5
     if cell_m is None:
-        cell_m = float(np.clip(spacing / 2.0, 0.2, 0.5))
+        cell_m = float(np.clip(spacing / 2.0, 0.1, 0.5))
     xmin, ymin, xmax, ymax = fp.bounds
     cell_m = max(cell_m, float(np.sqrt((xmax - xmin + 1) * (ymax - ymin + 1) / max_cells)))
     margin = 4 * cell_m
@@ -318,7 +320,7 @@ def roof_topology(xy: np.ndarray, point_label: np.ndarray, primitives: Sequence[
     reach = max(2.0, 4.0 * spacing)
     labels, ridges = snap_ridges(grid, labels, local, point_label, coefs, step_m, reach)
     labels = _drop_small_regions(labels, n, max(4, int(min_face_area_m2 / cell_m ** 2)))
-    arcs = _snapped_arcs(grid, labels, ridges, 1.5 * cell_m, reach)
+    arcs = _snapped_arcs(grid, labels, ridges, 1.0 * cell_m, reach)
     faces = _faces_from_arcs(arcs, fp, grid, labels, min_face_area_m2)
     faces = [(k, translate(p, origin[0], origin[1])) for k, p in faces if k >= 0]
     edges = [RoofEdge(primitives[a].primitive_id, primitives[b].primitive_id,

@@ -138,7 +138,7 @@ def hierarchical_ransac(xyz: np.ndarray, rgb: Optional[np.ndarray], normals: Opt
         labels_above = labels
     gap = params.component_gap_factor * point_spacing(xyz[:, :2])
     labels, plane_n, plane_d, plane_level = finish_planes(xyz, nrm, labels_above, plane_level, params,
-                                                          weighted, gap, slope_range_deg)
+                                                          weighted, gap, (0.0, params.max_slope_deg))
     return PlaneSegmentation(labels, plane_n, plane_d, plane_level, time.monotonic() > deadline)
 
 

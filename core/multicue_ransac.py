@@ -152,6 +152,13 @@ def plane_inliers(xyz, normals, plane, threshold_m: float, max_angle_deg: Option
     return ok
 
 
+def plan_width(xy: np.ndarray) -> float:
+    """Width across the narrow direction of a point set in plan (as if uniformly filled)."""
+    if len(xy) < 3:
+        return 0.0
+    return float(np.sqrt(12.0 * max(np.linalg.eigvalsh(np.cov(xy.T))[0], 0.0)))
+
+
 def connected_parts(xy: np.ndarray, gap_m: float) -> np.ndarray:
     """Component label per point: points in 8-adjacent cells of size gap_m are connected."""
     if len(xy) == 0:
@@ -173,8 +180,9 @@ def extract_planes(xyz, normals, rgb, active, params: RansacParameters, rng: np.
     """Iterative RANSAC on the active points: find the best plane, keep its connected inliers, repeat.
 
     Stops when the segmented ratio (of all points given, fitted before or now) is reached, when the
-    best plane has fewer than min_points connected inliers, or its MSE exceeds max_mse_m2. Planes
-    keep a slope within slope_range_deg (the roof shape label tells flat from sloped roofs).
+    best plane has fewer than min_points connected inliers, or its MSE exceeds max_mse_m2. Hypotheses
+    have a slope within slope_range_deg (the roof shape label tells flat from sloped roofs); a refitted
+    plane may leave the range but never exceed its maximum.
     Returns (normal, d, indices) per plane; a plane spanning separate roofs becomes one per part.
     """
     thr = params.distance_threshold_m
@@ -200,14 +208,15 @@ def extract_planes(xyz, normals, rgb, active, params: RansacParameters, rng: np.
         inl = np.flatnonzero(plane_inliers(pts, nrm, plane, thr, angle))
         parts = connected_parts(pts[inl, :2], gap_m)
         sizes = np.bincount(parts) if len(parts) else np.zeros(0, int)
-        keep = np.flatnonzero(sizes >= min_points)
+        keep = [k for k in np.flatnonzero(sizes >= min_points)
+                if plan_width(pts[inl[parts == k], :2]) >= params.min_width_m]
         if len(keep) == 0:
             failures += 1
             continue
-        biggest = inl[parts == keep[np.argmax(sizes[keep])]]
+        biggest = inl[parts == keep[int(np.argmax(sizes[keep]))]]
         n, d = fit_plane_svd(pts[biggest])
-        if not slope_ok(n[2], slope_range_deg):
-            failures += 1  # e.g. a wall or smeared edge, not a roof
+        if not slope_ok(n[2], (0.0, slope_range_deg[1])):
+            failures += 1  # a wall or smeared edge, not a roof (the lower bound only guides hypotheses)
             continue
         if np.mean((pts[biggest] @ n + d) ** 2) > max_mse_m2:
             break

@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
-from .multicue_ransac import connected_parts, fit_plane_svd, normal_agrees
+from .multicue_ransac import connected_parts, fit_plane_svd, normal_agrees, plan_width
 from .ransac_parameters import RansacParameters
 
 
@@ -147,11 +147,12 @@ def refit_all(xyz, labels):
     return np.array([f[0] for f in fits]).reshape(-1, 3), np.array([f[1] for f in fits])
 
 
-def drop_planes_out_of_range(labels, levels, plane_n, plane_d, slope_range_deg):
-    """Planes whose refit left the slope range lose their points (to the next path)."""
+def drop_implausible_planes(xyz, labels, levels, plane_n, plane_d, slope_range_deg, min_width_m: float):
+    """Planes whose refit left the slope range, or narrower than min_width_m, lose their points."""
     lo, hi = slope_range_deg
     nz = plane_n[:, 2] if len(plane_n) else np.zeros(0)
     keep = (nz >= np.cos(np.radians(hi)) - 1e-9) & (nz <= np.cos(np.radians(lo)) + 1e-9)
+    keep &= np.array([plan_width(xyz[labels == k, :2]) >= min_width_m for k in range(len(nz))], bool)
     if keep.all():
         return labels, levels, plane_n, plane_d
     new_id = np.where(keep, np.cumsum(keep) - 1, -1)
@@ -175,5 +176,6 @@ def finish_planes(xyz, normals, labels, levels, params: RansacParameters, weight
     if len(plane_n) and params.assign_leftovers:
         labels = assign_to_nearest_plane(xyz, normals, labels, plane_n, plane_d, params, weighted)
         plane_n, plane_d = refit_all(xyz, labels)
-    labels, levels, plane_n, plane_d = drop_planes_out_of_range(labels, levels, plane_n, plane_d, slope_range_deg)
+    labels, levels, plane_n, plane_d = drop_implausible_planes(xyz, labels, levels, plane_n, plane_d,
+                                                               slope_range_deg, params.min_width_m)
     return labels, plane_n, plane_d, levels

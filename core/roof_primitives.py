@@ -74,8 +74,8 @@ def fit_building(xyz, roof_shape, rgb, normals, params: RansacParameters, seed: 
     """[(point indices, RoofPrimitive)] of one building (ids filled in by the caller).
 
     As the paper, each roof shape is fitted on its own points: curved first, then flat points with
-    near-horizontal planes; what those reject joins the sloped points, fitted with tilted planes;
-    last, what the curved fit rejected, with planes of any roof slope.
+    near-horizontal planes and sloped points with tilted ones; last, what the curved fit rejected,
+    with planes of any roof slope.
     """
     centre = xyz.mean(axis=0)
     local = xyz - centre  # float32 scoring stays precise at UTM offsets
@@ -100,8 +100,8 @@ def fit_building(xyz, roof_shape, rgb, normals, params: RansacParameters, seed: 
               (SLOPED, roof_shape == SLOPED, (params.sloped_min_slope_deg, params.max_slope_deg)),
               (None, curved_rejects, (0.0, params.max_slope_deg)))
     for shape, use, slope_range in passes:
-        # what the flat pass rejects (roof furniture, misclassified slopes) is tried as sloped
-        idx = np.flatnonzero(use | (free & ~curved_rejects & (shape == SLOPED)))
+        # what the flat pass rejects (parapets, furniture, edges smeared to the ground) stays unfitted
+        idx = np.flatnonzero(use)
         if len(idx) < max(params.min_points, 3):
             free[idx] = True
             continue

@@ -190,11 +190,18 @@ run_inside() {
 }
 
 versions() {
+  # Versions from package metadata: importing torch only to print its version costs seconds.
   run_inside / python -c '
-import sys, numpy, shapely, torch, scipy
+import sys
+from importlib.metadata import PackageNotFoundError, version
 from qgis.core import Qgis
-print(f"[qgis340] QGIS {Qgis.version()}, Python {sys.version.split()[0]}, numpy {numpy.__version__}, "
-      f"shapely {shapely.__version__}, torch {torch.__version__}, scipy {scipy.__version__}")' >&2
+def v(name):
+    try:
+        return version(name)
+    except PackageNotFoundError:
+        return "?"
+print(f"[qgis340] QGIS {Qgis.version()}, Python {sys.version.split()[0]}, "
+      + ", ".join(f"{p} {v(p)}" for p in ("numpy", "shapely", "torch", "scipy", "laspy", "rasterio")))' >&2
 }
 
 cmd=${1:-test}

@@ -197,10 +197,12 @@ def test_rasterize_then_evaluate_chain_in_the_graphical_modeler(roofrecon_provid
     evaluate.setModelOutputs({"report": report})
     model.addChildAlgorithm(evaluate)
     # Only building 1 is modelled: building 2 is missed entirely.
+    # The model's own output parameter: "evaluate:report" on QGIS 3.22, "report" on 3.40.
+    (out,) = [d.name() for d in model.destinationParameterDefinitions()]
     result = processing.run(model, {"buildings": buildings_layer(only={1}), "dsm": reference["dsm"],
                                     "dtm": reference["dtm"], "mask": reference["mask"],
-                                    "evaluate:report": str(tmp_path / "model.html")})
-    html = open(result["evaluate:report"]).read()
+                                    out: str(tmp_path / "model.html")})
+    html = open(result[out]).read()
     tp, fn = 20 * 16, 24 * 20
     assert f"<td>{tp / (tp + fn):.2f}</td>" in html and "2 / 1 / 1" in html   # ref / test / matched
 

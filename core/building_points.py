@@ -144,15 +144,22 @@ def roughness_and_green(cloud: PointCloud, k: int = 24) -> tuple:
     return roughness, 2.0 * g - r - b
 
 
+def auto_roughness_limit_m(roughness: np.ndarray) -> float:
+    """Roughness above which a cell is foliage, scaled to the cloud's noise: three times the
+    lower quartile (roofs dominate it), within 0.1 m (lidar) to 0.45 m (satellite stereo)."""
+    return float(np.clip(3.0 * np.percentile(roughness, 25), 0.1, 0.45)) if len(roughness) else 0.45
+
+
 def derive_building_mask(cloud: PointCloud, dtm: Raster, cell_size_m: float = 0.5,
                          mask_height_m: float = 2.0, seed_height_m: float = 4.0,
                          min_area_m2: float = 20.0, min_width_m: float = 2.0,
-                         max_roughness_m: float = 0.35, min_excess_green: float = 0.15,
-                         green_roughness_share: float = 0.8,
+                         max_roughness_m: Optional[float] = None, min_excess_green: float = 0.15,
+                         green_roughness_share: float = 0.6,
                          progress: Progress = NO_PROGRESS) -> Raster:
     """Uint8 building mask (1 building, 0 not) from height above the DTM, roughness and colour:
     cells mostly covered by points mask_height_m above the DTM whose mean roughness (over 3 x 3
-    cells) stays below max_roughness_m (green_roughness_share of it where most points are green),
+    cells) stays below max_roughness_m (None: from the cloud's noise, see auto_roughness_limit_m;
+    green_roughness_share of it where most points are green),
     grouped in regions that hold a cell seed_height_m high; small (< min_area_m2) and thin
     (< min_width_m) parts dropped, holes smaller than min_area_m2 closed."""
     if len(cloud) == 0:
@@ -168,6 +175,8 @@ def derive_building_mask(cloud: PointCloud, dtm: Raster, cell_size_m: float = 0.
         progress.info(f"No point is {mask_height_m:g} m above the DTM: the building mask is empty")
         return out
     roughness, green = roughness_and_green(cloud.subset(above))
+    if max_roughness_m is None:
+        max_roughness_m = auto_roughness_limit_m(roughness)
     progress.update(0.7)
     cells = shape[0] * shape[1]
     row, col, _ = out.cell_index(xyz[:, :2])

@@ -26,12 +26,15 @@ DTM_NODATA = -9999.0
 TILE_CORE_M = 500.0       # tile side without its margin
 TILE_MARGIN_M = 100.0     # more than half the widest building, so no cloth edge falls into a roof
 THIN_QUANTILE = 0.25      # which point of a thinning cell touches the cloth (low, but not the outlier)
+RECENTRE_STEPS = 3        # passes moving the ground surface from the cloth to the middle of the noise
+LOW_OUTLIER_M = 1.5       # points further below the ground surface are noise, not ground
 
 
 def ground_filter(xyz: np.ndarray, cloth_resolution_m: float = 2.0, rigidness: int = 2,
                   class_threshold_m: float = 0.5, slope_smoothing: bool = False, iterations: int = 500,
                   time_step: float = 0.65, progress: Progress = NO_PROGRESS) -> np.ndarray:
-    """Boolean (N,) ground flag of each point by the Cloth Simulation Filter."""
+    """Boolean (N,) ground flag of each point by the Cloth Simulation Filter (points far below the
+    ground surface are low noise, not ground)."""
     xyz = np.asarray(xyz, dtype=np.float64).reshape(-1, 3)
     if len(xyz) == 0:
         raise RoofReconError("The point cloud is empty: nothing to filter")
@@ -53,16 +56,20 @@ def ground_filter(xyz: np.ndarray, cloth_resolution_m: float = 2.0, rigidness: i
     if not np.isfinite(grid).any():
         progress.info("The cloth touched no point: every point is above ground")
         return np.zeros(len(xyz), bool)
-    low_surface = Raster(fill_voids(grid), cells.transform)
+    surface = Raster(fill_voids(grid), cells.transform)
     # The cloth rests on low points; re-centre the surface on the mean of the points near it so the
-    # threshold counts from the middle of the ground's noise, not from its lower edge.
-    height = xyz[:, 2] - low_surface.sample_bilinear(xyz[:, :2])
-    near = np.abs(height) <= 2.0 * class_threshold_m
-    surface = dtm_from_ground(xyz[near], low_surface.bounds, thin_cell) if near.any() else low_surface
-    progress.update(0.95)
+    # threshold counts from the middle of the ground's noise, not from its lower edge (stereo clouds
+    # carry low outliers in shadows that the cloth would otherwise follow).
+    band = 2.0 * class_threshold_m
+    for step in range(RECENTRE_STEPS):
+        height = xyz[:, 2] - surface.sample_bilinear(xyz[:, :2])
+        near = np.abs(height) <= band
+        if not near.any():
+            break
+        surface = dtm_from_ground(xyz[near], surface.bounds, thin_cell)
+        progress.update(0.9 + 0.1 * (step + 1) / RECENTRE_STEPS)
     height = xyz[:, 2] - surface.sample_bilinear(xyz[:, :2])
-    progress.update(1.0)
-    return height <= class_threshold_m
+    return (height <= class_threshold_m) & (height >= -max(3.0 * class_threshold_m, LOW_OUTLIER_M))
 
 
 class _Cells:

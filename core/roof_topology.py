@@ -132,9 +132,12 @@ def label_roof_grid(grid: _Grid, xy: np.ndarray, point_label: np.ndarray, n_labe
     k = int(min(k_nearest, ok.sum()))
     _, nn = cKDTree(xy[ok]).query(cells, k=k)
     nn = nn.reshape(len(cells), k)
-    flat = np.repeat(np.arange(len(cells)) * n_labels, k) + point_label[ok][nn].ravel()
-    votes = np.bincount(flat, minlength=len(cells) * n_labels).reshape(len(cells), n_labels)
-    labels = np.argmax(votes, axis=1).reshape(grid.rows, grid.cols).astype(np.int64)
+    if k == 1:
+        labels = point_label[ok][nn[:, 0]].reshape(grid.rows, grid.cols).astype(np.int64)
+    else:
+        flat = np.repeat(np.arange(len(cells)) * n_labels, k) + point_label[ok][nn].ravel()
+        votes = np.bincount(flat, minlength=len(cells) * n_labels).reshape(len(cells), n_labels)
+        labels = np.argmax(votes, axis=1).reshape(grid.rows, grid.cols).astype(np.int64)
     min_cells = max(4, int(min_face_area_m2 / grid.cell ** 2))
     return _drop_small_regions(labels, n_labels, min_cells)
 

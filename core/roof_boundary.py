@@ -132,7 +132,7 @@ def _regularize_ring(coords: np.ndarray, direction_deg: float, tolerance_m: floa
             u1, m1, l1 = lines[i]
             u2, m2, l2 = lines[j]
             if abs(u1[0] * u2[1] - u1[1] * u2[0]) < 1e-6 and u1 @ u2 > 0:
-                offset = abs(np.cross(u1, m2 - m1))
+                offset = abs(u1[0] * (m2 - m1)[1] - u1[1] * (m2 - m1)[0])
                 if offset < tolerance_m or min(l1, l2) < 3.0 * tolerance_m:
                     lines[i] = [u1, (m1 * l1 + m2 * l2) / (l1 + l2), l1 + l2]
                     del lines[j]

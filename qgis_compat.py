@@ -64,3 +64,12 @@ def has_las_provider() -> bool:
     """True where QGIS can open LAS/LAZ as a point cloud layer (pdal provider, 3.18+ builds with PDAL)."""
     from qgis.core import QgsProviderRegistry
     return "pdal" in QgsProviderRegistry.instance().providerList()
+
+
+def altitude_clamping_absolute():
+    """Absolute altitude clamping for 3D symbols: Qgis.AltitudeClamping (3.26+) or Qgs3DTypes (3.22)."""
+    scoped = getattr(Qgis, "AltitudeClamping", None)
+    if scoped is not None:
+        return scoped.Absolute
+    from qgis._3d import Qgs3DTypes
+    return Qgs3DTypes.AltClampAbsolute

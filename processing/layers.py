@@ -11,10 +11,11 @@ from qgis.core import (
     QgsProcessingLayerPostProcessorInterface,
     QgsProject,
     QgsRendererCategory,
+    QgsSingleSymbolRenderer,
 )
 from qgis.PyQt.QtGui import QColor
 
-from ..qgis_compat import has_las_provider
+from ..qgis_compat import altitude_clamping_absolute, has_las_provider
 
 SHAPE_COLOURS = {0: "#1f77b4", 1: "#ff7f0e", 2: "#2ca02c", 3: "#d62728"}
 SHAPE_NAMES = {0: "flat", 1: "sloped", 2: "cylindrical", 3: "spherical"}
@@ -49,6 +50,55 @@ class StyleByShape(QgsProcessingLayerPostProcessorInterface):
         processor = cls(field)
         cls.instances.append(processor)
         return processor
+
+
+def building_3d_renderer():
+    """Solids drawn at their real heights in the 3D map view (faces already carry absolute z)."""
+    from qgis._3d import QgsPhongMaterialSettings, QgsPolygon3DSymbol, QgsVectorLayer3DRenderer
+
+    symbol = QgsPolygon3DSymbol()
+    symbol.setAltitudeClamping(altitude_clamping_absolute())
+    symbol.setExtrusionHeight(0.0)
+    material = QgsPhongMaterialSettings()
+    material.setDiffuse(QColor("#d9d2c5"))
+    material.setAmbient(QColor("#6b645a"))
+    if hasattr(symbol, "setMaterialSettings"):
+        symbol.setMaterialSettings(material)
+    else:  # 3.22
+        symbol.setMaterial(material)
+    return QgsVectorLayer3DRenderer(symbol)
+
+
+class StyleBuildings3D(QgsProcessingLayerPostProcessorInterface):
+    """Post-processor giving a building solids layer a 3D renderer (and a light 2D fill)."""
+
+    instances = []
+
+    def postProcessLayer(self, layer, context, feedback):  # noqa: N802
+        if layer is None:
+            return
+        layer.setRenderer(QgsSingleSymbolRenderer(QgsFillSymbol.createSimple(
+            {"color": "#d9d2c5", "outline_color": "#555555", "outline_width": "0.2"})))
+        try:
+            layer.setRenderer3D(building_3d_renderer())
+        except ImportError:  # QGIS built without 3D
+            if feedback is not None:
+                feedback.pushInfo("QGIS has no 3D library: buildings shown in 2D only")
+        layer.triggerRepaint()
+
+    @classmethod
+    def create(cls):
+        processor = cls()
+        cls.instances.append(processor)
+        return processor
+
+
+def style_model_outputs(context, results: dict):
+    """Roofs coloured by shape, buildings with a 3D renderer, when QGIS loads them on completion."""
+    for key, processor in (("ROOFS", StyleByShape.create), ("BUILDINGS", StyleBuildings3D.create)):
+        dest = results.get(key)
+        if dest and context.willLoadLayerOnCompletion(dest):
+            context.layerToLoadOnCompletionDetails(dest).setPostProcessor(processor())
 
 
 def load_on_completion(context, path: str, name: str, post_processor=None):

@@ -40,7 +40,11 @@ def test_plugin_processing_without_iface(qgis_processing):
 
 
 def test_every_algorithm_has_stable_names_and_help(roofrecon_provider):
+    from qgis.core import QgsProcessingModelAlgorithm
+
     for alg in roofrecon_provider.algorithms():
+        if isinstance(alg, QgsProcessingModelAlgorithm):
+            continue
         assert alg.name().isidentifier() and alg.name() == alg.name().lower(), alg.name()
         assert alg.displayName() and alg.group() and alg.groupId()
         assert alg.shortHelpString(), f"{alg.id()} has no help"

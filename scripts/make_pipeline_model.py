@@ -1,0 +1,108 @@
+"""Write processing/models/reconstruct_buildings.model3: the pipeline as a Graphical Modeler model.
+
+The model chains the stage algorithms exactly like "Reconstruct buildings" does, so users can open it
+in the modeler and change any stage's parameters. Re-run this script when a stage's parameters change:
+  QT_QPA_PLATFORM=offscreen .venv/bin/python scripts/make_pipeline_model.py
+"""
+from __future__ import annotations
+
+import os
+import sys
+
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+OUT = os.path.join(REPO, "processing", "models", "reconstruct_buildings.model3")
+
+
+def build_model():
+    from qgis.core import (
+        QgsProcessingModelAlgorithm,
+        QgsProcessingModelChildAlgorithm,
+        QgsProcessingModelChildParameterSource as Source,
+        QgsProcessingModelOutput,
+        QgsProcessingModelParameter,
+        QgsProcessingParameterFile,
+        QgsProcessingParameterRasterLayer,
+    )
+    from qgis.PyQt.QtCore import QPointF
+
+    model = QgsProcessingModelAlgorithm("Reconstruct buildings (model)", "Pipeline", "pipeline")
+    model.setHelpContent({"ALG_DESC": "The RoofRecon pipeline as an editable Graphical Modeler model: "
+                                      "ground filter, building points, smoothing, roof shapes, primitives, "
+                                      "3D models. Open it in the modeler to tune any stage."})
+    points = QgsProcessingParameterFile("points", "Point cloud (LAS/LAZ/PLY/XYZ)",
+                                        fileFilter="Point clouds (*.las *.laz *.ply *.xyz *.txt *.csv)")
+    mask = QgsProcessingParameterRasterLayer("mask", "Building mask (empty: derive one)", optional=True)
+    for i, definition in enumerate((points, mask)):
+        p = QgsProcessingModelParameter(definition.name())
+        p.setPosition(QPointF(120, 80 + 90 * i))
+        model.addModelParameter(definition, p)
+
+    def child(child_id, algorithm, x, y, sources, outputs=()):
+        c = QgsProcessingModelChildAlgorithm(algorithm)
+        c.setChildId(child_id)
+        c.setDescription(child_id.replace("_", " "))
+        c.setPosition(QPointF(x, y))
+        for name, source in sources.items():
+            c.addParameterSources(name, [source])
+        # every other input at the stage's own default, so the model shows (and validates) them
+        for definition in c.algorithm().parameterDefinitions():
+            if definition.isDestination() or definition.name() in sources or definition.defaultValue() is None:
+                continue
+            c.addParameterSources(definition.name(), [Source.fromStaticValue(definition.defaultValue())])
+        model_outputs = {}
+        for name, title in outputs:
+            out = QgsProcessingModelOutput(title)
+            out.setChildId(child_id)
+            out.setChildOutputName(name)
+            model_outputs[title] = out
+        c.setModelOutputs(model_outputs)
+        model.addChildAlgorithm(c)
+        return c
+
+    child("ground_filter", "roofrecon:groundfilter", 400, 80,
+          {"POINTS": Source.fromModelParameter("points")}, [("OUTPUT_DTM", "DTM")])
+    child("building_points", "roofrecon:extractbuildings", 400, 200,
+          {"POINTS": Source.fromChildOutput("ground_filter", "OUTPUT_POINTS"),
+           "DTM": Source.fromChildOutput("ground_filter", "OUTPUT_DTM"),
+           "MASK": Source.fromModelParameter("mask")})
+    child("smoothing", "roofrecon:smoothroofs", 400, 320,
+          {"POINTS": Source.fromChildOutput("building_points", "OUTPUT_POINTS")})
+    child("roof_shapes", "roofrecon:segmentroofshapes", 400, 440,
+          {"POINTS": Source.fromChildOutput("smoothing", "OUTPUT_POINTS"), "SEED": Source.fromStaticValue(0)})
+    child("primitives", "roofrecon:fitprimitives", 400, 560,
+          {"POINTS": Source.fromChildOutput("roof_shapes", "OUTPUT_POINTS"), "SEED": Source.fromStaticValue(0)},
+          [("OUTPUT_POINTS", "Labelled points")])
+    child("models", "roofrecon:buildmodels", 400, 680,
+          {"POINTS": Source.fromChildOutput("primitives", "OUTPUT_POINTS"),
+           "PRIMITIVES": Source.fromChildOutput("primitives", "PRIMITIVES"),
+           "DTM": Source.fromChildOutput("ground_filter", "OUTPUT_DTM")},
+          [("ROOFS", "Roof faces"), ("BUILDINGS", "Buildings"), ("FOOTPRINTS", "Footprints"),
+           ("CITYJSON", "CityJSON")])
+    model.updateDestinationParameters()
+    return model
+
+
+def main():
+    from qgis.core import QgsApplication
+
+    sys.path.insert(0, os.path.join(REPO, ".build", "plugins"))
+    sys.path.append("/usr/share/qgis/python/plugins")
+    app = QgsApplication([], False)
+    app.initQgis()
+    from processing.core.Processing import Processing
+    Processing.initialize()
+    from roofrecon.processing.provider import RoofReconProvider
+    provider = RoofReconProvider()  # keep a reference: PyQGIS would collect it
+    QgsApplication.processingRegistry().addProvider(provider)
+    model = build_model()
+    ok, problems = model.validate()
+    if not ok:
+        sys.exit("model does not validate: " + "; ".join(problems))
+    os.makedirs(os.path.dirname(OUT), exist_ok=True)
+    if not model.toFile(OUT):
+        sys.exit(f"cannot write {OUT}")
+    print(OUT)
+
+
+if __name__ == "__main__":
+    main()

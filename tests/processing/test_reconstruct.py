@@ -1,0 +1,96 @@
+"""The whole pipeline: as one algorithm, as the shipped Graphical Modeler model, in batch mode over
+two tiles, and through qgis_process."""
+from __future__ import annotations
+
+import json
+import subprocess
+
+import pytest
+from qgis.core import QgsProcessingContext, QgsProcessingFeedback, QgsProject, QgsVectorLayer
+
+MODEL_ID = "roofrecon:Reconstruct buildings (model)"
+
+
+@pytest.fixture(scope="module")
+def scene(roofrecon_provider, tmp_path_factory):
+    import processing
+    return processing.run("roofrecon:generatescene", {"SEED": 11, "SIZE": 70,
+                                                      "OUTPUT_FOLDER": str(tmp_path_factory.mktemp("scene"))})
+
+
+def _check_models(roofs_path, buildings_path, footprints_path):
+    roofs = QgsVectorLayer(roofs_path, "roofs")
+    buildings = QgsVectorLayer(buildings_path, "buildings")
+    footprints = QgsVectorLayer(footprints_path, "footprints")
+    assert roofs.isValid() and buildings.isValid() and footprints.isValid()
+    assert buildings.featureCount() >= 2
+    assert roofs.featureCount() >= buildings.featureCount() - 1
+    shapes = {f["roof_shape"] for f in roofs.getFeatures()}
+    assert shapes and shapes <= {0, 1, 2, 3}
+    for f in buildings.getFeatures():
+        assert f.geometry().constGet().is3D()
+    return roofs, buildings
+
+
+def test_reconstruct_buildings_writes_every_output_and_styles_them(scene, tmp_path):
+    import processing
+
+    context = QgsProcessingContext()
+    context.setProject(QgsProject.instance())
+    out = {k: str(tmp_path / v) for k, v in (("OUTPUT_DTM", "dtm.tif"), ("OUTPUT_POINTS", "labelled.laz"),
+                                             ("ROOFS", "roofs.gpkg"), ("BUILDINGS", "buildings.gpkg"),
+                                             ("FOOTPRINTS", "footprints.gpkg"), ("CITYJSON", "b.city.json"))}
+    result = processing.run("roofrecon:reconstruct", dict(POINTS=scene["OUTPUT_POINTS"], MASK=scene["MASK"],
+                                                          SEED=0, **out),
+                            context=context, feedback=QgsProcessingFeedback())
+    _check_models(result["ROOFS"], result["BUILDINGS"], result["FOOTPRINTS"])
+    with open(result["CITYJSON"]) as f:
+        city = json.load(f)
+    assert city["type"] == "CityJSON" and city["CityObjects"]
+    from roofrecon.core.point_cloud_io import read_point_cloud
+    labelled = read_point_cloud(result["OUTPUT_POINTS"])
+    assert {"cluster_id", "roof_shape", "roof_shape_prob", "primitive_id"} <= set(labelled.extra)
+
+
+def test_reconstruct_is_cancelable_and_writes_nothing(scene, tmp_path):
+    import processing
+    from qgis.core import QgsProcessingException
+
+    feedback = QgsProcessingFeedback()
+    feedback.cancel()
+    with pytest.raises(QgsProcessingException):
+        processing.run("roofrecon:reconstruct", {"POINTS": scene["OUTPUT_POINTS"], "MASK": scene["MASK"],
+                                                 "ROOFS": str(tmp_path / "roofs.gpkg"),
+                                                 "BUILDINGS": str(tmp_path / "b.gpkg"),
+                                                 "FOOTPRINTS": str(tmp_path / "f.gpkg"),
+                                                 "OUTPUT_DTM": str(tmp_path / "dtm.tif"),
+                                                 "OUTPUT_POINTS": str(tmp_path / "p.laz")},
+                       feedback=feedback)
+    assert not (tmp_path / "roofs.gpkg").exists()
+    assert not (tmp_path / "p.laz").exists()
+
+
+def test_shipped_modeler_model_runs_the_same_chain(scene, tmp_path, roofrecon_provider):
+    import processing
+
+    assert MODEL_ID in {a.id() for a in roofrecon_provider.algorithms()}
+    result = processing.run(MODEL_ID, {"points": scene["OUTPUT_POINTS"], "mask": scene["MASK"],
+                                       "models:Roof faces": str(tmp_path / "roofs.gpkg"),
+                                       "models:Buildings": str(tmp_path / "buildings.gpkg"),
+                                       "models:Footprints": str(tmp_path / "footprints.gpkg"),
+                                       "models:CityJSON": str(tmp_path / "b.city.json"),
+                                       "ground_filter:DTM": str(tmp_path / "dtm.tif"),
+                                       "primitives:Labelled points": str(tmp_path / "labelled.laz")})
+    _check_models(result["models:Roof faces"], result["models:Buildings"], result["models:Footprints"])
+
+
+def test_reconstruct_through_qgis_process(scene, qgis_process, tmp_path):
+    exe, env = qgis_process
+    args = [exe, "run", "roofrecon:reconstruct", "--json", "--", f"POINTS={scene['OUTPUT_POINTS']}",
+            f"MASK={scene['MASK']}", f"OUTPUT_DTM={tmp_path / 'dtm.tif'}",
+            f"OUTPUT_POINTS={tmp_path / 'labelled.laz'}", f"ROOFS={tmp_path / 'roofs.gpkg'}",
+            f"BUILDINGS={tmp_path / 'buildings.gpkg'}", f"FOOTPRINTS={tmp_path / 'footprints.gpkg'}"]
+    proc = subprocess.run(args, env=env, capture_output=True, text=True, timeout=900)
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    results = json.loads(proc.stdout[proc.stdout.index("{"):])["results"]
+    _check_models(results["ROOFS"], results["BUILDINGS"], results["FOOTPRINTS"])

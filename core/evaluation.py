@@ -92,9 +92,10 @@ def volume_terms_3d(h_ref: np.ndarray, h_test: np.ndarray) -> Tuple[np.ndarray, 
     return tp, h_ref - tp, (above - tp) + np.maximum(-h_test, 0.0)
 
 
-def height_error_68(ref_dsm: np.ndarray, test_dsm: np.ndarray, cells: np.ndarray) -> float:
-    """68th percentile of |test DSM - reference DSM| over `cells` where both hold data."""
-    d = np.abs(test_dsm.astype(np.float64) - ref_dsm)[cells]
+def height_error_68(ref_dsm: np.ndarray, test_dsm: np.ndarray, cells: Optional[np.ndarray] = None) -> float:
+    """68th percentile of |test DSM - reference DSM| (over `cells`, default all) where both hold data."""
+    d = np.abs(test_dsm.astype(np.float64) - ref_dsm)
+    d = d[cells] if cells is not None else d.ravel()
     d = d[np.isfinite(d)]
     return float(np.percentile(d, HEIGHT_ERROR_PERCENTILE)) if d.size else float("nan")
 
@@ -258,23 +259,25 @@ def evaluate_reconstruction(ref_dsm: np.ndarray, ref_dtm: np.ndarray, ref_mask: 
         shift_cells, shift_m = (dr, dc), (dc * cell_size_m, -dr * cell_size_m, dz)
     ref_mask = ref_mask & valid
     test_mask = test_mask & valid
-    tp2, fn2, fp2 = ref_mask & test_mask, ref_mask & ~test_mask, test_mask & ~ref_mask
-    h_ref = object_heights(ref_dsm, np.where(valid, ref_dtm, 0.0), ref_mask)
-    h_test = object_heights(test_dsm, np.where(valid, ref_dtm, 0.0), test_mask)
-    tp3, fn3, fp3 = volume_terms_3d(h_ref, h_test)
+    # Only cells of a building (reference or test) carry any term: score those, as 1-D arrays.
+    cells = np.flatnonzero(ref_mask | test_mask)
+    r_in, t_in = ref_mask.ravel()[cells], test_mask.ravel()[cells]
+    tp2, fn2, fp2 = r_in & t_in, r_in & ~t_in, t_in & ~r_in
+    dtm_c, ref_c, test_c = ref_dtm.ravel()[cells], ref_dsm.ravel()[cells], test_dsm.ravel()[cells]
+    tp3, fn3, fp3 = volume_terms_3d(object_heights(ref_c, dtm_c, r_in), object_heights(test_c, dtm_c, t_in))
     area = cell_size_m ** 2
     counts = dict(tp_2d_m2=tp2.sum() * area, fn_2d_m2=fn2.sum() * area, fp_2d_m2=fp2.sum() * area,
                   tp_3d_m3=tp3.sum() * area, fn_3d_m3=fn3.sum() * area, fp_3d_m3=fp3.sum() * area)
     c2 = completeness_correctness_iou(tp2.sum(), fn2.sum(), fp2.sum())
     c3 = completeness_correctness_iou(tp3.sum(), fn3.sum(), fp3.sum())
-    buildings = (ref_mask | test_mask) & valid
-    h68 = height_error_68(ref_dsm, test_dsm, buildings)
+    abs_ddsm = np.abs(test_c - ref_c)
+    h68 = height_error_68(ref_c, test_c)
 
     min_cells = int(np.ceil(min_building_area_m2 / area))
     ref_labels, n_ref = building_labels(ref_mask, ref_ids, valid, min_cells)
     test_labels, n_test = building_labels(test_mask, test_ids, valid, min_cells)
+    ref_labels, test_labels = ref_labels.ravel()[cells], test_labels.ravel()[cells]
     match, _ = match_buildings(ref_labels, n_ref, test_labels, n_test)
-    abs_ddsm = np.where(buildings, np.abs(test_dsm - ref_dsm), np.nan)
     records = per_building_scores(ref_labels, n_ref, test_labels, n_test, match, tp2, fn2, fp2,
                                   tp3, fn3, fp3, abs_ddsm, area)
     accuracy = recall = confusion = None

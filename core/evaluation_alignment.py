@@ -27,14 +27,19 @@ def shift_grid(array: np.ndarray, d_row: int, d_col: int, fill) -> np.ndarray:
     return out
 
 
-def _misfit(ref_dsm: np.ndarray, ref_ok: np.ndarray, test_dsm: np.ndarray, test_ok: np.ndarray,
-            d_row: int, d_col: int, min_overlap: int) -> float:
-    """Mean |dDSM| after removing the median offset, over cells valid in both after the shift."""
-    moved = shift_grid(test_dsm, d_row, d_col, np.nan)
-    ok = ref_ok & shift_grid(test_ok, d_row, d_col, False)
+MAX_SAMPLE_CELLS = 250_000   # cells the misfit is computed on; plenty for a 2-parameter search
+
+
+def _misfit(ref_values: np.ndarray, rows: np.ndarray, cols: np.ndarray, test_dsm: np.ndarray,
+            test_ok: np.ndarray, d_row: int, d_col: int, min_overlap: int) -> float:
+    """Mean |dDSM| after removing the median offset, over the sample cells valid in both after the shift."""
+    r, c = rows - d_row, cols - d_col
+    inside = (r >= 0) & (r < test_dsm.shape[0]) & (c >= 0) & (c < test_dsm.shape[1])
+    r, c = np.where(inside, r, 0), np.where(inside, c, 0)
+    ok = inside & test_ok[r, c]
     if ok.sum() < min_overlap:
         return np.inf
-    d = moved[ok] - ref_dsm[ok]
+    d = test_dsm[r[ok], c[ok]] - ref_values[ok]
     return float(np.mean(np.abs(d - np.median(d))))
 
 
@@ -48,6 +53,7 @@ def align_test_to_reference(ref_dsm: np.ndarray, test_dsm: np.ndarray, cell_size
     +-max_shift_m, then +-step around the best at half the step, down to one
     cell. `focus` (e.g. the union of the building masks, dilated) restricts the
     misfit to the cells that carry the signal; flat ground matches at any shift.
+    The misfit is read at (at most MAX_SAMPLE_CELLS) sample cells, never by shifting whole rasters.
     """
     if not cell_size_m > 0:
         raise RoofReconError(f"Cell size must be positive, got {cell_size_m}")
@@ -57,11 +63,19 @@ def align_test_to_reference(ref_dsm: np.ndarray, test_dsm: np.ndarray, cell_size
     test_ok = np.isfinite(test_dsm) if test_valid is None else (test_valid & np.isfinite(test_dsm))
     if focus is not None:
         ref_ok = ref_ok & focus
+    sample = np.flatnonzero(ref_ok)
+    if len(sample) > MAX_SAMPLE_CELLS:  # an even stride keeps it deterministic and spread out
+        sample = sample[np.linspace(0, len(sample) - 1, MAX_SAMPLE_CELLS).astype(np.int64)]
+    rows, cols = np.unravel_index(sample, ref_dsm.shape)
+    ref_values = ref_dsm.ravel()[sample]
     max_cells = int(np.floor(max_shift_m / cell_size_m))
-    min_overlap = max(int(0.25 * ref_ok.sum()), 1)
-    best = (0, 0)
-    best_cost = _misfit(ref_dsm, ref_ok, test_dsm, test_ok, 0, 0, min_overlap)
-    step = max(1, int(2 ** np.floor(np.log2(max(max_cells, 1) / 4.0))) if max_cells >= 4 else 1)
+    min_overlap = max(int(0.25 * len(sample)), 1)
+
+    def cost(dr, dc):
+        return _misfit(ref_values, rows, cols, test_dsm, test_ok, int(dr), int(dc), min_overlap)
+
+    best, best_cost = (0, 0), cost(0, 0)
+    step = max(1, int(2 ** np.floor(np.log2(max_cells / 4.0)))) if max_cells >= 4 else 1
     centre, reach = (0, 0), max_cells
     while max_cells > 0:
         offsets = np.arange(-(reach // step) * step, reach + 1, step)
@@ -69,9 +83,9 @@ def align_test_to_reference(ref_dsm: np.ndarray, test_dsm: np.ndarray, cell_size
             for dc in centre[1] + offsets:
                 if max(abs(dr), abs(dc)) > max_cells or (dr, dc) == best:
                     continue
-                cost = _misfit(ref_dsm, ref_ok, test_dsm, test_ok, int(dr), int(dc), min_overlap)
-                if cost < best_cost - 1e-12:
-                    best, best_cost = (int(dr), int(dc)), cost
+                c = cost(dr, dc)
+                if c < best_cost - 1e-12:
+                    best, best_cost = (int(dr), int(dc)), c
         if step == 1:
             break
         centre, reach, step = best, step, step // 2

@@ -20,10 +20,12 @@ ROOT=${QGIS340_ROOT:-$REPO/.cache/qgis340-root}
 SUITE=trixie
 VENV=/opt/roofrecon-venv
 # Debian packages first (numpy 2, shapely 2, torch 2 come from here); pip only for what Debian lacks.
-# g++/python3-dev: cloth-simulation-filter has no cp313 wheel and builds from source.
+# g++/python3-dev: cloth-simulation-filter has no cp313 wheel and builds from source. The tools
+# scripts/setup.sh installs on the host (lrelease, zip, git for make_zip.sh, xvfb) are here too.
 APT_PACKAGES="qgis python3-qgis qgis-providers python3-torch python3-open3d python3-rasterio
   python3-shapely python3-scipy python3-laspy python3-matplotlib python3-jsonschema python3-pytest
-  python3-venv python3-pip g++ python3-dev ca-certificates"
+  python3-venv python3-pip g++ python3-dev ca-certificates qttools5-dev-tools zip git make xvfb"
+BASE_MARKER=.roofrecon-base-complete
 APT_MARKER=.roofrecon-apt-complete
 PIP_MARKER=.roofrecon-pip-complete
 
@@ -47,7 +49,8 @@ MIRROR=${DEBIAN_MIRROR:-$(host_debian_mirror)}
 MIRROR=${MIRROR%/}
 
 recipe_hash() { printf '%s\n' "$@" | sha256sum | cut -c1-16; }
-APT_HASH=$(recipe_hash "$SUITE" "$MIRROR" $APT_PACKAGES)
+BASE_HASH=$(recipe_hash "$SUITE" "$MIRROR")
+APT_HASH=$(recipe_hash "$BASE_HASH" $APT_PACKAGES)
 pip_hash() { recipe_hash "$APT_HASH" "$VENV" "$(cat "$REPO/requirements.txt" "$REPO/requirements-dev.txt")"; }
 
 mounts_under() { awk -v r="$1" '$5 == r || index($5, r "/") == 1 { print $5 }' /proc/self/mountinfo; }
@@ -99,8 +102,8 @@ root_env() {
     DEBIAN_FRONTEND=noninteractive QGIS_PLUGINPATH="$REPO/.build/plugins" CI="${CI:-}")
 }
 
-build_apt() {
-  local t0 t1
+build_base() {
+  local t0
   if [ -e "$ROOT" ]; then
     [ -z "$(mounts_under "$ROOT")" ] || die "something is mounted under $ROOT; not deleting it"
     log "removing incomplete or outdated root $ROOT"
@@ -116,12 +119,19 @@ build_apt() {
   log "debootstrap --variant=minbase $SUITE from $MIRROR"
   debootstrap --variant=minbase "$SUITE" "$ROOT" "$MIRROR" > "$ROOT.debootstrap.log" 2>&1 \
     || { tail -n 20 "$ROOT.debootstrap.log" >&2; die "debootstrap failed (log: $ROOT.debootstrap.log)"; }
-  t1=$(now); log "debootstrap took $((t1 - t0)) s"
+  log "debootstrap took $(( $(now) - t0 )) s"
+  echo "$BASE_HASH" > "$ROOT/$BASE_MARKER"
+}
+
+build_apt() {
+  # Also brings an existing root up to date when APT_PACKAGES grows (apt-get install is idempotent).
+  local t0; t0=$(now)
+  rm -f "$ROOT/$APT_MARKER"
   cp -L /etc/resolv.conf "$ROOT/etc/resolv.conf"
   log "apt-get install (QGIS 3.40, torch, open3d, ...)"
   root_env /root; in_root "${ENV_CMD[@]}" bash -c "apt-get update -qq && apt-get install -y -qq --no-install-recommends $(echo $APT_PACKAGES) && apt-get clean" \
     > "$ROOT.apt.log" 2>&1 || { tail -n 20 "$ROOT.apt.log" >&2; die "apt-get in the root failed (log: $ROOT.apt.log)"; }
-  log "apt-get took $(( $(now) - t1 )) s"
+  log "apt-get took $(( $(now) - t0 )) s"
   echo "$APT_HASH" > "$ROOT/$APT_MARKER"
 }
 
@@ -161,6 +171,9 @@ ensure_root() {
   root_complete && return 0
   flock -u 9; flock -x 9
   local t0; t0=$(now)
+  if [ "$(cat "$ROOT/$BASE_MARKER" 2>/dev/null)" != "$BASE_HASH" ]; then
+    build_base
+  fi
   if [ "$(cat "$ROOT/$APT_MARKER" 2>/dev/null)" != "$APT_HASH" ]; then
     rm -f "$ROOT/$PIP_MARKER"
     build_apt
@@ -173,7 +186,8 @@ ensure_root() {
 }
 
 root_complete() {
-  [ "$(cat "$ROOT/$APT_MARKER" 2>/dev/null)" = "$APT_HASH" ] &&
+  [ "$(cat "$ROOT/$BASE_MARKER" 2>/dev/null)" = "$BASE_HASH" ] &&
+    [ "$(cat "$ROOT/$APT_MARKER" 2>/dev/null)" = "$APT_HASH" ] &&
     [ "$(cat "$ROOT/$PIP_MARKER" 2>/dev/null)" = "$(pip_hash)" ]
 }
 

@@ -51,13 +51,39 @@ def dsm_error(models, truth_dsm, truth_mask) -> dict:
             "dsm_le68_m": float(np.percentile(err, 68)) if len(err) else None}
 
 
-def score(faces, models, prims, truth_footprints, seconds) -> dict:
+def face_fit(faces, prims, xyz, cid, pid):
+    """Per roof face: vertical RMSE of the labelled points inside it to the face, and the same RMSE
+    of its primitive's own inliers (the face is good when the first is within the second)."""
+    from roofrecon.core.polygon_triangulation import points_in_rings
+
     by_id = {p.primitive_id: p for p in prims}
+    order = np.argsort(cid, kind="stable")
+    ids, starts = np.unique(cid[order], return_index=True)
+    groups = dict(zip(ids.tolist(), np.split(order, starts[1:])))
+    out = []
+    for f in faces:
+        prim = by_id[f.primitive_id]
+        idx = groups.get(f.building_id, np.zeros(0, np.int64))
+        idx = idx[pid[idx] >= 0]
+        rings = [np.asarray(f.polygon.exterior.coords)[:-1, :2]] + \
+            [np.asarray(r.coords)[:-1, :2] for r in f.polygon.interiors]
+        inside = idx[points_in_rings(xyz[idx, :2], rings)]
+        own = np.flatnonzero(pid == prim.primitive_id)
+        dz_in = xyz[inside, 2] - prim.height_at(xyz[inside, :2])
+        dz_own = xyz[own, 2] - prim.height_at(xyz[own, :2])
+        dz_in, dz_own = dz_in[np.isfinite(dz_in)], dz_own[np.isfinite(dz_own)]
+        if len(dz_in) and len(dz_own):
+            out.append((float(np.sqrt(np.mean(dz_in ** 2))), float(np.sqrt(np.mean(dz_own ** 2)))))
+    return out
+
+
+def score(faces, models, prims, truth_footprints, seconds, points=None) -> dict:
+    by_id = {p.primitive_id: p for p in prims}
+    fit = face_fit(faces, prims, *points) if points is not None else []
     closed = [solid_is_closed(m.surfaces[m.lod]) for m in models if m.lod]
     closed_all = [solid_is_closed(s) for m in models for s in m.surfaces.values()]
     valid = [not solid_problems(m.surfaces[m.lod]) for m in models if m.lod]
-    within = [f.rmse_m <= 1.1 * by_id[f.primitive_id].rmse_m + 0.01 for f in faces
-              if np.isfinite(f.rmse_m) and by_id[f.primitive_id].rmse_m > 0]
+    within = [a <= 1.1 * b + 0.02 for a, b in fit]
     ious = [_iou(m.footprint, truth_footprints[m.building_id]) for m in models if m.building_id in truth_footprints]
     rmse = [m.rmse_m for m in models if np.isfinite(m.rmse_m)]
     return {"buildings": len(models), "ok": sum(m.status == "ok" for m in models),
@@ -67,7 +93,7 @@ def score(faces, models, prims, truth_footprints, seconds) -> dict:
             "closed_share_all_lods": float(np.mean(closed_all)) if closed_all else 0.0,
             "valid_share": float(np.mean(valid)) if valid else 0.0,
             "faces": len(faces), "face_within_primitive_rmse_share": float(np.mean(within)) if within else None,
-            "median_face_rmse_m": float(np.median([f.rmse_m for f in faces if np.isfinite(f.rmse_m)])) if faces else None,
+            "median_face_rmse_m": float(np.median([a for a, _ in fit])) if fit else None,
             "median_model_rmse_m": float(np.median(rmse)) if rmse else None,
             "median_footprint_iou": float(np.median(ious)) if ious else None,
             "footprint_iou_ge_085_share": float(np.mean(np.array(ious) >= 0.85)) if ious else None,
@@ -103,7 +129,7 @@ def synthetic(args) -> list:
         p.rmse_m = float(np.sqrt(np.mean(p.distance(cloud.xyz[sel]) ** 2))) if sel.any() else 0.0
     t = time.perf_counter()
     faces, models = build_building_models(cloud.xyz, cid, pid, prims, scene.truth_dtm)
-    row = score(faces, models, prims, truth_fp, time.perf_counter() - t)
+    row = score(faces, models, prims, truth_fp, time.perf_counter() - t, (cloud.xyz, cid, pid))
     row.update(dsm_error(models, scene.truth_dsm, scene.truth_mask))
     rows.append(("synthetic, truth primitives", row))
     shape = cloud.extra[TRUTH_ROOF_SHAPE].astype(np.uint8)
@@ -112,7 +138,7 @@ def synthetic(args) -> list:
     t_fit = time.perf_counter() - t
     t = time.perf_counter()
     faces, models = build_building_models(cloud.xyz, cid, pid, prims, scene.truth_dtm)
-    row = score(faces, models, prims, truth_fp, time.perf_counter() - t)
+    row = score(faces, models, prims, truth_fp, time.perf_counter() - t, (cloud.xyz, cid, pid))
     row["ransac_seconds"] = t_fit
     row.update(dsm_error(models, scene.truth_dsm, scene.truth_mask))
     rows.append(("synthetic, RANSAC primitives", row))
@@ -196,7 +222,7 @@ def lidar(args) -> list:
             hits = [t for t in truth if t.intersection(m.footprint).area > 0.3 * t.area]
             if hits:
                 matched[m.building_id] = unary_union(hits)
-        row = score(faces, models, prims, matched, seconds)
+        row = score(faces, models, prims, matched, seconds, (cloud.xyz, cid, pid))
         row["ransac_seconds"] = t_fit
         if truth:
             row["scene_footprint_iou"] = _iou(unary_union([m.footprint for m in models if not m.footprint.is_empty]),

@@ -223,8 +223,8 @@ def _model_building(bid: int, xyz: np.ndarray, pids: np.ndarray, prims: List[Roo
     model.surfaces["1.2"] = s12
     best = (part12, h12, "1.2")
     index = {p.primitive_id: k for k, p in enumerate(prims)}
-    point_label = np.array([index.get(int(p), -1) for p in np.unique(pids)])[np.unique(pids, return_inverse=True)[1]] \
-        if len(pids) else np.zeros(0, np.int64)
+    uniq, inverse = np.unique(pids, return_inverse=True)
+    point_label = np.array([index.get(int(u), -1) for u in uniq], np.int64)[inverse.reshape(-1)]
     roof = [k for k, p in enumerate(prims) if _is_roof(p) and np.sum(point_label == k) >= 3]
     faces: List[RoofFace] = []
     if not roof:

@@ -1,9 +1,6 @@
 """Processing algorithm: Build 3D models (roof boundaries, roof topology, closed solids, exports)."""
 from __future__ import annotations
 
-import json
-import os
-
 from qgis.core import (
     QgsFeatureRequest,
     QgsGeometry,
@@ -130,7 +127,7 @@ class BuildModelsAlgorithm(common.RoofReconAlgorithm):
         return results
 
     def primitives(self, parameters, context, cloud, feedback):
-        """Primitives from the PRIMITIVES layer (or its JSON sidecar), refitted where none is given."""
+        """Primitives from the PRIMITIVES layer, refitted to the points where none is given."""
         from ..core.point_cloud import CLUSTER_ID, PRIMITIVE_ID, ROOF_SHAPE
         from ..core.primitive_records import primitive_from_record, refit_primitives
 
@@ -143,14 +140,6 @@ class BuildModelsAlgorithm(common.RoofReconAlgorithm):
                 p = primitive_from_record({n: _plain(v) for n, v in zip(names, feature.attributes())})
                 if p is not None:
                     found[p.primitive_id] = p
-            sidecar = os.path.splitext(str(parameters.get(common.PRIMITIVES)).split("|")[0])[0] + ".json"
-            if not found and os.path.isfile(sidecar):
-                with open(sidecar, encoding="utf-8") as f:
-                    data = json.load(f)
-                for rec in data.get("primitives", data) if isinstance(data, dict) else data:
-                    p = primitive_from_record(rec)
-                    if p is not None:
-                        found[p.primitive_id] = p
         pid = cloud.dimension(PRIMITIVE_ID)
         refit = refit_primitives(cloud.xyz, cloud.dimension(CLUSTER_ID), pid, cloud.dimension(ROOF_SHAPE))
         missing = [p for p in refit if p.primitive_id not in found]

@@ -11,7 +11,7 @@ Prints Markdown tables and writes bench_output/bench_preparation.json.
   or class 6 (lidar), with the scene's imperfect input mask, the true mask, and the derived mask.
 - Clusters: truth buildings vs clusters, merged (a cluster holding two buildings) and split counts.
 - Speed: every stage runs in its own subprocess on a generated 6 points/m2 scene of 0.5, 2 and 6
-  million points; seconds and peak resident memory (ru_maxrss, inputs included) per stage.
+  million points; seconds and peak resident memory (VmHWM, inputs included) per stage.
 """
 from __future__ import annotations
 
@@ -178,8 +178,21 @@ def stage_worker(stage: str, folder: str) -> dict:
             os.path.join(folder, "outputs.npz")) else {}
         previous.update(result)
         np.savez(os.path.join(folder, "outputs.npz"), **previous)
-    return {"seconds": seconds, "peak_gb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024 ** 2,
+    return {"seconds": seconds, "peak_gb": peak_rss_gb(),
             "points": int(len(xyz)), "building_points": int(data["selected"].sum()) if "selected" in data else None}
+
+
+def peak_rss_gb() -> float:
+    """Peak resident memory of this process: VmHWM (ru_maxrss survives exec, so it would report
+    the parent's peak)."""
+    try:
+        with open("/proc/self/status") as f:
+            for line in f:
+                if line.startswith("VmHWM:"):
+                    return int(line.split()[1]) / 1024 ** 2
+    except OSError:
+        pass
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024 ** 2
 
 
 STAGES = ("ground filter + DTM", "building points + clusters", "derived mask", "MLS + median + hole filling",

@@ -47,6 +47,8 @@ def ground_filter(xyz: np.ndarray, cloth_resolution_m: float = 2.0, rigidness: i
                   interations=int(iterations), time_step=float(time_step))
     thin_cell = min(1.0, cloth_resolution_m / 2.0)
     cells, rep = _thin_low_quantile(xyz, thin_cell)
+    rep = rep[~_low_outliers(xyz[rep, 2], cells)]
+    cells.key = cells.point_key[rep]
     rep_ground = _cloth_on_tiles(xyz[rep], params, progress.part(0.0, 0.9))
 
     # Ground surface on the thinning grid: ground cells' heights, the rest interpolated.
@@ -56,7 +58,7 @@ def ground_filter(xyz: np.ndarray, cloth_resolution_m: float = 2.0, rigidness: i
     if not np.isfinite(grid).any():
         progress.info("The cloth touched no point: every point is above ground")
         return np.zeros(len(xyz), bool)
-    surface = Raster(fill_voids(grid), cells.transform)
+    surface = Raster(fill_voids(grid, linear=False), cells.transform)
     # The cloth rests on low points; re-centre the surface on the mean of the points near it so the
     # threshold counts from the middle of the ground's noise, not from its lower edge (stereo clouds
     # carry low outliers in shadows that the cloth would otherwise follow).
@@ -66,7 +68,7 @@ def ground_filter(xyz: np.ndarray, cloth_resolution_m: float = 2.0, rigidness: i
         near = np.abs(height) <= band
         if not near.any():
             break
-        surface = dtm_from_ground(xyz[near], surface.bounds, thin_cell)
+        surface = dtm_from_ground(xyz[near], surface.bounds, thin_cell, linear_fill=False)
         progress.update(0.9 + 0.1 * (step + 1) / RECENTRE_STEPS)
     height = xyz[:, 2] - surface.sample_bilinear(xyz[:, :2])
     return (height <= class_threshold_m) & (height >= -max(3.0 * class_threshold_m, LOW_OUTLIER_M))
@@ -93,6 +95,16 @@ def _thin_low_quantile(xyz: np.ndarray, cell_m: float) -> Tuple[_Cells, np.ndarr
     rep = order[starts + np.floor(THIN_QUANTILE * (counts - 1)).astype(np.int64)]
     cells.key = keys[starts]
     return cells, rep
+
+
+def _low_outliers(z: np.ndarray, cells: _Cells, window: int = 5) -> np.ndarray:
+    """Cell heights LOW_OUTLIER_M below the lower quartile of their window x window cells: one
+    such point props the rigid cloth up like a tent pole and lifts the ground off it around."""
+    grid = np.full(cells.shape, np.nan)
+    grid.flat[cells.key] = z
+    grid = fill_voids(grid, linear=False)
+    floor = ndimage.percentile_filter(grid, 25, size=window, mode="nearest")
+    return z < floor.flat[cells.key] - LOW_OUTLIER_M
 
 
 def _cloth_on_tiles(xyz: np.ndarray, params: dict, progress: Progress) -> np.ndarray:
@@ -159,7 +171,7 @@ def _quiet_stdout():
 
 def dtm_from_ground(ground_xyz: np.ndarray, bounds: Tuple[float, float, float, float],
                     cell_size_m: float = 0.5, crs_wkt: Optional[str] = None,
-                    smoothing_cells: int = 3) -> Raster:
+                    smoothing_cells: int = 3, linear_fill: bool = True) -> Raster:
     """Float32 DTM over `bounds`: mean ground height per cell (averaged over smoothing_cells x
     smoothing_cells to tame stereo noise), voids filled by linear interpolation (nearest outside)."""
     ground_xyz = np.asarray(ground_xyz, dtype=np.float64).reshape(-1, 3)
@@ -183,19 +195,23 @@ def dtm_from_ground(ground_xyz: np.ndarray, bounds: Tuple[float, float, float, f
         count = ndimage.uniform_filter(count, smoothing_cells, mode="nearest")
     has = count > 1e-9
     grid = np.where(has, total / np.where(has, count, 1.0), np.nan)
-    dtm = (fill_voids(grid) + offset).astype(np.float32)
+    dtm = (fill_voids(grid, linear_fill) + offset).astype(np.float32)
     return Raster(dtm, transform, crs_wkt, DTM_NODATA)
 
 
-def fill_voids(grid: np.ndarray) -> np.ndarray:
+def fill_voids(grid: np.ndarray, linear: bool = True) -> np.ndarray:
     """NaN cells filled by linear interpolation between the cells around each void, nearest
-    value outside their hull. Only void borders are triangulated, so it stays fast on big grids."""
+    value outside their hull. Only void borders are triangulated, so it stays fast on big grids.
+    linear=False: nearest value everywhere (a fast fill for intermediate surfaces)."""
     grid = np.asarray(grid, dtype=np.float64)
     void = ~np.isfinite(grid)
     if not void.any():
         return grid
     if void.all():
         raise RoofReconError("No cell of the grid has a value: nothing to interpolate from")
+    if not linear:
+        _, (row, col) = ndimage.distance_transform_edt(void, return_indices=True)
+        return grid[row, col]
     border = ~void & ndimage.binary_dilation(void, structure=np.ones((3, 3), bool))
     src = np.argwhere(border).astype(np.float64)
     values = grid[border]

@@ -45,6 +45,22 @@ def _polynomial_terms(u, v, order):
     return np.stack(terms, axis=-1)
 
 
+def _solve_positive_definite(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Solve the (c, m, m) symmetric positive definite systems a x = b by elimination without
+    pivoting, vectorised over c: for tiny m this is many times faster than np.linalg.solve's loop."""
+    a = a.copy()
+    b = b.copy()
+    m = a.shape[1]
+    for i in range(m):
+        factor = a[:, i + 1:, i] / a[:, i, i, None]
+        a[:, i + 1:, i:] -= factor[:, :, None] * a[:, None, i, i:]
+        b[:, i + 1:] -= factor * b[:, i, None]
+    x = np.zeros_like(b)
+    for i in range(m - 1, -1, -1):
+        x[:, i] = (b[:, i] - np.einsum("cj,cj->c", a[:, i, i + 1:], x[:, i + 1:])) / a[:, i, i]
+    return x
+
+
 def moving_least_squares(xyz: np.ndarray, radius_m: float = 1.5, order: int = 2,
                          progress: Progress = NO_PROGRESS, cluster_id: Optional[np.ndarray] = None,
                          height_band_m: Optional[float] = 1.5, max_neighbours: int = 32) -> np.ndarray:
@@ -88,7 +104,7 @@ def moving_least_squares(xyz: np.ndarray, radius_m: float = 1.5, order: int = 2,
             diag = np.arange(1, n_terms)
             a[:, diag, diag] += ridge[:, None]
             b = np.einsum("ckm,ck->cm", weighted, dz[rows])
-            coeff = np.linalg.solve(a, b[..., None])[..., 0]
+            coeff = _solve_positive_definite(a, b)
             steep = np.zeros(len(rows), bool)
             if o >= 1:
                 steep = np.hypot(coeff[:, 1], coeff[:, 2]) / radius_m > MAX_SLOPE_TAN

@@ -14,7 +14,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from .multicue_ransac import extract_planes, fit_plane_svd
-from .plane_cleanup import assign_to_nearest_plane, finish_planes
+from .plane_cleanup import assign_to_nearest_plane, finish_planes, plan_neighbours
 from .ransac_parameters import RansacParameters
 
 
@@ -33,10 +33,15 @@ class PlaneSegmentation:
     timed_out: bool = False
 
 
+def cell_keys(xy: np.ndarray, cell_m: float) -> np.ndarray:
+    """One int64 key per point for its grid cell (row-major; cheaper to sort than index pairs)."""
+    ij = np.floor((xy - xy.min(axis=0)) / cell_m).astype(np.int64)
+    return ij[:, 0] * (int(ij[:, 1].max()) + 1) + ij[:, 1]
+
+
 def median_height_pooling(xyz: np.ndarray, cell_size_m: float):
     """Per cell, the index of the point of median height, and each point's cell (= pooled index)."""
-    ij = np.floor((xyz[:, :2] - xyz[:, :2].min(axis=0)) / cell_size_m).astype(np.int64)
-    _, cell = np.unique(ij, axis=0, return_inverse=True)
+    _, cell = np.unique(cell_keys(xyz[:, :2], cell_size_m), return_inverse=True)
     cell = cell.reshape(-1)
     order = np.lexsort((xyz[:, 2], cell))
     counts = np.bincount(cell)
@@ -60,13 +65,12 @@ def point_pyramid(xyz: np.ndarray, levels: int, cell_size_m: float, min_points: 
     return pyramid
 
 
-def point_spacing(xy: np.ndarray, sample: int = 2000) -> float:
-    """Median distance in plan to the nearest other point (over an evenly spread sample)."""
+def point_spacing(xy: np.ndarray, cell_m: float = 1.0) -> float:
+    """Typical distance between neighbouring points in plan: sqrt(occupied area / points)."""
     if len(xy) < 2:
         return 1.0
-    query = xy[:: max(1, len(xy) // sample)]
-    dist, _ = cKDTree(xy).query(query, k=2)
-    return float(max(np.median(dist[:, 1]), 1e-3))
+    cells = len(np.unique(cell_keys(xy, cell_m)))
+    return float(max(np.sqrt(cells * cell_m * cell_m / len(xy)), 1e-3))
 
 
 def normals_of(xyz: np.ndarray, which: np.ndarray, k: int) -> np.ndarray:
@@ -118,10 +122,10 @@ def hierarchical_ransac(xyz: np.ndarray, rgb: Optional[np.ndarray], normals: Opt
             labels = propagate_labels(pts, labels_above[lvl.parent], plane_n, plane_d, params.distance_threshold_m)
             refit_planes(pts, labels, plane_n, plane_d)
         nrm = normals[lvl.index] if normals is not None else (
-            normals_of(pts, labels < 0, params.normal_neighbours) if weighted else None)
+            normals_of(pts, labels < 0, max(6, params.normal_neighbours // 2 ** level)) if weighted else None)
         if plane_n and params.assign_leftovers:  # points next to a plane they fit are not new roofs
             labels = assign_to_nearest_plane(pts, nrm, labels, np.array(plane_n), np.array(plane_d),
-                                             params, weighted)
+                                             params, weighted, plan_neighbours(pts, which=labels < 0))
         strict = params.coarse_strictness ** level  # strict thresholds high up the pyramid
         ratio = len(pts) / max(len(xyz), 1)
         min_pts = max(3, int(round(params.min_points * ratio / strict)))

@@ -231,3 +231,4 @@ def extract_planes(xyz, normals, rgb, active, params: RansacParameters, rng: np.
         remaining = np.delete(remaining, taken)
         failures = 0
     return planes
+

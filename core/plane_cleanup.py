@@ -7,6 +7,7 @@ merging adjacent, nearly coplanar planes whose joint fit is as good as the parts
 from __future__ import annotations
 
 import numpy as np
+from scipy import ndimage
 from scipy.spatial import cKDTree
 
 from .multicue_ransac import connected_parts, fit_plane_svd, normal_agrees, plan_width
@@ -46,23 +47,48 @@ def _noise_bump(count, s1, s2, normal, a, b, params: RansacParameters, max_share
             & (np.sqrt(np.maximum(ms, 0.0)) <= max_rms_factor * params.distance_threshold_m))
 
 
-def adjacent_plane_pairs(xyz, labels, neighbours: int = 6, min_contacts: int = 3) -> np.ndarray:
+def plan_neighbours(xyz: np.ndarray, k: int = 6, which=None) -> np.ndarray:
+    """(N, k) indices of each point's k nearest other points in plan; computed once, used by every
+    clean-up step (labels change, neighbourhoods do not). With `which`, only those rows are filled
+    (the others point at themselves)."""
+    k = int(min(k, len(xyz) - 1))
+    if k < 1:
+        return np.zeros((len(xyz), 0), np.int64)
+    rows = np.arange(len(xyz)) if which is None else np.flatnonzero(which)
+    nb = np.repeat(np.arange(len(xyz))[:, None], k, axis=1)
+    if len(rows):
+        _, found = cKDTree(xyz[:, :2]).query(xyz[rows, :2], k=k + 1)
+        nb[rows] = np.asarray(found).reshape(len(rows), k + 1)[:, 1:]
+    return nb
+
+
+def near_plane_borders(xy: np.ndarray, labels: np.ndarray, cell_m: float) -> np.ndarray:
+    """Points in or next to a grid cell holding two labels (unfitted counts as one): the only ones
+    whose nearest plane can differ from their own, so the only ones the clean-up must look at."""
+    ij = np.floor((xy - xy.min(axis=0)) / cell_m).astype(np.int64)
+    shape = ij.max(axis=0) + 1
+    key = ij[:, 0] * shape[1] + ij[:, 1]
+    pairs = np.unique(np.stack([key, labels], axis=1), axis=0)
+    mixed_keys = np.unique(pairs[:-1, 0][pairs[1:, 0] == pairs[:-1, 0]])
+    grid = np.zeros(int(shape[0] * shape[1]), bool)
+    grid[mixed_keys] = True
+    grid = ndimage.binary_dilation(grid.reshape(shape), structure=np.ones((3, 3), bool)).reshape(-1)
+    return grid[key]
+
+
+def adjacent_plane_pairs(labels, nb, min_contacts: int = 3) -> np.ndarray:
     """(P, 2) pairs a < b of planes whose points are k-nearest neighbours of each other in plan."""
-    fitted = np.flatnonzero(labels >= 0)
-    if len(fitted) < 2:
+    a = np.repeat(labels, nb.shape[1])
+    b = labels[nb.reshape(-1)]
+    ok = (a >= 0) & (b >= 0) & (a != b)
+    if not ok.any():
         return np.zeros((0, 2), np.int64)
-    k = int(min(neighbours, len(fitted)))
-    _, nb = cKDTree(xyz[fitted, :2]).query(xyz[fitted, :2], k=k)
-    a = np.repeat(labels[fitted], k)
-    b = labels[fitted[np.asarray(nb).reshape(-1)]]
-    pair = np.stack([np.minimum(a, b), np.maximum(a, b)], axis=1)[a != b]
-    if len(pair) == 0:
-        return np.zeros((0, 2), np.int64)
+    pair = np.stack([np.minimum(a[ok], b[ok]), np.maximum(a[ok], b[ok])], axis=1)
     uniq, counts = np.unique(pair, axis=0, return_counts=True)
     return uniq[counts >= min_contacts]
 
 
-def merge_coplanar_planes(xyz, labels, levels, params: RansacParameters, merge_angle_deg: float = 10.0,
+def merge_coplanar_planes(xyz, labels, levels, params: RansacParameters, nb, merge_angle_deg: float = 10.0,
                           mse_ratio: float = 1.5):
     """Merge adjacent planes within merge_angle_deg whose joint MSE is within mse_ratio of the parts',
     and small noise patches into the plane they sit on (joint MSE always within max_plane_mse_m2).
@@ -73,7 +99,7 @@ def merge_coplanar_planes(xyz, labels, levels, params: RansacParameters, merge_a
     levels = list(np.asarray(levels))
     while True:
         k = len(levels)
-        pairs = adjacent_plane_pairs(xyz, labels)
+        pairs = adjacent_plane_pairs(labels, nb)
         if k < 2 or len(pairs) == 0:
             return labels, np.array(levels, np.int64)
         count, s1, s2 = plane_moments(xyz, labels, k)
@@ -96,25 +122,23 @@ def merge_coplanar_planes(xyz, labels, levels, params: RansacParameters, merge_a
 
 
 def assign_to_nearest_plane(xyz, normals, labels, plane_n, plane_d, params: RansacParameters,
-                            weighted: bool, which=None, neighbours: int = 8) -> np.ndarray:
+                            weighted: bool, nb, which=None) -> np.ndarray:
     """Points `which` (default: unfitted ones) take the closest plane among their neighbours' planes.
 
-    Candidates are the planes of the k nearest fitted points in plan (and a point's own plane);
-    a candidate must be within the distance threshold and, for multi-cue, pass the normal test.
-    A point with no compatible candidate keeps its label.
+    Candidates are a point's own plane and those of its plan neighbours nb (N, k); a candidate must
+    be within the distance threshold and, for multi-cue, pass the normal test. A point with no
+    compatible candidate keeps its label.
     """
     which = np.flatnonzero(labels < 0 if which is None else which)
-    fitted = np.flatnonzero(labels >= 0)
-    if len(which) == 0 or len(fitted) == 0:
+    if len(which) == 0 or len(plane_n) == 0 or nb.shape[1] == 0:
         return labels
-    k = int(min(neighbours, len(fitted)))
-    _, nb = cKDTree(xyz[fitted, :2]).query(xyz[which, :2], k=k)
-    cand = labels[fitted[np.asarray(nb).reshape(len(which), k)]]  # (W, k) candidate planes
-    cand = np.concatenate([cand, np.where(labels[which] >= 0, labels[which], cand[:, 0])[:, None]], axis=1)
-    dist = np.abs(np.einsum("wi,wki->wk", xyz[which], plane_n[cand]) + plane_d[cand])
-    ok = dist < params.distance_threshold_m
+    cand = np.concatenate([labels[nb[which]], labels[which][:, None]], axis=1)  # (W, k + 1)
+    known = cand >= 0
+    c = np.maximum(cand, 0)
+    dist = np.abs(np.einsum("wi,wki->wk", xyz[which], plane_n[c]) + plane_d[c])
+    ok = known & (dist < params.distance_threshold_m)
     if weighted and normals is not None:
-        ok &= normal_agrees(np.einsum("wi,wki->wk", normals[which], plane_n[cand]), params.max_normal_angle_deg)
+        ok &= normal_agrees(np.einsum("wi,wki->wk", normals[which], plane_n[c]), params.max_normal_angle_deg)
     dist = np.where(ok, dist, np.inf)
     rows = np.arange(len(which))
     best = np.argmin(dist, axis=1)
@@ -163,18 +187,20 @@ def drop_implausible_planes(xyz, labels, levels, plane_n, plane_d, slope_range_d
 def finish_planes(xyz, normals, labels, levels, params: RansacParameters, weighted: bool, gap_m: float,
                   slope_range_deg=(0.0, 90.0)):
     """The clean-up sequence on level-0 points; returns labels, normals, offsets, levels."""
-    labels, levels = merge_coplanar_planes(xyz, labels, levels, params)
+    border = near_plane_borders(xyz[:, :2], labels, max(gap_m, 0.5))
+    nb = plan_neighbours(xyz, which=border)
+    labels, levels = merge_coplanar_planes(xyz, labels, levels, params, nb)
     labels, source = split_disconnected(xyz, labels, gap_m, 3)
     levels = levels[source] if len(source) else np.zeros(0, np.int64)
     plane_n, plane_d = refit_all(xyz, labels)
-    if len(plane_n) and params.assign_leftovers:
-        labels = assign_to_nearest_plane(xyz, normals, labels, plane_n, plane_d, params, weighted,
-                                         which=np.ones(len(labels), bool))
+    if len(plane_n) and params.assign_leftovers:  # each point to its nearest compatible plane
+        labels = assign_to_nearest_plane(xyz, normals, labels, plane_n, plane_d, params, weighted, nb,
+                                         which=border)
     labels, source = split_disconnected(xyz, labels, gap_m, params.min_points)
     levels = levels[source] if len(source) else np.zeros(0, np.int64)
     plane_n, plane_d = refit_all(xyz, labels)
     if len(plane_n) and params.assign_leftovers:
-        labels = assign_to_nearest_plane(xyz, normals, labels, plane_n, plane_d, params, weighted)
+        labels = assign_to_nearest_plane(xyz, normals, labels, plane_n, plane_d, params, weighted, nb)
         plane_n, plane_d = refit_all(xyz, labels)
     labels, levels, plane_n, plane_d = drop_implausible_planes(xyz, labels, levels, plane_n, plane_d,
                                                                slope_range_deg, params.min_width_m)

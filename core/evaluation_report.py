@@ -79,6 +79,8 @@ def iou_histogram_png(per_building) -> str:
     ax.axvline(0.5, color="#d62728", linestyle="--", label="match threshold 0.5")
     ax.set_xlabel("2D IoU per reference building")
     ax.set_ylabel("buildings")
+    from matplotlib.ticker import MaxNLocator
+    ax.yaxis.set_major_locator(MaxNLocator(integer=True))
     ax.legend(fontsize=8)
     return _figure_png(fig)
 

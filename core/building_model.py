@@ -137,7 +137,7 @@ def _constant(z: float):
 
 def _lod2(bid, xyz, point_label, prims, footprint, ground_z, z_cap):
     """LoD2.2 solid and its roof faces; raises RoofReconError when it cannot be closed."""
-    topo = roof_topology(xyz[:, :2], point_label, prims, footprint)
+    topo = roof_topology(xyz[:, :2], point_label, prims, footprint, z=xyz[:, 2])
     if not topo.faces:
         raise RoofReconError("roof topology gave no faces")
     labels = [k for k, _ in topo.faces]

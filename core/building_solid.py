@@ -170,6 +170,10 @@ def partition_solid(part: PlanPartition, heights: Sequence[HeightFunction], grou
     part = _split_crossings(part, heights, z_merge_m)
     face_z, stacks = _vertex_levels(part, heights, ground_z, min_wall_m, z_merge_m)
     xy = part.xy
+    walls, pinched = _walls(part, face_z, stacks, ground_z)
+    if pinched:
+        _flatten_vertices(pinched, face_z, stacks, ground_z)
+        walls, _ = _walls(part, face_z, stacks, ground_z)
     surfaces: List[Surface] = []
     owner: List[int] = []
     curved = set(curved)
@@ -185,19 +189,9 @@ def partition_solid(part: PlanPartition, heights: Sequence[HeightFunction], grou
                 roof = [Surface(ROOF, pts[t]) for t in tris]
         surfaces += roof
         owner += [f] * len(roof)
-    edges, faces, twin = part.directed_edges()
-    for e, (i, j) in enumerate(edges):
-        f = faces[e]
-        a_i, a_j = face_z[(f, int(i))], face_z[(f, int(j))]
-        if twin[e] >= 0:
-            g = faces[twin[e]]
-            b_i, b_j = face_z[(g, int(i))], face_z[(g, int(j))]
-        else:
-            b_i = b_j = ground_z
-        if a_i < b_i or a_j < b_j or (a_i == b_i and a_j == b_j):
-            continue  # built from the other side, or no step here
-        surfaces.append(Surface(WALL, _wall_ring(xy, i, j, a_i, a_j, b_i, b_j, stacks)))
-        owner.append(-1)
+    surfaces += walls
+    owner += [-1] * len(walls)
+    edges, _, twin = part.directed_edges()
     loops = _boundary_loops(edges, twin < 0)
     outer = [lp for lp in loops if signed_area(xy[lp]) > 0]
     inner = [lp for lp in loops if signed_area(xy[lp]) <= 0]
@@ -208,6 +202,59 @@ def partition_solid(part: PlanPartition, heights: Sequence[HeightFunction], grou
                                 [np.column_stack([xy[h][::-1], np.full(len(h), ground_z)]) for h in holes]))
         owner.append(-1)
     return surfaces, owner
+
+
+def _walls(part: PlanPartition, face_z, stacks, ground_z: float) -> Tuple[List[Surface], List[int]]:
+    """Wall pieces of every step and outer edge, and the plan vertices where walls pinch: the same
+    vertical segment used by more than two walls (heights alternating around the vertex)."""
+    xy = part.xy
+    edges, faces, twin = part.directed_edges()
+    walls, at = [], []
+    for e, (i, j) in enumerate(edges):
+        f = faces[e]
+        a_i, a_j = face_z[(f, int(i))], face_z[(f, int(j))]
+        if twin[e] >= 0:
+            g = faces[twin[e]]
+            b_i, b_j = face_z[(g, int(i))], face_z[(g, int(j))]
+        else:
+            b_i = b_j = ground_z
+        if a_i < b_i or a_j < b_j or (a_i == b_i and a_j == b_j):
+            continue  # built from the other side, or no step here
+        walls.append(Surface(WALL, _wall_ring(xy, i, j, a_i, a_j, b_i, b_j, stacks)))
+        at.append((int(i), int(j)))
+    if not walls:
+        return walls, []
+    rings, ids = _weld(walls)
+    pairs, owner, start = [], [], 0
+    for w, r in enumerate(rings):
+        k = ids[start:start + len(r)]
+        start += len(r)
+        pairs.append(np.stack([k, np.roll(k, -1)], axis=1))
+        owner.append(np.full(len(k), w))
+    pairs, owner = np.concatenate(pairs), np.concatenate(owner)
+    _, inverse, counts = np.unique(pairs, axis=0, return_inverse=True, return_counts=True)
+    shared = counts[inverse.reshape(-1)] > 1
+    allc = np.concatenate(rings)
+    pinched = set()
+    for w, a in zip(owner[shared], pairs[shared, 0]):
+        p = allc[np.flatnonzero(ids == a)[0], :2]
+        i, j = at[w]
+        pinched.add(i if np.allclose(xy[i], p, atol=1e-4) else j)
+    return walls, sorted(pinched)
+
+
+def _flatten_vertices(vertices: Sequence[int], face_z, stacks, ground_z: float, max_spread_m: float = 1.0):
+    """Give all faces one height (their median) at pinched vertices, so no wall starts there."""
+    incident: Dict[int, List[int]] = {}
+    for f, v in face_z:
+        incident.setdefault(v, []).append(f)
+    for v in vertices:
+        zs = np.array([face_z[(f, v)] for f in incident.get(v, [])])
+        if len(zs) and np.ptp(zs) <= max_spread_m:
+            common = float(np.median(zs))
+            for f in incident[v]:
+                face_z[(f, v)] = common
+            stacks[v] = np.array(sorted({ground_z, common}))
 
 
 def _weld(surfaces: Sequence[Surface], precision_m: float = 1e-5):

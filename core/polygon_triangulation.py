@@ -39,8 +39,12 @@ def points_in_rings(points: np.ndarray, rings: Sequence[np.ndarray]) -> np.ndarr
 
 
 def ear_clip(ring: np.ndarray) -> np.ndarray:
-    """Triangles (T, 3) of indices into a simple open ring without holes (either orientation)."""
+    """Triangles (T, 3) of indices into a simple open ring without holes (either orientation).
+
+    Each step clips the ear with the largest smallest angle, so collinear runs of vertices (edges
+    split for neighbouring faces) end up as fans rather than slivers."""
     pts = np.asarray(ring, dtype=np.float64)[:, :2]
+    pts = pts - pts.mean(axis=0)
     idx = list(range(len(pts)))
     if signed_area(pts) < 0:
         idx.reverse()
@@ -49,7 +53,7 @@ def ear_clip(ring: np.ndarray) -> np.ndarray:
     eps = 1e-12 * scale * scale
     while len(idx) > 3:
         m = len(idx)
-        clipped = False
+        best, best_quality = None, -1.0
         for k in range(m):
             a, b, c = idx[k - 1], idx[k], idx[(k + 1) % m]
             pa, pb, pc = pts[a], pts[b], pts[c]
@@ -59,18 +63,26 @@ def ear_clip(ring: np.ndarray) -> np.ndarray:
             others = pts[[i for i in idx if i not in (a, b, c)]]
             if len(others) and _in_triangle(others, pa, pb, pc).any():
                 continue
-            tris.append((a, b, c))
-            del idx[k]
-            clipped = True
-            break
-        if not clipped:
-            # Only flat or reflex corners left (collinear runs): drop a flat one.
+            quality = _smallest_angle(pa, pb, pc)
+            if quality > best_quality:
+                best, best_quality = k, quality
+        if best is None:
+            # Only flat or reflex corners left: clip a flat one (a zero-area triangle keeps the edges).
             flat = [k for k in range(m) if abs(_cross3(pts, idx[k - 1], idx[k], idx[(k + 1) % m])) <= eps]
             if not flat:
                 raise RoofReconError("Cannot triangulate a self-intersecting polygon")
-            del idx[flat[0]]
+            best = flat[0]
+        tris.append((idx[best - 1], idx[best], idx[(best + 1) % m]))
+        del idx[best]
     tris.append(tuple(idx))
     return np.asarray(tris, dtype=np.int64).reshape(-1, 3)
+
+
+def _smallest_angle(a, b, c) -> float:
+    def angle(p, q, r):
+        u, v = q - p, r - p
+        return np.arccos(np.clip(u @ v / max(np.linalg.norm(u) * np.linalg.norm(v), 1e-300), -1.0, 1.0))
+    return float(min(angle(a, b, c), angle(b, c, a), angle(c, a, b)))
 
 
 def _cross3(pts, a, b, c) -> float:

@@ -142,6 +142,33 @@ def label_roof_grid(grid: _Grid, xy: np.ndarray, point_label: np.ndarray, n_labe
     return _drop_small_regions(labels, n_labels, min_cells)
 
 
+def best_fitting_labels(xyz: np.ndarray, point_label: np.ndarray, primitives: Sequence[RoofPrimitive],
+                        k_nearest: int = 8, margin_m: float = 0.05) -> np.ndarray:
+    """Give each labelled point the primitive, among those of its k nearest labelled neighbours, whose
+    height fits it best: RANSAC inlier sets overlap where a large plane's distance band takes in
+    points of a small roof part beside it, and those points must not extend the large plane's face."""
+    from scipy.spatial import cKDTree
+
+    ok = np.flatnonzero(point_label >= 0)
+    k = int(min(k_nearest, len(ok)))
+    if k < 2:
+        return point_label
+    lab = point_label[ok]
+    _, nn = cKDTree(xyz[ok, :2]).query(xyz[ok, :2], k=k)
+    cand = lab[nn]                                                        # (n, k) candidate labels
+    heights = np.column_stack([p.height_at(xyz[ok, :2]) for p in primitives])
+    rows = np.repeat(np.arange(len(ok))[:, None], k, axis=1)
+    residual = np.abs(xyz[ok, 2][:, None] - heights[rows, cand])
+    residual = np.where(np.isfinite(residual), residual, np.inf)
+    best = cand[np.arange(len(ok)), np.argmin(residual, axis=1)]
+    own = np.abs(xyz[ok, 2] - heights[np.arange(len(ok)), lab])
+    own = np.where(np.isfinite(own), own, np.inf)
+    switch = residual.min(axis=1) < own - margin_m
+    out = point_label.copy()
+    out[ok[switch]] = best[switch]
+    return out
+
+
 def snap_ridges(grid: _Grid, labels: np.ndarray, xy: np.ndarray, point_label: np.ndarray,
                 coefs: Sequence[Optional[np.ndarray]], step_m: float,
                 reach_m: float) -> Tuple[np.ndarray, Dict[Tuple[int, int], Tuple[str, np.ndarray, float]]]:
@@ -298,15 +325,19 @@ def _merge_slivers(faces: List[Tuple[int, Polygon]], min_area_m2: float) -> List
 
 def roof_topology(xy: np.ndarray, point_label: np.ndarray, primitives: Sequence[RoofPrimitive],
                   footprint: Polygon, cell_m: Optional[float] = None, step_m: float = 0.5,
-                  min_face_area_m2: float = 1.0, max_cells: int = 400_000) -> RoofTopology:
+                  min_face_area_m2: float = 1.0, max_cells: int = 400_000,
+                  z: Optional[np.ndarray] = None) -> RoofTopology:
     """Partition a building's footprint among its roof primitives.
 
-    xy: the building's points in plan; point_label: index into `primitives` per point (-1: none).
+    xy: the building's points in plan; point_label: index into `primitives` per point (-1: none);
+    z: their heights, when given each point is first moved to its best-fitting nearby primitive.
     Faces are plan polygons (map coordinates) that tile the footprint; edges are the roof
     topology graph (adjacent primitives, by primitive_id, with ridge/valley/step kind).
     """
     xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
     point_label = np.asarray(point_label, dtype=np.int64)
+    if z is not None and len(primitives) > 1:
+        point_label = best_fitting_labels(np.column_stack([xy, z]), point_label, primitives)
     origin = np.round(np.asarray(footprint.centroid.coords[0]))
     local = xy - origin
     fp = translate(footprint, -origin[0], -origin[1])
@@ -333,4 +364,4 @@ def roof_topology(xy: np.ndarray, point_label: np.ndarray, primitives: Sequence[
 
 
 __all__ = ["RoofEdge", "RoofTopology", "roof_topology", "intersection_line", "plane_height_coefficients",
-           "label_roof_grid", "snap_ridges"]
+           "label_roof_grid", "snap_ridges", "best_fitting_labels"]

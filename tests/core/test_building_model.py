@@ -124,3 +124,17 @@ def test_solid_problems_sees_a_flipped_or_open_solid(built):
     flipped = [Surface(s.semantic, s.ring[::-1], [h[::-1] for h in s.holes]) for s in surfaces]
     assert solid_problems(flipped) == ["faces point inwards"]
     assert solid_problems(surfaces[1:]) == ["not closed"]
+
+
+def test_alternating_heights_around_a_vertex_still_give_a_manifold_solid():
+    from shapely.geometry import box
+
+    from roofrecon.core.building_solid import partition_solid
+    from roofrecon.core.plan_partition import partition_from_polygons
+
+    # Four squares meeting at (5, 5), heights alternating like a chessboard.
+    squares = [box(0, 0, 5, 5), box(5, 0, 10, 5), box(5, 5, 10, 10), box(0, 5, 5, 10)]
+    part = partition_from_polygons(squares, [0, 1, 2, 3])
+    heights = [lambda xy, z=z: np.full(len(xy), z) for z in (14.0, 14.3, 14.0, 14.3)]
+    surfaces, _ = partition_solid(part, [heights[k] for k in part.labels], 10.0)
+    assert solid_problems(surfaces) == []

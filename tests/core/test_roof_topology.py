@@ -104,3 +104,17 @@ def test_sliver_primitive_is_absorbed():
     topo = roof_topology(xyz[:, :2], label, [faces[0][0], faces[1][0], sliver[0]], fp)
     _assert_tiles(topo, fp)
     assert sorted(k for k, _ in topo.faces) == [0, 1]
+
+
+def test_points_move_to_the_primitive_that_fits_them():
+    from roofrecon.core.roof_topology import best_fitting_labels
+
+    low = mr.plane(0, 0, 10.0, 0.0, 0.0)
+    high = mr.plane(1, 0, 11.0, 0.0, 0.0)
+    g = np.mgrid[0:10:0.5, 0:10:0.5].reshape(2, -1).T
+    on_high = (g[:, 0] > 6) & (g[:, 1] > 6)
+    z = np.where(on_high, 11.0, 10.0)
+    label = np.where(on_high & (g[:, 0] > 7.5), 1, 0)       # the low plane's band took part of the high roof
+    fixed = best_fitting_labels(np.column_stack([g, z]), label, [low, high])
+    assert np.array_equal(fixed[~on_high], label[~on_high])
+    assert np.mean(fixed[on_high] == 1) > np.mean(label[on_high] == 1)

@@ -1,0 +1,48 @@
+"""Triangulating plan polygons: every ring edge kept, area preserved, no slivers on collinear runs."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from roofrecon.core.polygon_triangulation import ear_clip, points_in_rings, signed_area, triangulate_polygon
+
+
+def _areas(pts, tris):
+    a, b, c = (pts[tris[:, k], :2] for k in range(3))
+    return 0.5 * ((b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (b[:, 1] - a[:, 1]) * (c[:, 0] - a[:, 0]))
+
+
+def _edges(tris):
+    e = np.concatenate([tris[:, [0, 1]], tris[:, [1, 2]], tris[:, [2, 0]]])
+    return {tuple(sorted(x)) for x in e.tolist()}
+
+
+COMB = np.array([[0, 0], [10, 0], [10, 10], [8, 10], [8, 2], [6, 2], [6, 10], [4, 10], [4, 2], [2, 2],
+                 [2, 10], [0, 10]], float) + [651000.0, 6862000.0]
+
+
+def test_concave_polygon_keeps_its_edges_without_extra_points():
+    pts, tris = triangulate_polygon(COMB, conforming=False)
+    assert len(pts) == len(COMB)
+    assert np.all(_areas(pts, tris) > 0)
+    assert _areas(pts, tris).sum() == pytest.approx(abs(signed_area(COMB)))
+    ring = {tuple(sorted((i, (i + 1) % len(COMB)))) for i in range(len(COMB))}
+    assert ring <= _edges(tris)
+
+
+def test_hole_and_interior_points():
+    ext = np.array([[0, 0], [10, 0], [10, 10], [0, 10]], float)
+    hole = np.array([[3, 3], [3, 5], [5, 5], [5, 3]], float)
+    g = np.mgrid[0.5:10:1.0, 0.5:10:1.0].reshape(2, -1).T
+    g = g[points_in_rings(g, [ext, hole])]
+    pts, tris = triangulate_polygon(ext, [hole], interior_points=g, conforming=False)
+    assert _areas(pts, tris).sum() == pytest.approx(96.0)
+    centroids = pts[tris].mean(axis=1)
+    assert points_in_rings(centroids, [ext, hole]).all()
+
+
+def test_ear_clipping_of_collinear_runs_makes_no_slivers():
+    ring = np.array([[0, 0], [1, 0], [2, 0], [3, 0], [3, 1], [2, 1], [1, 1], [0, 1]], float)
+    tris = ear_clip(ring)
+    assert len(tris) == len(ring) - 2
+    assert np.all(_areas(ring, tris) > 0.1)

@@ -105,7 +105,24 @@ def synthetic_quality(seed: int, size_m: float) -> dict:
             ids = np.full(len(cloud), -1, np.int32)
             ids[selected] = euclidean_clusters(cloud.xyz[selected])
             row["clusters (input mask)"] = cluster_counts(ids, truth_id)
+        if name == "true mask":
+            row["smoothing"] = smoothing_quality(cloud.xyz[selected & truth], truth_id[selected & truth], scene)
     return row
+
+
+def smoothing_quality(roof_xyz, roof_id, scene) -> dict:
+    """Roof height error against the noise-free DSM before and after MLS + median filtering, and
+    where the hole-filling points land (inside true footprints, height error)."""
+    def p68(xyz):  # 68th percentile of |dz|: roof edges smeared into the ground would swamp an RMS
+        d = np.abs(xyz[:, 2] - scene.truth_dsm.sample_bilinear(xyz[:, :2]))
+        return float(np.nanpercentile(d, 68))
+
+    smoothed = median_filter_heights(moving_least_squares(roof_xyz, cluster_id=roof_id), cluster_id=roof_id)
+    new = fill_holes(smoothed, cluster_id=roof_id)
+    inside = scene.truth_mask.sample(new[:, :2], 0) > 0 if len(new) else np.zeros(0, bool)
+    return {"roof_p68_before_m": p68(roof_xyz), "roof_p68_after_m": p68(smoothed), "filled_points": int(len(new)),
+            "filled_inside_footprints": float(inside.mean()) if len(new) else float("nan"),
+            "filled_p68_m": p68(new) if len(new) else float("nan")}
 
 
 def lidar_quality(shared: str, seed: int) -> list:
@@ -236,6 +253,14 @@ def print_quality(rows):
             if mask in r:
                 print(f"| {r['scene']} | {r['points']} | {fmt(r['roof_as_ground'])} | {fmt(r.get('dtm_p68_m'))} | "
                       f"{fmt(r.get('dtm_within_1m'))} | {mask} | {fmt(r[mask]['precision'])} | {fmt(r[mask]['recall'])} |")
+    smoothed = [r for r in rows if "smoothing" in r]
+    if smoothed:
+        print("\n| scene | roof p68 abs(z - true DSM) before (m) | after MLS + median (m) | hole-filling points | "
+              "of them inside true footprints | their p68 error (m) |\n|---|---|---|---|---|---|")
+        for r in smoothed:
+            q = r["smoothing"]
+            print(f"| {r['scene']} | {fmt(q['roof_p68_before_m'])} | {fmt(q['roof_p68_after_m'])} | "
+                  f"{q['filled_points']} | {fmt(q['filled_inside_footprints'])} | {fmt(q['filled_p68_m'])} |")
     clustered = [r for r in rows if "clusters (input mask)" in r]
     if clustered:
         print("\n| scene | truth buildings | clusters | merged | split | missed |\n|---|---|---|---|---|---|")

@@ -21,6 +21,8 @@ from .progress import NO_PROGRESS, Progress
 from .raster import Raster, grid_for_bounds
 
 CLUSTER_TILE_POINTS = 250_000  # points per clustering tile: bounds the pair list to a few 100 MB
+GREEN_LIMIT_FACTOR = 0.8       # roughness limit of green cells, times max_roughness_m
+OTHER_LIMIT_FACTOR = 1.35      # ... of other cells when colour exists (stereo roofs can be rough)
 
 
 def height_above_dtm(xyz: np.ndarray, dtm: Raster) -> np.ndarray:
@@ -145,21 +147,31 @@ def roughness_and_green(cloud: PointCloud, k: int = 24) -> tuple:
 
 
 def auto_roughness_limit_m(roughness: np.ndarray) -> float:
-    """Roughness above which a cell is foliage, scaled to the cloud's noise: three times the
-    lower quartile (roofs dominate it), within 0.1 m (lidar) to 0.45 m (satellite stereo)."""
-    return float(np.clip(3.0 * np.percentile(roughness, 25), 0.1, 0.45)) if len(roughness) else 0.45
+    """Roughness between the cloud's roof and foliage modes (Otsu's threshold on the points above
+    the mask height), within 0.08 m to 0.45 m: lidar roofs are ~0.02 m rough, stereo roofs ~0.2 m."""
+    r = roughness[np.isfinite(roughness)]
+    if len(r) < 10:
+        return 0.45
+    top = max(float(np.percentile(r, 99)), 1e-6)
+    counts, edges = np.histogram(np.clip(r, 0.0, top), 256, (0.0, top))
+    centre = 0.5 * (edges[:-1] + edges[1:])
+    w0 = np.cumsum(counts)
+    w1 = w0[-1] - w0
+    s0 = np.cumsum(counts * centre)
+    m0 = s0 / np.maximum(w0, 1)
+    m1 = (s0[-1] - s0) / np.maximum(w1, 1)
+    return float(np.clip(centre[np.argmax(w0 * w1 * (m0 - m1) ** 2)], 0.08, 0.45))
 
 
 def derive_building_mask(cloud: PointCloud, dtm: Raster, cell_size_m: float = 0.5,
                          mask_height_m: float = 2.0, seed_height_m: float = 4.0,
                          min_area_m2: float = 20.0, min_width_m: float = 2.0,
                          max_roughness_m: Optional[float] = None, min_excess_green: float = 0.15,
-                         green_roughness_share: float = 0.6,
                          progress: Progress = NO_PROGRESS) -> Raster:
     """Uint8 building mask (1 building, 0 not) from height above the DTM, roughness and colour:
     cells mostly covered by points mask_height_m above the DTM whose mean roughness (over 3 x 3
-    cells) stays below max_roughness_m (None: from the cloud's noise, see auto_roughness_limit_m;
-    green_roughness_share of it where most points are green),
+    cells) stays below max_roughness_m (None: from the cloud, see auto_roughness_limit_m; with RGB
+    scaled by GREEN_LIMIT_FACTOR where most points are green, OTHER_LIMIT_FACTOR elsewhere),
     grouped in regions that hold a cell seed_height_m high; small (< min_area_m2) and thin
     (< min_width_m) parts dropped, holes smaller than min_area_m2 closed."""
     if len(cloud) == 0:
@@ -192,8 +204,9 @@ def derive_building_mask(cloud: PointCloud, dtm: Raster, cell_size_m: float = 0.
         cell_sum(slice(None)), n_above, cell_sum(above, roughness), cell_sum(above, green > min_excess_green))]
     n_box = np.maximum(box[1], 1e-9)
     rough = box[2] / n_box
-    # Green lowers the roughness bar (not to zero: a green roof is green but smooth).
-    limit = np.where(box[3] / n_box > 0.5, green_roughness_share * max_roughness_m, max_roughness_m)
+    limit = np.full(shape, max_roughness_m)
+    if cloud.rgb is not None:  # colour is the surer cue: green lowers the bar (a green roof stays smooth)
+        limit = np.where(box[3] / n_box > 0.5, GREEN_LIMIT_FACTOR, OTHER_LIMIT_FACTOR) * max_roughness_m
     candidate = (n_above > 0) & (2 * box[1] >= box[0]) & (rough <= limit)
     seed = candidate & (h_sum >= seed_height_m * np.maximum(n_above, 1))
     # Close one-cell voids (matching gaps) before the opening drops thin structures.

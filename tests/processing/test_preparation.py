@@ -181,3 +181,27 @@ def test_ground_filter_through_qgis_process(qgis_process, tile, tmp_path):
     assert "Configuring" not in proc.stdout
     results = json.loads(proc.stdout[proc.stdout.index("{"):])["results"]
     assert os.path.exists(results["OUTPUT_DTM"]) and os.path.exists(results["OUTPUT_POINTS"])
+
+
+def test_flat_plane_gives_empty_but_valid_outputs(roofrecon_provider, tmp_path):
+    """No point above the DTM: every algorithm says so and still writes valid files."""
+    from qgis.core import QgsProcessingException, QgsVectorLayer
+
+    from roofrecon.core.point_cloud import PointCloud
+    from roofrecon.core.point_cloud_io import read_point_cloud, write_point_cloud
+
+    rng = np.random.default_rng(0)
+    xyz = np.c_[rng.uniform(0, 40, (6000, 2)) + [478000, 3638000], np.full(6000, 20.0)]
+    path = write_point_cloud(str(tmp_path / "plane.laz"), PointCloud(xyz, crs_wkt=synthetic_scene.UTM11N_WKT))
+    ground = run("groundfilter", {"POINTS": path, "OUTPUT_POINTS": str(tmp_path / "g.laz"),
+                                  "OUTPUT_DTM": str(tmp_path / "dtm.tif")})
+    assert np.all(read_point_cloud(ground["OUTPUT_POINTS"]).classification == 2)
+    out = run("extractbuildings", {"POINTS": ground["OUTPUT_POINTS"], "DTM": ground["OUTPUT_DTM"],
+                                   "OUTPUT_POINTS": str(tmp_path / "b.laz"), "OUTPUT_MASK": str(tmp_path / "m.tif"),
+                                   "FOOTPRINTS": str(tmp_path / "fp.gpkg")})
+    assert np.all(read_point_cloud(out["OUTPUT_POINTS"]).extra["cluster_id"] == -1)
+    assert os.path.exists(out["OUTPUT_MASK"])
+    assert QgsVectorLayer(out["FOOTPRINTS"], "fp", "ogr").featureCount() == 0
+    with pytest.raises(QgsProcessingException, match="No building points"):
+        run("smoothroofs", {"POINTS": out["OUTPUT_POINTS"], "OUTPUT_POINTS": str(tmp_path / "s.laz")})
+    assert not (tmp_path / "s.laz").exists()

@@ -30,7 +30,10 @@ import os
 import sys
 import time
 
-import numpy as np
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")  # one thread per process: timings comparable, fair to other jobs
+
+import numpy as np  # noqa: E402
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, os.path.join(REPO, ".build", "plugins"))
@@ -101,9 +104,9 @@ def synthetic(seeds, size_m, raw):
         xyz, rgb, bid, shape, truth, faces = scene_input(seed, size_m, raw)
         n_buildings = len(np.unique(bid[(bid >= 0) & (shape <= 3)]))
         for method, _ in METHODS:
-            t0 = time.perf_counter()
+            t0 = time.process_time()
             pid, prims = fit_roof_primitives(xyz, bid, shape, rgb, params=params, seed=seed, method=method)
-            dt = time.perf_counter() - t0
+            dt = time.process_time() - t0
             q = segmentation_quality(truth, pid, min_true_points=30, ignore_unlabelled=True)
             a, o, r = plane_errors(xyz, truth, prims, q, faces)
             row = rows[method]
@@ -120,7 +123,7 @@ def synthetic(seeds, size_m, raw):
     return rows
 
 
-def growth(sizes=(1000, 5000, 20000, 100000)):
+def growth(sizes=(1000, 5000, 20000, 100000), repeats=3):
     spec = importlib.util.spec_from_file_location("known_roofs", os.path.join(REPO, "tests", "core", "known_roofs.py"))
     kr = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(kr)
@@ -132,12 +135,17 @@ def growth(sizes=(1000, 5000, 20000, 100000)):
         wings = [(0.0, 0.0, 24 * s, 10 * s, 6.0, 30.0, True, False), (7 * s, 11 * s, 10 * s, 14 * s, 6.0, 25.0, False, True)]
         xyz, rgb, truth, _ = kr.gable_wings(wings, 6.0, 0.4, 0)
         xyz = smoothed(xyz, np.zeros(len(xyz), np.int64), np.ones(len(xyz), bool))
-        for method, _ in METHODS:
-            t0 = time.perf_counter()
-            pid, prims = fit_roof_primitives(xyz, np.zeros(len(xyz)), np.ones(len(xyz)), rgb, method=method)
-            dt = time.perf_counter() - t0
+        variants = [(m, m, RansacParameters()) for m, _ in METHODS]
+        variants += [(m + "_full", m, RansacParameters(score_sample_points=10 ** 9)) for m in ("hierarchical", "multicue")]
+        for name, method, params in variants:
+            best = np.inf
+            for _ in range(repeats):  # the machine is shared: the fastest of a few runs is the cost
+                t0 = time.process_time()
+                pid, prims = fit_roof_primitives(xyz, np.zeros(len(xyz)), np.ones(len(xyz)), rgb, params=params,
+                                                 method=method)
+                best = min(best, time.process_time() - t0)
             q = segmentation_quality(truth, pid)
-            out.append(dict(points=len(xyz), method=method, seconds=dt, completeness=q.completeness,
+            out.append(dict(points=len(xyz), method=name, seconds=best, completeness=q.completeness,
                             correctness=q.correctness, primitives=len(prims)))
         print(f"  growth {len(xyz)} points", file=sys.stderr)
     return out
@@ -153,12 +161,12 @@ def tile(million, seed=50):
     c = scene.cloud
     bid = c.extra["truth_building_id"].astype(np.int64)
     shape = c.extra["truth_roof_shape"]
-    t0 = time.perf_counter()
+    t0, w0 = time.process_time(), time.perf_counter()
     pid, prims = fit_roof_primitives(c.xyz, bid, shape, c.rgb, seed=seed)
-    dt = time.perf_counter() - t0
+    dt, wall = time.process_time() - t0, time.perf_counter() - w0
     roof = (bid >= 0) & (shape <= 3)
     return dict(points=len(c), roof_points=int(roof.sum()), buildings=len(np.unique(bid[roof])),
-                primitives=len(prims), seconds=dt, generate_seconds=gen, size_m=size)
+                primitives=len(prims), seconds=dt, wall_seconds=wall, generate_seconds=gen, size_m=size)
 
 
 def lidar():
@@ -183,10 +191,10 @@ def lidar():
         cid = euclidean_clusters(cloud.xyz, 1.0, 100)
         shape = lidar_roof_shapes(cloud)
         for method in ("hierarchical", "multicue", "plain", "region_growing", "region_growing_strict"):
-            t0 = time.perf_counter()
+            t0 = time.process_time()
             pid, prims = fit_roof_primitives(cloud.xyz, cid, shape, cloud.rgb, params=RansacParameters(**LIDAR_PARAMS),
                                              method=method)
-            dt = time.perf_counter() - t0
+            dt = time.process_time() - t0
             ok = (cid >= 0) & (shape <= 3)
             out.append(dict(scene=name, method=method, points=int(ok.sum()), buildings=len(np.unique(cid[ok])),
                             primitives=len(prims), fitted_share=float(np.mean(pid[ok] >= 0)) if ok.any() else 0.0,
@@ -204,7 +212,7 @@ def markdown(syn, grow, tile_row, lidar_rows, args):
     lines = [f"### Roof primitive fitting on synthetic scenes (seeds {args.seeds}, {args.size:g} m, "
              f"{'raw' if args.raw else 'smoothed'} points)", "",
              "| method | completeness | correctness | true planes | fitted | over-seg. | under-seg. | "
-             "angle err. median (deg) | offset err. median (m) | curved radius err. median (%) | s per building |",
+             "angle err. median (deg) | offset err. median (m) | curved radius err. median (%) | CPU s per building |",
              "|---|---|---|---|---|---|---|---|---|---|---|"]
     for method, label in METHODS:
         r = syn[method]
@@ -213,25 +221,31 @@ def markdown(syn, grow, tile_row, lidar_rows, args):
                      f"| {r['n_true']} | {r['n_fitted']} | {r['over']} | {r['under']} | {fmt(med(r['angles']), 1)} "
                      f"| {fmt(med(r['offsets']))} | {fmt(med(r['radius']), 1)} | {fmt(r['seconds'] / max(r['buildings'], 1), 3)} |")
     if grow:
-        lines += ["", "### Seconds per building by its size (L-shaped hip + gable, 0.4 m noise, smoothed)", "",
-                  "| points | " + " | ".join(label for _, label in METHODS) + " |",
-                  "|---|" + "---|" * len(METHODS)]
+        names = [(m, label) for m, label in METHODS] + [("hierarchical_full", "hierarchical, all points scored"),
+                                                        ("multicue_full", "level 0 only, all points scored")]
+        lines += ["", "### CPU seconds per building by its size (L-shaped hip + gable, 0.4 m noise, smoothed; "
+                  "fastest of 3 runs)", "",
+                  "| points | " + " | ".join(label for _, label in names) + " | speed-up (default / all scored) |",
+                  "|---|" + "---|" * (len(names) + 1)]
         for n in sorted({g["points"] for g in grow}):
-            cells = []
-            for method, _ in METHODS:
+            cells, sec = [], {}
+            for method, _ in names:
                 g = next(x for x in grow if x["points"] == n and x["method"] == method)
-                cells.append(f"{g['seconds']:.3f} s ({g['completeness']:.2f}/{g['correctness']:.2f})")
-            lines.append(f"| {n} | " + " | ".join(cells) + " |")
-        lines.append("(in brackets: completeness/correctness of its 6 true planes)")
+                sec[method] = g["seconds"]
+                cells.append(f"{g['seconds']:.3f} ({g['completeness']:.2f}/{g['correctness']:.2f})")
+            ratio = f"{sec['multicue'] / sec['hierarchical']:.1f}x / {sec['multicue_full'] / sec['hierarchical_full']:.1f}x"
+            lines.append(f"| {n} | " + " | ".join(cells) + f" | {ratio} |")
+        lines.append("(in brackets: completeness/correctness of its 6 true planes; speed-up = level-0 multi-cue "
+                     "time / hierarchical time; 'all points scored' switches off the scoring subsample)")
     if tile_row:
         lines += ["", f"### Tile: {tile_row['points']:,} points ({tile_row['size_m']:.0f} m square), "
                       f"{tile_row['roof_points']:,} roof points in {tile_row['buildings']} buildings: "
-                      f"hierarchical fit {tile_row['seconds']:.1f} s, {tile_row['primitives']} primitives "
-                      f"(measured, not extrapolated)"]
+                      f"hierarchical fit {tile_row['seconds']:.1f} CPU s ({tile_row['wall_seconds']:.1f} s wall on the "
+                      f"shared machine), {tile_row['primitives']} primitives (measured, not extrapolated)"]
     if lidar_rows:
         lines += ["", "### Real airborne lidar (class 6, lidar thresholds: "
                   + ", ".join(f"{k}={v}" for k, v in LIDAR_PARAMS.items()) + "; no plane truth)", "",
-                  "| scene | method | roof points | buildings | primitives | fitted share | median RMSE (m) | seconds |",
+                  "| scene | method | roof points | buildings | primitives | fitted share | median RMSE (m) | CPU s |",
                   "|---|---|---|---|---|---|---|---|"]
         for r in lidar_rows:
             lines.append(f"| {r['scene']} | {r['method']} | {r['points']} | {r['buildings']} | {r['primitives']} | "

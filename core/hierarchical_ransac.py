@@ -94,20 +94,21 @@ def normals_of(xyz: np.ndarray, which: np.ndarray, k: int) -> np.ndarray:
 
 def hierarchical_ransac(xyz: np.ndarray, rgb: Optional[np.ndarray], normals: Optional[np.ndarray],
                         params: RansacParameters, seed: int = 0, weighted: bool = True,
-                        levels: Optional[int] = None, slope_range_deg=None) -> PlaneSegmentation:
+                        levels: Optional[int] = None, slope_range_deg=None,
+                        bridge_xy: Optional[np.ndarray] = None) -> PlaneSegmentation:
     """Planes of one building's flat/sloped points, coarse to fine; levels=1 is single-level RANSAC.
 
     xyz should be local (centred) coordinates. weighted=False gives plain RANSAC (W = 1, no normal
     test). Normals missing are estimated per level from that level's points (coarse levels thus get
     smoother normals), only for the points still to be segmented; given normals are carried along.
-    Planes found keep a slope within slope_range_deg (default: 0 to params.max_slope_deg).
+    Planes found keep a slope within slope_range_deg (default: 0 to params.max_slope_deg);
+    bridge_xy (e.g. the points of a dome on the roof) connect a plane's parts in the connectivity check.
     """
     slope_range_deg = (0.0, params.max_slope_deg) if slope_range_deg is None else slope_range_deg
     rng = np.random.default_rng(seed)
     deadline = time.monotonic() + params.max_seconds_per_building
     levels = params.levels if levels is None else levels
-    min_top = max(3, params.min_points // 4)
-    pyramid = point_pyramid(xyz, levels, params.cell_size_m, min_top)
+    pyramid = point_pyramid(xyz, levels, params.cell_size_m, params.min_level_points)
     plane_n: List[np.ndarray] = []
     plane_d: List[float] = []
     plane_level: List[int] = []
@@ -133,7 +134,7 @@ def hierarchical_ransac(xyz: np.ndarray, rgb: Optional[np.ndarray], normals: Opt
         found = extract_planes(pts, nrm, col, labels < 0, params, rng, weighted, min_pts,
                                params.max_plane_mse_m2 * strict, params.segmented_ratio * strict,
                                params.component_gap_factor * spacing, deadline,
-                               params.max_primitives_per_building - len(plane_n), slope_range_deg)
+                               params.max_primitives_per_building - len(plane_n), slope_range_deg, bridge_xy)
         for n, d, members in found:
             labels[members] = len(plane_n)
             plane_n.append(n)
@@ -142,7 +143,7 @@ def hierarchical_ransac(xyz: np.ndarray, rgb: Optional[np.ndarray], normals: Opt
         labels_above = labels
     gap = params.component_gap_factor * point_spacing(xyz[:, :2])
     labels, plane_n, plane_d, plane_level = finish_planes(xyz, nrm, labels_above, plane_level, params,
-                                                          weighted, gap, (0.0, params.max_slope_deg))
+                                                          weighted, gap, (0.0, params.max_slope_deg), bridge_xy)
     return PlaneSegmentation(labels, plane_n, plane_d, plane_level, time.monotonic() > deadline)
 
 

@@ -159,10 +159,13 @@ def plan_width(xy: np.ndarray) -> float:
     return float(np.sqrt(12.0 * max(np.linalg.eigvalsh(np.cov(xy.T))[0], 0.0)))
 
 
-def connected_parts(xy: np.ndarray, gap_m: float) -> np.ndarray:
-    """Component label per point: points in 8-adjacent cells of size gap_m are connected."""
+def connected_parts(xy: np.ndarray, gap_m: float, bridge_xy: Optional[np.ndarray] = None) -> np.ndarray:
+    """Component label per point: points in 8-adjacent cells of size gap_m are connected, also
+    through bridge points (a dome or vault standing on the roof does not cut it in two)."""
     if len(xy) == 0:
         return np.zeros(0, np.int64)
+    if bridge_xy is not None and len(bridge_xy):
+        return connected_parts(np.concatenate([xy, bridge_xy]), gap_m)[:len(xy)]
     lo = xy.min(axis=0)
     extent = float(np.max(xy.max(axis=0) - lo))
     gap = max(gap_m, extent / 4000.0, 1e-6)  # keep the grid bounded on huge roofs
@@ -175,8 +178,8 @@ def connected_parts(xy: np.ndarray, gap_m: float) -> np.ndarray:
 
 def extract_planes(xyz, normals, rgb, active, params: RansacParameters, rng: np.random.Generator,
                    weighted: bool, min_points: int, max_mse_m2: float, segmented_ratio: float,
-                   gap_m: float, deadline: float, max_planes: int,
-                   slope_range_deg=(0.0, 90.0)) -> List[Tuple[np.ndarray, float, np.ndarray]]:
+                   gap_m: float, deadline: float, max_planes: int, slope_range_deg=(0.0, 90.0),
+                   bridge_xy: Optional[np.ndarray] = None) -> List[Tuple[np.ndarray, float, np.ndarray]]:
     """Iterative RANSAC on the active points: find the best plane, keep its connected inliers, repeat.
 
     Stops when the segmented ratio (of all points given, fitted before or now) is reached, when the
@@ -206,7 +209,7 @@ def extract_planes(xyz, normals, rgb, active, params: RansacParameters, rng: np.
                 break
             plane = fit_plane_svd(pts[inl])
         inl = np.flatnonzero(plane_inliers(pts, nrm, plane, thr, angle))
-        parts = connected_parts(pts[inl, :2], gap_m)
+        parts = connected_parts(pts[inl, :2], gap_m, bridge_xy)
         sizes = np.bincount(parts) if len(parts) else np.zeros(0, int)
         keep = [k for k in np.flatnonzero(sizes >= min_points)
                 if plan_width(pts[inl[parts == k], :2]) >= params.min_width_m]

@@ -148,7 +148,7 @@ def assign_to_nearest_plane(xyz, normals, labels, plane_n, plane_d, params: Rans
     return out
 
 
-def split_disconnected(xyz, labels, gap_m: float, min_points: int):
+def split_disconnected(xyz, labels, gap_m: float, min_points: int, bridge_xy=None):
     """Connected-component check: each plane's connected parts of min_points or more become planes
     of their own (separate roofs are not one plane); smaller parts are unfitted. Returns labels, source plane."""
     out = np.full(len(labels), -1, np.int64)
@@ -157,7 +157,7 @@ def split_disconnected(xyz, labels, gap_m: float, min_points: int):
         members = np.flatnonzero(labels == k)
         if len(members) < 3:
             continue
-        parts = connected_parts(xyz[members, :2], gap_m)
+        parts = connected_parts(xyz[members, :2], gap_m, bridge_xy)
         for part in np.flatnonzero(np.bincount(parts) >= min_points):
             out[members[parts == part]] = len(source)
             source.append(k)
@@ -185,18 +185,18 @@ def drop_implausible_planes(xyz, labels, levels, plane_n, plane_d, slope_range_d
 
 
 def finish_planes(xyz, normals, labels, levels, params: RansacParameters, weighted: bool, gap_m: float,
-                  slope_range_deg=(0.0, 90.0)):
+                  slope_range_deg=(0.0, 90.0), bridge_xy=None):
     """The clean-up sequence on level-0 points; returns labels, normals, offsets, levels."""
     border = near_plane_borders(xyz[:, :2], labels, max(gap_m, 0.5))
     nb = plan_neighbours(xyz, which=border)
     labels, levels = merge_coplanar_planes(xyz, labels, levels, params, nb)
-    labels, source = split_disconnected(xyz, labels, gap_m, 3)
+    labels, source = split_disconnected(xyz, labels, gap_m, 3, bridge_xy)
     levels = levels[source] if len(source) else np.zeros(0, np.int64)
     plane_n, plane_d = refit_all(xyz, labels)
     if len(plane_n) and params.assign_leftovers:  # each point to its nearest compatible plane
         labels = assign_to_nearest_plane(xyz, normals, labels, plane_n, plane_d, params, weighted, nb,
                                          which=border)
-    labels, source = split_disconnected(xyz, labels, gap_m, params.min_points)
+    labels, source = split_disconnected(xyz, labels, gap_m, params.min_points, bridge_xy)
     levels = levels[source] if len(source) else np.zeros(0, np.int64)
     plane_n, plane_d = refit_all(xyz, labels)
     if len(plane_n) and params.assign_leftovers:

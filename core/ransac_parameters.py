@@ -6,13 +6,15 @@ from dataclasses import dataclass
 
 @dataclass
 class RansacParameters:
-    """Metre/degree defaults tuned for satellite-stereo noise (0.3-0.5 m RMS raw, 0.15-0.3 m smoothed).
+    """Metre/degree defaults for satellite-stereo roofs after the paper's smoothing (0.15-0.3 m RMS
+    left of 0.3-0.5 m raw); for unsmoothed clouds raise the threshold (0.8 m, sigma_dis 0.5 m,
+    MSE 0.25 m2); for airborne lidar lower it (0.15 m, sigma_dis 0.1 m, MSE 0.01 m2).
 
     The multi-cue weights follow the paper (section 4.2):
     W = exp(-d^2 / sigma_dis^2) * exp(-|n(p) - n(a)|^2 / sigma_nv^2) * exp(-|c(p) - c(a)|^2 / sigma_rgb^2).
     """
-    distance_threshold_m: float = 0.8     # inlier indicator I(p, a): point-model distance below this
-    sigma_dis_m: float = 0.5              # trade-off of the distance weight
+    distance_threshold_m: float = 0.5     # inlier indicator I(p, a): point-model distance below this
+    sigma_dis_m: float = 0.35             # trade-off of the distance weight
     sigma_nv: float = 0.5                 # trade-off of the normal weight (on unit-vector differences)
     sigma_rgb: float = 0.25               # trade-off of the colour weight (colours in [0, 1])
     max_normal_angle_deg: float = 35.0    # multi-cue inliers also agree with the model normal
@@ -22,8 +24,9 @@ class RansacParameters:
     min_points: int = 30                  # minimum points of one roof primitive (level-0 points)
     levels: int = 3                       # pyramid levels (1 = level 0 only)
     cell_size_m: float = 0.5              # 2 x 2 pooling cell on level 0; doubles per level
+    min_level_points: int = 150           # a coarser level is built only with at least this many points
     segmented_ratio: float = 0.95         # a level stops once this share of its points is fitted
-    max_plane_mse_m2: float = 0.25        # a level stops when its best plane is worse than this
+    max_plane_mse_m2: float = 0.12        # a level stops when its best plane is worse than this
     coarse_strictness: float = 0.8        # thresholds x this (and min points / this) per level up
     sample_neighbours: int = 24           # minimal sets drawn from a seed's k nearest neighbours
     normal_neighbours: int = 16           # k of the k-NN normals when none are given

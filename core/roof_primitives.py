@@ -105,9 +105,10 @@ def fit_building(xyz, roof_shape, rgb, normals, params: RansacParameters, seed: 
         if len(idx) < max(params.min_points, 3):
             free[idx] = True
             continue
+        bridge = local[np.concatenate([m for m, p in found if p.kind != PLANE] or [np.zeros(0, int)]), :2]
         seg = segment_planes(local[idx], None if rgb is None else rgb[idx],
                              None if normals is None else normals[idx], params, seed + len(found) + 7, method,
-                             slope_range)
+                             slope_range, bridge)
         free[idx[seg.labels < 0]] = True
         for k in range(len(seg.normals)):
             members = idx[seg.labels == k]
@@ -119,15 +120,17 @@ def fit_building(xyz, roof_shape, rgb, normals, params: RansacParameters, seed: 
 
 
 def segment_planes(xyz, rgb, normals, params: RansacParameters, seed: int, method: str,
-                   slope_range_deg=None) -> PlaneSegmentation:
+                   slope_range_deg=None, bridge_xy=None) -> PlaneSegmentation:
     """Plane segmentation of planar points by the chosen method."""
     if method == "hierarchical":
-        return hierarchical_ransac(xyz, rgb, normals, params, seed, slope_range_deg=slope_range_deg)
+        return hierarchical_ransac(xyz, rgb, normals, params, seed, slope_range_deg=slope_range_deg,
+                                   bridge_xy=bridge_xy)
     if method == "multicue":
-        return hierarchical_ransac(xyz, rgb, normals, params, seed, levels=1, slope_range_deg=slope_range_deg)
+        return hierarchical_ransac(xyz, rgb, normals, params, seed, levels=1, slope_range_deg=slope_range_deg,
+                                   bridge_xy=bridge_xy)
     if method == "plain":
         return hierarchical_ransac(xyz, None, None, params, seed, weighted=False, levels=1,
-                                   slope_range_deg=slope_range_deg)
+                                   slope_range_deg=slope_range_deg, bridge_xy=bridge_xy)
     labels = region_growing(xyz, LOOSE if method == "region_growing" else STRICT, params.min_points,
                             normals, params.max_seconds_per_building)
     k = int(labels.max()) + 1

@@ -144,8 +144,13 @@ def _cloth_simulation(xyz: np.ndarray, params: dict) -> np.ndarray:
     with _quiet_stdout():
         csf.setPointCloud(local)
         csf.do_filtering(ground, off_ground, False)
-    flags = np.zeros(len(xyz), bool)
-    flags[np.asarray(ground, dtype=np.int64)] = True
+    # The SWIG vectors convert element by element: convert the shorter one.
+    if len(ground) <= len(off_ground):
+        flags = np.zeros(len(xyz), bool)
+        flags[np.fromiter(ground, np.int64, len(ground))] = True
+    else:
+        flags = np.ones(len(xyz), bool)
+        flags[np.fromiter(off_ground, np.int64, len(off_ground))] = False
     return flags
 
 

@@ -73,3 +73,10 @@ def altitude_clamping_absolute():
         return scoped.Absolute
     from qgis._3d import Qgs3DTypes
     return Qgs3DTypes.AltClampAbsolute
+
+
+def model_output_name(model, child_id: str, output_name: str) -> str:
+    """A model output's parameter/result name: 'child:output' up to QGIS 3.2x, the output's own name later."""
+    names = {p.name() for p in model.destinationParameterDefinitions()}
+    prefixed = f"{child_id}:{output_name}"
+    return prefixed if prefixed in names else output_name

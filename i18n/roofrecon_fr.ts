@@ -14,77 +14,77 @@
       <translation>Générer une scène satellite synthétique…</translation>
     </message>
     <message>
-      <location filename="../processing/build_models.py" line="47" />
+      <location filename="../processing/build_models.py" line="44" />
       <source>Build 3D models</source>
       <translation>Construire les modèles 3D</translation>
     </message>
     <message>
-      <location filename="../processing/build_models.py" line="48" />
+      <location filename="../processing/build_models.py" line="45" />
       <source>Building models</source>
       <translation>Modèles de bâtiments</translation>
     </message>
     <message>
-      <location filename="../processing/build_models.py" line="50" />
+      <location filename="../processing/build_models.py" line="47" />
       <source>Turns fitted roof primitives into 3D building models. Each primitive's points get an alpha-shape outline; the building footprint (the outline of all its points, regularised to its main directions) is split among its primitives so that neighbouring roof faces share their edges, with ridges and valleys on the intersection lines of adjacent planes and step edges (vertical walls) where heights jump. Walls are draped down to the DTM and closed by a floor: one closed solid per building at LoD2.2, plus LoD1.2 (footprint extruded to the median roof height) and LoD1.3 (one block per roof level), which stand in when the roof fit fails. Every building gets a row in BUILDINGS with its status and the reason for a fallback. PRIMITIVES is the layer written by 'Fit roof primitives'; without it, planes, cylinders and spheres are re-fitted by least squares to the points of each primitive_id.</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/build_models.py" line="89" />
+      <location filename="../processing/build_models.py" line="86" />
       <source>DTM</source>
       <translation>MNT</translation>
     </message>
     <message>
-      <location filename="../processing/build_models.py" line="64" />
+      <location filename="../processing/build_models.py" line="61" />
       <source>Roof primitives</source>
       <translation>Primitives de toit</translation>
     </message>
     <message>
-      <location filename="../processing/build_models.py" line="67" />
+      <location filename="../processing/build_models.py" line="64" />
       <source>Alpha-shape radius (m, 0 = from the point spacing)</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/build_models.py" line="69" />
+      <location filename="../processing/build_models.py" line="66" />
       <source>Roof faces</source>
       <translation>Pans de toit</translation>
     </message>
     <message>
-      <location filename="../processing/build_models.py" line="70" />
+      <location filename="../processing/build_models.py" line="67" />
       <source>Buildings (3D solids)</source>
       <translation>Bâtiments (solides 3D)</translation>
     </message>
     <message>
-      <location filename="../processing/build_models.py" line="71" />
+      <location filename="../processing/build_models.py" line="68" />
       <source>Footprints</source>
       <translation>Emprises</translation>
     </message>
     <message>
-      <location filename="../processing/build_models.py" line="73" />
+      <location filename="../processing/build_models.py" line="70" />
       <source>CityJSON file</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/build_models.py" line="75" />
+      <location filename="../processing/build_models.py" line="72" />
       <source>OBJ file</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/build_models.py" line="85" />
+      <location filename="../processing/build_models.py" line="82" />
       <source>The points have no cluster_id and primitive_id: run 'Extract building points' and 'Fit roof primitives' first</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/build_models.py" line="125" />
+      <location filename="../processing/build_models.py" line="122" />
       <source>{} buildings: {} LoD2.2, {} fallback, {} failed; {} roof faces</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/build_models.py" line="158" />
+      <location filename="../processing/build_models.py" line="147" />
       <source>{} primitives not in the layer were re-fitted to their points</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/build_models.py" line="129" />
+      <location filename="../processing/build_models.py" line="126" />
       <source>building {}: {} ({})</source>
       <translation type="unfinished" />
     </message>
@@ -499,6 +499,36 @@
       <translation type="unfinished" />
     </message>
     <message>
+      <location filename="../processing/reconstruct.py" line="30" />
+      <source>Reconstruct buildings</source>
+      <translation>Reconstruire les bâtiments</translation>
+    </message>
+    <message>
+      <location filename="../processing/reconstruct.py" line="31" />
+      <source>Pipeline</source>
+      <translation>Chaîne complète</translation>
+    </message>
+    <message>
+      <location filename="../processing/reconstruct.py" line="33" />
+      <source>The whole RoofRecon pipeline in one run: ground filter and DTM (cloth simulation), building points and clusters (from the building mask, or a mask derived from the points when none is given), smoothing and hole filling, per-point roof shape segmentation by the shipped (or given) network, multi-cue hierarchical RANSAC for planar roofs and RANSAC for curved ones, and closed 3D building models. Each stage runs with its defaults; run the stage algorithms one by one (or edit the shipped Graphical Modeler model) to tune them.</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/reconstruct.py" line="44" />
+      <source>Smooth and fill roofs</source>
+      <translation>Lisser et combler les toits</translation>
+    </message>
+    <message>
+      <location filename="../processing/reconstruct.py" line="46" />
+      <source>Roof shape model (.pt; empty: the shipped model)</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/reconstruct.py" line="74" />
+      <source>Step {}/6: {}</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
       <location filename="../processing/segment_roof_shapes.py" line="49" />
       <source>Segment roof shapes</source>
       <translation>Segmenter les formes de toit</translation>
@@ -516,11 +546,6 @@
     <message>
       <location filename="../processing/segment_roof_shapes.py" line="27" />
       <source>Roof shape segmentation needs PyTorch, which is not installed in QGIS's Python: run `pip install torch` in it (or install the OS package, e.g. python3-torch)</source>
-      <translation type="unfinished" />
-    </message>
-    <message>
-      <location filename="../processing/segment_roof_shapes.py" line="63" />
-      <source>Roof shape model (.pt; empty: the shipped model)</source>
       <translation type="unfinished" />
     </message>
     <message>
@@ -547,11 +572,6 @@
       <location filename="../processing/segment_roof_shapes.py" line="106" />
       <source>The footprints have no field '{}'</source>
       <translation type="unfinished" />
-    </message>
-    <message>
-      <location filename="../processing/smooth_fill.py" line="40" />
-      <source>Smooth and fill roofs</source>
-      <translation>Lisser et combler les toits</translation>
     </message>
     <message>
       <location filename="../processing/smooth_fill.py" line="43" />
@@ -634,87 +654,87 @@
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/train_roof_shape.py" line="28" />
+      <location filename="../processing/train_roof_shape.py" line="29" />
       <source>Train roof shape model</source>
       <translation>Entraîner le modèle de forme de toit</translation>
     </message>
     <message>
-      <location filename="../processing/train_roof_shape.py" line="31" />
+      <location filename="../processing/train_roof_shape.py" line="32" />
       <source>Trains the per-point roof shape network as the paper did (Adam, learning rate 0.001 times 0.7 every 20,000 steps, batch 32, cross-entropy, rotation/scaling/translation augmentation) and writes a .pt weights file with a .json description beside it, for 'Segment roof shapes'. Training roofs: POINTS with cluster_id and a label dimension (0 flat, 1 sloped, 2 cylindrical, 3 spherical; e.g. the output of 'Synthesize training roofs' or your own labelled roofs), or, without POINTS, roofs synthesized here. INITIAL_MODEL fine-tunes existing weights.</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/train_roof_shape.py" line="41" />
+      <location filename="../processing/train_roof_shape.py" line="42" />
       <source>Label dimension</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/train_roof_shape.py" line="43" />
+      <location filename="../processing/train_roof_shape.py" line="44" />
       <source>Roofs to synthesize (without POINTS)</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/train_roof_shape.py" line="45" />
+      <location filename="../processing/train_roof_shape.py" line="46" />
       <source>Synthesized roof source</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/train_roof_shape.py" line="48" />
+      <location filename="../processing/train_roof_shape.py" line="49" />
       <source>Epochs</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/train_roof_shape.py" line="50" />
+      <location filename="../processing/train_roof_shape.py" line="51" />
       <source>Batch size</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/train_roof_shape.py" line="52" />
+      <location filename="../processing/train_roof_shape.py" line="53" />
       <source>Learning rate</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/train_roof_shape.py" line="55" />
+      <location filename="../processing/train_roof_shape.py" line="56" />
       <source>Learning rate decay factor</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/train_roof_shape.py" line="58" />
+      <location filename="../processing/train_roof_shape.py" line="59" />
       <source>Decay every (steps)</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/train_roof_shape.py" line="60" />
+      <location filename="../processing/train_roof_shape.py" line="61" />
       <source>Share of roofs kept for validation</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/train_roof_shape.py" line="63" />
+      <location filename="../processing/train_roof_shape.py" line="64" />
       <source>Model to fine-tune (optional)</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/train_roof_shape.py" line="67" />
+      <location filename="../processing/train_roof_shape.py" line="68" />
       <source>Roof shape model</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/train_roof_shape.py" line="68" />
+      <location filename="../processing/train_roof_shape.py" line="69" />
       <source>Validation accuracy</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/train_roof_shape.py" line="102" />
+      <location filename="../processing/train_roof_shape.py" line="103" />
       <source>{} training and {} validation roofs</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/train_roof_shape.py" line="97" />
+      <location filename="../processing/train_roof_shape.py" line="98" />
       <source>Need at least 2 training roofs, found {}</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/train_roof_shape.py" line="85" />
+      <location filename="../processing/train_roof_shape.py" line="86" />
       <source>The training points have no '{}' dimension</source>
       <translation type="unfinished" />
     </message>

@@ -50,9 +50,10 @@ def shared_data() -> Path:
     return SHARED_DATA
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture
 def roofrecon_provider(qgis_processing):
-    """QGIS processing initialised with the RoofRecon provider registered."""
+    """QGIS processing initialised with the RoofRecon provider registered (looked up afresh for each
+    test: plugin load/unload tests remove it, and a cached wrapper would dangle)."""
     from qgis.core import QgsApplication
 
     from roofrecon.processing.provider import RoofReconProvider
@@ -62,7 +63,11 @@ def roofrecon_provider(qgis_processing):
     if provider is None:
         provider = RoofReconProvider()
         registry.addProvider(provider)
+        _PROVIDERS.append(provider)  # a strong reference, or Python deletes the registered provider
     return provider
+
+
+_PROVIDERS = []
 
 
 def clean_env() -> dict:

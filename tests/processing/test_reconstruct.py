@@ -12,10 +12,11 @@ MODEL_ID = "roofrecon:Reconstruct buildings (model)"
 
 
 @pytest.fixture(scope="module")
-def scene(roofrecon_provider, tmp_path_factory):
-    import processing
-    return processing.run("roofrecon:generatescene", {"SEED": 11, "SIZE": 70,
-                                                      "OUTPUT_FOLDER": str(tmp_path_factory.mktemp("scene"))})
+def scene(tmp_path_factory):
+    from roofrecon.core.synthetic_scene import generate_scene, write_scene
+
+    paths = write_scene(generate_scene(seed=11, size_m=70), str(tmp_path_factory.mktemp("scene")))
+    return {"OUTPUT_POINTS": paths["points"], "MASK": paths["building_mask"]}
 
 
 def _check_models(roofs_path, buildings_path, footprints_path):
@@ -32,7 +33,7 @@ def _check_models(roofs_path, buildings_path, footprints_path):
     return roofs, buildings
 
 
-def test_reconstruct_buildings_writes_every_output_and_styles_them(scene, tmp_path):
+def test_reconstruct_buildings_writes_every_output_and_styles_them(roofrecon_provider, scene, tmp_path):
     import processing
 
     context = QgsProcessingContext()
@@ -52,7 +53,7 @@ def test_reconstruct_buildings_writes_every_output_and_styles_them(scene, tmp_pa
     assert {"cluster_id", "roof_shape", "roof_shape_prob", "primitive_id"} <= set(labelled.extra)
 
 
-def test_reconstruct_is_cancelable_and_writes_nothing(scene, tmp_path):
+def test_reconstruct_is_cancelable_and_writes_nothing(roofrecon_provider, scene, tmp_path):
     import processing
     from qgis.core import QgsProcessingException
 
@@ -73,15 +74,21 @@ def test_reconstruct_is_cancelable_and_writes_nothing(scene, tmp_path):
 def test_shipped_modeler_model_runs_the_same_chain(scene, tmp_path, roofrecon_provider):
     import processing
 
-    assert MODEL_ID in {a.id() for a in roofrecon_provider.algorithms()}
-    result = processing.run(MODEL_ID, {"points": scene["OUTPUT_POINTS"], "mask": scene["MASK"],
-                                       "models:Roof faces": str(tmp_path / "roofs.gpkg"),
-                                       "models:Buildings": str(tmp_path / "buildings.gpkg"),
-                                       "models:Footprints": str(tmp_path / "footprints.gpkg"),
-                                       "models:CityJSON": str(tmp_path / "b.city.json"),
-                                       "ground_filter:DTM": str(tmp_path / "dtm.tif"),
-                                       "primitives:Labelled points": str(tmp_path / "labelled.laz")})
-    _check_models(result["models:Roof faces"], result["models:Buildings"], result["models:Footprints"])
+    from qgis.core import QgsApplication
+
+    from roofrecon.qgis_compat import model_output_name
+
+    model = QgsApplication.processingRegistry().algorithmById(MODEL_ID)
+    assert model is not None
+    names = {(child, out): model_output_name(model, child, out) for child, out in (
+        ("models", "Roof faces"), ("models", "Buildings"), ("models", "Footprints"), ("models", "CityJSON"),
+        ("ground_filter", "DTM"), ("primitives", "Labelled points"))}
+    files = {"Roof faces": "roofs.gpkg", "Buildings": "buildings.gpkg", "Footprints": "footprints.gpkg",
+             "CityJSON": "b.city.json", "DTM": "dtm.tif", "Labelled points": "labelled.laz"}
+    params = {"points": scene["OUTPUT_POINTS"], "mask": scene["MASK"]}
+    params.update({name: str(tmp_path / files[out]) for (_, out), name in names.items()})
+    result = processing.run(MODEL_ID, params)
+    _check_models(*(result[names[("models", out)]] for out in ("Roof faces", "Buildings", "Footprints")))
 
 
 def test_reconstruct_through_qgis_process(scene, qgis_process, tmp_path):

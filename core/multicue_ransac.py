@@ -143,6 +143,13 @@ def best_plane_hypothesis(xyz, normals, rgb, rng: np.random.Generator, params: R
     return best
 
 
+def normal_spread_deg(normals, normal) -> float:
+    """Median angle between point normals and a plane's normal (NaN normals ignored)."""
+    cos = np.abs(normals @ normal)
+    cos = cos[np.isfinite(cos)]
+    return float(np.degrees(np.arccos(np.clip(np.median(cos), -1.0, 1.0)))) if len(cos) else 0.0
+
+
 def plane_inliers(xyz, normals, plane, threshold_m: float, max_angle_deg: Optional[float]):
     """Mask of points within the distance threshold (and normal angle, when given) of a plane."""
     normal, d = plane
@@ -223,6 +230,9 @@ def extract_planes(xyz, normals, rgb, active, params: RansacParameters, rng: np.
             continue
         if np.mean((pts[biggest] @ n + d) ** 2) > max_mse_m2:
             break
+        if weighted and nrm is not None and normal_spread_deg(nrm[biggest], n) > params.max_normal_spread_deg:
+            failures += 1  # its points' normals disagree: a plane cutting across faces or slabs
+            continue
         taken = []
         for part in keep:
             members = inl[parts == part]

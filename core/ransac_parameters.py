@@ -18,6 +18,7 @@ class RansacParameters:
     sigma_nv: float = 0.5                 # trade-off of the normal weight (on unit-vector differences)
     sigma_rgb: float = 0.25               # trade-off of the colour weight (colours in [0, 1])
     max_normal_angle_deg: float = 35.0    # multi-cue inliers also agree with the model normal
+    max_normal_spread_deg: float = 20.0   # median normal disagreement of a plane's points at most this
     iterations: int = 512                 # hypotheses at most per extracted primitive
     batch_size: int = 128                 # hypotheses scored together in one matrix operation
     confidence: float = 0.99              # adaptive stop once a better hypothesis is this unlikely
@@ -33,7 +34,7 @@ class RansacParameters:
     component_gap_factor: float = 2.5     # a plane's inliers are connected within this x spacing
     assign_leftovers: bool = True         # unfitted points join the nearest compatible primitive
     flat_max_slope_deg: float = 6.0       # planes of points labelled flat are at most this steep
-    sloped_min_slope_deg: float = 4.0     # planes of points labelled sloped are at least this steep
+    sloped_min_slope_deg: float = 0.0     # planes of points labelled sloped are at least this steep
     max_slope_deg: float = 58.0           # steeper planes are walls or smeared roof edges, not roofs
     min_width_m: float = 2.0              # narrower planes are rounded ridges or smeared edges, not roofs
     min_radius_m: float = 1.0             # curved primitives outside these radii are rejected

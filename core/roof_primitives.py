@@ -100,8 +100,11 @@ def fit_building(xyz, roof_shape, rgb, normals, params: RansacParameters, seed: 
               (SLOPED, roof_shape == SLOPED, (params.sloped_min_slope_deg, params.max_slope_deg)),
               (None, curved_rejects, (0.0, params.max_slope_deg)))
     for shape, use, slope_range in passes:
-        # what the flat pass rejects (parapets, furniture, edges smeared to the ground) stays unfitted
-        idx = np.flatnonzero(use)
+        # flat points the flat pass rejects are parapets, furniture and smeared edges, unless most
+        # were rejected: then the roof was taken for flat and is tried as sloped
+        flat = roof_shape == FLAT
+        retry = shape == SLOPED and np.sum(free & flat) > 0.5 * max(np.sum(flat), 1)
+        idx = np.flatnonzero(use | (free & flat & retry))
         if len(idx) < max(params.min_points, 3):
             free[idx] = True
             continue

@@ -92,3 +92,17 @@ def test_plain_and_multicue_curved_are_deterministic():
         b, fb = curved_ransac(local, normals, "sphere", RansacParameters(), seed=5, weighted=weighted)
         assert np.array_equal(a, b) and fa[0]["radius"] == fb[0]["radius"]
         assert abs(fa[0]["radius"] - 10.0) < 1.0
+
+
+def test_a_dome_across_a_flat_roof_does_not_cut_it_in_two():
+    rng = np.random.default_rng(7)
+    flat = np.column_stack([rng.uniform(-12, 12, 1700), rng.uniform(-6, 6, 1700)])
+    flat = flat[np.hypot(flat[:, 0], flat[:, 1]) > 6.5]  # the dome's disc spans the roof's width
+    flat = np.column_stack([flat, 8.0 + KR.correlated_noise(flat, 0.2, 3.0, rng)])
+    cap = dome(8, radius=8.0, plan_radius=6.5, noise=0.2) + [0.0, 0.0, 8.0 - 2.0 - np.sqrt(8.0 ** 2 - 6.5 ** 2)]
+    xyz = np.concatenate([flat, cap])
+    shape = np.r_[np.zeros(len(flat), int), np.full(len(cap), 3)]
+    pid, prims = fit_roof_primitives(xyz, np.zeros(len(xyz)), shape)
+    assert sorted(p.kind for p in prims) == ["plane", "sphere"]
+    plane = next(p for p in prims if p.kind == "plane")
+    assert np.mean(pid[:len(flat)] == plane.primitive_id) > 0.9

@@ -157,3 +157,13 @@ def test_time_cap_and_cancel_between_buildings():
     with pytest.raises(Canceled):
         fit_roof_primitives(both, np.repeat([0, 1, 2], len(xyz)), np.ones(len(both)), progress=progress)
     assert len(calls) == 2
+
+
+def test_a_sloped_roof_taken_for_flat_still_gets_its_faces():
+    # the roof shape classifier can be wrong: flat-labelled points the flat pass cannot explain
+    # are fitted as sloped, and no horizontal slabs are cut through the faces
+    xyz, rgb, truth, _ = KR.hip(seed=1)
+    pid, prims = fit_roof_primitives(xyz, np.zeros(len(xyz)), np.zeros(len(xyz)), rgb)
+    q = segmentation_quality(truth, pid)
+    assert q.completeness == 1.0 and q.correctness == 1.0
+    assert all(p.roof_shape == 1 and p.slope_deg > 20.0 for p in prims)

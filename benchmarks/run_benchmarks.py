@@ -79,9 +79,8 @@ def error_budget(scores) -> dict:
     """Where the 2D errors are (m2): whole buildings missed or invented vs the edges of matched ones."""
     b = scores.per_building
     matched = [r for r in b if r["matched"]]
-    fn_missed = sum(r["area_ref_m2"] * (1 - (r["comp_2d"] if r["comp_2d"] == r["comp_2d"] else 0.0))
-                    for r in b if r["ref_building"] > 0 and not r["matched"])
-    fp_invented = sum(r["area_test_m2"] for r in b if r["ref_building"] < 0)
+    fn_missed = sum(r["fn_area_m2"] for r in b if r["ref_building"] > 0 and not r["matched"])
+    fp_invented = sum(r["fp_area_m2"] for r in b if r["ref_building"] < 0)
     ratio = [r["area_test_m2"] / r["area_ref_m2"] for r in matched if r["area_ref_m2"] > 0]
     return dict(fn_m2=scores.counts["fn_2d_m2"], fn_missed_buildings_m2=fn_missed,
                 fp_m2=scores.counts["fp_2d_m2"], fp_invented_buildings_m2=fp_invented,

@@ -186,12 +186,17 @@ def per_building_scores(ref_labels, n_ref, test_labels, n_test, match, tp2, fn2,
                             area_test_m2=float(area_t[match[b]] * cell_area_m2) if match[b] else 0.0,
                             comp_2d=c2[0], corr_2d=c2[1], iou_2d=c2[2],
                             comp_3d=c3[0], corr_3d=c3[1], iou_3d=c3[2],
-                            height_error_68_m=float(h68[b])))
+                            height_error_68_m=float(h68[b]), fn_area_m2=float(s["fn2"][b] * cell_area_m2),
+                            fp_area_m2=float(s["fp2"][b] * cell_area_m2)))
+    # An unmatched test building: its cells off every reference building are invented (FP).
+    fp_t = np.bincount(np.asarray(test_labels).ravel()[np.asarray(fp2).ravel()], minlength=n_test + 1)
     for t in np.flatnonzero(~np.isin(np.arange(n_test + 1), match) & (np.arange(n_test + 1) > 0)):
         records.append(dict(ref_building=-1, test_building=int(t), matched=False, area_ref_m2=0.0,
                             area_test_m2=float(area_t[t] * cell_area_m2), comp_2d=float("nan"),
-                            corr_2d=0.0, iou_2d=0.0, comp_3d=float("nan"), corr_3d=0.0, iou_3d=0.0,
-                            height_error_68_m=float("nan")))
+                            corr_2d=float(1.0 - fp_t[t] / max(area_t[t], 1)), iou_2d=0.0,
+                            comp_3d=float("nan"), corr_3d=float("nan"), iou_3d=0.0,
+                            height_error_68_m=float("nan"), fn_area_m2=0.0,
+                            fp_area_m2=float(fp_t[t] * cell_area_m2)))
     return records
 
 

@@ -134,7 +134,8 @@ def report_html(scores: ReconstructionScores, images: dict, title: str) -> str:
         if scores.shape_recall is not None:
             facts += [[f"recall {name}", _fmt(r, 3)] for name, r in zip(ROOF_SHAPES, scores.shape_recall)]
     facts += [[k, _fmt(v, 1)] for k, v in scores.counts.items()]
-    keys = ("ref_building", "test_building", "matched", "area_ref_m2", "area_test_m2", "iou_2d",
+    keys = ("ref_building", "test_building", "matched", "area_ref_m2", "area_test_m2", "fn_area_m2",
+            "fp_area_m2", "iou_2d",
             "comp_3d", "corr_3d", "iou_3d", "height_error_68_m")
     worst_first = sorted(scores.per_building, key=lambda b: b["iou_2d"] if _finite(b["iou_2d"]) else -1.0)
     buildings = [[_fmt(b[k], 2) for k in keys] for b in worst_first]

@@ -32,7 +32,8 @@ OUTPUT_TABLE, OUTPUT_JSON, OUTPUT_HTML = "OUTPUT_TABLE", "OUTPUT_JSON", "OUTPUT_
 SCORES = ("comp_2d", "corr_2d", "iou_2d", "comp_3d", "corr_3d", "iou_3d", "height_error_68_m")
 TEST_HEIGHT_M = 2.0   # a test DSM without a mask: buildings are cells this far above the DTM
 TABLE_FIELDS = [("scope", str), ("ref_building", int), ("test_building", int), ("matched", int),
-                ("area_ref_m2", float), ("area_test_m2", float)] + [(k, float) for k in SCORES]
+                ("area_ref_m2", float), ("area_test_m2", float), ("fn_area_m2", float),
+                ("fp_area_m2", float)] + [(k, float) for k in SCORES]
 
 
 class EvaluateReconstructionAlgorithm(common.RoofReconAlgorithm):
@@ -97,10 +98,12 @@ class EvaluateReconstructionAlgorithm(common.RoofReconAlgorithm):
                                            scores, ref_dsm.array, test_dsm, ref_mask, test_mask, ref_valid)
         summary = scores.as_dict()
         feedback.pushInfo(", ".join(f"{k} {summary[k]:.3f}" for k in SCORES if summary[k] is not None))
-        rows = [(None, ["all", 0, 0, scores.n_matched, None, None]
+        c = summary["counts"]
+        rows = [(None, ["all", 0, 0, scores.n_matched, None, None, c["fn_2d_m2"], c["fp_2d_m2"]]
                  + [summary[k] for k in SCORES])]
         rows += [(None, ["building", b["ref_building"], b["test_building"], int(b["matched"]),
-                         b["area_ref_m2"], b["area_test_m2"]] + [b[k] for k in SCORES])
+                         b["area_ref_m2"], b["area_test_m2"], b["fn_area_m2"], b["fp_area_m2"]]
+                  + [b[k] for k in SCORES])
                  for b in summary["per_building"]]
         table = common.write_features(self, parameters, context, OUTPUT_TABLE, common.make_fields(TABLE_FIELDS),
                                       WKB_NOGEOMETRY, common.qgis_crs(None), rows)

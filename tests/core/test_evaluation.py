@@ -97,6 +97,8 @@ def test_half_height_roof_and_extra_building():
     assert (s.n_ref_buildings, s.n_test_buildings, s.n_matched) == (1, 2, 1)
     extra = [b for b in s.per_building if b["ref_building"] == -1]
     assert len(extra) == 1 and extra[0]["area_test_m2"] == pytest.approx(4 * AREA)
+    assert extra[0]["fp_area_m2"] == pytest.approx(4 * AREA) and extra[0]["corr_2d"] == 0.0
+    assert s.per_building[0]["fn_area_m2"] == 0.0
     # Building 1 alone: the invented building is not in its region, so only the missing half counts.
     assert s.per_building[0]["comp_3d"] == pytest.approx(0.5)
     assert s.per_building[0]["corr_3d"] == pytest.approx(1.0)
@@ -133,6 +135,7 @@ def test_per_building_matching_at_iou_half():
     assert s.n_matched == 2
     ious = sorted(b["iou_2d"] for b in s.per_building)
     assert ious == pytest.approx([0.5, 1.0])
+    assert sorted(b["fn_area_m2"] for b in s.per_building) == pytest.approx([0.0, 8 * AREA])
     tmask[4, 12:16] = False                       # a quarter: IoU 4/16, no match
     s = evaluate_reconstruction(dsm, dtm, mask, np.where(tmask, 16.0, 10.0), tmask, CELL)
     assert s.n_matched == 1

@@ -113,6 +113,10 @@ def test_evaluate_models_perfect_shifted_and_aligned(roofrecon_provider, referen
     tp, fn = 18 * 16 + 22 * 20, 2 * 16 + 2 * 20
     assert moved["IOU_2D"] == pytest.approx(tp / (tp + 2 * fn))
     assert moved["COMP_2D"] == pytest.approx(tp / (tp + fn))
+    rows = {(f["scope"], f["ref_building"]): f for f in moved["OUTPUT_TABLE"].getFeatures()}
+    assert rows[("all", 0)]["fn_area_m2"] == pytest.approx(fn * CELL * CELL)
+    assert rows[("all", 0)]["iou_2d"] == pytest.approx(moved["IOU_2D"])
+    assert sorted(rows[("building", b)]["iou_2d"] for b in (1, 2)) == pytest.approx([18 / 22, 22 / 26])
     vol_tp, vol_fn = 18 * 16 * 8 + 22 * 20 * 12, 2 * 16 * 8 + 2 * 20 * 12
     assert moved["IOU_3D"] == pytest.approx(vol_tp / (vol_tp + 2 * vol_fn))
 

@@ -45,8 +45,13 @@ def _split_crossings(part: PlanPartition, heights: Sequence[HeightFunction], tol
 
 def _crossing(xy: np.ndarray, hf: HeightFunction, hg: HeightFunction, d0: float) -> np.ndarray:
     """Where hf - hg changes sign along segment xy[0] -> xy[1] (bisection: curved roofs are not linear)."""
+    d1 = float(hf(xy[1:2])[0] - hg(xy[1:2])[0])
+    t = d0 / (d0 - d1)
+    p = xy[0] + t * (xy[1] - xy[0])
+    if abs(float(hf(p[None])[0] - hg(p[None])[0])) < 1e-6:
+        return p  # planes: the linear estimate is exact
     lo, hi = 0.0, 1.0
-    for _ in range(40):
+    for _ in range(30):
         mid = 0.5 * (lo + hi)
         p = xy[0] + mid * (xy[1] - xy[0])
         d = float(hf(p[None])[0] - hg(p[None])[0])
@@ -135,18 +140,25 @@ def _curved_roof(part, f, face_z, height: HeightFunction, spacing_m: float) -> L
     g = np.mgrid[xmin + spacing_m / 2:xmax:spacing_m, ymin + spacing_m / 2:ymax:spacing_m].reshape(2, -1).T
     plan = [part.xy[r] for r in rings]
     g = g[points_in_rings(g, plan)] if len(g) else g
+    dist = np.zeros(0)
     if len(g):
         a = np.concatenate(plan)
         b = np.concatenate([np.roll(p, -1, axis=0) for p in plan])
         d = b - a
         t = np.clip(((g[:, None, :] - a[None]) * d[None]).sum(-1) / np.maximum((d * d).sum(-1), 1e-12), 0, 1)
         dist = np.linalg.norm(g[:, None, :] - (a[None] + t[..., None] * d[None]), axis=-1).min(axis=1)
-        g = g[dist > 0.5 * spacing_m]
-    interior = np.column_stack([g, height(g)]) if len(g) else None
-    if interior is not None:
-        interior[:, 2] = np.maximum(interior[:, 2], min(float(z[:, 2].min()) for z in xyz))
-    pts, tris = triangulate_polygon(xyz[0], xyz[1:], interior, conforming=False)
-    return [Surface(ROOF, pts[t]) for t in tris]
+    floor_z = min(float(z[:, 2].min()) for z in xyz)
+    # Interior points too close to a concave boundary can break the boundary edges: move them away,
+    # and in the end mesh the rings alone (a coarser but closed roof).
+    for clearance in (0.5, 1.0, None):
+        keep = g[dist > clearance * spacing_m] if clearance is not None else g[:0]
+        interior = np.column_stack([keep, np.maximum(height(keep), floor_z)]) if len(keep) else None
+        try:
+            pts, tris = triangulate_polygon(xyz[0], xyz[1:], interior, conforming=False)
+        except RoofReconError:
+            continue
+        return [Surface(ROOF, pts[t]) for t in tris]
+    raise RoofReconError("Cannot mesh a curved roof face")
 
 
 def _planarity_m(rings: Sequence[np.ndarray]) -> float:
@@ -243,7 +255,7 @@ def _walls(part: PlanPartition, face_z, stacks, ground_z: float) -> Tuple[List[S
     return walls, sorted(pinched)
 
 
-def _flatten_vertices(vertices: Sequence[int], face_z, stacks, ground_z: float, max_spread_m: float = 1.0):
+def _flatten_vertices(vertices: Sequence[int], face_z, stacks, ground_z: float, max_spread_m: float = 3.0):
     """Give all faces one height (their median) at pinched vertices, so no wall starts there."""
     incident: Dict[int, List[int]] = {}
     for f, v in face_z:

@@ -41,8 +41,8 @@ def points_in_rings(points: np.ndarray, rings: Sequence[np.ndarray]) -> np.ndarr
 def ear_clip(ring: np.ndarray) -> np.ndarray:
     """Triangles (T, 3) of indices into a simple open ring without holes (either orientation).
 
-    Each step clips the ear with the largest smallest angle, so collinear runs of vertices (edges
-    split for neighbouring faces) end up as fans rather than slivers."""
+    Each step clips the ear with the largest smallest angle (rings up to 48 vertices), so collinear
+    runs of vertices (edges split for neighbouring faces) end up as fans rather than slivers."""
     pts = np.asarray(ring, dtype=np.float64)[:, :2]
     pts = pts - pts.mean(axis=0)
     idx = list(range(len(pts)))
@@ -60,12 +60,17 @@ def ear_clip(ring: np.ndarray) -> np.ndarray:
             cross = (pb[0] - pa[0]) * (pc[1] - pb[1]) - (pb[1] - pa[1]) * (pc[0] - pb[0])
             if cross <= eps:
                 continue
-            others = pts[[i for i in idx if i not in (a, b, c)]]
+            # The ear's own corners (and copies of them, bridged holes repeat vertices) do not block it.
+            others = pts[idx]
+            others = others[~(np.all(others == pa, axis=1) | np.all(others == pb, axis=1)
+                              | np.all(others == pc, axis=1))]
             if len(others) and _in_triangle(others, pa, pb, pc).any():
                 continue
             quality = _smallest_angle(pa, pb, pc)
             if quality > best_quality:
                 best, best_quality = k, quality
+            if m > 48:
+                break  # long rings: the first ear will do (the best-ear search is cubic)
         if best is None:
             # Only flat or reflex corners left: clip a flat one (a zero-area triangle keeps the edges).
             flat = [k for k in range(m) if abs(_cross3(pts, idx[k - 1], idx[k], idx[(k + 1) % m])) <= eps]
@@ -129,10 +134,49 @@ def triangulate_polygon(exterior: np.ndarray, holes: Sequence[np.ndarray] = (),
         if not conforming or not missing.any():
             break
         rings = _insert_midpoints(rings, edges, missing)
-    if not holes and interior_points is None:
-        ring = rings[0]
-        return ring, ear_clip(ring)
+    if interior_points is None:
+        pts = np.concatenate(rings)
+        order = _bridge_holes(rings)
+        return pts, order[ear_clip(pts[order])]
     raise RoofReconError("Cannot triangulate polygon")
+
+
+def _bridge_holes(rings: List[np.ndarray]) -> np.ndarray:
+    """One ring (indices into the concatenated rings) that visits every hole through a bridge edge
+    from the hole's rightmost vertex to a visible exterior vertex, so ear clipping can handle it."""
+    from shapely.geometry import LineString, MultiLineString
+    from shapely.prepared import prep
+
+    starts = np.cumsum([0] + [len(r) for r in rings])
+    pts = np.concatenate(rings)[:, :2]
+    plan = [r[:, :2] for r in rings]
+    closed = [np.vstack([r, r[:1]]) for r in plan]
+    edges = prep(MultiLineString(closed))
+    ring = list(range(starts[0], starts[1]))
+    if signed_area(rings[0]) < 0:
+        ring.reverse()
+    for h in sorted(range(1, len(rings)), key=lambda k: -rings[k][:, 0].max()):
+        ids = list(range(starts[h], starts[h + 1]))
+        if signed_area(rings[h]) > 0:
+            ids.reverse()  # holes run opposite to the exterior
+        gap = np.linalg.norm(pts[ids][:, None, :] - pts[ring][None, :, :], axis=2)
+        if gap.min() == 0.0:
+            # The hole touches the exterior at a vertex: splice it in there, no bridge needed.
+            m, c = np.unravel_index(int(np.argmin(gap)), gap.shape)
+            ids = ids[m:] + ids[:m]
+            ring = ring[:c + 1] + ids[1:] + [ids[0]] + ring[c + 1:]
+            continue
+        m = int(np.argmax(pts[ids, 0]))
+        ids = ids[m:] + ids[:m]
+        for c in np.argsort(np.linalg.norm(pts[ring] - pts[ids[0]], axis=1)):
+            bridge = LineString([pts[ids[0]], pts[ring[c]]])
+            mid = (pts[ids[0]] + pts[ring[c]]) / 2.0
+            if bridge.length > 0 and not edges.crosses(bridge) and points_in_rings(mid[None], plan)[0]:
+                break
+        else:
+            raise RoofReconError("Cannot triangulate polygon: no bridge to a hole")
+        ring = ring[:c + 1] + ids + [ids[0], ring[c]] + ring[c + 1:]
+    return np.asarray(ring, dtype=np.int64)
 
 
 def _triangle_areas(pts: np.ndarray, tris: np.ndarray) -> np.ndarray:

@@ -171,7 +171,7 @@ def markdown(entries, commit, models):
     for aoi, s in PAPER_SCORES.items():
         lines.append(f"| paper {aoi} | " + " | ".join(fmt(s[k]) for k in SCORE_KEYS) + " | - | - |")
     lines += ["", "## Where the 2D error is (from the per-building matching)", "",
-              "| scene | FN m2 | of it in missed buildings | FP m2 | of it in invented buildings |"
+              "| scene | FN m2 | of it in unmatched ref buildings | FP m2 | of it in unmatched test buildings |"
               " matched: median area test/ref | matched: median height err 68% (m) |",
               "|---|---|---|---|---|---|---|"]
     for e in entries:
@@ -181,7 +181,8 @@ def markdown(entries, commit, models):
                          f"({b['n_missed']} bldg) | {b['fp_m2']:.0f} | {b['fp_invented_buildings_m2']:.0f} "
                          f"({b['n_invented']} bldg) | {fmt(b['matched_area_ratio'])} | "
                          f"{fmt(b['matched_height_error_68_m'])} |")
-    lines += ["", "The synthetic scenes' input mask misses one building and adds one false polygon on purpose "
+    lines += ["", "Unmatched = no partner at IoU >= 0.5 (missed, invented, or split/merged with a neighbour). "
+              "The synthetic scenes' input mask misses one building and adds one false polygon on purpose "
               "(core/synthetic_scene.py); the real scenes get the reference mask itself as input."]
     sized = [e for e in entries if e.get("tile_size_m")]
     if sized:
@@ -208,14 +209,14 @@ def markdown(entries, commit, models):
 
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
-    parser.add_argument("--sizes", type=float, nargs="+", default=[150.0, 200.0, 300.0])
+    parser.add_argument("--seeds", type=int, nargs="*", default=[0, 1, 2], help="none: real lidar only")
+    parser.add_argument("--sizes", type=float, nargs="*", default=[150.0, 200.0, 300.0])
     parser.add_argument("--quick", action="store_true", help="small tiles (60, 80, 100 m), for a smoke run")
     parser.add_argument("--no-real", action="store_true", help="skip the real lidar of ../shared/data")
     parser.add_argument("--out", default=str(REPO / "bench_output"))
     args = parser.parse_args()
     if args.quick:
-        args.sizes = [60.0, 80.0, 100.0]
+        args.sizes = [60.0, 80.0, 100.0][:len(args.seeds)]
     if len(args.sizes) != len(args.seeds):
         parser.error("give as many --sizes as --seeds")
     try:

@@ -42,10 +42,10 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default="models/roof_shape.pt")
     ap.add_argument("--source", choices=("realistic", "standard"), default="realistic")
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--epochs", type=int, default=24)
-    ap.add_argument("--n-train", type=int, default=4000, help="complex training roofs")
+    ap.add_argument("--epochs", type=int, default=15)
+    ap.add_argument("--n-train", type=int, default=3000, help="complex training roofs")
     ap.add_argument("--n-val", type=int, default=300, help="validation roofs (another seed)")
-    ap.add_argument("--points", type=int, default=1024, help="points per sample")
+    ap.add_argument("--points", type=int, default=512, help="points per sample")
     ap.add_argument("--width", type=int, default=32)
     ap.add_argument("--batch-size", type=int, default=32)
     ap.add_argument("--threads", type=int, default=2)
@@ -68,18 +68,26 @@ def main(argv=None) -> int:
     val = synthesize_training_roofs(args.n_val, 500 + args.seed, args.source, points_per_roof=args.points)
     print(f"{len(patches or [])} flat patches from generated scenes", flush=True)
     print(f"synthesized {len(train)} + {len(val)} roofs in {time.time() - t0:.0f} s", flush=True)
+    def describe(history):
+        return {"training_data": {
+            "source": args.source, "n_train_roofs": args.n_train, "n_val_roofs": args.n_val,
+            "train_seed": 1000 + args.seed * 1000, "val_seed": 500 + args.seed,
+            "scene_patch_seeds": [1000, 1000 + args.scene_patches - 1] if patches else [],
+            "description": ("complex roofs of 1-3 simple roofs synthesized by core.roof_shape.synthesis: "
+                            + ("flat patches (satellite-stereo model, generated scenes) bent into cylinders/"
+                               "spheres, tilted into sloped planes, with HVAC/parapet clutter, trees, smeared edges"
+                               if args.source == "realistic" else "ideal shapes plus Gaussian noise"))},
+            "command": "scripts/train_roof_shape.py " + " ".join(argv if argv is not None else sys.argv[1:]),
+            "history": history, "train_seconds": round(time.time() - t0, 1)}
+
+    def checkpoint(best, history):  # the best model so far is on disk after every epoch
+        save_roof_shape_model(best, args.out, describe(history))
+
     model, history = train_roof_shape_model(
         train, val, epochs=args.epochs, batch_size=args.batch_size, seed=args.seed, width=args.width,
-        points_per_sample=args.points, progress=Progress(log=lambda m: print(m, flush=True)))
-    save_roof_shape_model(model, args.out, {"training_data": {
-        "source": args.source, "n_train_roofs": args.n_train, "n_val_roofs": args.n_val,
-        "train_seed": 1000 + args.seed * 1000, "scene_patch_seeds": [1000, 1000 + args.scene_patches - 1], "val_seed": 500 + args.seed,
-        "description": ("complex roofs of 1-3 simple roofs synthesized by core.roof_shape.synthesis: "
-                        + ("flat patches from the satellite-stereo model bent into cylinders/spheres, "
-                           "tilted into sloped planes, with HVAC/parapet clutter, trees, smeared edges"
-                           if args.source == "realistic" else "ideal shapes plus Gaussian noise"))},
-        "command": "scripts/train_roof_shape.py " + " ".join(argv if argv is not None else sys.argv[1:]),
-        "history": history, "train_seconds": round(time.time() - t0, 1)})
+        points_per_sample=args.points, progress=Progress(log=lambda m: print(m, flush=True)),
+        checkpoint=checkpoint)
+    save_roof_shape_model(model, args.out, describe(history))
     print(f"wrote {args.out} in {time.time() - t0:.0f} s; best validation accuracy "
           f"{model.metadata['training']['best_val_accuracy']:.4f}", flush=True)
     return 0

@@ -26,6 +26,11 @@ COARSE_CELL_M = 1.5   # coarse level: one point per cell, k-NN there spans ~3-4 
 DILATION = 2          # every 2nd of the K_LARGE neighbours: 16 points reaching ~1.4x further
 
 
+def _workers(n: int) -> int:
+    """cKDTree threads: starting them costs more than small queries take."""
+    return -1 if n > 50_000 else 1
+
+
 @dataclass
 class Neighbourhoods:
     """k-NN and normals of a whole cluster, computed once and shared by its overlapping tiles."""
@@ -45,7 +50,7 @@ class SampleFeatures:
 def _upward_normals(local: np.ndarray, idx: np.ndarray) -> np.ndarray:
     nb = local[idx]
     nb = nb - nb.mean(axis=1, keepdims=True)
-    cov = np.einsum("nki,nkj->nij", nb, nb)
+    cov = np.matmul(nb.transpose(0, 2, 1), nb)  # 3x faster than einsum here
     _, v = np.linalg.eigh(cov)
     normals = v[:, :, 0]
     return normals * np.where(normals[:, 2:3] < 0, -1.0, 1.0)
@@ -68,7 +73,7 @@ def cluster_neighbourhoods(xyz: np.ndarray) -> Neighbourhoods:
     normals_large = np.empty((n, 3))
     for start in range(0, n, CHUNK):  # chunks bound memory on million-point clusters
         stop = min(start + CHUNK, n)
-        _, idx = tree.query(local[start:stop], k=k, workers=-1)
+        _, idx = tree.query(local[start:stop], k=k, workers=_workers(n))
         idx = idx.reshape(stop - start, k)
         if k < K_LARGE:  # tiny clusters: repeat the farthest neighbour to keep shapes fixed
             idx = np.concatenate([idx, np.repeat(idx[:, -1:], K_LARGE - k, axis=1)], axis=1)
@@ -92,31 +97,31 @@ def coarse_geometry(local: np.ndarray) -> np.ndarray:
     if m < 3:
         return out
     k = min(K_SMALL, m)
-    _, idx = cKDTree(coarse).query(coarse, k=k, workers=-1)
+    _, idx = cKDTree(coarse).query(coarse, k=k, workers=_workers(m))
     nb = coarse[idx.reshape(m, k)]
     mean = nb.mean(axis=1)
     nb = nb - mean[:, None]
-    w, v = np.linalg.eigh(np.einsum("nki,nkj->nij", nb, nb))
+    w, v = np.linalg.eigh(np.matmul(nb.transpose(0, 2, 1), nb))
     normal = v[:, :, 0] * np.where(v[:, 2:3, 0] < 0, -1.0, 1.0)
     variation = w[:, 0] / np.maximum(w.sum(axis=1), 1e-12)
-    _, near = cKDTree(coarse[:, :2]).query(local[:, :2], workers=-1)
+    _, near = cKDTree(coarse[:, :2]).query(local[:, :2], workers=_workers(n))
     out[:, 0:3] = normal[near]
     out[:, 3] = variation[near] * 10.0   # 0..~3, like the other channels
-    out[:, 4] = np.einsum("ni,ni->n", local - mean[near], normal[near])  # metres above the plane
+    # metres above the coarse plane, clipped: trees and smeared rims lie far off it
+    out[:, 4] = np.clip(np.einsum("ni,ni->n", local - mean[near], normal[near]), -3.0, 3.0)
     return out
 
 
 def sample_features(xyz: np.ndarray, rgb: Optional[np.ndarray], nbhd: Neighbourhoods,
                     sample: Optional[np.ndarray] = None,
                     xyz_scale_m: float = XYZ_SCALE_M) -> SampleFeatures:
-    """Features of one sample (indices `sample` into the cluster; None = all of it).
+    """Features of one sample (sorted indices `sample` into the cluster; None = all of it).
 
     Neighbours that fall outside the sample are replaced by the point itself, which
     neither max pooling nor an offset of zero can mistake for geometry.
     """
     n_all = len(xyz)
-    if sample is None:
-        sample = np.arange(n_all)
+    sample = np.arange(n_all) if sample is None else np.asarray(sample, np.int64)
     pts = np.asarray(xyz, dtype=np.float64)[sample]
     n = len(pts)
     centre = np.array([pts[:, 0].mean(), pts[:, 1].mean(), np.median(pts[:, 2])])
@@ -128,10 +133,10 @@ def sample_features(xyz: np.ndarray, rgb: Optional[np.ndarray], nbhd: Neighbourh
     if rgb is not None:
         feats[:, 9:12] = np.asarray(rgb, np.float32)[sample]
         feats[:, 12] = 1.0
-    to_local = np.full(n_all, -1, np.int64)
-    to_local[sample] = np.arange(n)
-    knn = to_local[nbhd.knn[sample]]
-    knn = np.where(knn < 0, np.arange(n)[:, None], knn)
+    # Global neighbour ids -> positions in the (sorted) sample, without an O(cluster) map per tile.
+    glob = nbhd.knn[sample].astype(np.int64)
+    pos = np.minimum(np.searchsorted(sample, glob), n - 1)
+    knn = np.where(sample[pos] == glob, pos, np.arange(n)[:, None])
     return SampleFeatures(feats, np.ascontiguousarray(knn[:, :K_SMALL]),
                           np.ascontiguousarray(knn[:, ::DILATION][:, :K_LARGE // DILATION]))
 

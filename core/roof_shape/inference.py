@@ -20,8 +20,9 @@ from . import features as F
 
 MIN_CLUSTER_POINTS = 10
 MIN_WIDTH_M = 0.5          # a cluster thinner than this in plan is a line or a wall, not a roof
-TILE_SPACING = 1.4         # tile centres this many tile radii apart: every point in >= 1 tile
+TILE_OVERLAP = 1.4         # each point lies in about this many tiles
 TILES_PER_BATCH = 16
+SMOOTHING_PASSES = 2       # of vote averaging over the K_LARGE nearest neighbours
 
 
 def _import_torch():
@@ -44,32 +45,38 @@ def degenerate_reason(xyz: np.ndarray) -> Optional[str]:
     return None
 
 
-def cluster_tiles(xy: np.ndarray, budget: int, rng) -> List[np.ndarray]:
-    """Overlapping tiles (index arrays of `budget` points each) covering every point of a cluster."""
+def _equal_chunks(xy: np.ndarray, n_chunks: int) -> List[np.ndarray]:
+    """Disjoint, compact chunks of nearly equal size: recursive splits across the longer side at
+    the quantile that shares the chunk count out (a k-d tree with balanced leaves)."""
+    out, stack = [], [(np.arange(len(xy)), n_chunks)]
+    while stack:  # loop over chunks
+        idx, m = stack.pop()
+        if m <= 1:
+            out.append(idx)
+            continue
+        pts = xy[idx]
+        axis = int(np.argmax(pts.max(axis=0) - pts.min(axis=0)))
+        m1 = m // 2
+        order = idx[np.argsort(pts[:, axis], kind="stable")]
+        cut = int(round(len(idx) * m1 / m))
+        stack += [(order[:cut], m1), (order[cut:], m - m1)]
+    return out
+
+
+def cluster_tiles(xy: np.ndarray, budget: int, rng=None) -> List[np.ndarray]:
+    """Overlapping tiles (sorted index arrays of `budget` points) covering every point of a cluster:
+    each disjoint chunk of about budget / TILE_OVERLAP points, plus the points nearest its centre
+    up to the budget, so every point is voted on with context around it."""
     n = len(xy)
     if n <= int(1.25 * budget):
         return [np.arange(n)]
-    cells = np.unique(np.floor(xy - xy.min(axis=0)).astype(np.int64), axis=0)
-    density = n / max(len(cells), 1)   # points per occupied m2
-    radius = np.sqrt(budget / (np.pi * density))
-    spacing = TILE_SPACING * radius
-    lo, hi = xy.min(axis=0), xy.max(axis=0)
-    origin = lo - rng.uniform(0, spacing, 2)
-    gx = np.arange(origin[0], hi[0] + spacing, spacing)
-    gy = np.arange(origin[1], hi[1] + spacing, spacing)
-    centres = np.stack(np.meshgrid(gx, gy, indexing="ij"), -1).reshape(-1, 2)
+    chunks = _equal_chunks(xy, int(np.ceil(n * TILE_OVERLAP / budget)))
     tree = cKDTree(xy)
-    d, nearest = tree.query(centres)
-    centres = centres[d < 0.7 * spacing]   # only grid nodes over the building
-    _, tiles = tree.query(centres, k=budget)
-    tiles = [np.asarray(t) for t in np.atleast_2d(tiles)]
-    covered = np.zeros(n, bool)
-    for t in tiles:
-        covered[t] = True
-    while not covered.all():  # a few extra tiles where density varies (loop over tiles)
-        _, t = tree.query(xy[np.flatnonzero(~covered)[0]], k=budget)
-        tiles.append(np.asarray(t))
-        covered[t] = True
+    _, near = tree.query(np.array([xy[c].mean(axis=0) for c in chunks]), k=budget)
+    tiles = []
+    for chunk, candidates in zip(chunks, np.atleast_2d(near)):  # loop over tiles
+        extra = candidates[~np.isin(candidates, chunk)][:max(budget - len(chunk), 0)]
+        tiles.append(np.sort(np.concatenate([chunk, extra])))
     return tiles
 
 
@@ -83,8 +90,7 @@ def _segment_cluster(torch, net, xyz, rgb, budget, rng) -> np.ndarray:
     n = len(xyz)
     nbhd = F.cluster_neighbourhoods(xyz)
     tiles = cluster_tiles(xyz[:, :2], budget, rng)
-    votes = np.zeros((n, 4))
-    weights = np.zeros(n)
+    members, weighted, weights = [], [], []
     for start in range(0, len(tiles), TILES_PER_BATCH):  # loop over batches of tiles
         batch = tiles[start:start + TILES_PER_BATCH]
         sfs = [F.sample_features(xyz, rgb, nbhd, t) for t in batch]
@@ -95,9 +101,17 @@ def _segment_cluster(torch, net, xyz, rgb, budget, rng) -> np.ndarray:
             prob = torch.softmax(net(feats, knn, dil), dim=-1).numpy()
         for t, p in zip(batch, prob):
             w = _tile_weight(xyz[t, :2])
-            np.add.at(votes, t, p * w[:, None])
-            np.add.at(weights, t, w)
-    return votes / np.maximum(weights, 1e-12)[:, None]
+            members.append(t)
+            weighted.append(p * w[:, None])
+            weights.append(w)
+    members = np.concatenate(members)
+    weighted = np.concatenate(weighted)
+    total = np.bincount(members, weights=np.concatenate(weights), minlength=n)
+    votes = np.column_stack([np.bincount(members, weights=weighted[:, k], minlength=n) for k in range(4)])
+    votes = votes / np.maximum(total, 1e-12)[:, None]
+    for _ in range(SMOOTHING_PASSES):  # roofs are piecewise one shape: average votes over neighbours
+        votes = votes[nbhd.knn].mean(axis=1)
+    return votes
 
 
 def segment_roof_shapes(xyz: np.ndarray, cluster_id: np.ndarray, rgb: Optional[np.ndarray] = None,

@@ -23,7 +23,7 @@ class RoofShapeModel:
 
     @property
     def points_per_sample(self) -> int:
-        return int(self.metadata.get("points_per_sample", 1024))
+        return int(self.metadata.get("points_per_sample", 512))
 
 
 def model_metadata(width: int, points_per_sample: int, extra: Optional[Dict[str, Any]] = None) -> Dict[str, Any]:

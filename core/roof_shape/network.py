@@ -61,10 +61,17 @@ class RoofShapeNet(nn.Module):
         mixed = _apply(self.mix, torch.cat([point, edge], dim=-1))
         wide = _gather(mixed, knn_dilated).max(dim=2).values
         local = _apply(self.wide, torch.cat([mixed, wide], dim=-1))
-        glob = local.max(dim=1, keepdim=True).values.expand_as(local)
-        head_in = torch.cat([local, glob, point], dim=-1)
-        b, n, c = head_in.shape
-        return self.head(head_in.reshape(b * n, c)).reshape(b, n, -1)
+        glob = local.max(dim=1, keepdim=True).values
+        b, n, c = local.shape
+        if self.training:
+            head_in = torch.cat([local, glob.expand_as(local), point], dim=-1)
+            return self.head(head_in.reshape(b * n, -1)).reshape(b, n, -1)
+        # Same first head layer, with the global feature's product taken once per sample, not per point.
+        first = self.head[0][0]
+        w_local, w_glob, w_point = first.weight.split([c, c, point.shape[-1]], dim=1)
+        y = (torch.cat([local, point], dim=-1).reshape(b * n, -1) @ torch.cat([w_local, w_point], dim=1).t())
+        y = (y.reshape(b, n, -1) + (glob @ w_glob.t()) + first.bias).reshape(b * n, -1)
+        return self.head[1:](self.head[0][1:](y)).reshape(b, n, -1)
 
 
 def count_parameters(net: nn.Module) -> int:

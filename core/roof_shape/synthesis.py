@@ -294,7 +294,7 @@ def _window(roof: Roof, n_points: int, rng) -> Roof:
 
 def synthesize_training_roofs(n_roofs: int, seed: int, source: str = "realistic",
                               flat_patches: Optional[Sequence[FlatPatch]] = None,
-                              points_per_roof: int = 1024) -> List[Roof]:
+                              points_per_roof: int = 512) -> List[Roof]:
     """`n_roofs` labelled complex roofs (xyz centred near the origin, rgb or None, labels uint8),
     each at most `points_per_roof` points. source: "realistic" (bent flat patches) or "standard"."""
     if source not in ("realistic", "standard"):

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import copy
 from dataclasses import dataclass
-from typing import Dict, List, Optional, Sequence, Tuple
+from typing import Callable, Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
@@ -16,6 +16,8 @@ from .model_file import RoofShapeModel, model_metadata
 RGB_DROP_PROBABILITY = 0.5   # train with and without colour: real clouds come both ways
 SCALE_RANGE = (0.8, 1.25)    # uniform in x, y and z, so slopes (the labels) are unchanged
 SHIFT_SIGMA = 0.05           # in units of XYZ_SCALE_M (0.75 m)
+GRAD_CLIP_NORM = 5.0
+POINTS_PER_SAMPLE = 512     # points the network sees at once, in training and in each inference tile
 
 
 @dataclass
@@ -82,10 +84,13 @@ def evaluate_prepared(net, data: PreparedRoofs, batch_size: int = 32) -> Tuple[f
 
 def train_roof_shape_model(train_set: Sequence, val_set: Sequence, epochs: int, batch_size: int = 32,
                            lr: float = 0.001, lr_decay: float = 0.7, lr_step: int = 20000, seed: int = 0,
-                           progress: Progress = NO_PROGRESS, width: int = 32, points_per_sample: int = 1024,
-                           initial: Optional[RoofShapeModel] = None) -> Tuple[RoofShapeModel, List[Dict]]:
+                           progress: Progress = NO_PROGRESS, width: int = 32, points_per_sample: int = POINTS_PER_SAMPLE,
+                           initial: Optional[RoofShapeModel] = None,
+                           checkpoint: Optional[Callable[[RoofShapeModel, List[Dict]], None]] = None,
+                           ) -> Tuple[RoofShapeModel, List[Dict]]:
     """Train on labelled roofs [(xyz, rgb|None, labels)]; returns the model with the best validation
-    accuracy and the per-epoch history. `initial` fine-tunes an existing model (e.g. on own roofs)."""
+    accuracy and the per-epoch history. `initial` fine-tunes an existing model (e.g. on own roofs);
+    `checkpoint(best model so far, history)` is called after every epoch (a long run can be stopped)."""
     import torch
 
     from .network import RoofShapeNet
@@ -116,7 +121,7 @@ def train_roof_shape_model(train_set: Sequence, val_set: Sequence, epochs: int, 
     for epoch in range(epochs):
         net.train()
         order = rng.permutation(len(train.labels))
-        total, correct, loss_sum = 0.0, 0.0, 0.0
+        total, correct, loss_sum, skipped = 0.0, 0.0, 0.0, 0
         for step in range(steps_per_epoch):
             idx = order[step * batch_size:(step + 1) * batch_size]
             if len(idx) < 2:  # BatchNorm needs more than one sample
@@ -126,8 +131,12 @@ def train_roof_shape_model(train_set: Sequence, val_set: Sequence, epochs: int, 
             weight = torch.from_numpy(train.weight[idx])
             logits = net(feats, torch.from_numpy(train.knn[idx]), torch.from_numpy(train.knn_dilated[idx]))
             loss = (loss_fn(logits.reshape(-1, 4), labels.reshape(-1)) * weight.reshape(-1)).sum() / weight.sum()
+            if not torch.isfinite(loss):  # never let one bad batch poison the weights
+                skipped += 1
+                continue
             optimiser.zero_grad()
             loss.backward()
+            torch.nn.utils.clip_grad_norm_(net.parameters(), GRAD_CLIP_NORM)
             optimiser.step()
             schedule.step()
             with torch.no_grad():
@@ -137,7 +146,7 @@ def train_roof_shape_model(train_set: Sequence, val_set: Sequence, epochs: int, 
             loss_sum += float(loss) * len(idx)
             work.update((epoch + (step + 1) / steps_per_epoch) / epochs)
         entry = {"epoch": epoch + 1, "loss": loss_sum / len(train.labels), "train_accuracy": correct / max(total, 1),
-                 "lr": float(optimiser.param_groups[0]["lr"])}
+                 "lr": float(optimiser.param_groups[0]["lr"]), "skipped_steps": skipped}
         if val is not None:
             entry["val_accuracy"], _ = evaluate_prepared(net, val, batch_size)
         score = entry.get("val_accuracy", entry["train_accuracy"])
@@ -146,18 +155,30 @@ def train_roof_shape_model(train_set: Sequence, val_set: Sequence, epochs: int, 
         history.append(entry)
         progress.info("epoch {epoch}: loss {loss:.4f}, train accuracy {train_accuracy:.3f}".format(**entry)
                       + (f", validation accuracy {entry['val_accuracy']:.3f}" if "val_accuracy" in entry else ""))
-    net.load_state_dict(best_state)
+        if checkpoint is not None:
+            checkpoint(_best_model(best_state, width, points_per_sample, epoch + 1, batch_size, lr, lr_decay,
+                                   lr_step, seed, train_set, val_set, best_acc), history)
+    return _best_model(best_state, width, points_per_sample, epochs, batch_size, lr, lr_decay, lr_step, seed,
+                       train_set, val_set, best_acc), history
+
+
+def _best_model(state, width, points_per_sample, epochs, batch_size, lr, lr_decay, lr_step, seed,
+                train_set, val_set, best_acc) -> RoofShapeModel:
+    from .network import RoofShapeNet
+
+    net = RoofShapeNet(width=width)
+    net.load_state_dict(state)
     net.eval()
     meta = model_metadata(width, points_per_sample, {
         "training": {"epochs": epochs, "batch_size": batch_size, "lr": lr, "lr_decay": lr_decay,
                      "lr_step": lr_step, "seed": seed, "n_train_roofs": len(train_set),
                      "n_val_roofs": len(val_set or []), "best_val_accuracy": best_acc,
                      "rgb_drop_probability": RGB_DROP_PROBABILITY, "scale_range": list(SCALE_RANGE)}})
-    return RoofShapeModel(net, meta), history
+    return RoofShapeModel(net, meta)
 
 
 def roofs_from_labelled_points(xyz: np.ndarray, rgb: Optional[np.ndarray], cluster_id: np.ndarray,
-                               labels: np.ndarray, points_per_roof: int = 1024, seed: int = 0) -> List:
+                               labels: np.ndarray, points_per_roof: int = POINTS_PER_SAMPLE, seed: int = 0) -> List:
     """Training roofs from a user's labelled cloud (fine-tuning on own roofs, or a synthesized set
     written by 'Synthesize training roofs'): each cluster, cut into tiles of at most points_per_roof
     points as inference does; points labelled outside 0..3 are left out."""

@@ -1,0 +1,185 @@
+"""Roof shape segmentation accuracy (the paper's Table "Roof shape segmentation accuracy") and speed.
+
+    .venv/bin/python benchmarks/bench_roof_shape.py [--scenes 6] [--size 200] [--threads 2]
+
+Models: the shipped models/roof_shape.pt (synthesized realistic roofs) and models/roof_shape_standard.pt
+(standard shapes + Gaussian noise; both made by scripts/train_roof_shape.py, same settings but --source).
+Test data never seen in training: generated scenes of seeds 0.. (training used none of them), clusters from
+truth_building_id; and the real lidar of ../shared/data made satellite-like (class 6, Euclidean clusters,
+labels from the lidar's own geometry: flat under 5 degrees of slope, else sloped).
+Prints Markdown tables and writes bench_output/roof_shape.json.
+"""
+from __future__ import annotations
+
+import argparse
+import glob
+import json
+import os
+import sys
+import time
+
+import numpy as np
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+REPO = os.path.dirname(HERE)
+SHARED = os.path.join(os.path.dirname(REPO), "shared", "data")
+PAPER = {"AOI1": (10.5, 89.7), "AOI2": (13.1, 91.6), "AOI3 stadium": (62.8, 57.8), "AOI4 domes": (61.2, 93.0),
+         "average": (36.9, 83.0)}
+FLAT_MAX_SLOPE_DEG = 5.0
+
+
+def _import_plugin():
+    plugins = os.path.join(REPO, ".build", "plugins")
+    if not os.path.exists(os.path.join(plugins, "roofrecon")):
+        os.makedirs(plugins, exist_ok=True)
+        os.symlink(REPO, os.path.join(plugins, "roofrecon"), target_is_directory=True)
+    sys.path.insert(0, plugins)
+
+
+def held_out_scenes(n, size_m):
+    from roofrecon.core.synthetic_scene import generate_scene
+
+    for seed in range(n):
+        c = generate_scene(seed=seed, size_m=size_m).cloud
+        yield f"scene {seed}", c.xyz, c.rgb, c.extra["truth_building_id"], c.extra["truth_roof_shape"]
+
+
+def real_lidar_roofs():
+    """../shared/data lidar made satellite-like, class 6, labels from the clean lidar's slope."""
+    from roofrecon.core.building_points import euclidean_clusters
+    from roofrecon.core.neighbourhood import estimate_normals
+    from roofrecon.core.point_cloud import CLASS_BUILDING
+    from roofrecon.core.point_cloud_io import read_point_cloud
+    from roofrecon.core.satellite_noise import degrade_to_satellite
+
+    for path in sorted(glob.glob(os.path.join(SHARED, "*", "*.laz"))):
+        cloud = read_point_cloud(path)
+        roof = cloud.subset(cloud.classification == CLASS_BUILDING)
+        if len(roof) < 200:
+            continue
+        slope = np.degrees(np.arccos(np.clip(estimate_normals(roof.xyz, 24)[:, 2], -1, 1)))
+        label = np.where(slope < FLAT_MAX_SLOPE_DEG, 0, 1).astype(np.uint8)
+        sat = degrade_to_satellite(roof.with_dimension("truth_shape", label), seed=0)
+        cid = euclidean_clusters(sat.xyz, tolerance_m=2.0, min_points=50)
+        yield (os.path.basename(path)[:28], sat.xyz, sat.rgb, cid, sat.extra["truth_shape"].astype(np.uint8))
+
+
+def curved_recognised(building_id, truth, pred):
+    """(recognised, total) buildings with curved truth whose curved points are mostly predicted curved."""
+    hits = total = 0
+    for b in np.unique(building_id[building_id >= 0]):
+        curved = (building_id == b) & ((truth == 2) | (truth == 3))
+        if curved.sum() < 20:
+            continue
+        total += 1
+        hits += int(np.mean((pred[curved] == 2) | (pred[curved] == 3)) > 0.5)
+    return hits, total
+
+
+def run(models, datasets, torch):
+    from roofrecon.core.evaluation import roof_shape_accuracy
+    from roofrecon.core.roof_shape import segment_roof_shapes
+
+    rows, totals = [], {name: {"confusion": np.zeros((4, 4), np.int64), "curved": [0, 0], "points": 0,
+                               "seconds": 0.0} for name in models}
+    for label, xyz, rgb, cid, truth in datasets:
+        row = {"data": label, "points": int((cid >= 0).sum())}
+        for name, model in models.items():
+            t = time.perf_counter()
+            pred, _ = segment_roof_shapes(xyz, cid, rgb, model=model, seed=0)
+            dt = time.perf_counter() - t
+            scored = cid >= 0
+            acc, _, conf = roof_shape_accuracy(truth[scored], pred[scored])
+            hit, tot = curved_recognised(cid, truth, pred)
+            row[name] = acc
+            row[name + "_curved"] = f"{hit}/{tot}"
+            agg = totals[name]
+            agg["confusion"] += conf
+            agg["curved"][0] += hit
+            agg["curved"][1] += tot
+            agg["points"] += int(scored.sum())
+            agg["seconds"] += dt
+        rows.append(row)
+        print(f"  {label}: " + ", ".join(f"{n} {row[n]:.3f}" for n in models), flush=True)
+    return rows, totals
+
+
+def print_tables(title, rows, totals):
+    names = list(totals)
+    print(f"\n### {title}\n")
+    print("| data | points | " + " | ".join(f"{n} accuracy (%) | {n} curved found" for n in names) + " |")
+    print("|---|---:|" + "---:|---:|" * len(names))
+    for r in rows:
+        print(f"| {r['data']} | {r['points']} | " + " | ".join(
+            f"{100 * r[n]:.1f} | {r[n + '_curved']}" for n in names) + " |")
+    for n in names:
+        c = totals[n]["confusion"]
+        acc = np.trace(c) / max(c.sum(), 1)
+        recall = np.diag(c) / np.maximum(c.sum(axis=1), 1)
+        print(f"\n{n}: overall {100 * acc:.1f} %, curved buildings recognised "
+              f"{totals[n]['curved'][0]}/{totals[n]['curved'][1]}, "
+              f"{totals[n]['points'] / max(totals[n]['seconds'], 1e-9):,.0f} points/s")
+        print("\n| truth \\ predicted | flat | sloped | cylindrical | spherical | recall (%) |\n|---|---:|---:|---:|---:|---:|")
+        for i, cls in enumerate(("flat", "sloped", "cylindrical", "spherical")):
+            rec = f"{100 * recall[i]:.1f}" if c[i].sum() else "-"
+            print(f"| {cls} | " + " | ".join(str(int(v)) for v in c[i]) + f" | {rec} |")
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--scenes", type=int, default=6)
+    ap.add_argument("--size", type=float, default=200.0)
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--model", default=os.path.join(REPO, "models", "roof_shape.pt"))
+    ap.add_argument("--standard-model", default=os.path.join(REPO, "models", "roof_shape_standard.pt"))
+    args = ap.parse_args(argv)
+    _import_plugin()
+    import torch
+
+    from roofrecon.core.roof_shape import load_roof_shape_model
+
+    torch.set_num_threads(args.threads)
+    models = {"synthesized": load_roof_shape_model(args.model)}
+    if os.path.isfile(args.standard_model):
+        models["standard"] = load_roof_shape_model(args.standard_model)
+    else:
+        print(f"(no {args.standard_model}: standard-shape column skipped)")
+    print("held-out generated scenes:", flush=True)
+    scene_rows, scene_totals = run(models, held_out_scenes(args.scenes, args.size), torch)
+    real_rows, real_totals = [], None
+    if os.path.isdir(SHARED):
+        print("real lidar made satellite-like:", flush=True)
+        real_rows, real_totals = run(models, real_lidar_roofs(), torch)
+
+    print("\n### Paper, Table 'Roof shape segmentation accuracy' (%): standard / ours\n")
+    print("| AOI | standard | synthesized |\n|---|---:|---:|")
+    for k, (a, b) in PAPER.items():
+        print(f"| {k} | {a} | {b} |")
+    print_tables(f"Held-out generated scenes (seeds 0-{args.scenes - 1}, {args.size:.0f} m)", scene_rows, scene_totals)
+    if real_totals:
+        print_tables("Real lidar (../shared/data) made satellite-like, class 6", real_rows, real_totals)
+
+    # Throughput: the synthesized model over the largest scene's clusters, torch threads as set.
+    label, xyz, rgb, cid, _ = next(iter(held_out_scenes(1, max(args.size, 300.0))))
+    from roofrecon.core.roof_shape import segment_roof_shapes
+    t = time.perf_counter()
+    segment_roof_shapes(xyz, cid, rgb, model=models["synthesized"], seed=0)
+    dt = time.perf_counter() - t
+    n = int((cid >= 0).sum())
+    load = os.getloadavg()[0]
+    print(f"\nThroughput: {n} cluster points in {dt:.2f} s = {n / dt:,.0f} points/s "
+          f"({args.threads} torch threads, load average {load:.1f} on {os.cpu_count()} cores)")
+
+    out = {"scenes": scene_rows, "real": real_rows, "throughput_points_per_s": n / dt, "threads": args.threads,
+           "load_average": load,
+           "totals": {k: {n_: {"confusion": v["confusion"].tolist(), "curved": v["curved"],
+                               "points_per_s": v["points"] / max(v["seconds"], 1e-9)}
+                          for n_, v in t_.items()} for k, t_ in (("scenes", scene_totals), ("real", real_totals or {}))}}
+    os.makedirs(os.path.join(REPO, "bench_output"), exist_ok=True)
+    with open(os.path.join(REPO, "bench_output", "roof_shape.json"), "w") as fh:
+        json.dump(out, fh, indent=2, default=float)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

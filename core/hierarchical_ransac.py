@@ -122,11 +122,12 @@ def hierarchical_ransac(xyz: np.ndarray, rgb: Optional[np.ndarray], normals: Opt
         if labels_above is not None:
             labels = propagate_labels(pts, labels_above[lvl.parent], plane_n, plane_d, params.distance_threshold_m)
             refit_planes(pts, labels, plane_n, plane_d)
+        tree = cKDTree(pts[:, :2])  # one plan tree per level for the neighbours of the clean-up
         nrm = normals[lvl.index] if normals is not None else (
             normals_of(pts, labels < 0, max(6, params.normal_neighbours // 2 ** level)) if weighted else None)
         if plane_n and params.assign_leftovers:  # points next to a plane they fit are not new roofs
             labels = assign_to_nearest_plane(pts, nrm, labels, np.array(plane_n), np.array(plane_d),
-                                             params, weighted, plan_neighbours(pts, which=labels < 0))
+                                             params, weighted, plan_neighbours(pts, which=labels < 0, tree=tree))
         strict = params.coarse_strictness ** level  # strict thresholds high up the pyramid
         ratio = len(pts) / max(len(xyz), 1)
         min_pts = max(3, int(round(params.min_points * ratio / strict)))
@@ -143,7 +144,8 @@ def hierarchical_ransac(xyz: np.ndarray, rgb: Optional[np.ndarray], normals: Opt
         labels_above = labels
     gap = params.component_gap_factor * point_spacing(xyz[:, :2])
     labels, plane_n, plane_d, plane_level = finish_planes(xyz, nrm, labels_above, plane_level, params,
-                                                          weighted, gap, (0.0, params.max_slope_deg), bridge_xy)
+                                                          weighted, gap, (0.0, params.max_slope_deg), bridge_xy,
+                                                          tree)
     return PlaneSegmentation(labels, plane_n, plane_d, plane_level, time.monotonic() > deadline)
 
 

@@ -47,7 +47,7 @@ def _noise_bump(count, s1, s2, normal, a, b, params: RansacParameters, max_share
             & (np.sqrt(np.maximum(ms, 0.0)) <= max_rms_factor * params.distance_threshold_m))
 
 
-def plan_neighbours(xyz: np.ndarray, k: int = 6, which=None) -> np.ndarray:
+def plan_neighbours(xyz: np.ndarray, k: int = 6, which=None, tree=None) -> np.ndarray:
     """(N, k) indices of each point's k nearest other points in plan; computed once, used by every
     clean-up step (labels change, neighbourhoods do not). With `which`, only those rows are filled
     (the others point at themselves)."""
@@ -57,7 +57,7 @@ def plan_neighbours(xyz: np.ndarray, k: int = 6, which=None) -> np.ndarray:
     rows = np.arange(len(xyz)) if which is None else np.flatnonzero(which)
     nb = np.repeat(np.arange(len(xyz))[:, None], k, axis=1)
     if len(rows):
-        _, found = cKDTree(xyz[:, :2]).query(xyz[rows, :2], k=k + 1)
+        _, found = (cKDTree(xyz[:, :2]) if tree is None else tree).query(xyz[rows, :2], k=k + 1)
         nb[rows] = np.asarray(found).reshape(len(rows), k + 1)[:, 1:]
     return nb
 
@@ -68,57 +68,70 @@ def near_plane_borders(xy: np.ndarray, labels: np.ndarray, cell_m: float) -> np.
     ij = np.floor((xy - xy.min(axis=0)) / cell_m).astype(np.int64)
     shape = ij.max(axis=0) + 1
     key = ij[:, 0] * shape[1] + ij[:, 1]
-    pairs = np.unique(np.stack([key, labels], axis=1), axis=0)
-    mixed_keys = np.unique(pairs[:-1, 0][pairs[1:, 0] == pairs[:-1, 0]])
+    span = int(labels.max()) + 2 if len(labels) else 1
+    pairs = np.unique(key * span + (labels + 1))  # distinct (cell, label), sorted by cell
+    cell = pairs // span
+    mixed_keys = np.unique(cell[:-1][cell[1:] == cell[:-1]])
     grid = np.zeros(int(shape[0] * shape[1]), bool)
     grid[mixed_keys] = True
     grid = ndimage.binary_dilation(grid.reshape(shape), structure=np.ones((3, 3), bool)).reshape(-1)
     return grid[key]
 
 
-def adjacent_plane_pairs(labels, nb, min_contacts: int = 3) -> np.ndarray:
-    """(P, 2) pairs a < b of planes whose points are k-nearest neighbours of each other in plan."""
+def adjacent_plane_pairs(labels, nb):
+    """Pairs a < b of planes whose points are k-nearest neighbours in plan, and their contact counts."""
     a = np.repeat(labels, nb.shape[1])
     b = labels[nb.reshape(-1)]
     ok = (a >= 0) & (b >= 0) & (a != b)
     if not ok.any():
-        return np.zeros((0, 2), np.int64)
+        return np.zeros((0, 2), np.int64), np.zeros(0, np.int64)
     pair = np.stack([np.minimum(a[ok], b[ok]), np.maximum(a[ok], b[ok])], axis=1)
-    uniq, counts = np.unique(pair, axis=0, return_counts=True)
-    return uniq[counts >= min_contacts]
+    return np.unique(pair, axis=0, return_counts=True)
 
 
 def merge_coplanar_planes(xyz, labels, levels, params: RansacParameters, nb, merge_angle_deg: float = 10.0,
-                          mse_ratio: float = 1.5):
+                          mse_ratio: float = 1.5, min_contacts: int = 3):
     """Merge adjacent planes within merge_angle_deg whose joint MSE is within mse_ratio of the parts',
     and small noise patches into the plane they sit on (joint MSE always within max_plane_mse_m2).
 
+    Merges go best first; moments and contacts of a merged pair are summed, so no point is revisited.
     Returns the new labels and the pyramid level per plane (a merged plane keeps the coarser one).
     """
-    labels = labels.copy()
-    levels = list(np.asarray(levels))
-    while True:
-        k = len(levels)
-        pairs = adjacent_plane_pairs(labels, nb)
-        if k < 2 or len(pairs) == 0:
-            return labels, np.array(levels, np.int64)
-        count, s1, s2 = plane_moments(xyz, labels, k)
+    levels = np.array(levels, np.int64)
+    k = len(levels)
+    if k < 2:
+        return labels, levels
+    count, s1, s2 = plane_moments(xyz, labels, k)
+    pairs, contacts = adjacent_plane_pairs(labels, nb)
+    target = np.arange(k)
+    while len(pairs):
         mse, normal = _fit_from_moments(count, s1, s2)
         a, b = pairs[:, 0], pairs[:, 1]
         joint_mse, _ = _fit_from_moments(count[a] + count[b], s1[a] + s1[b], s2[a] + s2[b])
         parts_mse = (mse[a] * count[a] + mse[b] * count[b]) / np.maximum(count[a] + count[b], 1)
         angle = np.degrees(np.arccos(np.clip(np.abs(np.einsum("pi,pi->p", normal[a], normal[b])), 0, 1)))
         coplanar = (angle < merge_angle_deg) & (joint_mse <= mse_ratio * parts_mse + 1e-6)
-        ok = (coplanar | _noise_bump(count, s1, s2, normal, a, b, params)) & (joint_mse <= params.max_plane_mse_m2)
+        ok = ((coplanar | _noise_bump(count, s1, s2, normal, a, b, params))
+              & (joint_mse <= params.max_plane_mse_m2) & (contacts >= min_contacts))
         if not ok.any():
-            return labels, np.array(levels, np.int64)
+            break
         j = np.flatnonzero(ok)[np.argmin(joint_mse[ok])]
         keep, drop = (a[j], b[j]) if count[a[j]] >= count[b[j]] else (b[j], a[j])
-        labels[labels == drop] = keep
+        count[keep] += count[drop]
+        s1[keep] += s1[drop]
+        s2[keep] += s2[drop]
+        count[drop] = 0
         levels[keep] = max(levels[keep], levels[drop])
-        labels[labels == k - 1] = drop  # the last label takes the freed one: labels stay 0..k-2
-        levels[drop] = levels[k - 1]
-        levels.pop()
+        target[target == drop] = keep
+        pairs = np.where(pairs == drop, keep, pairs)
+        pairs = np.sort(pairs, axis=1)
+        alive = pairs[:, 0] != pairs[:, 1]
+        pairs, inverse = np.unique(pairs[alive], axis=0, return_inverse=True)
+        contacts = np.bincount(inverse.reshape(-1), contacts[alive], minlength=len(pairs)).astype(np.int64)
+    alive = np.zeros(k, bool)
+    alive[np.unique(target)] = True
+    new_id = np.cumsum(alive) - 1
+    return np.where(labels >= 0, new_id[target[np.maximum(labels, 0)]], -1), levels[alive]
 
 
 def assign_to_nearest_plane(xyz, normals, labels, plane_n, plane_d, params: RansacParameters,
@@ -185,10 +198,10 @@ def drop_implausible_planes(xyz, labels, levels, plane_n, plane_d, slope_range_d
 
 
 def finish_planes(xyz, normals, labels, levels, params: RansacParameters, weighted: bool, gap_m: float,
-                  slope_range_deg=(0.0, 90.0), bridge_xy=None):
+                  slope_range_deg=(0.0, 90.0), bridge_xy=None, tree=None):
     """The clean-up sequence on level-0 points; returns labels, normals, offsets, levels."""
     border = near_plane_borders(xyz[:, :2], labels, max(gap_m, 0.5))
-    nb = plan_neighbours(xyz, which=border)
+    nb = plan_neighbours(xyz, which=border, tree=tree)
     labels, levels = merge_coplanar_planes(xyz, labels, levels, params, nb)
     labels, source = split_disconnected(xyz, labels, gap_m, 3, bridge_xy)
     levels = levels[source] if len(source) else np.zeros(0, np.int64)

@@ -74,8 +74,8 @@ def fit_building(xyz, roof_shape, rgb, normals, params: RansacParameters, seed: 
     """[(point indices, RoofPrimitive)] of one building (ids filled in by the caller).
 
     As the paper, each roof shape is fitted on its own points: curved first, then flat points with
-    near-horizontal planes and sloped points with tilted ones; last, what the curved fit rejected,
-    with planes of any roof slope.
+    near-horizontal planes and sloped points with tilted ones (with the flat points too when the flat
+    pass could not explain most of them); last, what the curved fit rejected, with planes of any slope.
     """
     centre = xyz.mean(axis=0)
     local = xyz - centre  # float32 scoring stays precise at UTM offsets

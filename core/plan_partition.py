@@ -101,9 +101,12 @@ def split_edges(part: PlanPartition, inserts: Dict[Tuple[int, int], List[int]]) 
         out = []
         for r in rings:
             seq = []
+            present = set(r.tolist())
             for a, b in zip(r, np.roll(r, -1)):
                 seq.append(a)
                 extra = inserts.get((min(a, b), max(a, b)))
+                # A ring never passes twice through a vertex (that would be a self-touching ring).
+                extra = [v for v in extra if v not in present] if extra else extra
                 if extra:
                     d = xy[b] - xy[a]
                     t = (xy[extra] - xy[a]) @ d / max(float(d @ d), 1e-300)

@@ -41,8 +41,9 @@ def points_in_rings(points: np.ndarray, rings: Sequence[np.ndarray]) -> np.ndarr
 def ear_clip(ring: np.ndarray) -> np.ndarray:
     """Triangles (T, 3) of indices into a simple open ring without holes (either orientation).
 
-    Each step clips the ear with the largest smallest angle (rings up to 48 vertices), so collinear
-    runs of vertices (edges split for neighbouring faces) end up as fans rather than slivers."""
+    Each step clips the ear with the largest smallest angle (of a dozen candidates on long rings), so
+    collinear runs of vertices (edges split for neighbouring faces) end up as fans rather than
+    slivers; the slivers left are flipped away."""
     pts = np.asarray(ring, dtype=np.float64)[:, :2]
     pts = pts - pts.mean(axis=0)
     idx = list(range(len(pts)))
@@ -53,7 +54,7 @@ def ear_clip(ring: np.ndarray) -> np.ndarray:
     eps = 1e-12 * scale * scale
     while len(idx) > 3:
         m = len(idx)
-        best, best_quality = None, -1.0
+        best, best_quality, found = None, -1.0, 0
         for k in range(m):
             a, b, c = idx[k - 1], idx[k], idx[(k + 1) % m]
             pa, pb, pc = pts[a], pts[b], pts[c]
@@ -69,8 +70,9 @@ def ear_clip(ring: np.ndarray) -> np.ndarray:
             quality = _smallest_angle(pa, pb, pc)
             if quality > best_quality:
                 best, best_quality = k, quality
-            if m > 48:
-                break  # long rings: the first ear will do (the best-ear search is cubic)
+            found += 1
+            if m > 48 and found >= 12:
+                break  # long rings: the best of a dozen ears (the full search is cubic)
         if best is None:
             # Only flat or reflex corners left: clip a flat one (a zero-area triangle keeps the edges).
             flat = [k for k in range(m) if abs(_cross3(pts, idx[k - 1], idx[k], idx[(k + 1) % m])) <= eps]
@@ -80,7 +82,38 @@ def ear_clip(ring: np.ndarray) -> np.ndarray:
         tris.append((idx[best - 1], idx[best], idx[(best + 1) % m]))
         del idx[best]
     tris.append(tuple(idx))
-    return np.asarray(tris, dtype=np.int64).reshape(-1, 3)
+    return _flip_slivers(pts, np.asarray(tris, dtype=np.int64).reshape(-1, 3))
+
+
+def _flip_slivers(pts: np.ndarray, tris: np.ndarray, ratio: float = 1e-3) -> np.ndarray:
+    """Replace each sliver (a, b, c) whose longest edge is c-a by flipping that edge with the
+    neighbour (a, c, d): (a, b, d) and (b, c, d), when both are fatter. Outer edges stay."""
+    tris = tris.copy()
+    stuck = set()
+    for _ in range(2 * len(tris)):
+        area = _triangle_areas(pts, tris)
+        lengths = np.stack([np.linalg.norm(pts[tris[:, (i + 1) % 3]] - pts[tris[:, i]], axis=1)
+                            for i in range(3)], axis=1)          # edge i runs from corner i to i + 1
+        thin = [int(t) for t in np.flatnonzero(area <= ratio * lengths.max(axis=1) ** 2) if int(t) not in stuck]
+        if not thin:
+            break
+        t = thin[0]
+        i = int(np.argmax(lengths[t]))
+        c, a, b = tris[t][i], tris[t][(i + 1) % 3], tris[t][(i + 2) % 3]
+        flipped = False
+        for u in np.flatnonzero(np.any(tris == a, axis=1) & np.any(tris == c, axis=1)):
+            row = list(tris[u])
+            k = row.index(a)
+            if u != t and row[(k + 1) % 3] == c:
+                d = row[(k + 2) % 3]
+                new = np.array([[a, b, d], [b, c, d]])
+                if np.all(_triangle_areas(pts, new) > area[t]):
+                    tris[t], tris[u] = new
+                    flipped = True
+                break
+        if not flipped:
+            stuck.add(t)
+    return tris
 
 
 def _smallest_angle(a, b, c) -> float:

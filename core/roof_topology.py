@@ -301,6 +301,14 @@ def _faces_from_arcs(arcs: List[LineString], footprint: Polygon, grid: _Grid, la
     return _merge_slivers(faces, min_face_area_m2)
 
 
+def _valid_parts(polygon: Polygon) -> List[Polygon]:
+    """The polygon, or its parts once a ring touching itself is made a shell and a hole (vertices kept)."""
+    if polygon.is_valid:
+        return [polygon]
+    fixed = polygon.buffer(0)
+    return [g for g in getattr(fixed, "geoms", [fixed]) if isinstance(g, Polygon) and g.area > 0]
+
+
 def _merge_slivers(faces: List[Tuple[int, Polygon]], min_area_m2: float) -> List[Tuple[int, Polygon]]:
     """Small faces join the neighbour they share the longest edge with (when that stays one polygon)."""
     faces = sorted(faces, key=lambda f: f[1].area, reverse=True)
@@ -356,7 +364,8 @@ def roof_topology(xy: np.ndarray, point_label: np.ndarray, primitives: Sequence[
     labels = _drop_small_regions(labels, n, max(4, int(min_face_area_m2 / cell_m ** 2)))
     arcs = _snapped_arcs(grid, labels, ridges, 1.0 * cell_m, reach)
     faces = _faces_from_arcs(arcs, fp, grid, labels, min_face_area_m2)
-    faces = [(k, translate(p, origin[0], origin[1])) for k, p in faces if k >= 0]
+    # Back in map coordinates, vertices a few ulps apart can coincide: repair such faces there.
+    faces = [(k, g) for k, p in faces if k >= 0 for g in _valid_parts(translate(p, origin[0], origin[1]))]
     edges = [RoofEdge(primitives[a].primitive_id, primitives[b].primitive_id,
                       ridges[(a, b)][0] if (a, b) in ridges else "step", count * cell_m)
              for (a, b), count in _adjacent_pairs(labels).items()]

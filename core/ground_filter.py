@@ -25,6 +25,7 @@ from .raster import Raster, grid_for_bounds
 DTM_NODATA = -9999.0
 TILE_CORE_M = 500.0       # tile side without its margin
 TILE_MARGIN_M = 100.0     # more than half the widest building, so no cloth edge falls into a roof
+THIN_CELL_SHARE = 0.75    # thinning cell side, times the cloth resolution
 THIN_QUANTILE = 0.25      # which point of a thinning cell touches the cloth (low, but not the outlier)
 RECENTRE_STEPS = 3        # passes moving the ground surface from the cloth to the middle of the noise
 LOW_OUTLIER_M = 1.5       # points further below the ground surface are noise, not ground
@@ -45,13 +46,15 @@ def ground_filter(xyz: np.ndarray, cloth_resolution_m: float = 2.0, rigidness: i
     params = dict(cloth_resolution=float(cloth_resolution_m), rigidness=int(rigidness),
                   class_threshold=float(class_threshold_m), bSloopSmooth=bool(slope_smoothing),
                   interations=int(iterations), time_step=float(time_step))
-    thin_cell = min(1.0, cloth_resolution_m / 2.0)
-    cells, rep = _thin_low_quantile(xyz, thin_cell)
+    # About one point per cloth cell touches the cloth (a little denser: on steep terrain a full cell
+    # lets roof edges down); the ground surface is then refined on finer cells.
+    surface_cell = min(1.0, cloth_resolution_m / 2.0)
+    cells, rep = _thin_low_quantile(xyz, THIN_CELL_SHARE * cloth_resolution_m)
     rep = rep[~_low_outliers(xyz[rep, 2], cells)]
     cells.key = cells.point_key[rep]
     rep_ground = _cloth_on_tiles(xyz[rep], params, progress.part(0.0, 0.9))
 
-    # Ground surface on the thinning grid: ground cells' heights, the rest interpolated.
+    # Ground surface on the cloth grid: ground cells' heights, the rest nearest-filled.
     grid = np.full(cells.shape, np.nan)
     g = rep[rep_ground]
     grid.flat[cells.key[rep_ground]] = xyz[g, 2]
@@ -68,7 +71,7 @@ def ground_filter(xyz: np.ndarray, cloth_resolution_m: float = 2.0, rigidness: i
         near = np.abs(height) <= band
         if not near.any():
             break
-        surface = dtm_from_ground(xyz[near], surface.bounds, thin_cell, linear_fill=False)
+        surface = dtm_from_ground(xyz[near], surface.bounds, surface_cell, linear_fill=False)
         progress.update(0.9 + 0.1 * (step + 1) / RECENTRE_STEPS)
     height = xyz[:, 2] - surface.sample_bilinear(xyz[:, :2])
     return (height <= class_threshold_m) & (height >= -max(3.0 * class_threshold_m, LOW_OUTLIER_M))

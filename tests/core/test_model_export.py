@@ -54,7 +54,10 @@ def _edges_pair_up(boundaries):
 
 
 def test_cityjson_is_valid_and_closed(models, tmp_path):
+    from roofrecon.core.building_solid import solid_problems
+
     assert all(m.status == "ok" for m in models)
+    assert all(solid_problems(s) == [] for m in models for s in m.surfaces.values())  # at map offsets
     path = write_cityjson(str(tmp_path / "b.city.json"), models, WKT_2154)
     doc = json.loads(Path(path).read_text())
     assert validate_cityjson(doc) == []

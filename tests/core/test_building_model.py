@@ -138,3 +138,14 @@ def test_alternating_heights_around_a_vertex_still_give_a_manifold_solid():
     heights = [lambda xy, z=z: np.full(len(xy), z) for z in (14.0, 14.3, 14.0, 14.3)]
     surfaces, _ = partition_solid(part, [heights[k] for k in part.labels], 10.0)
     assert solid_problems(surfaces) == []
+
+
+def test_cancel_stops_the_run():
+    from roofrecon.core.errors import Canceled
+    from roofrecon.core.progress import Progress
+
+    xyz, cid, pid, prims, _ = mr.scene(names=("gable", "hip"))
+    calls = []
+    progress = Progress(report=calls.append, is_canceled=lambda: len(calls) >= 2)
+    with pytest.raises(Canceled):
+        build_building_models(xyz, cid, pid, prims, mr.flat_dtm(), progress=progress)

@@ -127,18 +127,22 @@ def synthetic(args) -> list:
         sel = pid == p.primitive_id
         p.n_inliers = int(sel.sum())
         p.rmse_m = float(np.sqrt(np.mean(p.distance(cloud.xyz[sel]) ** 2))) if sel.any() else 0.0
-    t = time.perf_counter()
+    t, cpu = time.perf_counter(), time.process_time()
     faces, models = build_building_models(cloud.xyz, cid, pid, prims, scene.truth_dtm)
-    row = score(faces, models, prims, truth_fp, time.perf_counter() - t, (cloud.xyz, cid, pid))
+    seconds, cpu = time.perf_counter() - t, time.process_time() - cpu
+    row = score(faces, models, prims, truth_fp, seconds, (cloud.xyz, cid, pid))
+    row["cpu_seconds"] = cpu
     row.update(dsm_error(models, scene.truth_dsm, scene.truth_mask))
     rows.append(("synthetic, truth primitives", row))
     shape = cloud.extra[TRUTH_ROOF_SHAPE].astype(np.uint8)
     t = time.perf_counter()
     pid, prims = fit_roof_primitives(cloud.xyz, cid, shape, cloud.rgb, seed=args.seed)
     t_fit = time.perf_counter() - t
-    t = time.perf_counter()
+    t, cpu = time.perf_counter(), time.process_time()
     faces, models = build_building_models(cloud.xyz, cid, pid, prims, scene.truth_dtm)
-    row = score(faces, models, prims, truth_fp, time.perf_counter() - t, (cloud.xyz, cid, pid))
+    seconds, cpu = time.perf_counter() - t, time.process_time() - cpu
+    row = score(faces, models, prims, truth_fp, seconds, (cloud.xyz, cid, pid))
+    row["cpu_seconds"] = cpu
     row["ransac_seconds"] = t_fit
     row.update(dsm_error(models, scene.truth_dsm, scene.truth_mask))
     rows.append(("synthetic, RANSAC primitives", row))
@@ -211,9 +215,9 @@ def lidar(args) -> list:
         t = time.perf_counter()
         pid, prims = fit_roof_primitives(cloud.xyz, cid, np.ones(len(cloud), np.uint8), cloud.rgb, seed=args.seed)
         t_fit = time.perf_counter() - t
-        t = time.perf_counter()
+        t, cpu = time.perf_counter(), time.process_time()
         faces, models = build_building_models(cloud.xyz, cid, pid, prims, dtm)
-        seconds = time.perf_counter() - t
+        seconds, cpu = time.perf_counter() - t, time.process_time() - cpu
         extent = box(cloud.xyz[:, 0].min(), cloud.xyz[:, 1].min(), cloud.xyz[:, 0].max(), cloud.xyz[:, 1].max())
         truth = [t.intersection(extent) for t in _outlines(os.path.join(data, ref) if ref else None)
                  if t.intersects(extent)]
@@ -224,6 +228,7 @@ def lidar(args) -> list:
                 matched[m.building_id] = unary_union(hits)
         row = score(faces, models, prims, matched, seconds, (cloud.xyz, cid, pid))
         row["ransac_seconds"] = t_fit
+        row["cpu_seconds"] = cpu
         if truth:
             row["scene_footprint_iou"] = _iou(unary_union([m.footprint for m in models if not m.footprint.is_empty]),
                                               unary_union(truth))
@@ -241,7 +246,7 @@ def main():
     keys = ["buildings", "ok", "fallback", "failed", "closed_share", "closed_share_all_lods", "valid_share", "faces",
             "face_within_primitive_rmse_share", "median_face_rmse_m", "median_model_rmse_m",
             "median_footprint_iou", "footprint_iou_ge_085_share", "scene_footprint_iou", "dsm_rmse_m",
-            "dsm_le68_m", "seconds"]
+            "dsm_le68_m", "seconds", "cpu_seconds"]
     print("| scene | " + " | ".join(keys) + " |")
     print("|---" * (len(keys) + 1) + "|")
     for name, r in rows:

@@ -12,7 +12,7 @@ import importlib
 import os
 import pkgutil
 
-from qgis.core import QgsMessageLog, QgsProcessingModelAlgorithm, QgsProcessingProvider
+from qgis.core import QgsApplication, QgsMessageLog, QgsProcessingModelAlgorithm, QgsProcessingProvider
 from qgis.PyQt.QtCore import QCoreApplication
 from qgis.PyQt.QtGui import QIcon
 
@@ -44,9 +44,22 @@ class RoofReconProvider(QgsProcessingProvider):
     def icon(self):
         return QIcon(os.path.join(os.path.dirname(_HERE), "icon.svg"))
 
+    def load(self):
+        # Models resolve their child algorithms through the registry, which knows this provider only
+        # after load(): add them in a second pass once the provider is registered.
+        QgsApplication.processingRegistry().providerAdded.connect(self._registered)
+        return super().load()
+
+    def _registered(self, provider_id):
+        if provider_id == self.id():
+            QgsApplication.processingRegistry().providerAdded.disconnect(self._registered)
+            self.refreshAlgorithms()
+
     def loadAlgorithms(self):
         for cls in algorithm_classes():
             self.addAlgorithm(cls())
+        if QgsApplication.processingRegistry().providerById(self.id()) is None:
+            return
         for path in sorted(glob.glob(os.path.join(_HERE, "models", "*.model3"))):
             model = QgsProcessingModelAlgorithm()
             if model.fromFile(path):

@@ -69,7 +69,7 @@ class ReconstructBuildingsAlgorithm(common.RoofReconAlgorithm):
 
         def run(step, algorithm, params):
             steps.setCurrentStep(step)
-            if steps.isCanceled():
+            if feedback.isCanceled():
                 raise QgsProcessingException(self.tr("Canceled: no output was written"))
             steps.pushInfo(self.tr("Step {}/6: {}").format(step + 1, algorithm))
             return processing.run(algorithm, params, context=context, feedback=steps, is_child_algorithm=True)

@@ -118,12 +118,14 @@ def run_scene(name, cloud, input_mask, truth, seed, models, out_dir, tile_size=N
                  shape_source=result.shape_source, buildings_modelled=result.n_buildings_modelled,
                  stages=[r.__dict__ for r in result.log.records])
     if result.truth_shape is not None:
-        from roofrecon.core.evaluation import roof_shape_accuracy
-        entry["shape_accuracy"], entry["shape_confusion"] = {}, {}
+        from roofrecon.core.evaluation import building_shape_accuracy, roof_shape_accuracy
+        entry["shape_accuracy"], entry["shape_confusion"], entry["building_shape_accuracy"] = {}, {}, {}
         for training, predicted in result.shapes_by_model.items():
             acc, _, confusion = roof_shape_accuracy(result.truth_shape, predicted)
             entry["shape_accuracy"][training] = 100.0 * acc if acc == acc else None
             entry["shape_confusion"][training] = confusion.tolist()
+            acc = building_shape_accuracy(result.cluster_id, result.truth_shape, predicted)
+            entry["building_shape_accuracy"][training] = 100.0 * acc if acc == acc else None
     log = StageLog()
     scored = log.run("9 rasterize + evaluate", score_scene, name, result, truth_dsm, truth_dtm, truth_mask,
                      out_dir, needs_ok=bool(result.triangles))
@@ -145,18 +147,23 @@ def fmt(v, digits=2):
 
 def markdown(entries, commit, models):
     lines = [f"# RoofRecon benchmark ({commit}, {datetime.datetime.utcnow():%Y-%m-%d %H:%M} UTC)", ""]
-    names = list(models) or ["synthesized"]
-    lines += ["## Roof-shape segmentation accuracy (per point, %)", "",
-              "| scene | " + " | ".join(names) + " |", "|---|" + "---|" * len(names)]
+    names = [n for n, _ in ROOF_MODELS]
+    lines += ["## Roof-shape segmentation accuracy (%): per point, and per building (majority shape)", "",
+              "| scene | " + " | ".join(f"{n}: points | {n}: buildings" for n in names) + " |",
+              "|---|" + "---|---|" * len(names)]
     for e in entries:
-        acc = e.get("shape_accuracy", {})
+        acc, bacc = e.get("shape_accuracy", {}), e.get("building_shape_accuracy", {})
         why = "" if "synthetic" in e["scene"] else " (truth: lidar slope)"
         if not acc:
             why += f" ({e.get('shape_source') or 'classifier missing'})"
-        lines.append(f"| {e['scene']}{why} | " + " | ".join(fmt(acc.get(n), 1) for n in names) + " |")
+        lines.append(f"| {e['scene']}{why} | "
+                     + " | ".join(f"{fmt(acc.get(n), 1)} | {fmt(bacc.get(n), 1)}" for n in names) + " |")
     for aoi, (standard, ours) in PAPER_SHAPE_ACCURACY.items():
-        lines.append(f"| paper {aoi} | " + " | ".join(fmt(ours if n == "synthesized" else standard, 1)
+        lines.append(f"| paper {aoi} | " + " | ".join(f"{fmt(ours if n == 'synthesized' else standard, 1)} | -"
                                                     for n in names) + " |")
+    missing = [f"models/{f}" for n, f in ROOF_MODELS if n not in models]
+    if missing:
+        lines += ["", f"Not shipped (column empty): {', '.join(missing)}."]
     lines += ["", "## Reconstruction: completeness, correctness, IoU (Bosch et al. 2017)", "",
               "| scene | comp 2D | corr 2D | IoU 2D | comp 3D | corr 3D | IoU 3D | height err 68% (m) |"
               " ref / modelled / matched |", "|---|---|---|---|---|---|---|---|---|"]

@@ -222,6 +222,26 @@ def roof_shape_accuracy(truth: np.ndarray, predicted: np.ndarray) -> Tuple[float
     return accuracy, recall, confusion
 
 
+def building_shape_accuracy(building_id: np.ndarray, truth: np.ndarray, predicted: np.ndarray) -> float:
+    """Share of buildings whose most frequent predicted shape is their most frequent true shape
+    (the paper's "buildings assigned a correct shape"); points without truth or building are left out."""
+    building_id = np.asarray(building_id).ravel()
+    truth = np.asarray(truth).ravel()
+    predicted = np.asarray(predicted).ravel()
+    k = len(ROOF_SHAPES)
+    scored = (building_id >= 0) & (truth < k)
+    if not scored.any():
+        return float("nan")
+    _, b = np.unique(building_id[scored], return_inverse=True)
+    n = int(b.max()) + 1
+    true_votes = np.bincount(b * k + truth[scored].astype(np.int64), minlength=n * k).reshape(n, k)
+    p = predicted[scored].astype(np.int64)
+    known = p < k
+    pred_votes = np.bincount(b[known] * k + p[known], minlength=n * k).reshape(n, k)
+    right = (pred_votes.sum(axis=1) > 0) & (pred_votes.argmax(axis=1) == true_votes.argmax(axis=1))
+    return float(right.mean())
+
+
 def evaluate_reconstruction(ref_dsm: np.ndarray, ref_dtm: np.ndarray, ref_mask: np.ndarray,
                             test_dsm: np.ndarray, test_mask: np.ndarray, cell_size_m: float,
                             ref_valid: Optional[np.ndarray] = None,

@@ -9,6 +9,7 @@ import pytest
 from roofrecon.core.errors import RoofReconError
 from roofrecon.core.evaluation import (
     evaluate_reconstruction,
+    building_shape_accuracy,
     group_percentile,
     roof_shape_accuracy,
 )
@@ -183,6 +184,20 @@ def test_roof_shape_accuracy_and_confusion():
     assert np.isnan(recall[3])
     with pytest.raises(RoofReconError):
         roof_shape_accuracy(np.array([0, 1]), np.array([0]))
+
+
+def test_building_shape_accuracy_by_majority():
+    building = np.array([0, 0, 0, 1, 1, 1, 2, 2, -1, 3])
+    truth = np.array([1, 1, 0, 3, 3, 3, 0, 0, 2, 255])
+    pred = np.array([1, 0, 0, 2, 2, 3, 255, 255, 2, 0])
+    # Building 0: truth mostly sloped, prediction mostly flat: wrong.
+    # Building 1: truth spherical, prediction mostly cylindrical: wrong. Building 2: no prediction:
+    # wrong. Point of building -1 and building 3 (no truth) are left out. 0 of 3 right.
+    assert building_shape_accuracy(building, truth, pred) == 0.0
+    pred[1] = 1                                   # building 0 now mostly sloped
+    pred[3] = 3                                   # building 1 now mostly spherical
+    assert building_shape_accuracy(building, truth, pred) == pytest.approx(2 / 3)
+    assert np.isnan(building_shape_accuracy(building[:0], truth[:0], pred[:0]))
 
 
 def test_group_percentile_matches_numpy():

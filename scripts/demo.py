@@ -88,9 +88,12 @@ def main():
     else:
         buildings = run_stages(exe, env, have, points, mask, out, args.seed, summary)
     if "roofrecon:evaluate" in have and buildings:
-        result = run(exe, env, "roofrecon:evaluate", BUILDINGS=buildings,
+        labelled = os.path.join(out, "labelled_points.laz")
+        extra = {"POINTS": labelled} if os.path.exists(labelled) else {}
+        result = run(exe, env, "roofrecon:evaluate", BUILDINGS=buildings, **extra,
                      REFERENCE_DSM=scene["TRUTH_DSM"], REFERENCE_DTM=scene["TRUTH_DTM"],
                      REFERENCE_MASK=scene["TRUTH_MASK"], OUTPUT_JSON=os.path.join(out, "evaluation.json"),
+                     OUTPUT_TABLE=os.path.join(out, "evaluation.gpkg"),
                      OUTPUT_HTML=os.path.join(out, "evaluation.html"))
         json_path = result.get("OUTPUT_JSON")
         if json_path and os.path.exists(json_path):

@@ -43,7 +43,8 @@ if command -v lrelease >/dev/null 2>&1 || [ -x /usr/lib/qt5/bin/lrelease ]; then
 fi
 
 QGIS_PROCESS=$(command -v qgis_process.bin || echo /usr/bin/qgis_process.bin)
-QGIS_PLUGINPATH="$REPO/.build/plugins" QT_QPA_PLATFORM=offscreen \
-  "$QGIS_PROCESS" plugins enable roofrecon >/dev/null 2>&1 \
-  || echo "warning: could not enable the plugin for qgis_process (run: make setup)"
+enabled=$(QGIS_PLUGINPATH="$REPO/.build/plugins" QT_QPA_PLATFORM=offscreen \
+  "$QGIS_PROCESS" plugins enable roofrecon 2>&1) \
+  || echo "$enabled" | grep -q "already enabled" \
+  || echo "warning: could not enable the plugin for qgis_process: $enabled"
 echo "== set-up done: plugin at .build/plugins/roofrecon (QGIS_PLUGINPATH=$REPO/.build/plugins)"

@@ -41,48 +41,50 @@ def points_in_rings(points: np.ndarray, rings: Sequence[np.ndarray]) -> np.ndarr
 def ear_clip(ring: np.ndarray) -> np.ndarray:
     """Triangles (T, 3) of indices into a simple open ring without holes (either orientation).
 
-    Each step clips the ear with the largest smallest angle (of a dozen candidates on long rings), so
-    collinear runs of vertices (edges split for neighbouring faces) end up as fans rather than
-    slivers; the slivers left are flipped away."""
+    Each step clips the valid ear with the largest smallest angle, so collinear runs of vertices
+    (edges split for neighbouring faces) end up as fans rather than slivers; slivers left over are
+    flipped away."""
     pts = np.asarray(ring, dtype=np.float64)[:, :2]
     pts = pts - pts.mean(axis=0)
-    idx = list(range(len(pts)))
+    idx = np.arange(len(pts))
     if signed_area(pts) < 0:
-        idx.reverse()
+        idx = idx[::-1]
     tris: List[Tuple[int, int, int]] = []
     scale = max(float(np.ptp(pts, axis=0).max()), 1e-9)
     eps = 1e-12 * scale * scale
     while len(idx) > 3:
-        m = len(idx)
-        best, best_quality, found = None, -1.0, 0
-        for k in range(m):
-            a, b, c = idx[k - 1], idx[k], idx[(k + 1) % m]
-            pa, pb, pc = pts[a], pts[b], pts[c]
-            cross = (pb[0] - pa[0]) * (pc[1] - pb[1]) - (pb[1] - pa[1]) * (pc[0] - pb[0])
-            if cross <= eps:
-                continue
-            # The ear's own corners (and copies of them, bridged holes repeat vertices) do not block it.
+        a, b, c = pts[np.roll(idx, 1)], pts[idx], pts[np.roll(idx, -1)]
+        cross = (b[:, 0] - a[:, 0]) * (c[:, 1] - b[:, 1]) - (b[:, 1] - a[:, 1]) * (c[:, 0] - b[:, 0])
+        quality = _smallest_angles(a, b, c)
+        chosen = None
+        for k in np.flatnonzero(cross > eps)[np.argsort(-quality[cross > eps])]:
+            # The ear's own corners (and copies of them: bridged holes repeat vertices) do not block it.
             others = pts[idx]
-            others = others[~(np.all(others == pa, axis=1) | np.all(others == pb, axis=1)
-                              | np.all(others == pc, axis=1))]
-            if len(others) and _in_triangle(others, pa, pb, pc).any():
-                continue
-            quality = _smallest_angle(pa, pb, pc)
-            if quality > best_quality:
-                best, best_quality = k, quality
-            found += 1
-            if m > 48 and found >= 12:
-                break  # long rings: the best of a dozen ears (the full search is cubic)
-        if best is None:
+            others = others[~(np.all(others == a[k], axis=1) | np.all(others == b[k], axis=1)
+                              | np.all(others == c[k], axis=1))]
+            if not len(others) or not _in_triangle(others, a[k], b[k], c[k]).any():
+                chosen = int(k)
+                break
+        if chosen is None:
             # Only flat or reflex corners left: clip a flat one (a zero-area triangle keeps the edges).
-            flat = [k for k in range(m) if abs(_cross3(pts, idx[k - 1], idx[k], idx[(k + 1) % m])) <= eps]
-            if not flat:
+            flat = np.flatnonzero(np.abs(cross) <= eps)
+            if not len(flat):
                 raise RoofReconError("Cannot triangulate a self-intersecting polygon")
-            best = flat[0]
-        tris.append((idx[best - 1], idx[best], idx[(best + 1) % m]))
-        del idx[best]
-    tris.append(tuple(idx))
+            chosen = int(flat[0])
+        m = len(idx)
+        tris.append((int(idx[chosen - 1]), int(idx[chosen]), int(idx[(chosen + 1) % m])))
+        idx = np.delete(idx, chosen)
+    tris.append(tuple(int(i) for i in idx))
     return _flip_slivers(pts, np.asarray(tris, dtype=np.int64).reshape(-1, 3))
+
+
+def _smallest_angles(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
+    """Smallest interior angle of each triangle (a, b, c), radians."""
+    def angle(p, q, r):
+        u, v = q - p, r - p
+        norm = np.maximum(np.linalg.norm(u, axis=1) * np.linalg.norm(v, axis=1), 1e-300)
+        return np.arccos(np.clip(np.einsum("ij,ij->i", u, v) / norm, -1.0, 1.0))
+    return np.minimum(np.minimum(angle(a, b, c), angle(b, c, a)), angle(c, a, b))
 
 
 def _flip_slivers(pts: np.ndarray, tris: np.ndarray, ratio: float = 1e-3) -> np.ndarray:
@@ -114,17 +116,6 @@ def _flip_slivers(pts: np.ndarray, tris: np.ndarray, ratio: float = 1e-3) -> np.
         if not flipped:
             stuck.add(t)
     return tris
-
-
-def _smallest_angle(a, b, c) -> float:
-    def angle(p, q, r):
-        u, v = q - p, r - p
-        return np.arccos(np.clip(u @ v / max(np.linalg.norm(u) * np.linalg.norm(v), 1e-300), -1.0, 1.0))
-    return float(min(angle(a, b, c), angle(b, c, a), angle(c, a, b)))
-
-
-def _cross3(pts, a, b, c) -> float:
-    return (pts[b, 0] - pts[a, 0]) * (pts[c, 1] - pts[b, 1]) - (pts[b, 1] - pts[a, 1]) * (pts[c, 0] - pts[b, 0])
 
 
 def _in_triangle(p: np.ndarray, a, b, c) -> np.ndarray:

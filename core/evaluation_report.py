@@ -48,7 +48,7 @@ def ddsm_map_png(ddsm: np.ndarray, limit_m: Optional[float] = None) -> str:
     if limit_m is None:
         limit_m = float(np.percentile(finite, 98)) if finite.size else 1.0
     limit_m = max(limit_m, 0.1)
-    fig, ax = _figure((6, 5))
+    fig, ax = _figure((8, 6.5))
     image = ax.imshow(ddsm, cmap="RdBu_r", vmin=-limit_m, vmax=limit_m, interpolation="nearest")
     fig.colorbar(image, ax=ax, label="test DSM - reference DSM (m)")
     ax.set_title("Height error dDSM")
@@ -61,7 +61,7 @@ def error_class_map_png(classes: np.ndarray) -> str:
     from matplotlib.colors import ListedColormap
     from matplotlib.patches import Patch
 
-    fig, ax = _figure((6, 5))
+    fig, ax = _figure((8, 6.5))
     ax.imshow(classes, cmap=ListedColormap(ERROR_COLOURS), vmin=-0.5, vmax=4.5, interpolation="nearest")
     names = ("no data", "background", "TP", "FN (missed)", "FP (extra)")
     ax.legend(handles=[Patch(color=c, label=n) for c, n in zip(ERROR_COLOURS, names)][1:],

@@ -12,6 +12,7 @@ from qgis.core import (
 )
 
 from . import common
+from .layers import style_model_outputs
 from ..qgis_compat import SOURCE_VECTOR, WKB_MULTIPOLYGONZ, WKB_POLYGON, WKB_POLYGONZ
 
 ALPHA = "ALPHA"
@@ -124,6 +125,7 @@ class BuildModelsAlgorithm(common.RoofReconAlgorithm):
         for m in models:
             if m.status != "ok":
                 feedback.pushInfo(self.tr("building {}: {} ({})").format(m.building_id, m.status, m.reason))
+        style_model_outputs(context, results)
         return results
 
     def primitives(self, parameters, context, cloud, feedback):

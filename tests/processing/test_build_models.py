@@ -108,3 +108,21 @@ def test_points_without_labels_are_refused(roofrecon_provider, tmp_path):
         processing.run("roofrecon:buildmodels", {"POINTS": points, "CRS": "EPSG:2154", "DTM": dtm,
                                                  "ROOFS": "memory:", "BUILDINGS": "memory:",
                                                  "FOOTPRINTS": "memory:"})
+
+
+def test_outputs_loaded_into_the_project_are_styled(roofrecon_provider, inputs, tmp_path):
+    import processing
+    from qgis.core import QgsProcessingContext, QgsProcessingOutputLayerDefinition, QgsProject
+
+    points, dtm, _ = inputs
+    project = QgsProject.instance()
+    context = QgsProcessingContext()
+    context.setProject(project)
+    result = processing.run("roofrecon:buildmodels", {
+        "POINTS": points, "CRS": "EPSG:2154", "DTM": dtm,
+        "ROOFS": QgsProcessingOutputLayerDefinition(str(tmp_path / "roofs.gpkg"), project),
+        "BUILDINGS": QgsProcessingOutputLayerDefinition(str(tmp_path / "buildings.gpkg"), project),
+        "FOOTPRINTS": "memory:"}, context=context)
+    for key in ("ROOFS", "BUILDINGS"):
+        assert context.willLoadLayerOnCompletion(result[key])
+        assert context.layerToLoadOnCompletionDetails(result[key]).postProcessor() is not None

@@ -34,7 +34,7 @@ def _fit_from_moments(count, s1, s2):
 
 
 def _noise_bump(count, s1, s2, normal, a, b, params: RansacParameters, max_share: float = 0.25,
-                max_rms_factor: float = 1.5):
+                max_rms_factor: float = 2.0):
     """Pairs where the smaller plane is a patch of correlated noise on the larger one: it holds at most
     max_share of the larger plane's points and lies within max_rms_factor x the threshold (RMS) of it."""
     big = np.where(count[a] >= count[b], a, b)

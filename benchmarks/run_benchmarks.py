@@ -195,7 +195,8 @@ def markdown(entries, commit, models):
     if sized:
         stage_names = list(dict.fromkeys(r["name"] for e in sized for r in e["stages"]))
         head = " | ".join(f"{e['tile_size_m']:g} m ({e['points'] / 1000:.0f}k pts)" for e in sized)
-        lines += ["", "## Time (s) and peak memory (MB RSS) per stage and tile size", "",
+        lines += ["", "## Time (s) and peak memory per stage and tile size", "",
+                  "Process RSS at the stage's peak, and (+) its rise above the RSS when the stage began.", "",
                   f"| stage | {head} |", "|---|" + "---|" * len(sized)]
         for stage in stage_names:
             cells = []
@@ -204,7 +205,7 @@ def markdown(entries, commit, models):
                 if r is None or r["status"] != "ok":
                     cells.append(r["status"] if r else "-")
                 else:
-                    cells.append(f"{r['seconds']:.1f} s / {r['peak_mb']:.0f} MB")
+                    cells.append(f"{r['seconds']:.1f} s / {r['peak_mb']:.0f} MB (+{r['extra_mb']:.0f})")
             lines.append(f"| {stage} | " + " | ".join(cells) + " |")
         lines.append("| total | " + " | ".join(f"{e['seconds_total']:.0f} s" for e in sized) + " |")
     problems = sorted({f"{r['name']}: {r['status']} ({r['note']})" for e in entries for r in e["stages"]

@@ -24,7 +24,7 @@ from .roof_boundary import roof_outline
 from .roof_topology import roof_topology
 
 __all__ = ["RoofFace", "Surface", "BuildingModel", "build_building_models", "model_triangles",
-           "solid_is_closed", "primitive_height"]
+           "solid_is_closed", "primitive_height", "outlines_by_building"]
 
 MAX_ROOF_SLOPE_DEG = 75.0   # steeper planes are walls, not roofs
 LEVEL_GAP_M = 1.5           # roof parts whose typical heights differ more are separate LoD1.3 blocks
@@ -264,6 +264,32 @@ def _model_building(bid: int, xyz: np.ndarray, pids: np.ndarray, prims: List[Roo
     dz = (xyz[scored, 2] - zm)[np.isfinite(zm)] if len(zm) else zm
     model.rmse_m = float(np.sqrt(np.mean(dz ** 2))) if len(dz) else float("nan")
     return faces, model
+
+
+def outlines_by_building(xy: np.ndarray, cluster_id: np.ndarray, outlines: Sequence[Polygon]) -> Dict[int, Polygon]:
+    """Footprints for build_building_models from given outlines (cadastre, mask polygons): each
+    outline goes to the cluster with most points inside it (outlines of one cluster are merged);
+    an outline without points gets a new building id, so it is reported as a building without points."""
+    xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+    cluster_id = np.asarray(cluster_id).reshape(-1)
+    inside_cluster = cluster_id >= 0
+    next_id = int(cluster_id.max()) + 1 if inside_cluster.any() else 0
+    parts: Dict[int, List[Polygon]] = defaultdict(list)
+    for outline in outlines:  # loop over outlines, points tested in each one's bounding box
+        outline = _largest_polygon(outline)
+        if outline.is_empty:
+            continue
+        xmin, ymin, xmax, ymax = outline.bounds
+        near = np.flatnonzero(inside_cluster & (xy[:, 0] >= xmin) & (xy[:, 0] <= xmax)
+                              & (xy[:, 1] >= ymin) & (xy[:, 1] <= ymax))
+        rings = [np.asarray(outline.exterior.coords)[:-1]] + [np.asarray(r.coords)[:-1] for r in outline.interiors]
+        hits = cluster_id[near[points_in_rings(xy[near], rings)]] if len(near) else np.zeros(0, np.int64)
+        if len(hits):
+            parts[int(np.bincount(hits).argmax())].append(outline)
+        else:
+            parts[next_id].append(outline)
+            next_id += 1
+    return {b: _largest_polygon(unary_union(p)) for b, p in parts.items()}
 
 
 def build_building_models(xyz, cluster_id, primitive_id, primitives: Sequence[RoofPrimitive], dtm: Raster,

@@ -13,9 +13,10 @@ from qgis.core import (
 
 from . import common
 from .layers import style_model_outputs
-from ..qgis_compat import SOURCE_VECTOR, WKB_MULTIPOLYGONZ, WKB_POLYGON, WKB_POLYGONZ
+from ..qgis_compat import SOURCE_VECTOR, SOURCE_VECTOR_POLYGON, WKB_MULTIPOLYGONZ, WKB_POLYGON, WKB_POLYGONZ
 
 ALPHA = "ALPHA"
+OUTLINES = "OUTLINES"
 CITYJSON = "CITYJSON"
 OBJ = "OBJ"
 ROOF_FIELDS = [("building_id", int), ("primitive_id", int), ("roof_shape", int), ("shape", str), ("kind", str),
@@ -53,6 +54,8 @@ class BuildModelsAlgorithm(common.RoofReconAlgorithm):
             "floor: one closed solid per building at LoD2.2, plus LoD1.2 (footprint extruded to the median "
             "roof height) and LoD1.3 (one block per roof level), which stand in when the roof fit fails. "
             "Every building gets a row in BUILDINGS with its status and the reason for a fallback. "
+            "OUTLINES (optional, e.g. cadastre footprints or the building mask as polygons) replace the "
+            "outlines traced from the points; an outline without points gets a 'failed' row. "
             "PRIMITIVES is the layer written by 'Fit roof primitives'; without it, planes, cylinders and "
             "spheres are re-fitted by least squares to the points of each primitive_id.")
 
@@ -61,6 +64,9 @@ class BuildModelsAlgorithm(common.RoofReconAlgorithm):
         self.addParameter(QgsProcessingParameterFeatureSource(
             common.PRIMITIVES, self.tr("Roof primitives"), [SOURCE_VECTOR], optional=True))
         self.addParameter(QgsProcessingParameterRasterLayer(common.DTM, self.tr("DTM")))
+        self.addParameter(QgsProcessingParameterFeatureSource(
+            OUTLINES, self.tr("Building outlines (optional: cadastre or mask polygons used as footprints)"),
+            [SOURCE_VECTOR_POLYGON], optional=True))
         self.addParameter(QgsProcessingParameterNumber(
             ALPHA, self.tr("Alpha-shape radius (m, 0 = from the point spacing)"),
             QgsProcessingParameterNumber.Double, 0.0, minValue=0.0, maxValue=50.0))
@@ -87,10 +93,11 @@ class BuildModelsAlgorithm(common.RoofReconAlgorithm):
         common.check_same_crs(self, cloud, dtm, self.tr("DTM"))
         primitives = self.primitives(parameters, context, cloud, feedback)
         alpha = self.parameterAsDouble(parameters, ALPHA, context) or None
+        footprints = self.outlines(parameters, context, cloud)
         with common.core_errors():
             faces, models = build_building_models(
                 cloud.xyz, cloud.dimension(CLUSTER_ID), cloud.dimension(PRIMITIVE_ID), primitives, dtm,
-                alpha_m=alpha, progress=common.core_progress(feedback).part(0.0, 0.9))
+                footprints=footprints, alpha_m=alpha, progress=common.core_progress(feedback).part(0.0, 0.9))
         crs = common.qgis_crs(cloud.crs_wkt)
         params = {p.primitive_id: p for p in primitives}
         roof_rows = [(_geometry(f.polygon), [f.building_id, f.primitive_id, f.roof_shape, ROOF_SHAPES[f.roof_shape]
@@ -127,6 +134,33 @@ class BuildModelsAlgorithm(common.RoofReconAlgorithm):
                 feedback.pushInfo(self.tr("building {}: {} ({})").format(m.building_id, m.status, m.reason))
         style_model_outputs(context, results)
         return results
+
+    def outlines(self, parameters, context, cloud):
+        """{building id: footprint} from the OUTLINES layer (in the points' CRS), or None."""
+        from shapely import wkb
+
+        from qgis.core import QgsCoordinateTransform
+
+        from ..core.building_model import outlines_by_building
+        from ..core.point_cloud import CLUSTER_ID
+
+        source = self.parameterAsSource(parameters, OUTLINES, context) if parameters.get(OUTLINES) else None
+        if source is None:
+            return None
+        crs = common.qgis_crs(cloud.crs_wkt)
+        transform = None
+        if crs.isValid() and source.sourceCrs().isValid() and source.sourceCrs() != crs:
+            transform = QgsCoordinateTransform(source.sourceCrs(), crs, context.transformContext())
+        polygons = []
+        for feature in source.getFeatures(QgsFeatureRequest()):
+            geometry = QgsGeometry(feature.geometry())
+            if geometry.isEmpty():
+                continue
+            if transform is not None:
+                geometry.transform(transform)
+            shape = wkb.loads(bytes(geometry.asWkb()))
+            polygons.extend(getattr(shape, "geoms", [shape]))
+        return outlines_by_building(cloud.xyz[:, :2], cloud.dimension(CLUSTER_ID), polygons)
 
     def primitives(self, parameters, context, cloud, feedback):
         """Primitives from the PRIMITIVES layer, refitted to the points where none is given."""

@@ -149,3 +149,20 @@ def test_cancel_stops_the_run():
     progress = Progress(report=calls.append, is_canceled=lambda: len(calls) >= 2)
     with pytest.raises(Canceled):
         build_building_models(xyz, cid, pid, prims, mr.flat_dtm(), progress=progress)
+
+
+def test_given_outlines_become_the_footprints():
+    from shapely.geometry import box
+
+    from roofrecon.core.building_model import outlines_by_building
+
+    xyz, cid, pid, prims, _ = mr.scene(names=("gable", "hip"))
+    outlines = [box(-0.2, -0.2, 12.2, 8.2), box(25.0, 0.0, 39.0, 10.0), box(100, 100, 108, 106)]
+    footprints = outlines_by_building(xyz[:, :2], cid, outlines)
+    assert sorted(footprints) == [0, 1, 2]
+    assert footprints[0].equals(outlines[0]) and footprints[2].equals(outlines[2])
+    faces, models = build_building_models(xyz, cid, pid, prims, mr.flat_dtm(), footprints=footprints)
+    by_id = {m.building_id: m for m in models}
+    assert by_id[0].status == "ok" and by_id[0].footprint.equals(outlines[0])
+    assert solid_problems(by_id[1].surfaces["2.2"]) == []
+    assert by_id[2].status == "failed" and "no points" in by_id[2].reason

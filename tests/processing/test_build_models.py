@@ -126,3 +126,23 @@ def test_outputs_loaded_into_the_project_are_styled(roofrecon_provider, inputs, 
     for key in ("ROOFS", "BUILDINGS"):
         assert context.willLoadLayerOnCompletion(result[key])
         assert context.layerToLoadOnCompletionDetails(result[key]).postProcessor() is not None
+
+
+def test_outlines_replace_the_traced_footprints(roofrecon_provider, inputs, tmp_path):
+    import processing
+    from qgis.core import QgsFeature, QgsGeometry, QgsVectorLayer
+
+    points, dtm, _ = inputs
+    layer = QgsVectorLayer("Polygon?crs=EPSG:2154", "outlines", "memory")
+    for wkt in ("POLYGON((-0.2 -0.2, 12.2 -0.2, 12.2 8.2, -0.2 8.2, -0.2 -0.2))",
+                "POLYGON((200 200, 210 200, 210 210, 200 210, 200 200))"):     # no points inside
+        feature = QgsFeature()
+        feature.setGeometry(QgsGeometry.fromWkt(wkt))
+        layer.dataProvider().addFeature(feature)
+    result = processing.run("roofrecon:buildmodels", {
+        "POINTS": points, "CRS": "EPSG:2154", "DTM": dtm, "OUTLINES": layer,
+        "ROOFS": "memory:", "BUILDINGS": "memory:", "FOOTPRINTS": "memory:"})
+    rows = {f["building_id"]: f for f in result["BUILDINGS"].getFeatures()}
+    assert len(rows) == 4 and rows[3]["status"] == "failed"
+    footprint = {f["building_id"]: f for f in result["FOOTPRINTS"].getFeatures()}[0]
+    assert footprint.geometry().area() == pytest.approx(12.4 * 8.4)

@@ -97,15 +97,13 @@ def score_scene(name, result, truth_dsm, truth_dtm, truth_mask, out_dir):
     ref_dtm = truth_dtm.array.astype(np.float64)
     ref_mask = truth_mask.array > 0
     dsm, mask, ids = rasterize_models(result.triangles, truth_dsm.transform, truth_dsm.shape, fill=ref_dtm)
-    t0 = time.perf_counter()
     scores = evaluate_reconstruction(ref_dsm, ref_dtm, ref_mask, dsm, mask, truth_dsm.cell_size,
                                      test_ids=ids, truth_shapes=result.truth_shape,
                                      predicted_shapes=result.roof_shape)
-    seconds = time.perf_counter() - t0
     safe = "".join(c if c.isalnum() else "_" for c in name).strip("_")
     report = write_evaluation_report(str(out_dir / f"report_{safe}.html"), scores, ref_dsm, dsm, ref_mask,
                                      mask, title=f"RoofRecon benchmark: {name}")
-    return scores, seconds, report
+    return scores, report
 
 
 def run_scene(name, cloud, input_mask, truth, seed, models, out_dir, tile_size=None):
@@ -114,7 +112,7 @@ def run_scene(name, cloud, input_mask, truth, seed, models, out_dir, tile_size=N
     truth_dsm, truth_dtm, truth_mask = truth
     t0 = time.perf_counter()
     result = run_pipeline(cloud, input_mask, seed, roof_models=models)
-    entry = dict(scene=name, points=len(cloud), tile_size_m=tile_size, seed=seed,
+    entry = dict(scene=name, points=len(cloud), tile_size_m=tile_size, pipeline_seed=seed,
                  shape_source=result.shape_source, buildings_modelled=result.n_buildings_modelled,
                  stages=[r.__dict__ for r in result.log.records])
     if result.truth_shape is not None:
@@ -131,7 +129,7 @@ def run_scene(name, cloud, input_mask, truth, seed, models, out_dir, tile_size=N
                      out_dir, needs_ok=bool(result.triangles))
     entry["stages"].append(log.records[0].__dict__)
     if scored is not None:
-        scores, _, report = scored
+        scores, report = scored
         entry["scores"] = {k: v for k, v in scores.as_dict().items() if k not in ("per_building",)}
         entry["error_budget"] = error_budget(scores)
         entry["report"] = os.path.relpath(report, REPO)

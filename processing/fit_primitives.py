@@ -63,7 +63,9 @@ class FitPrimitivesAlgorithm(common.RoofReconAlgorithm):
             "points get cylinders and spheres by RANSAC, and what those reject is fitted with planes. "
             "Outputs the points with primitive_id and one row per primitive (parameters, slope, azimuth, "
             "RMSE, inlier count, pyramid level; geometry: convex hull of its points). METHOD also offers "
-            "the baselines the paper compares with. Same seed, same result.")
+            "the baselines the paper compares with. The defaults suit satellite clouds after 'Smooth and "
+            "fill roofs'; for unsmoothed clouds use a threshold of about 0.8 m (distance sigma 0.5 m), for "
+            "airborne lidar about 0.15 m (sigma 0.1 m). Same seed, same result.")
 
     def initAlgorithm(self, config=None):
         common.add_points_parameter(self, "Labelled building points with cluster_id and roof_shape (LAS/LAZ)")

@@ -144,7 +144,7 @@ def fmt(v, digits=2):
 
 
 def markdown(entries, commit, models):
-    lines = [f"# RoofRecon benchmark ({commit}, {datetime.datetime.utcnow():%Y-%m-%d %H:%M} UTC)", ""]
+    lines = [f"# RoofRecon benchmark ({commit}, {datetime.datetime.now(datetime.timezone.utc):%Y-%m-%d %H:%M} UTC)", ""]
     names = [n for n, _ in ROOF_MODELS]
     lines += ["## Roof-shape segmentation accuracy (%): per point, and per building (majority shape)", "",
               "| scene | " + " | ".join(f"{n}: points | {n}: buildings" for n in names) + " |",

@@ -31,6 +31,7 @@ NUMBERS = [
     ("SIGMA_DIS", "sigma_dis_m", "Distance weight sigma (m)", float, 0.01, 10.0),
     ("SIGMA_NV", "sigma_nv", "Normal weight sigma", float, 0.01, 10.0),
     ("SIGMA_RGB", "sigma_rgb", "Colour weight sigma (colours 0-1)", float, 0.01, 10.0),
+    ("MAX_PLANE_MSE", "max_plane_mse_m2", "Maximum plane MSE (m²)", float, 0.0001, 100.0),
     ("ITERATIONS", "iterations", "Hypotheses per primitive (at most)", int, 16, 100000),
     ("MIN_POINTS", "min_points", "Minimum points per roof primitive", int, 3, 1000000),
     ("LEVELS", "levels", "Pyramid levels", int, 1, 6),
@@ -64,8 +65,8 @@ class FitPrimitivesAlgorithm(common.RoofReconAlgorithm):
             "Outputs the points with primitive_id and one row per primitive (parameters, slope, azimuth, "
             "RMSE, inlier count, pyramid level; geometry: convex hull of its points). METHOD also offers "
             "the baselines the paper compares with. The defaults suit satellite clouds after 'Smooth and "
-            "fill roofs'; for unsmoothed clouds use a threshold of about 0.8 m (distance sigma 0.5 m), for "
-            "airborne lidar about 0.15 m (sigma 0.1 m). Same seed, same result.")
+            "fill roofs'; for unsmoothed clouds use a threshold of about 0.8 m (distance sigma 0.5 m, MSE "
+            "0.25 m²), for airborne lidar about 0.15 m (sigma 0.1 m, MSE 0.01 m²). Same seed, same result.")
 
     def initAlgorithm(self, config=None):
         common.add_points_parameter(self, "Labelled building points with cluster_id and roof_shape (LAS/LAZ)")

@@ -155,14 +155,16 @@ def best_fitting_labels(xyz: np.ndarray, point_label: np.ndarray, primitives: Se
         return point_label
     lab = point_label[ok]
     _, nn = cKDTree(xyz[ok, :2]).query(xyz[ok, :2], k=k)
-    cand = lab[nn]                                                        # (n, k) candidate labels
-    heights = np.column_stack([p.height_at(xyz[ok, :2]) for p in primitives])
-    rows = np.repeat(np.arange(len(ok))[:, None], k, axis=1)
-    residual = np.abs(xyz[ok, 2][:, None] - heights[rows, cand])
-    residual = np.where(np.isfinite(residual), residual, np.inf)
+    cand = np.column_stack([lab, lab[nn]])                                # own label, then neighbours'
+    residual = np.full(cand.shape, np.inf)
+    for j, prim in enumerate(primitives):  # each primitive evaluated only where it is a candidate
+        hit = cand == j
+        rows = np.flatnonzero(hit.any(axis=1))
+        if len(rows):
+            r = np.abs(xyz[ok[rows], 2] - prim.height_at(xyz[ok[rows], :2]))
+            residual[rows] = np.where(hit[rows], np.where(np.isfinite(r), r, np.inf)[:, None], residual[rows])
     best = cand[np.arange(len(ok)), np.argmin(residual, axis=1)]
-    own = np.abs(xyz[ok, 2] - heights[np.arange(len(ok)), lab])
-    own = np.where(np.isfinite(own), own, np.inf)
+    own = residual[:, 0]
     switch = residual.min(axis=1) < own - margin_m
     out = point_label.copy()
     out[ok[switch]] = best[switch]

@@ -120,6 +120,10 @@ build_base() {
   debootstrap --variant=minbase "$SUITE" "$ROOT" "$MIRROR" > "$ROOT.debootstrap.log" 2>&1 \
     || { tail -n 20 "$ROOT.debootstrap.log" >&2; die "debootstrap failed (log: $ROOT.debootstrap.log)"; }
   log "debootstrap took $(( $(now) - t0 )) s"
+  # A throw-away test root: no fsync per file, no docs, man pages or message catalogues.
+  printf '%s\n' force-unsafe-io 'path-exclude=/usr/share/doc/*' 'path-exclude=/usr/share/man/*' \
+    'path-exclude=/usr/share/info/*' 'path-exclude=/usr/share/locale/*' > "$ROOT/etc/dpkg/dpkg.cfg.d/roofrecon"
+  printf '%s\n' 'Acquire::Languages "none";' 'APT::Install-Recommends "false";' > "$ROOT/etc/apt/apt.conf.d/90roofrecon"
   echo "$BASE_HASH" > "$ROOT/$BASE_MARKER"
 }
 

@@ -10,8 +10,9 @@
 #   scripts/qgis340_root.sh clean                     delete the cached root
 #
 # Environment: QGIS340_ROOT (default .cache/qgis340-root), DEBIAN_MIRROR (default: the host's own
-# Debian mirror from /etc/apt). Needs root (debootstrap, chroot, mount). Mounts live in a private
-# mount namespace (unshare) and are also unmounted by a trap, so none outlive the run.
+# Debian mirror from /etc/apt). Needs root (debootstrap, chroot, mount). Each run lives in private
+# mount and PID namespaces (unshare; mounts also unmounted by a trap), so no mount or process
+# outlives it, even when it fails or is killed. Prints the time of each build step and of the suite.
 set -euo pipefail
 
 REPO=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd -P)
@@ -242,7 +243,8 @@ case "$cmd" in
     run_inside "$REPO" bash -c 'qgis_process.bin plugins enable roofrecon >/dev/null 2>&1 || true; exec "$@"' \
       enable "$@" ;;
   clean)
+    exec 9>"$ROOT.lock"; flock -x 9
     [ -z "$(mounts_under "$ROOT")" ] || die "something is mounted under $ROOT"
     rm -rf --one-file-system "$ROOT" "$ROOT".*.log; log "removed $ROOT" ;;
-  *) sed -n '2,15p' "$0"; exit 2 ;;
+  *) sed -n '2,16p' "$0"; exit 2 ;;
 esac

@@ -8,7 +8,8 @@ Prints Markdown tables and writes bench_output/bench_ransac.json.
 - Synthetic: held-out scenes (seeds 0-9; the defaults were tuned on seeds 100-103) of the scene
   generator (0.4 m RMS correlated noise, voids, smeared edges). cluster_id = truth building id and
   roof_shape = truth roof shape stand in for the earlier stages; the points are smoothed first as in
-  the paper (median filter + moving least squares of core/preprocessing; --raw skips that).
+  the paper (median filter + moving least squares of core/preprocessing; --raw skips that and uses
+  the thresholds for unsmoothed clouds, RAW_PARAMS).
   Per true plane (ISPRS style, one-to-one): a true plane and a fitted primitive match when each covers
   >= 50 % of the other's points; completeness = matched / true planes, correctness = matched / fitted
   primitives (primitives lying >= 50 % on roof clutter the truth does not model are not counted);
@@ -51,6 +52,7 @@ METHODS = (("hierarchical", "multi-cue hierarchical RANSAC"), ("multicue", "mult
            ("plain", "plain iterative RANSAC"), ("region_growing", "region growing, loose"),
            ("region_growing_strict", "region growing, strict"))
 LIDAR_PARAMS = dict(distance_threshold_m=0.15, sigma_dis_m=0.1, max_plane_mse_m2=0.01, min_points=50)
+RAW_PARAMS = dict(distance_threshold_m=0.8, sigma_dis_m=0.5, max_plane_mse_m2=0.25)  # unsmoothed clouds
 
 
 def smoothed(xyz, cluster_id, roof):
@@ -99,7 +101,7 @@ def plane_errors(xyz, truth, prims, q, faces):
 def synthetic(seeds, size_m, raw):
     rows = {m: dict(found=0, correct=0, n_true=0, n_fitted=0, over=0, under=0, angles=[], offsets=[],
                     radius=[], seconds=0.0, buildings=0, points=0) for m, _ in METHODS}
-    params = RansacParameters()
+    params = RansacParameters(**RAW_PARAMS) if raw else RansacParameters()
     for seed in seeds:
         xyz, rgb, bid, shape, truth, faces = scene_input(seed, size_m, raw)
         n_buildings = len(np.unique(bid[(bid >= 0) & (shape <= 3)]))
@@ -210,7 +212,7 @@ def fmt(v, d=2):
 
 def markdown(syn, grow, tile_row, lidar_rows, args):
     lines = [f"### Roof primitive fitting on synthetic scenes (seeds {args.seeds}, {args.size:g} m, "
-             f"{'raw' if args.raw else 'smoothed'} points)", "",
+             f"{'raw points, thresholds ' + str(RAW_PARAMS) if args.raw else 'smoothed points, default thresholds'})", "",
              "| method | completeness | correctness | true planes | fitted | over-seg. | under-seg. | "
              "angle err. median (deg) | offset err. median (m) | curved radius err. median (%) | CPU s per building |",
              "|---|---|---|---|---|---|---|---|---|---|---|"]
@@ -264,7 +266,7 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--seeds", default="0-9")
     ap.add_argument("--size", type=float, default=150.0)
-    ap.add_argument("--raw", action="store_true", help="fit the raw points (no smoothing)")
+    ap.add_argument("--raw", action="store_true", help="fit the raw points (no smoothing), raw-cloud thresholds")
     ap.add_argument("--no-growth", action="store_true")
     ap.add_argument("--no-lidar", action="store_true")
     ap.add_argument("--tile-million", type=float, default=6.0, help="0: no tile run")

@@ -162,15 +162,18 @@ def main(argv=None) -> int:
     # Throughput: the synthesized model over the largest scene's clusters, torch threads as set.
     label, xyz, rgb, cid, _ = next(iter(held_out_scenes(1, max(args.size, 300.0))))
     from roofrecon.core.roof_shape import segment_roof_shapes
-    t = time.perf_counter()
+    t, cpu = time.perf_counter(), time.process_time()
     segment_roof_shapes(xyz, cid, rgb, model=models["synthesized"], seed=0)
-    dt = time.perf_counter() - t
+    dt, dcpu = time.perf_counter() - t, time.process_time() - cpu
     n = int((cid >= 0).sum())
     load = os.getloadavg()[0]
-    print(f"\nThroughput: {n} cluster points in {dt:.2f} s = {n / dt:,.0f} points/s "
-          f"({args.threads} torch threads, load average {load:.1f} on {os.cpu_count()} cores)")
+    # On a shared machine wall time mostly measures the other jobs; CPU time says what the work costs.
+    print(f"\nThroughput: {n} cluster points in {dt:.2f} s wall = {n / dt:,.0f} points/s "
+          f"({args.threads} torch threads, load average {load:.1f} on {os.cpu_count()} cores); "
+          f"{dcpu:.2f} CPU-s = {n / dcpu:,.0f} points per CPU-second")
 
-    out = {"scenes": scene_rows, "real": real_rows, "throughput_points_per_s": n / dt, "threads": args.threads,
+    out = {"scenes": scene_rows, "real": real_rows, "throughput_points_per_s": n / dt,
+           "points_per_cpu_second": n / dcpu, "threads": args.threads,
            "load_average": load,
            "totals": {k: {n_: {"confusion": v["confusion"].tolist(), "curved": v["curved"],
                                "points_per_s": v["points"] / max(v["seconds"], 1e-9)}

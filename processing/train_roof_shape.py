@@ -86,7 +86,7 @@ class TrainRoofShapeAlgorithm(common.RoofReconAlgorithm):
                     raise QgsProcessingException(self.tr("The training points have no '{}' dimension").format(name))
             with common.core_errors():
                 roofs = roofs_from_labelled_points(cloud.xyz, cloud.rgb, cloud.extra[CLUSTER_ID],
-                                                   cloud.extra[label], points, seed)
+                                                   cloud.extra[label], points)
             described = f"labelled points {common.points_path(self, parameters, context)} ({label})"
         else:
             source = SOURCES[self.parameterAsEnum(parameters, SOURCE, context)]

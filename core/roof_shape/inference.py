@@ -63,7 +63,7 @@ def _equal_chunks(xy: np.ndarray, n_chunks: int) -> List[np.ndarray]:
     return out
 
 
-def cluster_tiles(xy: np.ndarray, budget: int, rng=None) -> List[np.ndarray]:
+def cluster_tiles(xy: np.ndarray, budget: int) -> List[np.ndarray]:
     """Overlapping tiles (sorted index arrays of `budget` points) covering every point of a cluster:
     each disjoint chunk of about budget / TILE_OVERLAP points, plus the points nearest its centre
     up to the budget, so every point is voted on with context around it."""
@@ -85,11 +85,11 @@ def _tile_weight(xy: np.ndarray) -> np.ndarray:
     return np.maximum(1.0 - d2 / max(float(d2.max()), 1e-9), 0.05)
 
 
-def _segment_cluster(torch, net, xyz, rgb, budget, rng) -> np.ndarray:
+def _segment_cluster(torch, net, xyz, rgb, budget) -> np.ndarray:
     """Averaged softmax votes (n, 4) of the tiles covering one cluster."""
     n = len(xyz)
     nbhd = F.cluster_neighbourhoods(xyz)
-    tiles = cluster_tiles(xyz[:, :2], budget, rng)
+    tiles = cluster_tiles(xyz[:, :2], budget)
     members, weighted, weights = [], [], []
     for start in range(0, len(tiles), TILES_PER_BATCH):  # loop over batches of tiles
         batch = tiles[start:start + TILES_PER_BATCH]
@@ -118,12 +118,16 @@ def segment_roof_shapes(xyz: np.ndarray, cluster_id: np.ndarray, rgb: Optional[n
                         model=None, seed: int = 0,
                         progress: Progress = NO_PROGRESS) -> Tuple[np.ndarray, np.ndarray]:
     """roof_shape (uint8, 0 flat, 1 sloped, 2 cylindrical, 3 spherical, 255 none) and roof_shape_prob
-    (float32) per point. Points with cluster_id < 0, and clusters too small or degenerate, get 255."""
+    (float32) per point. Points with cluster_id < 0, and clusters too small or degenerate, get 255.
+    `seed` is part of the stage contract; tiling and the network in eval mode are deterministic, so
+    the labels do not depend on it."""
     torch = _import_torch()
     xyz = np.asarray(xyz, dtype=np.float64).reshape(-1, 3)
     cluster_id = np.asarray(cluster_id).reshape(-1)
     if len(cluster_id) != len(xyz):
         raise RoofReconError(f"{len(cluster_id)} cluster ids for {len(xyz)} points")
+    if not np.isfinite(xyz[cluster_id >= 0]).all():
+        raise RoofReconError("Building points with NaN or infinite coordinates: remove them first")
     if rgb is not None:
         rgb = np.asarray(rgb, dtype=np.float32).reshape(-1, 3)
         if len(rgb) != len(xyz):
@@ -134,7 +138,6 @@ def segment_roof_shapes(xyz: np.ndarray, cluster_id: np.ndarray, rgb: Optional[n
     net = model.net
     net.eval()
     budget = model.points_per_sample
-    rng = np.random.default_rng(seed)
     shape = np.full(len(xyz), SHAPE_NONE, np.uint8)
     prob = np.zeros(len(xyz), np.float32)
     in_cluster = np.flatnonzero(cluster_id >= 0)
@@ -150,7 +153,7 @@ def segment_roof_shapes(xyz: np.ndarray, cluster_id: np.ndarray, rgb: Optional[n
             progress.info(f"Cluster {int(cid)}: no roof shape, {reason}")
         else:
             pts = xyz[idx] - xyz[idx].mean(axis=0)  # local frame: UTM offsets cost float32 precision
-            votes = _segment_cluster(torch, net, pts, None if rgb is None else rgb[idx], budget, rng)
+            votes = _segment_cluster(torch, net, pts, None if rgb is None else rgb[idx], budget)
             shape[idx] = votes.argmax(axis=1).astype(np.uint8)
             prob[idx] = votes.max(axis=1).astype(np.float32)
         done += len(idx)

@@ -57,11 +57,11 @@ class RoofShapeNet(nn.Module):
         point = _apply(self.point_mlp, features)
         geom = torch.cat([features[..., 0:3] * EDGE_OFFSET_SCALE, features[..., 3:6]], dim=-1)
         edges = _gather(geom, knn) - geom.unsqueeze(2)
-        edge = _apply(self.edge_mlp, edges).max(dim=2).values
+        edge = _apply(self.edge_mlp, edges).amax(dim=2)  # amax: no argmax indices, >10x faster on CPU
         mixed = _apply(self.mix, torch.cat([point, edge], dim=-1))
-        wide = _gather(mixed, knn_dilated).max(dim=2).values
+        wide = _gather(mixed, knn_dilated).amax(dim=2)
         local = _apply(self.wide, torch.cat([mixed, wide], dim=-1))
-        glob = local.max(dim=1, keepdim=True).values
+        glob = local.amax(dim=1, keepdim=True)
         b, n, c = local.shape
         if self.training:
             head_in = torch.cat([local, glob.expand_as(local), point], dim=-1)

@@ -178,20 +178,19 @@ def _best_model(state, width, points_per_sample, epochs, batch_size, lr, lr_deca
 
 
 def roofs_from_labelled_points(xyz: np.ndarray, rgb: Optional[np.ndarray], cluster_id: np.ndarray,
-                               labels: np.ndarray, points_per_roof: int = POINTS_PER_SAMPLE, seed: int = 0) -> List:
+                               labels: np.ndarray, points_per_roof: int = POINTS_PER_SAMPLE) -> List:
     """Training roofs from a user's labelled cloud (fine-tuning on own roofs, or a synthesized set
     written by 'Synthesize training roofs'): each cluster, cut into tiles of at most points_per_roof
     points as inference does; points labelled outside 0..3 are left out."""
     from .inference import cluster_tiles
 
-    rng = np.random.default_rng(seed)
     keep = (np.asarray(cluster_id) >= 0) & (np.asarray(labels) < 4)
     roofs = []
     for cid in np.unique(cluster_id[keep]):  # loop over roofs
         idx = np.flatnonzero(keep & (cluster_id == cid))
         if len(idx) < 16:
             continue
-        for tile in cluster_tiles(xyz[idx, :2], points_per_roof, rng):
+        for tile in cluster_tiles(xyz[idx, :2], points_per_roof):
             sel = idx[tile]
             pts = xyz[sel] - np.array([*xyz[sel, :2].mean(axis=0), 0.0])
             roofs.append((pts, None if rgb is None else rgb[sel], np.asarray(labels[sel], np.uint8)))

@@ -1,0 +1,95 @@
+"""The roof shape network, its training loop and its weights file."""
+from __future__ import annotations
+
+import json
+import os
+
+import numpy as np
+import pytest
+
+torch = pytest.importorskip("torch")
+
+from roofrecon.core.errors import RoofReconError  # noqa: E402
+from roofrecon.core.roof_shape import (  # noqa: E402
+    load_roof_shape_model, save_roof_shape_model, synthesize_training_roofs, train_roof_shape_model)
+from roofrecon.core.roof_shape import features as F  # noqa: E402
+from roofrecon.core.roof_shape.model_file import SHIPPED_MODEL  # noqa: E402
+from roofrecon.core.roof_shape.network import RoofShapeNet, count_parameters  # noqa: E402
+
+
+def _sample(n=300, seed=0):
+    rng = np.random.default_rng(seed)
+    xyz = np.column_stack([rng.uniform(0, 15, (n, 2)), rng.normal(0, 0.2, n)])
+    sf = F.sample_features(xyz, None, F.cluster_neighbourhoods(xyz))
+    return xyz, sf
+
+
+def test_per_point_output_follows_the_points_when_they_are_shuffled():
+    torch.manual_seed(0)
+    net = RoofShapeNet().eval()
+    _, sf = _sample()
+    perm = np.random.default_rng(1).permutation(len(sf.features))
+    inverse = np.argsort(perm)
+
+    def run(feats, knn, dil):
+        with torch.no_grad():
+            return net(torch.from_numpy(feats)[None], torch.from_numpy(knn)[None], torch.from_numpy(dil)[None])[0]
+
+    out = run(sf.features, sf.knn, sf.knn_dilated).numpy()
+    shuffled = run(sf.features[perm], inverse[sf.knn[perm]], inverse[sf.knn_dilated[perm]]).numpy()
+    np.testing.assert_allclose(shuffled, out[perm], atol=1e-5)
+    assert count_parameters(net) < 1_000_000
+
+
+def test_features_keep_slope_whatever_the_sample_size():
+    rng = np.random.default_rng(4)
+    for half in (5.0, 30.0):
+        n = int(16 * half * half)
+        xy = rng.uniform(-half, half, (n, 2))
+        xyz = np.column_stack([xy, 0.5 * xy[:, 0]])  # 26.6 degrees
+        sf = F.sample_features(xyz, None, F.cluster_neighbourhoods(xyz))
+        dz_dx = np.polyfit(sf.features[:, 0], sf.features[:, 2], 1)[0]
+        assert dz_dx == pytest.approx(0.5, abs=1e-6)
+        assert np.median(sf.features[:, 5]) == pytest.approx(np.cos(np.arctan(0.5)), abs=1e-3)
+
+
+def test_tiny_training_reduces_the_loss_and_round_trips_through_its_file(tmp_path):
+    train = synthesize_training_roofs(24, seed=3, points_per_roof=128)
+    val = synthesize_training_roofs(6, seed=4, points_per_roof=128)
+    model, history = train_roof_shape_model(train, val, epochs=4, batch_size=8, seed=0, width=16,
+                                            points_per_sample=128)
+    assert len(history) == 4
+    assert history[-1]["loss"] < history[0]["loss"]
+    path = str(tmp_path / "m.pt")
+    save_roof_shape_model(model, path, {"training_data": {"description": "test"}})
+    meta = json.load(open(str(tmp_path / "m.json")))
+    assert meta["classes"] == ["flat", "sloped", "cylindrical", "spherical"]
+    assert meta["input_features"] == list(F.FEATURE_NAMES) and meta["format_version"] == 1
+    again = load_roof_shape_model(path)
+    _, sf = _sample()
+    args = [torch.from_numpy(a)[None] for a in (sf.features, sf.knn, sf.knn_dilated)]
+    with torch.no_grad():
+        np.testing.assert_allclose(model.net(*args).numpy(), again.net(*args).numpy(), atol=1e-6)
+
+
+def test_bad_weight_files_give_clear_errors(tmp_path):
+    with pytest.raises(RoofReconError, match="not found"):
+        load_roof_shape_model(str(tmp_path / "missing.pt"))
+    meta = json.load(open(os.path.splitext(SHIPPED_MODEL)[0] + ".json"))
+    corrupt = tmp_path / "corrupt.pt"
+    corrupt.write_bytes(b"not a torch file")
+    json.dump(meta, open(str(tmp_path / "corrupt.json"), "w"))
+    with pytest.raises(RoofReconError, match="corrupt"):
+        load_roof_shape_model(str(corrupt))
+    old = tmp_path / "old.pt"
+    old.write_bytes(open(SHIPPED_MODEL, "rb").read())
+    json.dump(dict(meta, format_version=0), open(str(tmp_path / "old.json"), "w"))
+    with pytest.raises(RoofReconError, match="format version"):
+        load_roof_shape_model(str(old))
+
+
+def test_shipped_weights_are_small_and_load():
+    assert os.path.getsize(SHIPPED_MODEL) < 10 * 1024 * 1024
+    model = load_roof_shape_model()
+    assert model.metadata["training_data"]["source"] == "realistic"
+    assert "command" in model.metadata

@@ -86,6 +86,7 @@ def test_missing_labels_are_refused(roofrecon_provider, tmp_path):
 
 
 def test_in_a_model_over_two_tiles(roofrecon_provider, tmp_path):
+    from roofrecon.qgis_compat import model_output_name
     import processing
     from qgis.core import (QgsProcessingContext, QgsProcessingFeedback, QgsProcessingModelAlgorithm,
                            QgsProcessingModelChildAlgorithm, QgsProcessingModelChildParameterSource,
@@ -104,13 +105,14 @@ def test_in_a_model_over_two_tiles(roofrecon_provider, tmp_path):
     out.setChildOutputName("OUTPUT_POINTS")
     child.setModelOutputs({"fitted": out})
     model.addChildAlgorithm(child)
+    name = model_output_name(model, "fit", "fitted")  # differs between 3.22 and 3.40
     for seed in (31, 32):
         path, _ = _labelled_tile(tmp_path, seed, 40.0)
         context = QgsProcessingContext()
         context.setProject(QgsProject.instance())
-        result = processing.run(model, {"points": path, "fit:fitted": str(tmp_path / f"fit{seed}.laz")},
+        result = processing.run(model, {"points": path, name: str(tmp_path / f"fit{seed}.laz")},
                                 context=context, feedback=QgsProcessingFeedback())
-        fitted = read_point_cloud(result["fit:fitted"])
+        fitted = read_point_cloud(result[name])
         assert (fitted.extra["primitive_id"] >= 0).any()
 
 

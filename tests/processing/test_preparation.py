@@ -134,6 +134,7 @@ def test_model_chain_over_two_tiles(roofrecon_provider, tmp_path):
                            QgsProject)
 
     from roofrecon.core.point_cloud_io import read_point_cloud, write_point_cloud
+    from roofrecon.qgis_compat import model_output_name
 
     model = QgsProcessingModelAlgorithm("preparation", "tests")
     model.addModelParameter(QgsProcessingParameterFile("points", "points"), QgsProcessingModelParameter("points"))
@@ -155,14 +156,15 @@ def test_model_chain_over_two_tiles(roofrecon_provider, tmp_path):
     child("extractbuildings", "extract", {"POINTS": from_child("ground", "OUTPUT_POINTS"),
                                           "DTM": from_child("ground", "OUTPUT_DTM")}, None)
     child("smoothroofs", "smooth", {"POINTS": from_child("extract", "OUTPUT_POINTS")}, "smoothed")
+    name = model_output_name(model, "smooth", "smoothed")  # differs between 3.22 and 3.40
     for seed in (11, 12):  # two tiles
         scene = synthetic_scene.generate_scene(seed=seed, size_m=50.0)
         path = write_point_cloud(str(tmp_path / f"tile{seed}.laz"), scene.cloud)
         context = QgsProcessingContext()
         context.setProject(QgsProject.instance())
-        result = processing.run(model, {"points": path, "smooth:smoothed": str(tmp_path / f"out{seed}.laz")},
+        result = processing.run(model, {"points": path, name: str(tmp_path / f"out{seed}.laz")},
                                 context=context, feedback=QgsProcessingFeedback())
-        out = read_point_cloud(result["smooth:smoothed"])
+        out = read_point_cloud(result[name])
         assert len(out) >= len(scene.cloud) and (out.extra["cluster_id"] >= 0).any()
 
 

@@ -51,6 +51,35 @@ try:
 except ImportError:
     HAS_POLYHEDRAL_SURFACE = False
 
+# A closed building solid: a PolyhedralSurfaceZ where QGIS has the type (3.40+), its faces as a
+# MultiPolygonZ before. Both list the same polygons, so only the WKT tag differs.
+WKB_SOLID = (_enum(Qgis, "WkbType", "PolyhedralSurfaceZ", QgsWkbTypes, "PolyhedralSurfaceZ")
+             if HAS_POLYHEDRAL_SURFACE else WKB_MULTIPOLYGONZ)
+
+
+def solid_geometry(faces_wkt: str):
+    """The QgsGeometry of type WKB_SOLID for a solid's faces given as MultiPolygon Z WKT."""
+    from qgis.core import QgsGeometry
+
+    if HAS_POLYHEDRAL_SURFACE:
+        tag, _, rings = faces_wkt.partition("(")
+        if tag.strip().upper().startswith("MULTIPOLYGON"):
+            faces_wkt = "POLYHEDRALSURFACE Z (" + rings
+    return QgsGeometry.fromWkt(faces_wkt)
+
+
+def solid_patches(shape) -> list:
+    """The polygons of a polygon, multi-polygon or polyhedral surface (an abstract geometry)."""
+    if HAS_POLYHEDRAL_SURFACE and QgsWkbTypes.flatType(shape.wkbType()) == _enum(
+            Qgis, "WkbType", "PolyhedralSurface", QgsWkbTypes, "PolyhedralSurface"):
+        # PyQGIS 3.40 hands polyhedral surfaces out as bare QgsAbstractGeometry: rebuild the type.
+        surface = QgsPolyhedralSurface()
+        surface.fromWkt(shape.asWkt())
+        return [surface.patchN(i).clone() for i in range(surface.numPatches())]  # patches die with it
+    if hasattr(shape, "numGeometries"):
+        return [p for i in range(shape.numGeometries()) for p in solid_patches(shape.geometryN(i))]
+    return [shape] if hasattr(shape, "exteriorRing") else []
+
 
 def point_cloud_layer_type():
     """The Processing source type for point cloud layers, or None before it existed."""

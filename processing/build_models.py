@@ -13,7 +13,8 @@ from qgis.core import (
 
 from . import common
 from .layers import style_model_outputs
-from ..qgis_compat import SOURCE_VECTOR, SOURCE_VECTOR_POLYGON, WKB_MULTIPOLYGONZ, WKB_POLYGON, WKB_POLYGONZ
+from ..qgis_compat import (SOURCE_VECTOR, SOURCE_VECTOR_POLYGON, WKB_POLYGON, WKB_POLYGONZ, WKB_SOLID,
+                           solid_geometry)
 
 ALPHA = "ALPHA"
 OUTLINES = "OUTLINES"
@@ -30,6 +31,13 @@ FOOTPRINT_FIELDS = [("building_id", int), ("status", str), ("area_m2", float)]
 
 def _geometry(shape):
     return None if shape is None or shape.is_empty else QgsGeometry.fromWkt(shape.wkt)
+
+
+def _solid(model):
+    from ..core.model_export import solid_multipolygon
+
+    shape = solid_multipolygon(model)
+    return None if shape is None or shape.is_empty else solid_geometry(shape.wkt)
 
 
 def _plain(v):
@@ -80,7 +88,7 @@ class BuildModelsAlgorithm(common.RoofReconAlgorithm):
 
     def processAlgorithm(self, parameters, context, feedback):
         from ..core.building_model import build_building_models
-        from ..core.model_export import model_attributes, solid_multipolygon, write_cityjson, write_obj
+        from ..core.model_export import model_attributes, write_cityjson, write_obj
         from ..core.point_cloud import CLUSTER_ID, PRIMITIVE_ID, ROOF_SHAPES
         from ..core.primitive_records import primitive_record
 
@@ -110,13 +118,13 @@ class BuildModelsAlgorithm(common.RoofReconAlgorithm):
             a = model_attributes(m)
             height = None if a["roof_z_median"] is None or a["ground_z_m"] is None else \
                 a["roof_z_median"] - a["ground_z_m"]
-            building_rows.append((_geometry(solid_multipolygon(m)) if m.lod else None,
+            building_rows.append((_solid(m) if m.lod else None,
                                   [a[k] for k, _ in BUILDING_FIELDS[:8]] + [height] +
                                   [a["roof_shapes"], a["rmse_m"], a["n_points"]]))
             footprint_rows.append((_geometry(m.footprint), [m.building_id, m.status, float(m.footprint.area)]))
         results = {}
         for name, spec, wkb, rows in ((common.ROOFS, ROOF_FIELDS, WKB_POLYGONZ, roof_rows),
-                                      (common.BUILDINGS, BUILDING_FIELDS, WKB_MULTIPOLYGONZ, building_rows),
+                                      (common.BUILDINGS, BUILDING_FIELDS, WKB_SOLID, building_rows),
                                       (common.FOOTPRINTS, FOOTPRINT_FIELDS, WKB_POLYGON, footprint_rows)):
             results[name] = common.write_features(self, parameters, context, name, common.make_fields(spec),
                                                   wkb, crs, rows)

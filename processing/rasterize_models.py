@@ -19,7 +19,7 @@ from qgis.core import (
 from . import common
 from ..core.raster import Raster
 from ..core.rasterize_models import rasterize_models, triangulate_faces
-from ..qgis_compat import SOURCE_VECTOR_POLYGON
+from ..qgis_compat import SOURCE_VECTOR_POLYGON, solid_patches
 
 ID_FIELD = "ID_FIELD"
 REFERENCE = "REFERENCE"
@@ -29,15 +29,6 @@ NODATA = -9999.0
 # A solid's faces overlap in plan view, so as a 2D multipolygon it is always "invalid".
 _SKIP_VALIDITY = getattr(getattr(Qgis, "ProcessingFeatureSourceFlag", None), "SkipGeometryValidityChecks",
                          None) or QgsProcessingFeatureSource.FlagSkipGeometryValidityChecks
-
-
-def _patches(shape):
-    """The polygons of a polygon, multi-polygon or polyhedral surface (3.40+)."""
-    if hasattr(shape, "numPatches"):
-        return [shape.patchN(i) for i in range(shape.numPatches())]
-    if hasattr(shape, "numGeometries"):
-        return [p for i in range(shape.numGeometries()) for p in _patches(shape.geometryN(i))]
-    return [shape] if hasattr(shape, "exteriorRing") else []
 
 
 def _xyz(coords) -> np.ndarray:
@@ -61,7 +52,7 @@ def building_triangles(source, id_field: str, crs, context, feedback) -> dict:
         if transform is not None:
             geometry.transform(transform)
         faces = []
-        for patch in _patches(geometry.constGet()):
+        for patch in solid_patches(geometry.constGet()):
             polygon = wkb.loads(bytes(QgsGeometry(patch.clone()).asWkb()))
             if not polygon.has_z and not flat_warned:
                 feedback.reportError(common.tr("Some buildings have no Z: they render at height 0"))

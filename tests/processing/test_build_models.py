@@ -11,6 +11,7 @@ import pytest
 from roofrecon.core.point_cloud import PointCloud
 from roofrecon.core.point_cloud_io import write_point_cloud
 from roofrecon.core.raster import write_raster
+from roofrecon.qgis_compat import HAS_POLYHEDRAL_SURFACE, solid_patches
 
 
 def load_model_roofs():
@@ -44,6 +45,7 @@ def test_build_models_writes_solids_roofs_footprints_and_files(roofrecon_provide
     import processing
 
     from roofrecon.core.model_export import validate_cityjson
+    from roofrecon.qgis_compat import WKB_SOLID
 
     points, dtm, _ = inputs
     result = processing.run("roofrecon:buildmodels", {
@@ -57,7 +59,7 @@ def test_build_models_writes_solids_roofs_footprints_and_files(roofrecon_provide
     assert {f["status"] for f in rows} == {"ok"}
     for f in rows:
         g = f.geometry()
-        assert g.constGet().is3D() and g.isMultipart()
+        assert g.constGet().is3D() and g.wkbType() == WKB_SOLID
         assert f["height_m"] > 3
     roofs = _layer(result["ROOFS"])
     assert roofs.featureCount() == 5  # 2 gable planes, 2 flat levels, 1 dome
@@ -146,3 +148,50 @@ def test_outlines_replace_the_traced_footprints(roofrecon_provider, inputs, tmp_
     assert len(rows) == 4 and rows[3]["status"] == "failed"
     footprint = {f["building_id"]: f for f in result["FOOTPRINTS"].getFeatures()}[0]
     assert footprint.geometry().area() == pytest.approx(12.4 * 8.4)
+
+
+def _closed(patches) -> bool:
+    """Every edge of the faces is shared by exactly two faces (a watertight solid)."""
+    from collections import Counter
+
+    edges = Counter()
+    for patch in patches:
+        ring = patch.exteriorRing()
+        pts = [(round(ring.xAt(i), 6), round(ring.yAt(i), 6), round(ring.zAt(i), 6)) for i in range(ring.numPoints())]
+        edges.update(frozenset(e) for e in zip(pts[:-1], pts[1:]) if e[0] != e[1])
+    return all(n == 2 for n in edges.values())
+
+
+@pytest.mark.skipif(not HAS_POLYHEDRAL_SURFACE, reason="QgsPolyhedralSurface exists from QGIS 3.40")
+def test_buildings_are_polyhedral_surfaces_where_qgis_has_them(roofrecon_provider, inputs, tmp_path):
+    """3.40+: each solid is one closed PolyhedralSurfaceZ, in a GeoPackage, and rasterizes as before."""
+    import processing
+    from qgis.core import QgsWkbTypes
+
+    points, dtm, _ = inputs
+    result = processing.run("roofrecon:buildmodels", {
+        "POINTS": points, "CRS": "EPSG:2154", "DTM": dtm, "ROOFS": "memory:",
+        "BUILDINGS": str(tmp_path / "buildings.gpkg"), "FOOTPRINTS": "memory:"})
+    buildings = _layer(result["BUILDINGS"])
+    assert QgsWkbTypes.displayString(buildings.wkbType()) == "PolyhedralSurfaceZ"
+    for f in buildings.getFeatures():
+        assert len(solid_patches(f.geometry().constGet())) >= 5 and _closed(solid_patches(f.geometry().constGet()))
+    raster = processing.run("roofrecon:rasterizemodels", {
+        "BUILDINGS": result["BUILDINGS"], "REFERENCE": dtm,
+        "OUTPUT_DSM": str(tmp_path / "dsm.tif"), "OUTPUT_MASK": str(tmp_path / "mask.tif")})
+    from roofrecon.core.raster import read_raster
+    assert (read_raster(raster["OUTPUT_MASK"]).array > 0).sum() > 100
+
+
+@pytest.mark.skipif(HAS_POLYHEDRAL_SURFACE, reason="before QGIS 3.40 solids are MultiPolygonZ")
+def test_buildings_are_closed_multipolygons_before_polyhedral_surfaces(roofrecon_provider, inputs, tmp_path):
+    import processing
+    from qgis.core import QgsWkbTypes
+
+    points, dtm, _ = inputs
+    result = processing.run("roofrecon:buildmodels", {
+        "POINTS": points, "CRS": "EPSG:2154", "DTM": dtm, "ROOFS": "memory:",
+        "BUILDINGS": str(tmp_path / "buildings.gpkg"), "FOOTPRINTS": "memory:"})
+    buildings = _layer(result["BUILDINGS"])
+    assert QgsWkbTypes.displayString(buildings.wkbType()) == "MultiPolygonZ"
+    assert all(_closed(solid_patches(f.geometry().constGet())) for f in buildings.getFeatures())

@@ -7,6 +7,8 @@ the same patch tilted into shed, gable or hip planes. Flat patches come from the
 satellite-like, generated scenes) or are made here by the project's satellite-stereo model
 (core.satellite_noise) on flat buildings with clutter (HVAC boxes, parapets) that must stay "flat".
 1 to 3 simple roofs make a complex one; trees touching the roof and smeared ground are added.
+Curved roofs rise at least about 1/6 of their span (half-angle >= 38-40 degrees): a shallower bend
+is within satellite noise of a flat roof, and such labels taught the network to call flat roofs curved.
 
 Label choice for non-roof points merged into a cluster (tree crowns, smeared edges): the label of the
 nearest roof point. Inference labels every cluster point, and the primitive fitting after it rejects
@@ -154,10 +156,11 @@ def _roof_surface(label: int, half_w: float, half_l: float, rng) -> Callable[[np
     if label == CYLINDRICAL:  # the rectangle's width is a chord of the cylinder's cross-section
         bays = int(rng.choice([1, 1, 2, 3])) if half_w > 6 else 1  # side-by-side barrel vaults
         hb = half_w / bays
-        r = hb * rng.uniform(1.0, 2.5)
+        r = hb / np.sin(np.radians(rng.uniform(38.0, 90.0)))  # rise >= 0.16 span: flatter is noise
         across = lambda x: np.mod(x + half_w, 2 * hb) - hb
         return lambda xy: np.sqrt(np.maximum(r * r - across(xy[:, 0]) ** 2, 0)) - np.sqrt(r * r - hb ** 2)
-    r = half_w * rng.uniform(1.0, 2.0)  # spherical: the disc is a cap of the sphere
+    # spherical: the disc is a cap of the sphere, rise >= 0.17 of its diameter (flatter is noise)
+    r = half_w / np.sin(np.radians(rng.uniform(40.0, 90.0)))
     return lambda xy: np.sqrt(np.maximum(r * r - (xy ** 2).sum(1), 0)) - np.sqrt(r * r - half_w ** 2)
 
 

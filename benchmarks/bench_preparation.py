@@ -33,7 +33,7 @@ if not os.path.exists(os.path.join(REPO, ".build", "plugins", "roofrecon")):
     os.symlink(REPO, os.path.join(REPO, ".build", "plugins", "roofrecon"))
 
 from roofrecon.core.building_points import (building_points, cluster_footprints, derive_building_mask,  # noqa: E402
-                                            euclidean_clusters)
+                                            euclidean_clusters, grow_beyond_mask, height_above_dtm)
 from roofrecon.core.ground_filter import dtm_from_ground, ground_filter  # noqa: E402
 from roofrecon.core.preprocessing import fill_holes, median_filter_heights, moving_least_squares  # noqa: E402
 from roofrecon.core.raster import Raster  # noqa: E402
@@ -105,6 +105,8 @@ def synthetic_quality(seed: int, size_m: float) -> dict:
             ids = np.full(len(cloud), -1, np.int32)
             ids[selected] = euclidean_clusters(cloud.xyz[selected])
             row["clusters (input mask)"] = cluster_counts(ids, truth_id)
+            grown = grow_beyond_mask(cloud, height_above_dtm(cloud.xyz, dtm), ids)  # the algorithm's default
+            row["input mask, grown 2 m"] = precision_recall(grown >= 0, truth)
         if name == "true mask":
             row["smoothing"] = smoothing_quality(cloud.xyz[selected & truth], truth_id[selected & truth], scene)
     return row
@@ -249,7 +251,7 @@ def print_quality(rows):
     print("| scene | points | roof pts as ground | DTM p68 (m) | DTM cells within 1 m | mask | precision | recall |")
     print("|---|---|---|---|---|---|---|---|")
     for r in rows:
-        for mask in ("input mask", "true mask", "derived mask", "height only"):
+        for mask in ("input mask", "input mask, grown 2 m", "true mask", "derived mask", "height only"):
             if mask in r:
                 print(f"| {r['scene']} | {r['points']} | {fmt(r['roof_as_ground'])} | {fmt(r.get('dtm_p68_m'))} | "
                       f"{fmt(r.get('dtm_within_1m'))} | {mask} | {fmt(r[mask]['precision'])} | {fmt(r[mask]['recall'])} |")

@@ -133,6 +133,43 @@ def euclidean_clusters(xyz: np.ndarray, tolerance_m: float = 2.0, min_points: in
     return new_id[component]
 
 
+def grow_beyond_mask(cloud: PointCloud, height: np.ndarray, cluster_id: np.ndarray, min_height_m: float = 2.0,
+                     step_m: float = 1.0, max_m: float = 2.0, max_roughness_m: Optional[float] = None,
+                     min_excess_green: float = 0.15) -> np.ndarray:
+    """cluster_id with the building points a shifted or eroded mask missed: points at least
+    min_height_m above the DTM (`height`), smooth and not green (see derive_building_mask), join the
+    cluster of the nearest clustered point within step_m, ring by ring, at most max_m beyond it.
+    Roof edges are what masks miss most; trees beside them stay out by roughness and colour."""
+    ids = np.asarray(cluster_id, np.int32).copy()
+    clustered = np.flatnonzero(ids >= 0)
+    if not (step_m > 0 and max_m > 0) or len(clustered) == 0:
+        return ids
+    with np.errstate(invalid="ignore"):
+        high = np.flatnonzero((ids < 0) & (height >= min_height_m))
+    if len(high) == 0:
+        return ids
+    dist, _ = cKDTree(cloud.xyz[clustered, :2]).query(cloud.xyz[high, :2], distance_upper_bound=max_m + 1e-6)
+    near = high[np.isfinite(dist)]
+    if len(near) == 0:
+        return ids
+    # Roughness among the clustered points and the candidates together: candidates' neighbours are roof.
+    pool = np.concatenate([clustered, near])
+    roughness, green = roughness_and_green(cloud.subset(pool))
+    limit = auto_roughness_limit_m(roughness) if max_roughness_m is None else max_roughness_m
+    ok = (roughness[len(clustered):] <= limit) & (green[len(clustered):] <= min_excess_green)
+    candidates = near[ok]
+    frontier = clustered
+    # Ring by ring until nothing joins (the pool already ends max_m out); the cap only bounds the loop.
+    for _ in range(int(np.ceil(max_m / step_m)) * 4 + 4):  # loop over rings, vectorised inside
+        if len(candidates) == 0 or len(frontier) == 0:
+            break
+        d, j = cKDTree(cloud.xyz[frontier]).query(cloud.xyz[candidates], distance_upper_bound=step_m + 1e-6)
+        joined = np.isfinite(d)
+        ids[candidates[joined]] = ids[frontier[j[joined]]]
+        frontier, candidates = candidates[joined], candidates[~joined]
+    return ids
+
+
 def roughness_and_green(cloud: PointCloud, k: int = 24) -> tuple:
     """Per point: roughness (RMS off the plane of its k neighbours, metres) and excess green
     2g - r - b (zeros without RGB): foliage is rough, and green where colour exists."""

@@ -12,7 +12,8 @@ from qgis.core import (
 )
 
 from . import common
-from ..core.building_points import building_points, cluster_footprints, derive_building_mask, euclidean_clusters
+from ..core.building_points import (building_points, cluster_footprints, derive_building_mask, euclidean_clusters,
+                                    grow_beyond_mask, height_above_dtm)
 from ..core.point_cloud import CLASS_BUILDING, CLASS_UNCLASSIFIED, CLUSTER_ID
 from ..qgis_compat import WKB_POLYGON
 
@@ -22,6 +23,7 @@ MIN_POINTS = "MIN_POINTS"
 MAX_POINTS = "MAX_POINTS"
 SEED_HEIGHT = "SEED_HEIGHT"
 MASK_CELL = "MASK_CELL"
+GROW = "GROW"
 FOOTPRINT_FIELDS = [("cluster_id", int), ("n_points", int), ("min_height", float), ("median_height", float),
                     ("max_height", float)]
 
@@ -34,7 +36,9 @@ class ExtractBuildingsAlgorithm(common.RoofReconAlgorithm):
     HELP = ("Building points are the points inside the building mask (any cell value > 0) and at least the "
             "minimum height above the DTM; they get class 6 and are split into buildings by Euclidean cluster "
             "extraction (points closer than the tolerance are linked; clusters outside the size limits get "
-            "cluster_id -1). Without a mask, one is derived as Danesfield's height segmentation did: cells "
+            "cluster_id -1); smooth, non-green points above the minimum height just outside the mask (a shifted "
+            "or eroded mask cuts roof edges off) join the nearest building up to the growth distance. "
+            "Without a mask, one is derived as Danesfield's height segmentation did: cells "
             "above the minimum height whose points are smooth (trees are rough and green), grown from seeds "
             "above the seed height, small and thin regions dropped; it can be saved as a GeoTIFF. Optional "
             "output: a concave-hull footprint per cluster with its point count and heights above the DTM.")
@@ -55,6 +59,8 @@ class ExtractBuildingsAlgorithm(common.RoofReconAlgorithm):
                                  minValue=0.0))
         self.addParameter(number(MASK_CELL, self.tr("Cell size of a derived mask (m)"), number.Double, 0.5,
                                  minValue=0.05))
+        self.addParameter(number(GROW, self.tr("Grow clusters beyond the mask edge by up to (m; 0: off)"),
+                                 number.Double, 2.0, minValue=0.0))
         common.add_points_destination(self, "Points with building class and cluster_id")
         self.addParameter(QgsProcessingParameterFeatureSink(
             common.FOOTPRINTS, self.tr("Cluster footprints"), optional=True, createByDefault=False))
@@ -88,6 +94,13 @@ class ExtractBuildingsAlgorithm(common.RoofReconAlgorithm):
                 cloud.xyz[index], self.parameterAsDouble(parameters, TOLERANCE, context),
                 self.parameterAsInt(parameters, MIN_POINTS, context),
                 self.parameterAsInt(parameters, MAX_POINTS, context), progress.part(0.4, 0.85))
+            grow = self.parameterAsDouble(parameters, GROW, context)
+            if grow > 0 and len(index):
+                ids = grow_beyond_mask(cloud, height_above_dtm(cloud.xyz, dtm), ids, min_height, max_m=grow)
+                feedback.pushInfo(self.tr("{} points beyond the mask edge joined their building").format(
+                    int((ids >= 0).sum() - (ids[index] >= 0).sum())))
+                selected = selected | (ids >= 0)
+                index = np.flatnonzero(selected)
         if len(index) == 0:
             feedback.pushWarning(self.tr("No building points found: the output has no cluster"))
         classes = cloud.classification.copy()

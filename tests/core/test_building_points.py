@@ -153,3 +153,25 @@ def test_synthetic_scene_with_truth_mask():
     selected = building_points(scene.cloud.xyz, scene.truth_dtm, scene.truth_mask, crs_wkt=scene.crs_wkt)
     tp = (selected & truth).sum()
     assert tp / selected.sum() > 0.9 and tp / truth.sum() > 0.9
+
+
+def test_growth_beyond_a_shifted_mask_takes_the_roof_edge_but_not_the_tree_beside_it():
+    rng = np.random.default_rng(4)
+    roof = box_points(20, 20, 20, 20, 60.0, seed=4)                    # 20 x 20 m flat roof, 10 m high
+    crown = np.column_stack([rng.uniform(X0 + 40.5, X0 + 44, 600), rng.uniform(Y0 + 25, Y0 + 35, 600),
+                             57.0 + rng.normal(0, 1.2, 600)])          # a rough tree touching its east side
+    xyz = np.concatenate([roof, crown])
+    cloud = PointCloud(xyz)
+    dtm = flat_dtm()
+    mask = Raster(np.zeros((200, 200), np.uint8), dtm.transform, UTM31, None)
+    mask.array[200 - 80:200 - 40, 36:76] = 1                           # the roof, shifted 2 m west
+    selected = building_points(xyz, dtm, mask, crs_wkt=UTM31)
+    ids = np.full(len(xyz), -1, np.int32)
+    ids[selected] = euclidean_clusters(xyz[selected])
+    height = bp.height_above_dtm(xyz, dtm)
+    grown = bp.grow_beyond_mask(cloud, height, ids, max_m=2.0)
+    is_roof = np.arange(len(xyz)) < len(roof)
+    assert (ids[is_roof] >= 0).mean() < 0.92                             # the mask cut the east edge off
+    assert (grown[is_roof] >= 0).mean() > 0.99 and set(grown[is_roof & (grown >= 0)]) == {0}
+    assert (grown[~is_roof] >= 0).mean() < 0.1                           # the tree stays out
+    np.testing.assert_array_equal(bp.grow_beyond_mask(cloud, height, ids, max_m=0.0), ids)

@@ -57,7 +57,7 @@ def point_pyramid(xyz: np.ndarray, levels: int, cell_size_m: float, min_points: 
     pyramid = [PyramidLevel(np.arange(len(xyz)), np.full(len(xyz), -1))]
     for level in range(1, max(int(levels), 1)):
         below = pyramid[-1]
-        keep, cell = median_height_pooling(xyz[below.index], cell_size_m * 2 ** (level - 1))
+        keep, cell = median_height_pooling(xyz[below.index], cell_size_m * 2 ** level)
         if len(keep) < min_points or len(keep) == len(below.index):
             break
         below.parent = cell

@@ -143,6 +143,44 @@ def best_plane_hypothesis(xyz, normals, rgb, rng: np.random.Generator, params: R
     return best
 
 
+def fit_plane_weighted(xyz: np.ndarray, w: np.ndarray) -> Tuple[np.ndarray, float]:
+    """Weighted least-squares plane (unit normal with z >= 0, offset d) through the points."""
+    w = w / max(float(w.sum()), 1e-12)
+    centre = w @ xyz
+    q = xyz - centre
+    _, vec = np.linalg.eigh((q * w[:, None]).T @ q)
+    normal = vec[:, 0] * (1.0 if vec[2, 0] >= 0 else -1.0)
+    return normal, float(-normal @ centre)
+
+
+def refine_plane(xyz, normals, plane, params: RansacParameters, weighted: bool, threshold_m: float,
+                 max_angle_deg: Optional[float], rounds: int = 2):
+    """Local optimisation: refit on the inliers, weighted by W, kept only while the score S rises.
+
+    An unweighted refit on a small noisy roof drifts towards the plane cutting across its faces
+    (their ridge band holds more points); weighting by W and requiring a better score prevents that.
+    """
+    x32 = xyz.astype(np.float32)
+    n32 = None if normals is None else normals.astype(np.float32)
+    best = plane
+    best_s = score_hypotheses(x32, n32, None, plane[0][None], np.array([plane[1]]), None, params,
+                              weighted, threshold_m)[0][0]
+    for _ in range(rounds):
+        inl = plane_inliers(xyz, normals, best, threshold_m, max_angle_deg)
+        if inl.sum() < 3:
+            break
+        dist = np.abs(xyz[inl] @ best[0] + best[1])
+        cos = None if normals is None else normals[inl] @ best[0]
+        w = multicue_weights(dist, cos, None, params) if weighted else np.ones(int(inl.sum()))
+        cand = fit_plane_weighted(xyz[inl], w)
+        s = score_hypotheses(x32, n32, None, cand[0][None], np.array([cand[1]]), None, params,
+                             weighted, threshold_m)[0][0]
+        if s <= best_s:
+            break
+        best, best_s = cand, s
+    return best
+
+
 def normal_spread_deg(normals, normal) -> float:
     """Median angle between point normals and a plane's normal (NaN normals ignored)."""
     cos = np.abs(normals @ normal)
@@ -159,11 +197,19 @@ def plane_inliers(xyz, normals, plane, threshold_m: float, max_angle_deg: Option
     return ok
 
 
-def plan_width(xy: np.ndarray) -> float:
-    """Width across the narrow direction of a point set in plan (as if uniformly filled)."""
+def plan_extent(xy: np.ndarray) -> Tuple[float, float]:
+    """Width and length of a point set in plan (across and along its main direction, as if uniformly filled)."""
     if len(xy) < 3:
-        return 0.0
-    return float(np.sqrt(12.0 * max(np.linalg.eigvalsh(np.cov(xy.T))[0], 0.0)))
+        return 0.0, 0.0
+    ev = np.maximum(np.linalg.eigvalsh(np.cov(xy.T)), 0.0)
+    return float(np.sqrt(12.0 * ev[0])), float(np.sqrt(12.0 * ev[1]))
+
+
+def plausible_plan_shape(xy: np.ndarray, min_width_m: float, max_elongation: float = 3.0) -> bool:
+    """A roof face is not a long strip narrower than min_width_m (a rounded ridge or a smeared edge);
+    a compact small face (the triangle of a small hip, a 2 m gable face) is kept."""
+    width, length = plan_extent(xy)
+    return width >= min_width_m or (width > 0.0 and length <= max_elongation * width)
 
 
 def connected_parts(xy: np.ndarray, gap_m: float, bridge_xy: Optional[np.ndarray] = None) -> np.ndarray:
@@ -210,16 +256,12 @@ def extract_planes(xyz, normals, rgb, active, params: RansacParameters, rng: np.
         if plane is None:
             failures += 1
             continue
-        for _ in range(2):  # refit on the inliers, then collect them again (local optimisation)
-            inl = plane_inliers(pts, nrm, plane, thr, angle)
-            if inl.sum() < 3:
-                break
-            plane = fit_plane_svd(pts[inl])
+        plane = refine_plane(pts, nrm if weighted else None, plane, params, weighted, thr, angle)
         inl = np.flatnonzero(plane_inliers(pts, nrm, plane, thr, angle))
         parts = connected_parts(pts[inl, :2], gap_m, bridge_xy)
         sizes = np.bincount(parts) if len(parts) else np.zeros(0, int)
         keep = [k for k in np.flatnonzero(sizes >= min_points)
-                if plan_width(pts[inl[parts == k], :2]) >= params.min_width_m]
+                if plausible_plan_shape(pts[inl[parts == k], :2], params.min_width_m)]
         if len(keep) == 0:
             failures += 1
             continue

@@ -10,7 +10,7 @@ import numpy as np
 from scipy import ndimage
 from scipy.spatial import cKDTree
 
-from .multicue_ransac import connected_parts, fit_plane_svd, normal_agrees, plan_width
+from .multicue_ransac import connected_parts, fit_plane_svd, normal_agrees, plausible_plan_shape
 from .ransac_parameters import RansacParameters
 
 
@@ -185,11 +185,11 @@ def refit_all(xyz, labels):
 
 
 def drop_implausible_planes(xyz, labels, levels, plane_n, plane_d, slope_range_deg, min_width_m: float):
-    """Planes whose refit left the slope range, or narrower than min_width_m, lose their points."""
+    """Planes whose refit left the slope range, or long strips narrower than min_width_m, lose their points."""
     lo, hi = slope_range_deg
     nz = plane_n[:, 2] if len(plane_n) else np.zeros(0)
     keep = (nz >= np.cos(np.radians(hi)) - 1e-9) & (nz <= np.cos(np.radians(lo)) + 1e-9)
-    keep &= np.array([plan_width(xyz[labels == k, :2]) >= min_width_m for k in range(len(nz))], bool)
+    keep &= np.array([plausible_plan_shape(xyz[labels == k, :2], min_width_m) for k in range(len(nz))], bool)
     if keep.all():
         return labels, levels, plane_n, plane_d
     new_id = np.where(keep, np.cumsum(keep) - 1, -1)

@@ -15,7 +15,7 @@ class RansacParameters:
     """
     distance_threshold_m: float = 0.5     # inlier indicator I(p, a): point-model distance below this
     sigma_dis_m: float = 0.35             # trade-off of the distance weight
-    sigma_nv: float = 0.5                 # trade-off of the normal weight (on unit-vector differences)
+    sigma_nv: float = 0.2                 # trade-off of the normal weight (on unit-vector differences)
     sigma_rgb: float = 0.25               # trade-off of the colour weight (colours in [0, 1])
     max_normal_angle_deg: float = 35.0    # multi-cue inliers also agree with the model normal
     max_normal_spread_deg: float = 20.0   # median normal disagreement of a plane's points at most this
@@ -36,7 +36,7 @@ class RansacParameters:
     flat_max_slope_deg: float = 6.0       # planes of points labelled flat are at most this steep
     sloped_min_slope_deg: float = 0.0     # planes of points labelled sloped are at least this steep
     max_slope_deg: float = 58.0           # steeper planes are walls or smeared roof edges, not roofs
-    min_width_m: float = 2.0              # narrower planes are rounded ridges or smeared edges, not roofs
+    min_width_m: float = 2.0              # narrower long strips are rounded ridges or smeared edges, not roofs
     min_radius_m: float = 1.0             # curved primitives outside these radii are rejected
     max_radius_m: float = 60.0
     curved_min_share: float = 0.2         # a curved primitive holds at least this share of its shape's points

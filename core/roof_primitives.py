@@ -101,9 +101,13 @@ def fit_building(xyz, roof_shape, rgb, normals, params: RansacParameters, seed: 
               (None, curved_rejects, (0.0, params.max_slope_deg)))
     for shape, use, slope_range in passes:
         # flat points the flat pass rejects are parapets, furniture and smeared edges, unless most
-        # were rejected: then the roof was taken for flat and is tried as sloped
+        # were rejected: then the roof was taken for flat and all its flat points are tried as sloped
+        # (the few planes the flat pass kept are slabs on rounded ridges, so they are dropped)
         flat = roof_shape == FLAT
         retry = shape == SLOPED and np.sum(free & flat) > 0.5 * max(np.sum(flat), 1)
+        if retry:
+            found = [(m, p) for m, p in found if not (p.kind == PLANE and p.roof_shape == FLAT)]
+            free[flat] = True
         idx = np.flatnonzero(use | (free & flat & retry))
         if len(idx) < max(params.min_points, 3):
             free[idx] = True

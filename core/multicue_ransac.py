@@ -154,11 +154,13 @@ def fit_plane_weighted(xyz: np.ndarray, w: np.ndarray) -> Tuple[np.ndarray, floa
 
 
 def refine_plane(xyz, normals, plane, params: RansacParameters, weighted: bool, threshold_m: float,
-                 max_angle_deg: Optional[float], rounds: int = 2):
-    """Local optimisation: refit on the inliers, weighted by W, kept only while the score S rises.
+                 max_angle_deg: Optional[float], slope_range_deg=(0.0, 90.0), rounds: int = 2):
+    """Local optimisation: refit on the inliers, weighted by W, kept only while the score S rises
+    and the slope stays in range.
 
     An unweighted refit on a small noisy roof drifts towards the plane cutting across its faces
-    (their ridge band holds more points); weighting by W and requiring a better score prevents that.
+    (their ridge band holds more points), or tilts a small flat roof whose edges sag; weighting by W,
+    requiring a better score and keeping the slope range prevent that.
     """
     x32 = xyz.astype(np.float32)
     n32 = None if normals is None else normals.astype(np.float32)
@@ -175,7 +177,7 @@ def refine_plane(xyz, normals, plane, params: RansacParameters, weighted: bool, 
         cand = fit_plane_weighted(xyz[inl], w)
         s = score_hypotheses(x32, n32, None, cand[0][None], np.array([cand[1]]), None, params,
                              weighted, threshold_m)[0][0]
-        if s <= best_s:
+        if s <= best_s or not slope_ok(cand[0][2], slope_range_deg):
             break
         best, best_s = cand, s
     return best
@@ -256,7 +258,7 @@ def extract_planes(xyz, normals, rgb, active, params: RansacParameters, rng: np.
         if plane is None:
             failures += 1
             continue
-        plane = refine_plane(pts, nrm if weighted else None, plane, params, weighted, thr, angle)
+        plane = refine_plane(pts, nrm if weighted else None, plane, params, weighted, thr, angle, slope_range_deg)
         inl = np.flatnonzero(plane_inliers(pts, nrm, plane, thr, angle))
         parts = connected_parts(pts[inl, :2], gap_m, bridge_xy)
         sizes = np.bincount(parts) if len(parts) else np.zeros(0, int)

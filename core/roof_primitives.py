@@ -6,6 +6,7 @@ spherical points go to curved RANSAC first and whatever it rejects joins the pla
 from __future__ import annotations
 
 import time
+from dataclasses import replace
 from typing import List, Optional, Tuple
 
 import numpy as np
@@ -96,10 +97,14 @@ def fit_building(xyz, roof_shape, rgb, normals, params: RansacParameters, seed: 
             members = idx[labels == k]
             found.append((members, _curved_primitive(kind, shape, p, centre, len(members))))
     curved_rejects = free.copy()
-    passes = ((FLAT, roof_shape == FLAT, (0.0, params.flat_max_slope_deg)),
-              (SLOPED, roof_shape == SLOPED, (params.sloped_min_slope_deg, params.max_slope_deg)),
-              (None, curved_rejects, (0.0, params.max_slope_deg)))
-    for shape, use, slope_range in passes:
+    # planes on what the curved fit rejected need the share a second vault or dome needs: a real
+    # planar part taken for curved is large, the smeared eaves of a vault are slivers
+    n_curved = int(np.sum((roof_shape == CYLINDRICAL) | (roof_shape == SPHERICAL)))
+    rejects_params = replace(params, min_points=max(params.min_points, int(params.curved_min_share * n_curved)))
+    passes = ((FLAT, roof_shape == FLAT, (0.0, params.flat_max_slope_deg), params),
+              (SLOPED, roof_shape == SLOPED, (params.sloped_min_slope_deg, params.max_slope_deg), params),
+              (None, curved_rejects, (0.0, params.max_slope_deg), rejects_params))
+    for shape, use, slope_range, pass_params in passes:
         # flat points the flat pass rejects are parapets, furniture and smeared edges, unless most
         # were rejected: then the roof was taken for flat and all its flat points are tried as sloped
         # (the few planes the flat pass kept are slabs on rounded ridges, so they are dropped)
@@ -109,13 +114,13 @@ def fit_building(xyz, roof_shape, rgb, normals, params: RansacParameters, seed: 
             found = [(m, p) for m, p in found if not (p.kind == PLANE and p.roof_shape == FLAT)]
             free[flat] = True
         idx = np.flatnonzero(use | (free & flat & retry))
-        if len(idx) < max(params.min_points, 3):
+        if len(idx) < max(pass_params.min_points, 3):
             free[idx] = True
             continue
         bridge = local[np.concatenate([m for m, p in found if p.kind != PLANE] or [np.zeros(0, int)]), :2]
         seg = segment_planes(local[idx], None if rgb is None else rgb[idx],
-                             None if normals is None else normals[idx], params, seed + len(found) + 7, method,
-                             slope_range, bridge)
+                             None if normals is None else normals[idx], pass_params, seed + len(found) + 7,
+                             method, slope_range, bridge)
         free[idx[seg.labels < 0]] = True
         for k in range(len(seg.normals)):
             members = idx[seg.labels == k]

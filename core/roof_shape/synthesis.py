@@ -167,10 +167,12 @@ def _roof_surface(label: int, half_w: float, half_l: float, rng) -> Callable[[np
 def synthesize_simple_roof(label: int, rng, source: str = "realistic",
                            flat_patches: Optional[Sequence[FlatPatch]] = None) -> SimpleRoof:
     """One simple roof of the given shape in its own frame (origin at the footprint centre)."""
+    # Curved roofs span at least 10 m: vaults and domes cover halls, stations and shrines, and a house-
+    # sized one is indistinguishable from a low gable or hip under satellite noise (the prior decides).
     if label == SPHERICAL:
-        half_w = half_l = rng.uniform(4.0, 16.0)
+        half_w = half_l = rng.uniform(5.0, 16.0)
     else:
-        half_w = rng.uniform(3.0, 12.0)
+        half_w = rng.uniform(5.0, 14.0) if label == CYLINDRICAL else rng.uniform(3.0, 12.0)
         half_l = half_w * rng.uniform(1.0, 3.0)
     make = realistic_flat_patch if source == "realistic" else standard_flat_patch
     patch = None

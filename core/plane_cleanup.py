@@ -91,8 +91,9 @@ def adjacent_plane_pairs(labels, nb):
 
 def merge_coplanar_planes(xyz, labels, levels, params: RansacParameters, nb, merge_angle_deg: float = 10.0,
                           mse_ratio: float = 1.5, min_contacts: int = 3):
-    """Merge adjacent planes within merge_angle_deg whose joint MSE is within mse_ratio of the parts',
-    and small noise patches into the plane they sit on (joint MSE always within max_plane_mse_m2).
+    """Merge adjacent planes within merge_angle_deg whose joint MSE is within mse_ratio of the parts'
+    or below sigma_dis^2, and small noise patches into the plane they sit on (joint MSE always within
+    max_plane_mse_m2).
 
     Merges go best first; moments and contacts of a merged pair are summed, so no point is revisited.
     Returns the new labels and the pyramid level per plane (a merged plane keeps the coarser one).
@@ -110,7 +111,10 @@ def merge_coplanar_planes(xyz, labels, levels, params: RansacParameters, nb, mer
         joint_mse, _ = _fit_from_moments(count[a] + count[b], s1[a] + s1[b], s2[a] + s2[b])
         parts_mse = (mse[a] * count[a] + mse[b] * count[b]) / np.maximum(count[a] + count[b], 1)
         angle = np.degrees(np.arccos(np.clip(np.abs(np.einsum("pi,pi->p", normal[a], normal[b])), 0, 1)))
-        coplanar = (angle < merge_angle_deg) & (joint_mse <= mse_ratio * parts_mse + 1e-6)
+        # one plane when the joint fit is as good as the parts, or within the cloud's noise level
+        # (correlated satellite noise warps one face into planes a few degrees apart)
+        coplanar = (angle < merge_angle_deg) & ((joint_mse <= mse_ratio * parts_mse + 1e-6)
+                                                | (joint_mse <= params.sigma_dis_m ** 2))
         ok = ((coplanar | _noise_bump(count, s1, s2, normal, a, b, params))
               & (joint_mse <= params.max_plane_mse_m2) & (contacts >= min_contacts))
         if not ok.any():
@@ -214,6 +218,9 @@ def finish_planes(xyz, normals, labels, levels, params: RansacParameters, weight
     plane_n, plane_d = refit_all(xyz, labels)
     if len(plane_n) and params.assign_leftovers:
         labels = assign_to_nearest_plane(xyz, normals, labels, plane_n, plane_d, params, weighted, nb)
+        # planes an unfitted strip kept apart touch now: merge what is coplanar once more
+        nb = plan_neighbours(xyz, which=near_plane_borders(xyz[:, :2], labels, max(gap_m, 0.5)), tree=tree)
+        labels, levels = merge_coplanar_planes(xyz, labels, levels, params, nb)
         plane_n, plane_d = refit_all(xyz, labels)
     labels, levels, plane_n, plane_d = drop_implausible_planes(xyz, labels, levels, plane_n, plane_d,
                                                                slope_range_deg, params.min_width_m)

@@ -10,7 +10,8 @@ import numpy as np
 from scipy import ndimage
 from scipy.spatial import cKDTree
 
-from .multicue_ransac import connected_parts, fit_plane_svd, normal_agrees, plausible_plan_shape
+from .multicue_ransac import (connected_parts, fit_plane_svd, multicue_weights, normal_agrees,
+                              plausible_plan_shape)
 from .ransac_parameters import RansacParameters
 
 
@@ -140,7 +141,8 @@ def merge_coplanar_planes(xyz, labels, levels, params: RansacParameters, nb, mer
 
 def assign_to_nearest_plane(xyz, normals, labels, plane_n, plane_d, params: RansacParameters,
                             weighted: bool, nb, which=None) -> np.ndarray:
-    """Points `which` (default: unfitted ones) take the closest plane among their neighbours' planes.
+    """Points `which` (default: unfitted ones) take the best plane among their neighbours' planes:
+    the closest one, or with normals the one of highest W = W_dis * W_nv.
 
     Candidates are a point's own plane and those of its plan neighbours nb (N, k); a candidate must
     be within the distance threshold and, for multi-cue, pass the normal test. A point with no
@@ -154,12 +156,17 @@ def assign_to_nearest_plane(xyz, normals, labels, plane_n, plane_d, params: Rans
     c = np.maximum(cand, 0)
     dist = np.abs(np.einsum("wi,wki->wk", xyz[which], plane_n[c]) + plane_d[c])
     ok = known & (dist < params.distance_threshold_m)
+    cost = dist
     if weighted and normals is not None:
-        ok &= normal_agrees(np.einsum("wi,wki->wk", normals[which], plane_n[c]), params.max_normal_angle_deg)
-    dist = np.where(ok, dist, np.inf)
+        cos = np.einsum("wi,wki->wk", normals[which], plane_n[c])
+        ok &= normal_agrees(cos, params.max_normal_angle_deg)
+        # the plane of highest multi-cue weight W, not merely the closest: near the border of two
+        # faces the distances tie within the noise, the normals do not
+        cost = -multicue_weights(dist, cos, None, params)
+    cost = np.where(ok, cost, np.inf)
     rows = np.arange(len(which))
-    best = np.argmin(dist, axis=1)
-    take = np.isfinite(dist[rows, best])
+    best = np.argmin(cost, axis=1)
+    take = np.isfinite(cost[rows, best])
     out = labels.copy()
     out[which[take]] = cand[rows[take], best[take]]
     return out

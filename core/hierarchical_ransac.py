@@ -50,7 +50,8 @@ def median_height_pooling(xyz: np.ndarray, cell_size_m: float):
 
 
 def point_pyramid(xyz: np.ndarray, levels: int, cell_size_m: float, min_points: int = 3) -> List[PyramidLevel]:
-    """Level 0 = the given points; level l keeps the median-height point per cell of cell_size_m * 2^(l-1).
+    """Level 0 = the given points on their grid of cell_size_m; level l keeps the median-height point
+    per 2 x 2 cells of the level below, i.e. per cell of cell_size_m * 2^l.
 
     A level with fewer than min_points points is not built (small buildings get fewer levels).
     """
@@ -130,10 +131,13 @@ def hierarchical_ransac(xyz: np.ndarray, rgb: Optional[np.ndarray], normals: Opt
                                              params, weighted, plan_neighbours(pts, which=labels < 0, tree=tree))
         strict = params.coarse_strictness ** level  # strict thresholds high up the pyramid
         ratio = len(pts) / max(len(xyz), 1)
-        min_pts = max(3, int(round(params.min_points * ratio / strict)))
+        # a coarse plane needs enough points of its own level to be told from noise; smaller roofs
+        # are left to the finer levels
+        floor = 3 if level == 0 else params.min_coarse_points
+        min_pts = max(floor, int(round(params.min_points * ratio / strict)))
         spacing = point_spacing(pts[:, :2])
         found = extract_planes(pts, nrm, col, labels < 0, params, rng, weighted, min_pts,
-                               params.max_plane_mse_m2 * strict, params.segmented_ratio * strict,
+                               params.max_plane_mse_m2 * strict, params.segmented_ratio,
                                params.component_gap_factor * spacing, deadline,
                                params.max_primitives_per_building - len(plane_n), slope_range_deg, bridge_xy)
         for n, d, members in found:

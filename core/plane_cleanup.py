@@ -225,8 +225,8 @@ def finish_planes(xyz, normals, labels, levels, params: RansacParameters, weight
     plane_n, plane_d = refit_all(xyz, labels)
     if len(plane_n) and params.assign_leftovers:
         labels = assign_to_nearest_plane(xyz, normals, labels, plane_n, plane_d, params, weighted, nb)
-        # planes an unfitted strip kept apart touch now: merge what is coplanar once more
-        nb = plan_neighbours(xyz, which=near_plane_borders(xyz[:, :2], labels, max(gap_m, 0.5)), tree=tree)
+        # planes an unfitted strip kept apart touch now: merge what is coplanar once more (the strip
+        # was border already, so its neighbours are known)
         labels, levels = merge_coplanar_planes(xyz, labels, levels, params, nb)
         plane_n, plane_d = refit_all(xyz, labels)
     labels, levels, plane_n, plane_d = drop_implausible_planes(xyz, labels, levels, plane_n, plane_d,

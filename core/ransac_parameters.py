@@ -24,8 +24,9 @@ class RansacParameters:
     confidence: float = 0.99              # adaptive stop once a better hypothesis is this unlikely
     min_points: int = 30                  # minimum points of one roof primitive (level-0 points)
     levels: int = 3                       # pyramid levels (1 = level 0 only)
-    cell_size_m: float = 0.5              # 2 x 2 pooling cell on level 0; doubles per level
+    cell_size_m: float = 0.5              # level-0 grid cell; level l pools 2 x 2 cells: cell_size_m * 2^l
     min_level_points: int = 150           # a coarser level is built only with at least this many points
+    min_coarse_points: int = 10           # a plane found on a coarser level has at least this many of its points
     segmented_ratio: float = 0.95         # a level stops once this share of its points is fitted
     max_plane_mse_m2: float = 0.12        # a level stops when its best plane is worse than this
     coarse_strictness: float = 0.8        # thresholds x this (and min points / this) per level up

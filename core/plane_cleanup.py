@@ -10,8 +10,8 @@ import numpy as np
 from scipy import ndimage
 from scipy.spatial import cKDTree
 
-from .multicue_ransac import (connected_parts, fit_plane_svd, multicue_weights, normal_agrees,
-                              plausible_plan_shape)
+from .multicue_ransac import (connected_parts, fit_plane_svd, fit_plane_weighted, multicue_weights,
+                              normal_agrees, plausible_plan_shape)
 from .ransac_parameters import RansacParameters
 
 
@@ -188,10 +188,20 @@ def split_disconnected(xyz, labels, gap_m: float, min_points: int, bridge_xy=Non
     return out, np.array(source, np.int64)
 
 
-def refit_all(xyz, labels):
-    """SVD plane per label: normals (K, 3), offsets (K,)."""
+def refit_all(xyz, labels, normals=None, params: RansacParameters = None):
+    """Plane per label: normals (K, 3), offsets (K,). Least squares, then with params two refits
+    weighted by W = W_dis * W_nv to the previous fit, so that the few points of a neighbouring face
+    or a smeared edge a plane holds do not tilt it (an unweighted refit drifts flatter on hips)."""
     k = int(labels.max()) + 1 if len(labels) else 0
-    fits = [fit_plane_svd(xyz[labels == j]) for j in range(k)]
+    fits = []
+    for j in range(k):
+        members = labels == j
+        p = xyz[members]
+        plane = fit_plane_svd(p)
+        for _ in range(2 if params is not None and len(p) > 3 else 0):
+            cos = None if normals is None else normals[members] @ plane[0]
+            plane = fit_plane_weighted(p, multicue_weights(np.abs(p @ plane[0] + plane[1]), cos, None, params))
+        fits.append(plane)
     return np.array([f[0] for f in fits]).reshape(-1, 3), np.array([f[1] for f in fits])
 
 
@@ -211,24 +221,25 @@ def drop_implausible_planes(xyz, labels, levels, plane_n, plane_d, slope_range_d
 def finish_planes(xyz, normals, labels, levels, params: RansacParameters, weighted: bool, gap_m: float,
                   slope_range_deg=(0.0, 90.0), bridge_xy=None, tree=None):
     """The clean-up sequence on level-0 points; returns labels, normals, offsets, levels."""
+    robust = params if weighted else None  # plain RANSAC refits by least squares
     border = near_plane_borders(xyz[:, :2], labels, max(gap_m, 0.5))
     nb = plan_neighbours(xyz, which=border, tree=tree)
     labels, levels = merge_coplanar_planes(xyz, labels, levels, params, nb)
     labels, source = split_disconnected(xyz, labels, gap_m, 3, bridge_xy)
     levels = levels[source] if len(source) else np.zeros(0, np.int64)
-    plane_n, plane_d = refit_all(xyz, labels)
+    plane_n, plane_d = refit_all(xyz, labels, normals, robust)
     if len(plane_n) and params.assign_leftovers:  # each point to its nearest compatible plane
         labels = assign_to_nearest_plane(xyz, normals, labels, plane_n, plane_d, params, weighted, nb,
                                          which=border)
     labels, source = split_disconnected(xyz, labels, gap_m, params.min_points, bridge_xy)
     levels = levels[source] if len(source) else np.zeros(0, np.int64)
-    plane_n, plane_d = refit_all(xyz, labels)
+    plane_n, plane_d = refit_all(xyz, labels, normals, robust)
     if len(plane_n) and params.assign_leftovers:
         labels = assign_to_nearest_plane(xyz, normals, labels, plane_n, plane_d, params, weighted, nb)
         # planes an unfitted strip kept apart touch now: merge what is coplanar once more (the strip
         # was border already, so its neighbours are known)
         labels, levels = merge_coplanar_planes(xyz, labels, levels, params, nb)
-        plane_n, plane_d = refit_all(xyz, labels)
+        plane_n, plane_d = refit_all(xyz, labels, normals, robust)
     labels, levels, plane_n, plane_d = drop_implausible_planes(xyz, labels, levels, plane_n, plane_d,
                                                                slope_range_deg, params.min_width_m)
     return labels, plane_n, plane_d, levels

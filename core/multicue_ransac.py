@@ -109,10 +109,23 @@ def slope_ok(nz, slope_range_deg) -> np.ndarray:
     return (nz >= np.cos(np.radians(hi)) - 1e-12) & (nz <= np.cos(np.radians(lo)) + 1e-12)
 
 
+def like_rejected(hn, hd, rejected, threshold_m: float, max_angle_deg: float = 10.0) -> np.ndarray:
+    """Hypotheses within max_angle_deg and the distance threshold (at the origin) of a rejected plane."""
+    if not rejected:
+        return np.zeros(len(hn), bool)
+    rn = np.array([r[0] for r in rejected])
+    rd = np.array([r[1] for r in rejected])
+    parallel = np.abs(hn @ rn.T) > np.cos(np.radians(max_angle_deg))
+    close = parallel & (np.abs(hd[:, None] - rd[None, :]) < threshold_m)
+    return close.any(axis=1)
+
+
 def best_plane_hypothesis(xyz, normals, rgb, rng: np.random.Generator, params: RansacParameters,
-                          weighted: bool, threshold_m: float, deadline: float, slope_range_deg=(0.0, 90.0)):
+                          weighted: bool, threshold_m: float, deadline: float, slope_range_deg=(0.0, 90.0),
+                          rejected=()):
     """The highest-scoring plane with a slope in range over batches of hypotheses, stopping
-    adaptively (or None)."""
+    adaptively (or None). Hypotheses like an already rejected plane are skipped, so that a failed
+    candidate (a plane across the faces of a small roof) does not win again and again."""
     m = len(xyz)
     tree = cKDTree(xyz)
     score_idx = np.arange(m)
@@ -126,7 +139,7 @@ def best_plane_hypothesis(xyz, normals, rgb, rng: np.random.Generator, params: R
     while drawn < min(needed, params.iterations):
         count = int(min(params.batch_size, params.iterations - drawn))
         hn, hd, sample, valid = plane_hypotheses(xyz, tree, rng, count, params.sample_neighbours)
-        valid &= slope_ok(hn[:, 2], slope_range_deg)
+        valid &= slope_ok(hn[:, 2], slope_range_deg) & ~like_rejected(hn, hd, rejected, threshold_m)
         drawn += count
         if valid.any():
             hn, hd, sample = hn[valid], hd[valid], sample[valid]
@@ -248,17 +261,20 @@ def extract_planes(xyz, normals, rgb, active, params: RansacParameters, rng: np.
     remaining = np.flatnonzero(active)
     fitted = len(xyz) - len(remaining)
     planes: List[Tuple[np.ndarray, float, np.ndarray]] = []
+    rejected: List[Tuple[np.ndarray, float]] = []
     failures = 0
     while (len(remaining) >= max(min_points, 3) and fitted < segmented_ratio * len(xyz)
            and len(planes) < max_planes and failures < 3 and time.monotonic() < deadline):
         pts = xyz[remaining]
         nrm = None if normals is None else normals[remaining]
         plane = best_plane_hypothesis(pts, nrm, None if rgb is None else rgb[remaining], rng, params,
-                                      weighted, thr, deadline, slope_range_deg)
+                                      weighted, thr, deadline, slope_range_deg, rejected)
         if plane is None:
             failures += 1
             continue
+        rejected.append(plane)  # until accepted below
         plane = refine_plane(pts, nrm if weighted else None, plane, params, weighted, thr, angle, slope_range_deg)
+        rejected.append(plane)
         inl = np.flatnonzero(plane_inliers(pts, nrm, plane, thr, angle))
         parts = connected_parts(pts[inl, :2], gap_m, bridge_xy)
         sizes = np.bincount(parts) if len(parts) else np.zeros(0, int)
@@ -287,5 +303,6 @@ def extract_planes(xyz, normals, rgb, active, params: RansacParameters, rng: np.
         fitted += len(taken)
         remaining = np.delete(remaining, taken)
         failures = 0
+        del rejected[-2:]
     return planes
 

@@ -10,10 +10,12 @@ import pytest
 from roofrecon.core.errors import Canceled, RoofReconError
 from roofrecon.core.hierarchical_ransac import hierarchical_ransac, median_height_pooling, point_pyramid
 from roofrecon.core.multicue_ransac import fit_plane_svd, multicue_weights
+from roofrecon.core.preprocessing import median_filter_heights, moving_least_squares
 from roofrecon.core.progress import Progress
 from roofrecon.core.ransac_parameters import RansacParameters
 from roofrecon.core.roof_primitives import fit_roof_primitives
 from roofrecon.core.segmentation_quality import segmentation_quality
+from roofrecon.core.synthetic_scene import generate_scene
 
 
 def _known_roofs():
@@ -167,3 +169,23 @@ def test_a_sloped_roof_taken_for_flat_still_gets_its_faces():
     q = segmentation_quality(truth, pid)
     assert q.completeness == 1.0 and q.correctness == 1.0
     assert all(p.roof_shape == 1 and p.slope_deg > 20.0 for p in prims)
+
+
+def test_planes_found_on_synthetic_satellite_scenes():
+    # scenes of the generator (0.4 m correlated noise, voids, smeared edges, small hips and gables),
+    # smoothed as in the paper; seeds other than the benchmark's held-out 0-9
+    found = n_true = correct = n_fitted = 0
+    for seed in (106, 108):
+        cloud = generate_scene(seed=seed, size_m=150.0).cloud
+        bid = cloud.extra["truth_building_id"].astype(np.int64)
+        shape = cloud.extra["truth_roof_shape"]
+        face = cloud.extra["truth_plane_id"].astype(np.int64)
+        roof = (bid >= 0) & (shape <= 3)
+        xyz = cloud.xyz.copy()
+        xyz[roof] = moving_least_squares(median_filter_heights(xyz[roof], cluster_id=bid[roof]), cluster_id=bid[roof])
+        pid, _ = fit_roof_primitives(xyz, bid, shape, cloud.rgb, seed=seed)
+        q = segmentation_quality(np.where(roof & (face >= 0), bid * 1000 + face, -1), pid, min_true_points=30,
+                                 ignore_unlabelled=True)
+        found, n_true, correct, n_fitted = found + q.found, n_true + q.n_true, correct + q.correct, n_fitted + q.n_fitted
+    assert n_true >= 30
+    assert found / n_true >= 0.93 and correct / n_fitted >= 0.93, (found, n_true, correct, n_fitted)

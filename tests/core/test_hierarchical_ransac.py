@@ -182,10 +182,12 @@ def test_planes_found_on_synthetic_satellite_scenes():
         face = cloud.extra["truth_plane_id"].astype(np.int64)
         roof = (bid >= 0) & (shape <= 3)
         xyz = cloud.xyz.copy()
-        xyz[roof] = moving_least_squares(median_filter_heights(xyz[roof], cluster_id=bid[roof]), cluster_id=bid[roof])
+        z = median_filter_heights(xyz[roof], cluster_id=bid[roof])
+        xyz[roof] = moving_least_squares(z, cluster_id=bid[roof])
         pid, _ = fit_roof_primitives(xyz, bid, shape, cloud.rgb, seed=seed)
         q = segmentation_quality(np.where(roof & (face >= 0), bid * 1000 + face, -1), pid, min_true_points=30,
                                  ignore_unlabelled=True)
-        found, n_true, correct, n_fitted = found + q.found, n_true + q.n_true, correct + q.correct, n_fitted + q.n_fitted
+        found, n_true = found + q.found, n_true + q.n_true
+        correct, n_fitted = correct + q.correct, n_fitted + q.n_fitted
     assert n_true >= 30
     assert found / n_true >= 0.93 and correct / n_fitted >= 0.93, (found, n_true, correct, n_fitted)

@@ -195,6 +195,9 @@ def curved_ransac(xyz: np.ndarray, normals, kind: str, params: RansacParameters,
         if len(inl) < min_points or not (params.min_radius_m <= model[-1] <= params.max_radius_m):
             failures += 1
             continue
+        if arc_extent_deg(pts[inl], kind, model) < params.curved_min_arc_deg:
+            failures += 1  # a barely bent patch across several vaults or a flat part, not a curved roof
+            continue
         labels[remaining[inl]] = len(found)
         found.append(_describe(pts[inl], kind, model))
         models.append(model)
@@ -256,6 +259,22 @@ def _refine(pts, nrm, kind, model, params: RansacParameters, rng):
         fit = inl if len(inl) <= _REFIT_POINTS else rng.choice(inl, _REFIT_POINTS, replace=False)
         model = refit_cylinder(pts[fit], *model) if kind == "cylinder" else refit_sphere(pts[fit], *model)
     return model, inliers(model)
+
+
+def arc_extent_deg(pts, kind, model) -> float:
+    """Angle the points span on the primitive: across the axis of a cylinder, from the top of a
+    sphere down to its lowest points and back (2 x the polar angle), robust to a few outliers."""
+    if kind == "sphere":
+        v = pts - model[0]
+        polar = np.degrees(np.arccos(np.clip(v[:, 2] / np.maximum(np.linalg.norm(v, axis=1), 1e-9), -1, 1)))
+        return 2.0 * float(np.percentile(polar, 95)) if len(pts) else 0.0
+    axis, point, _ = model
+    e1 = _unit(np.cross(axis, [0.0, 0.0, 1.0]) if abs(axis[2]) < 0.9 else np.cross(axis, [1.0, 0.0, 0.0]))
+    e2 = np.cross(axis, e1)
+    v = pts - point
+    angle = np.degrees(np.arctan2(v @ e2, v @ e1))
+    angle = (angle - np.median(angle) + 180.0) % 360.0 - 180.0  # centred on the roof's middle
+    return float(np.percentile(angle, 97.5) - np.percentile(angle, 2.5)) if len(pts) else 0.0
 
 
 def _describe(pts, kind, model) -> Dict[str, object]:

@@ -40,6 +40,7 @@ class RansacParameters:
     min_width_m: float = 2.0              # narrower long strips are rounded ridges or smeared edges, not roofs
     min_radius_m: float = 1.0             # curved primitives outside these radii are rejected
     max_radius_m: float = 60.0
+    curved_min_arc_deg: float = 45.0      # a curved primitive's points span at least this arc (rise >= span / 10)
     curved_min_share: float = 0.2         # a curved primitive holds at least this share of its shape's points
     max_primitives_per_building: int = 60
     max_seconds_per_building: float = 10.0

@@ -106,3 +106,12 @@ def test_a_dome_across_a_flat_roof_does_not_cut_it_in_two():
     assert sorted(p.kind for p in prims) == ["plane", "sphere"]
     plane = next(p for p in prims if p.kind == "plane")
     assert np.mean(pid[:len(flat)] == plane.primitive_id) > 0.9
+
+
+def test_a_barely_bent_roof_is_a_plane_not_a_vault():
+    # a 40 m radius over a 10 m chord rises 0.3 m, the noise level: the points labelled cylindrical
+    # go back to the planar path (also how a big shallow cylinder over several vaults is refused)
+    xyz, _ = vault(3, radius=40.0, chord=10.0)
+    pid, prims = fit_roof_primitives(xyz + OFFSET, np.zeros(len(xyz), int), np.full(len(xyz), 2), seed=3)
+    assert [p.kind for p in prims] == ["plane"]
+    assert np.mean(pid >= 0) > 0.8

@@ -217,7 +217,8 @@ def _best_curved_hypothesis(pts, nrm, normals, remaining, kind, params, rng, wei
     best, best_score = None, 0.0
     for _ in range(max(1, params.iterations // params.batch_size)):
         if kind == "cylinder":
-            axes, points, radius, valid = cylinder_hypotheses(pts, axis_normals, tree, rng, params.batch_size, params)
+            axes, points, radius, valid = cylinder_hypotheses(pts, axis_normals, tree, rng, params.batch_size,
+                                                              params)
             axes, points, radius = axes[valid], points[valid], radius[valid]
             dist = lambda q, n: cylinder_distance(q, axes, points, radius, n)  # noqa: E731
         else:

@@ -93,8 +93,8 @@ def adjacent_plane_pairs(labels, nb):
 def merge_coplanar_planes(xyz, labels, levels, params: RansacParameters, nb, merge_angle_deg: float = 10.0,
                           mse_ratio: float = 1.5, min_contacts: int = 3):
     """Merge adjacent planes within merge_angle_deg whose joint MSE is within mse_ratio of the parts'
-    or below sigma_dis^2, and small noise patches into the plane they sit on (joint MSE always within
-    max_plane_mse_m2).
+    or below sigma_dis^2, and small noise patches into the plane they sit on (joint MSE within
+    max_plane_mse_m2, twice that for a strip within 15 deg: a smeared eave).
 
     Merges go best first; moments and contacts of a merged pair are summed, so no point is revisited.
     Returns the new labels and the pyramid level per plane (a merged plane keeps the coarser one).
@@ -116,8 +116,11 @@ def merge_coplanar_planes(xyz, labels, levels, params: RansacParameters, nb, mer
         # (correlated satellite noise warps one face into planes a few degrees apart)
         coplanar = (angle < merge_angle_deg) & ((joint_mse <= mse_ratio * parts_mse + 1e-6)
                                                 | (joint_mse <= params.sigma_dis_m ** 2))
-        ok = ((coplanar | _noise_bump(count, s1, s2, normal, a, b, params))
-              & (joint_mse <= params.max_plane_mse_m2) & (contacts >= min_contacts))
+        bump = _noise_bump(count, s1, s2, normal, a, b, params)
+        # a drooping eave strip (smeared edge) of a face is a bump a few degrees off: more MSE allowed
+        strip = bump & (angle < 1.5 * merge_angle_deg) & (joint_mse <= 2.0 * params.max_plane_mse_m2)
+        ok = ((((coplanar | bump) & (joint_mse <= params.max_plane_mse_m2)) | strip)
+              & (contacts >= min_contacts))
         if not ok.any():
             break
         j = np.flatnonzero(ok)[np.argmin(joint_mse[ok])]

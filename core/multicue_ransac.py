@@ -203,6 +203,14 @@ def normal_spread_deg(normals, normal) -> float:
     return float(np.degrees(np.arccos(np.clip(np.median(cos), -1.0, 1.0)))) if len(cos) else 0.0
 
 
+def member_normal_angle_deg(normal, params: RansacParameters) -> float:
+    """Normal test of a new plane's members: a sloped plane's neighbours on a hip or gable differ by
+    only 28-41 deg (slopes 20-30 deg), so its members must agree more closely than a flat plane's."""
+    flat = normal[2] >= np.cos(np.radians(params.flat_max_slope_deg))
+    limit = params.max_normal_angle_deg
+    return limit if flat else min(limit, params.sloped_member_angle_deg)
+
+
 def plane_inliers(xyz, normals, plane, threshold_m: float, max_angle_deg: Optional[float]):
     """Mask of points within the distance threshold (and normal angle, when given) of a plane."""
     normal, d = plane
@@ -257,7 +265,6 @@ def extract_planes(xyz, normals, rgb, active, params: RansacParameters, rng: np.
     Returns (normal, d, indices) per plane; a plane spanning separate roofs becomes one per part.
     """
     thr = params.distance_threshold_m
-    angle = params.max_normal_angle_deg if weighted else None
     remaining = np.flatnonzero(active)
     fitted = len(xyz) - len(remaining)
     planes: List[Tuple[np.ndarray, float, np.ndarray]] = []
@@ -273,6 +280,7 @@ def extract_planes(xyz, normals, rgb, active, params: RansacParameters, rng: np.
             failures += 1
             continue
         rejected.append(plane)  # until accepted below
+        angle = member_normal_angle_deg(plane[0], params) if weighted else None
         plane = refine_plane(pts, nrm if weighted else None, plane, params, weighted, thr, angle, slope_range_deg)
         rejected.append(plane)
         inl = np.flatnonzero(plane_inliers(pts, nrm, plane, thr, angle))

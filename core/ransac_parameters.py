@@ -18,6 +18,7 @@ class RansacParameters:
     sigma_nv: float = 0.2                 # trade-off of the normal weight (on unit-vector differences)
     sigma_rgb: float = 0.25               # trade-off of the colour weight (colours in [0, 1])
     max_normal_angle_deg: float = 35.0    # multi-cue inliers also agree with the model normal
+    sloped_member_angle_deg: float = 25.0  # ... and a new sloped plane's members within this
     max_normal_spread_deg: float = 20.0   # median normal disagreement of a plane's points at most this
     iterations: int = 512                 # hypotheses at most per extracted primitive
     batch_size: int = 128                 # hypotheses scored together in one matrix operation

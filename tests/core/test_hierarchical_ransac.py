@@ -191,3 +191,17 @@ def test_planes_found_on_synthetic_satellite_scenes():
         correct, n_fitted = correct + q.correct, n_fitted + q.n_fitted
     assert n_true >= 30
     assert found / n_true >= 0.93 and correct / n_fitted >= 0.93, (found, n_true, correct, n_fitted)
+
+
+def test_small_hip_and_gable_roofs_get_all_their_faces():
+    # 10 m x 6 m: hip ends of ~50 points whose normals differ from the long faces' by only ~35 deg
+    found = n_true = correct = n_fitted = 0
+    for seed in range(8):
+        for hip in (True, False):
+            xyz, rgb, truth, _ = KR.gable_wings([(0.0, 0.0, 10.0, 6.0, 5.0, 25.0, hip, False)], 6.0, 0.3, seed)
+            zeros, sloped = np.zeros(len(xyz), int), np.ones(len(xyz), int)
+            pid, _ = fit_roof_primitives(xyz + OFFSET, zeros, sloped, rgb, seed=seed)
+            q = segmentation_quality(truth, pid)
+            found, n_true = found + q.found, n_true + q.n_true
+            correct, n_fitted = correct + q.correct, n_fitted + q.n_fitted
+    assert found / n_true >= 0.92 and correct / n_fitted >= 0.95, (found, n_true, correct, n_fitted)

@@ -90,11 +90,11 @@ def adjacent_plane_pairs(labels, nb):
     return np.unique(pair, axis=0, return_counts=True)
 
 
-def merge_coplanar_planes(xyz, labels, levels, params: RansacParameters, nb, merge_angle_deg: float = 10.0,
+def merge_coplanar_planes(xyz, labels, levels, params: RansacParameters, nb, merge_angle_deg: float = 15.0,
                           mse_ratio: float = 1.5, min_contacts: int = 3):
     """Merge adjacent planes within merge_angle_deg whose joint MSE is within mse_ratio of the parts'
     or below sigma_dis^2, and small noise patches into the plane they sit on (joint MSE within
-    max_plane_mse_m2, twice that for a strip within 15 deg: a smeared eave).
+    max_plane_mse_m2; twice that for a patch within merge_angle_deg, such as a smeared eave strip).
 
     Merges go best first; moments and contacts of a merged pair are summed, so no point is revisited.
     Returns the new labels and the pyramid level per plane (a merged plane keeps the coarser one).
@@ -117,8 +117,8 @@ def merge_coplanar_planes(xyz, labels, levels, params: RansacParameters, nb, mer
         coplanar = (angle < merge_angle_deg) & ((joint_mse <= mse_ratio * parts_mse + 1e-6)
                                                 | (joint_mse <= params.sigma_dis_m ** 2))
         bump = _noise_bump(count, s1, s2, normal, a, b, params)
-        # a drooping eave strip (smeared edge) of a face is a bump a few degrees off: more MSE allowed
-        strip = bump & (angle < 1.5 * merge_angle_deg) & (joint_mse <= 2.0 * params.max_plane_mse_m2)
+        # a drooping eave strip (smeared edge) of a face is a bump some degrees off: more MSE allowed
+        strip = bump & (angle < merge_angle_deg) & (joint_mse <= 2.0 * params.max_plane_mse_m2)
         ok = ((((coplanar | bump) & (joint_mse <= params.max_plane_mse_m2)) | strip)
               & (contacts >= min_contacts))
         if not ok.any():

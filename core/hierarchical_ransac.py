@@ -14,7 +14,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from .multicue_ransac import extract_planes, fit_plane_svd
-from .plane_cleanup import assign_to_nearest_plane, finish_planes, plan_neighbours
+from .plane_cleanup import assign_to_best_plane, finish_planes, plan_neighbours
 from .ransac_parameters import RansacParameters
 
 
@@ -127,8 +127,8 @@ def hierarchical_ransac(xyz: np.ndarray, rgb: Optional[np.ndarray], normals: Opt
         nrm = normals[lvl.index] if normals is not None else (
             normals_of(pts, labels < 0, max(6, params.normal_neighbours // 2 ** level)) if weighted else None)
         if plane_n and params.assign_leftovers:  # points next to a plane they fit are not new roofs
-            labels = assign_to_nearest_plane(pts, nrm, labels, np.array(plane_n), np.array(plane_d),
-                                             params, weighted, plan_neighbours(pts, which=labels < 0, tree=tree))
+            labels = assign_to_best_plane(pts, nrm, labels, np.array(plane_n), np.array(plane_d),
+                                          params, weighted, plan_neighbours(pts, which=labels < 0, tree=tree))
         strict = params.coarse_strictness ** level  # strict thresholds high up the pyramid
         ratio = len(pts) / max(len(xyz), 1)
         # a coarse plane needs enough points of its own level to be told from noise; smaller roofs

@@ -142,8 +142,8 @@ def merge_coplanar_planes(xyz, labels, levels, params: RansacParameters, nb, mer
     return np.where(labels >= 0, new_id[target[np.maximum(labels, 0)]], -1), levels[alive]
 
 
-def assign_to_nearest_plane(xyz, normals, labels, plane_n, plane_d, params: RansacParameters,
-                            weighted: bool, nb, which=None) -> np.ndarray:
+def assign_to_best_plane(xyz, normals, labels, plane_n, plane_d, params: RansacParameters,
+                         weighted: bool, nb, which=None) -> np.ndarray:
     """Points `which` (default: unfitted ones) take the best plane among their neighbours' planes:
     the closest one, or with normals the one of highest W = W_dis * W_nv.
 
@@ -232,13 +232,13 @@ def finish_planes(xyz, normals, labels, levels, params: RansacParameters, weight
     levels = levels[source] if len(source) else np.zeros(0, np.int64)
     plane_n, plane_d = refit_all(xyz, labels, normals, robust)
     if len(plane_n) and params.assign_leftovers:  # each point to its nearest compatible plane
-        labels = assign_to_nearest_plane(xyz, normals, labels, plane_n, plane_d, params, weighted, nb,
-                                         which=border)
+        labels = assign_to_best_plane(xyz, normals, labels, plane_n, plane_d, params, weighted, nb,
+                                      which=border)
     labels, source = split_disconnected(xyz, labels, gap_m, params.min_points, bridge_xy)
     levels = levels[source] if len(source) else np.zeros(0, np.int64)
     plane_n, plane_d = refit_all(xyz, labels, normals, robust)
     if len(plane_n) and params.assign_leftovers:
-        labels = assign_to_nearest_plane(xyz, normals, labels, plane_n, plane_d, params, weighted, nb)
+        labels = assign_to_best_plane(xyz, normals, labels, plane_n, plane_d, params, weighted, nb)
         # planes an unfitted strip kept apart touch now: merge what is coplanar once more (the strip
         # was border already, so its neighbours are known)
         labels, levels = merge_coplanar_planes(xyz, labels, levels, params, nb)

@@ -5,7 +5,8 @@ RANSAC on level 0 only, plain iterative RANSAC and region growing (loose and str
         [--raw] [--no-growth] [--no-lidar] [--tile-million 6] [--threads 1]
 
 Prints Markdown tables and writes bench_output/bench_ransac.json.
-- Synthetic: held-out scenes (seeds 0-9; the defaults were tuned on seeds 100-103) of the scene
+- Synthetic: held-out scenes (seeds 0-9; the defaults were tuned on seeds 100-103 and checked on
+  104-119 with benchmarks/ransac_diagnostics.py) of the scene
   generator (0.4 m RMS correlated noise, voids, smeared edges). cluster_id = truth building id and
   roof_shape = truth roof shape stand in for the earlier stages; the points are smoothed first as in
   the paper (median filter + moving least squares of core/preprocessing; --raw skips that and uses

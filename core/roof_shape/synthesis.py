@@ -143,10 +143,10 @@ def flat_roof_patches(xyz: np.ndarray, rgb: Optional[np.ndarray], building_id: n
 def _roof_surface(label: int, half_w: float, half_l: float, rng) -> Callable[[np.ndarray], np.ndarray]:
     """g(x, y) in the simple roof's own frame (x across, y along), zero at the eaves."""
     if label == FLAT:
-        t = np.tan(np.radians(rng.uniform(0.0, 4.0)))  # drainage slope is still "flat" (below 5 degrees)
+        t = np.tan(np.radians(rng.uniform(0.0, 2.0)))  # drainage slope is still "flat"
         return lambda xy: t * (xy[:, 0] + half_w)
     if label == SLOPED:
-        t = np.tan(np.radians(rng.uniform(6.0, 45.0)))  # low sheds too: the class boundary is 5 degrees
+        t = np.tan(np.radians(rng.uniform(10.0, 45.0)))
         kind = rng.choice(["shed", "gable", "gable", "hip"])
         if kind == "shed":
             return lambda xy: t * (xy[:, 0] + half_w)

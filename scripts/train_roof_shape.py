@@ -1,7 +1,7 @@
 """Train the roof shape model on synthesized roofs; makes the shipped models/roof_shape.pt.
 
-    .venv/bin/python scripts/train_roof_shape.py --out models/roof_shape.pt --seed 0 --epochs 14
-    .venv/bin/python scripts/train_roof_shape.py --out models/roof_shape_standard.pt --seed 0 --epochs 14 --source standard --threads 1
+    .venv/bin/python scripts/train_roof_shape.py --out models/roof_shape.pt --seed 0 --epochs 8
+    .venv/bin/python scripts/train_roof_shape.py --out models/roof_shape_standard.pt --seed 0 --epochs 8 --source standard --threads 1
 
 The real lidar in ../shared/data is deliberately not used: it is held out for the benchmark.
 """
@@ -43,7 +43,7 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default="models/roof_shape.pt")
     ap.add_argument("--source", choices=("realistic", "standard"), default="realistic")
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--epochs", type=int, default=14)
+    ap.add_argument("--epochs", type=int, default=8)
     ap.add_argument("--n-train", type=int, default=3000, help="complex training roofs")
     ap.add_argument("--n-val", type=int, default=300, help="validation roofs (another seed)")
     ap.add_argument("--points", type=int, default=512, help="points per sample")

@@ -14,77 +14,82 @@
       <translation>Générer une scène satellite synthétique…</translation>
     </message>
     <message>
-      <location filename="../processing/build_models.py" line="44" />
+      <location filename="../processing/build_models.py" line="54" />
       <source>Build 3D models</source>
       <translation>Construire les modèles 3D</translation>
     </message>
     <message>
-      <location filename="../processing/build_models.py" line="45" />
+      <location filename="../processing/build_models.py" line="55" />
       <source>Building models</source>
       <translation>Modèles de bâtiments</translation>
     </message>
     <message>
-      <location filename="../processing/build_models.py" line="47" />
-      <source>Turns fitted roof primitives into 3D building models. Each primitive's points get an alpha-shape outline; the building footprint (the outline of all its points, regularised to its main directions) is split among its primitives so that neighbouring roof faces share their edges, with ridges and valleys on the intersection lines of adjacent planes and step edges (vertical walls) where heights jump. Walls are draped down to the DTM and closed by a floor: one closed solid per building at LoD2.2, plus LoD1.2 (footprint extruded to the median roof height) and LoD1.3 (one block per roof level), which stand in when the roof fit fails. Every building gets a row in BUILDINGS with its status and the reason for a fallback. PRIMITIVES is the layer written by 'Fit roof primitives'; without it, planes, cylinders and spheres are re-fitted by least squares to the points of each primitive_id.</source>
+      <location filename="../processing/build_models.py" line="57" />
+      <source>Turns fitted roof primitives into 3D building models. Each primitive's points get an alpha-shape outline; the building footprint (the outline of all its points, regularised to its main directions) is split among its primitives so that neighbouring roof faces share their edges, with ridges and valleys on the intersection lines of adjacent planes and step edges (vertical walls) where heights jump. Walls are draped down to the DTM and closed by a floor: one closed solid per building at LoD2.2, plus LoD1.2 (footprint extruded to the median roof height) and LoD1.3 (one block per roof level), which stand in when the roof fit fails. Every building gets a row in BUILDINGS with its status and the reason for a fallback. OUTLINES (optional, e.g. cadastre footprints or the building mask as polygons) replace the outlines traced from the points; an outline without points gets a 'failed' row. PRIMITIVES is the layer written by 'Fit roof primitives'; without it, planes, cylinders and spheres are re-fitted by least squares to the points of each primitive_id.</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/build_models.py" line="86" />
+      <location filename="../processing/build_models.py" line="101" />
       <source>DTM</source>
       <translation>MNT</translation>
     </message>
     <message>
-      <location filename="../processing/build_models.py" line="61" />
+      <location filename="../processing/build_models.py" line="73" />
       <source>Roof primitives</source>
       <translation>Primitives de toit</translation>
     </message>
     <message>
-      <location filename="../processing/build_models.py" line="64" />
+      <location filename="../processing/build_models.py" line="76" />
+      <source>Building outlines (optional: cadastre or mask polygons used as footprints)</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/build_models.py" line="79" />
       <source>Alpha-shape radius (m, 0 = from the point spacing)</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/build_models.py" line="66" />
+      <location filename="../processing/build_models.py" line="81" />
       <source>Roof faces</source>
       <translation>Pans de toit</translation>
     </message>
     <message>
-      <location filename="../processing/build_models.py" line="67" />
+      <location filename="../processing/build_models.py" line="82" />
       <source>Buildings (3D solids)</source>
       <translation>Bâtiments (solides 3D)</translation>
     </message>
     <message>
-      <location filename="../processing/build_models.py" line="68" />
+      <location filename="../processing/build_models.py" line="83" />
       <source>Footprints</source>
       <translation>Emprises</translation>
     </message>
     <message>
-      <location filename="../processing/build_models.py" line="70" />
+      <location filename="../processing/build_models.py" line="85" />
       <source>CityJSON file</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/build_models.py" line="72" />
+      <location filename="../processing/build_models.py" line="87" />
       <source>OBJ file</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/build_models.py" line="82" />
+      <location filename="../processing/build_models.py" line="97" />
       <source>The points have no cluster_id and primitive_id: run 'Extract building points' and 'Fit roof primitives' first</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/build_models.py" line="122" />
+      <location filename="../processing/build_models.py" line="138" />
       <source>{} buildings: {} LoD2.2, {} fallback, {} failed; {} roof faces</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/build_models.py" line="147" />
+      <location filename="../processing/build_models.py" line="191" />
       <source>{} primitives not in the layer were re-fitted to their points</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/build_models.py" line="126" />
+      <location filename="../processing/build_models.py" line="142" />
       <source>building {}: {} ({})</source>
       <translation type="unfinished" />
     </message>
@@ -124,187 +129,197 @@
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/evaluate.py" line="40" />
+      <location filename="../processing/evaluate.py" line="41" />
       <source>Evaluate reconstruction</source>
       <translation>Évaluer la reconstruction</translation>
     </message>
     <message>
-      <location filename="../processing/evaluate.py" line="41" />
+      <location filename="../processing/evaluate.py" line="42" />
       <source>Evaluation</source>
       <translation>Évaluation</translation>
     </message>
     <message>
-      <location filename="../processing/evaluate.py" line="43" />
+      <location filename="../processing/evaluate.py" line="44" />
       <source>Scores a reconstruction against a reference DSM, DTM and building mask (e.g. from airborne lidar, as CORE3D supplies it), as in the paper's section 5 and Bosch et al. 2017: 2D and 3D completeness, correctness and IoU, the height error (68th percentile of |dDSM|), per-building matching at IoU 0.5, and per-point roof-shape accuracy when a point cloud with truth and predicted roof_shape is given. The test is the BUILDINGS layer (rendered on the reference grid) or a test DSM with its mask. ALIGN first searches the XY shift (up to the maximum shift) and the median Z offset that fit the reference best. Writes a table, a JSON file and an HTML report with error maps.</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/evaluate.py" line="57" />
+      <location filename="../processing/evaluate.py" line="58" />
       <source>Building models to evaluate</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/evaluate.py" line="59" />
+      <location filename="../processing/evaluate.py" line="60" />
       <source>Building id field</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/evaluate.py" line="61" />
+      <location filename="../processing/evaluate.py" line="62" />
       <source>Test DSM (instead of building models)</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/evaluate.py" line="63" />
+      <location filename="../processing/evaluate.py" line="64" />
       <source>Test building mask (with the test DSM)</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/evaluate.py" line="67" />
+      <location filename="../processing/evaluate.py" line="68" />
       <source>Dimension with the true roof shape</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/evaluate.py" line="68" />
+      <location filename="../processing/evaluate.py" line="69" />
       <source>Align XY and Z first</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/evaluate.py" line="70" />
+      <location filename="../processing/evaluate.py" line="71" />
       <source>Maximum alignment shift (m)</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/evaluate.py" line="73" />
+      <location filename="../processing/evaluate.py" line="74" />
       <source>Evaluation table</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/evaluate.py" line="75" />
+      <location filename="../processing/evaluate.py" line="76" />
       <source>Scores (JSON)</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/evaluate.py" line="77" />
+      <location filename="../processing/evaluate.py" line="78" />
       <source>Evaluation report</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/evaluate.py" line="126" />
+      <location filename="../processing/evaluate.py" line="129" />
       <source>Give the building models or a test DSM to evaluate</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/evaluate.py" line="130" />
+      <location filename="../processing/evaluate.py" line="133" />
       <source>No test mask: buildings are cells {} m above the DTM</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/evaluate.py" line="142" />
+      <location filename="../processing/evaluate.py" line="145" />
       <source>No roof-shape accuracy: the points lack {}</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/extract_buildings.py" line="31" />
+      <location filename="../processing/extract_buildings.py" line="33" />
       <source>Extract building points</source>
       <translation>Extraire les points des bâtiments</translation>
     </message>
     <message>
-      <location filename="../processing/extract_buildings.py" line="32" />
+      <location filename="../processing/extract_buildings.py" line="34" />
       <source>Point cloud preparation</source>
       <translation>Préparation du nuage de points</translation>
     </message>
     <message>
-      <location filename="../processing/extract_buildings.py" line="34" />
-      <source>Building points are the points inside the building mask (any cell value &gt; 0) and at least the minimum height above the DTM; they get class 6 and are split into buildings by Euclidean cluster extraction (points closer than the tolerance are linked; clusters outside the size limits get cluster_id -1). Without a mask, one is derived as Danesfield's height segmentation did: cells above the minimum height whose points are smooth (trees are rough and green), grown from seeds above the seed height, small and thin regions dropped; it can be saved as a GeoTIFF. Optional output: a concave-hull footprint per cluster with its point count and heights above the DTM.</source>
-      <translation type="unfinished" />
-    </message>
-    <message>
-      <location filename="../processing/extract_buildings.py" line="46" />
-      <source>Building mask (empty: derive one from the points)</source>
-      <translation type="unfinished" />
-    </message>
-    <message>
-      <location filename="../processing/extract_buildings.py" line="48" />
-      <source>Minimum height above the DTM (m)</source>
+      <location filename="../processing/extract_buildings.py" line="36" />
+      <source>Building points are the points inside the building mask (any cell value &gt; 0) and at least the minimum height above the DTM; they get class 6 and are split into buildings by Euclidean cluster extraction (points closer than the tolerance are linked; clusters outside the size limits get cluster_id -1); smooth, non-green points above the minimum height just outside the mask (a shifted or eroded mask cuts roof edges off) join the nearest building up to the growth distance. Without a mask, one is derived as Danesfield's height segmentation did: cells above the minimum height whose points are smooth (trees are rough and green), grown from seeds above the seed height, small and thin regions dropped; it can be saved as a GeoTIFF. Optional output: a concave-hull footprint per cluster with its point count and heights above the DTM.</source>
       <translation type="unfinished" />
     </message>
     <message>
       <location filename="../processing/extract_buildings.py" line="50" />
-      <source>Cluster tolerance (m)</source>
-      <translation type="unfinished" />
-    </message>
-    <message>
-      <location filename="../processing/extract_buildings.py" line="51" />
-      <source>Minimum points per cluster</source>
+      <source>Building mask (empty: derive one from the points)</source>
       <translation type="unfinished" />
     </message>
     <message>
       <location filename="../processing/extract_buildings.py" line="52" />
-      <source>Maximum points per cluster</source>
+      <source>Minimum height above the DTM (m)</source>
       <translation type="unfinished" />
     </message>
     <message>
       <location filename="../processing/extract_buildings.py" line="54" />
-      <source>Seed height of a derived mask (m)</source>
+      <source>Cluster tolerance (m)</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/extract_buildings.py" line="55" />
+      <source>Minimum points per cluster</source>
       <translation type="unfinished" />
     </message>
     <message>
       <location filename="../processing/extract_buildings.py" line="56" />
-      <source>Cell size of a derived mask (m)</source>
+      <source>Maximum points per cluster</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/extract_buildings.py" line="58" />
+      <source>Seed height of a derived mask (m)</source>
       <translation type="unfinished" />
     </message>
     <message>
       <location filename="../processing/extract_buildings.py" line="60" />
-      <source>Cluster footprints</source>
+      <source>Cell size of a derived mask (m)</source>
       <translation type="unfinished" />
     </message>
     <message>
       <location filename="../processing/extract_buildings.py" line="62" />
-      <source>Derived building mask</source>
+      <source>Grow clusters beyond the mask edge by up to (m; 0: off)</source>
+      <translation>Étendre les groupes au-delà du bord du masque jusqu'à (m ; 0 : non)</translation>
+    </message>
+    <message>
+      <location filename="../processing/extract_buildings.py" line="66" />
+      <source>Cluster footprints</source>
       <translation type="unfinished" />
     </message>
     <message>
       <location filename="../processing/extract_buildings.py" line="68" />
+      <source>Derived building mask</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/extract_buildings.py" line="74" />
       <source>A DTM is required: run 'Ground filter and DTM' first</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/extract_buildings.py" line="92" />
+      <location filename="../processing/extract_buildings.py" line="105" />
       <source>No building points found: the output has no cluster</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/extract_buildings.py" line="99" />
+      <location filename="../processing/extract_buildings.py" line="112" />
       <source>{} building points, {} clusters</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/fit_primitives.py" line="56" />
+      <location filename="../processing/extract_buildings.py" line="100" />
+      <source>{} points beyond the mask edge joined their building</source>
+      <translation>{} points au-delà du bord du masque rattachés à leur bâtiment</translation>
+    </message>
+    <message>
+      <location filename="../processing/fit_primitives.py" line="57" />
       <source>Fit roof primitives</source>
       <translation>Ajuster les primitives de toit</translation>
     </message>
     <message>
-      <location filename="../processing/fit_primitives.py" line="59" />
-      <source>Fits roof primitives per building to points labelled with cluster_id and roof_shape (the paper's section 4): flat and sloped points get planes by multi-cue hierarchical RANSAC (score weighted by point-plane distance, normal and colour agreement, fitted coarse to fine on a median-height point pyramid, each plane checked for connectedness); cylindrical and spherical points get cylinders and spheres by RANSAC, and what those reject is fitted with planes. Outputs the points with primitive_id and one row per primitive (parameters, slope, azimuth, RMSE, inlier count, pyramid level; geometry: convex hull of its points). METHOD also offers the baselines the paper compares with. Same seed, same result.</source>
+      <location filename="../processing/fit_primitives.py" line="60" />
+      <source>Fits roof primitives per building to points labelled with cluster_id and roof_shape (the paper's section 4): flat and sloped points get planes by multi-cue hierarchical RANSAC (score weighted by point-plane distance, normal and colour agreement, fitted coarse to fine on a median-height point pyramid, each plane checked for connectedness); cylindrical and spherical points get cylinders and spheres by RANSAC, and what those reject is fitted with planes. Outputs the points with primitive_id and one row per primitive (parameters, slope, azimuth, RMSE, inlier count, pyramid level; geometry: convex hull of its points). METHOD also offers the baselines the paper compares with. The defaults suit satellite clouds after 'Smooth and fill roofs'; for unsmoothed clouds use a threshold of about 0.8 m (distance sigma 0.5 m, MSE 0.25 m²), for airborne lidar about 0.15 m (sigma 0.1 m, MSE 0.01 m²). Same seed, same result.</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/fit_primitives.py" line="70" />
+      <location filename="../processing/fit_primitives.py" line="73" />
       <source>Method</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/fit_primitives.py" line="92" />
+      <location filename="../processing/fit_primitives.py" line="95" />
       <source>The minimum radius is larger than the maximum radius</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/fit_primitives.py" line="99" />
+      <location filename="../processing/fit_primitives.py" line="102" />
       <source>{} primitives; {:.1f} % of the labelled points fitted</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/fit_primitives.py" line="85" />
+      <location filename="../processing/fit_primitives.py" line="88" />
       <source>The points have no {} dimension: run '{}' first</source>
       <translation type="unfinished" />
     </message>
@@ -444,57 +459,57 @@
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/rasterize_models.py" line="89" />
+      <location filename="../processing/rasterize_models.py" line="80" />
       <source>Rasterize building models</source>
       <translation>Rastériser les modèles de bâtiments</translation>
     </message>
     <message>
-      <location filename="../processing/rasterize_models.py" line="92" />
+      <location filename="../processing/rasterize_models.py" line="83" />
       <source>Renders 3D building solids (the BUILDINGS layer of 'Build building models', or any PolygonZ/MultiPolygonZ faces) to a DSM and a building mask on the grid of a reference raster, the way the paper renders its models for evaluation: each cell takes the highest roof above its centre. Cells without a model take the DTM when one is given, else nodata.</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/rasterize_models.py" line="82" />
+      <location filename="../processing/rasterize_models.py" line="73" />
       <source>The building layer holds no polygons: empty DSM and mask</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/rasterize_models.py" line="99" />
+      <location filename="../processing/rasterize_models.py" line="90" />
       <source>Building models (3D polygons)</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/rasterize_models.py" line="102" />
+      <location filename="../processing/rasterize_models.py" line="93" />
       <source>Grid of this raster</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/rasterize_models.py" line="104" />
+      <location filename="../processing/rasterize_models.py" line="95" />
       <source>DTM for cells without a model</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/rasterize_models.py" line="105" />
+      <location filename="../processing/rasterize_models.py" line="96" />
       <source>Model DSM</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/rasterize_models.py" line="106" />
+      <location filename="../processing/rasterize_models.py" line="97" />
       <source>Model building mask</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/rasterize_models.py" line="108" />
+      <location filename="../processing/rasterize_models.py" line="99" />
       <source>Model building ids</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/rasterize_models.py" line="67" />
+      <location filename="../processing/rasterize_models.py" line="58" />
       <source>Some buildings have no Z: they render at height 0</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/rasterize_models.py" line="120" />
+      <location filename="../processing/rasterize_models.py" line="111" />
       <source>{} buildings over {} cells</source>
       <translation type="unfinished" />
     </message>

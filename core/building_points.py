@@ -47,9 +47,11 @@ def same_crs(a: Optional[str], b: Optional[str]) -> bool:
 
 
 def building_points(xyz: np.ndarray, dtm: Raster, mask: Optional[Raster], min_height_m: float = 2.0,
-                    crs_wkt: Optional[str] = None, progress: Progress = NO_PROGRESS) -> np.ndarray:
+                    crs_wkt: Optional[str] = None, progress: Progress = NO_PROGRESS,
+                    height: Optional[np.ndarray] = None) -> np.ndarray:
     """Bool (N,): inside the mask (any value > 0, sampled through its geotransform) and at least
-    `min_height_m` above the DTM. Without a mask, height alone decides."""
+    `min_height_m` above the DTM. Without a mask, height alone decides. `height`: height_above_dtm
+    of xyz when the caller has it already."""
     xyz = np.asarray(xyz, dtype=np.float64).reshape(-1, 3)
     for raster, what in ((dtm, "DTM"), (mask, "building mask")):
         if raster is not None and not same_crs(crs_wkt, raster.crs_wkt):
@@ -58,7 +60,7 @@ def building_points(xyz: np.ndarray, dtm: Raster, mask: Optional[Raster], min_he
     if len(xyz) == 0:
         return np.zeros(0, bool)
     with np.errstate(invalid="ignore"):
-        selected = height_above_dtm(xyz, dtm) >= min_height_m
+        selected = (height_above_dtm(xyz, dtm) if height is None else height) >= min_height_m
     if mask is not None:
         row, col, inside = mask.cell_index(xyz[:, :2])
         if not inside.any():

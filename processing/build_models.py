@@ -29,15 +29,8 @@ BUILDING_FIELDS = [("building_id", int), ("lod", str), ("status", str), ("reason
 FOOTPRINT_FIELDS = [("building_id", int), ("status", str), ("area_m2", float)]
 
 
-def _geometry(shape):
-    return None if shape is None or shape.is_empty else QgsGeometry.fromWkt(shape.wkt)
-
-
-def _solid(model):
-    from ..core.model_export import solid_multipolygon
-
-    shape = solid_multipolygon(model)
-    return None if shape is None or shape.is_empty else solid_geometry(shape.wkt)
+def _geometry(shape, from_wkt=QgsGeometry.fromWkt):
+    return None if shape is None or shape.is_empty else from_wkt(shape.wkt)
 
 
 def _plain(v):
@@ -88,7 +81,7 @@ class BuildModelsAlgorithm(common.RoofReconAlgorithm):
 
     def processAlgorithm(self, parameters, context, feedback):
         from ..core.building_model import build_building_models
-        from ..core.model_export import model_attributes, write_cityjson, write_obj
+        from ..core.model_export import model_attributes, solid_multipolygon, write_cityjson, write_obj
         from ..core.point_cloud import CLUSTER_ID, PRIMITIVE_ID, ROOF_SHAPES
         from ..core.primitive_records import primitive_record
 
@@ -118,7 +111,7 @@ class BuildModelsAlgorithm(common.RoofReconAlgorithm):
             a = model_attributes(m)
             height = None if a["roof_z_median"] is None or a["ground_z_m"] is None else \
                 a["roof_z_median"] - a["ground_z_m"]
-            building_rows.append((_solid(m) if m.lod else None,
+            building_rows.append((_geometry(solid_multipolygon(m), solid_geometry) if m.lod else None,
                                   [a[k] for k, _ in BUILDING_FIELDS[:8]] + [height] +
                                   [a["roof_shapes"], a["rmse_m"], a["n_points"]]))
             footprint_rows.append((_geometry(m.footprint), [m.building_id, m.status, float(m.footprint.area)]))

@@ -87,7 +87,8 @@ class ExtractBuildingsAlgorithm(common.RoofReconAlgorithm):
                 if parameters.get(common.OUTPUT_MASK):
                     results[common.OUTPUT_MASK] = common.write_raster_output(
                         mask, self.parameterAsOutputLayer(parameters, common.OUTPUT_MASK, context))
-            selected = building_points(cloud.xyz, dtm, mask, min_height, cloud.crs_wkt, progress)
+            height = height_above_dtm(cloud.xyz, dtm)  # once, for the selection and the growth
+            selected = building_points(cloud.xyz, dtm, mask, min_height, cloud.crs_wkt, progress, height)
             index = np.flatnonzero(selected)
             ids = np.full(len(cloud), -1, np.int32)
             ids[index] = euclidean_clusters(
@@ -96,9 +97,10 @@ class ExtractBuildingsAlgorithm(common.RoofReconAlgorithm):
                 self.parameterAsInt(parameters, MAX_POINTS, context), progress.part(0.4, 0.85))
             grow = self.parameterAsDouble(parameters, GROW, context)
             if grow > 0 and len(index):
-                ids = grow_beyond_mask(cloud, height_above_dtm(cloud.xyz, dtm), ids, min_height, max_m=grow)
+                n_before = int((ids >= 0).sum())
+                ids = grow_beyond_mask(cloud, height, ids, min_height, max_m=grow)
                 feedback.pushInfo(self.tr("{} points beyond the mask edge joined their building").format(
-                    int((ids >= 0).sum() - (ids[index] >= 0).sum())))
+                    int((ids >= 0).sum()) - n_before))
                 selected = selected | (ids >= 0)
                 index = np.flatnonzero(selected)
         if len(index) == 0:

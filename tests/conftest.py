@@ -70,6 +70,42 @@ def roofrecon_provider(qgis_processing):
 _PROVIDERS = []
 
 
+@pytest.fixture
+def one_step_model(roofrecon_provider):
+    """make(alg_id, static params) -> run(points file, output file): a Graphical Modeler model of one
+    RoofRecon algorithm (model input `points`, its OUTPUT_POINTS as model output), run as batch mode does."""
+    import processing
+    from qgis.core import (QgsProcessingContext, QgsProcessingFeedback, QgsProcessingModelAlgorithm,
+                           QgsProcessingModelChildAlgorithm, QgsProcessingModelChildParameterSource,
+                           QgsProcessingModelOutput, QgsProcessingModelParameter, QgsProcessingParameterFile,
+                           QgsProject)
+
+    from roofrecon.qgis_compat import model_output_name
+
+    def make(alg_id, static=None):
+        model = QgsProcessingModelAlgorithm(alg_id, "tests")
+        model.addModelParameter(QgsProcessingParameterFile("points", "points"), QgsProcessingModelParameter("points"))
+        child = QgsProcessingModelChildAlgorithm(f"roofrecon:{alg_id}")
+        child.setChildId("step")
+        child.addParameterSources("POINTS", [QgsProcessingModelChildParameterSource.fromModelParameter("points")])
+        for key, value in (static or {}).items():
+            child.addParameterSources(key, [QgsProcessingModelChildParameterSource.fromStaticValue(value)])
+        out = QgsProcessingModelOutput("out", "out")
+        out.setChildOutputName("OUTPUT_POINTS")
+        child.setModelOutputs({"out": out})
+        model.addChildAlgorithm(child)
+        name = model_output_name(model, "step", "out")  # differs between 3.22 and 3.40
+
+        def run(points, out_path):
+            context = QgsProcessingContext()
+            context.setProject(QgsProject.instance())
+            result = processing.run(model, {"points": points, name: out_path}, context=context,
+                                    feedback=QgsProcessingFeedback())
+            return result[name]
+        return run
+    return make
+
+
 def clean_env() -> dict:
     """Environment for QGIS subprocesses: no pyenv first in PATH (qgis_process segfaults on it)."""
     env = dict(os.environ)

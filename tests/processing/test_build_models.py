@@ -162,36 +162,40 @@ def _closed(patches) -> bool:
     return all(n == 2 for n in edges.values())
 
 
+def _buildings_gpkg(inputs, tmp_path):
+    """The BUILDINGS GeoPackage of 'Build 3D models' on the module's labelled points: (path, layer)."""
+    import processing
+
+    points, dtm, _ = inputs
+    result = processing.run("roofrecon:buildmodels", {
+        "POINTS": points, "CRS": "EPSG:2154", "DTM": dtm, "ROOFS": "memory:",
+        "BUILDINGS": str(tmp_path / "buildings.gpkg"), "FOOTPRINTS": "memory:"})
+    return result["BUILDINGS"], _layer(result["BUILDINGS"])
+
+
 @pytest.mark.skipif(not HAS_POLYHEDRAL_SURFACE, reason="QgsPolyhedralSurface exists from QGIS 3.40")
 def test_buildings_are_polyhedral_surfaces_where_qgis_has_them(roofrecon_provider, inputs, tmp_path):
     """3.40+: each solid is one closed PolyhedralSurfaceZ, in a GeoPackage, and rasterizes as before."""
     import processing
     from qgis.core import QgsWkbTypes
 
-    points, dtm, _ = inputs
-    result = processing.run("roofrecon:buildmodels", {
-        "POINTS": points, "CRS": "EPSG:2154", "DTM": dtm, "ROOFS": "memory:",
-        "BUILDINGS": str(tmp_path / "buildings.gpkg"), "FOOTPRINTS": "memory:"})
-    buildings = _layer(result["BUILDINGS"])
+    from roofrecon.core.raster import read_raster
+
+    path, buildings = _buildings_gpkg(inputs, tmp_path)
     assert QgsWkbTypes.displayString(buildings.wkbType()) == "PolyhedralSurfaceZ"
     for f in buildings.getFeatures():
-        assert len(solid_patches(f.geometry().constGet())) >= 5 and _closed(solid_patches(f.geometry().constGet()))
+        patches = solid_patches(f.geometry().constGet())
+        assert len(patches) >= 5 and _closed(patches)
     raster = processing.run("roofrecon:rasterizemodels", {
-        "BUILDINGS": result["BUILDINGS"], "REFERENCE": dtm,
+        "BUILDINGS": path, "REFERENCE": inputs[1],
         "OUTPUT_DSM": str(tmp_path / "dsm.tif"), "OUTPUT_MASK": str(tmp_path / "mask.tif")})
-    from roofrecon.core.raster import read_raster
     assert (read_raster(raster["OUTPUT_MASK"]).array > 0).sum() > 100
 
 
 @pytest.mark.skipif(HAS_POLYHEDRAL_SURFACE, reason="before QGIS 3.40 solids are MultiPolygonZ")
 def test_buildings_are_closed_multipolygons_before_polyhedral_surfaces(roofrecon_provider, inputs, tmp_path):
-    import processing
     from qgis.core import QgsWkbTypes
 
-    points, dtm, _ = inputs
-    result = processing.run("roofrecon:buildmodels", {
-        "POINTS": points, "CRS": "EPSG:2154", "DTM": dtm, "ROOFS": "memory:",
-        "BUILDINGS": str(tmp_path / "buildings.gpkg"), "FOOTPRINTS": "memory:"})
-    buildings = _layer(result["BUILDINGS"])
+    _, buildings = _buildings_gpkg(inputs, tmp_path)
     assert QgsWkbTypes.displayString(buildings.wkbType()) == "MultiPolygonZ"
     assert all(_closed(solid_patches(f.geometry().constGet())) for f in buildings.getFeatures())

@@ -85,34 +85,13 @@ def test_missing_labels_are_refused(roofrecon_provider, tmp_path):
                                                    "PRIMITIVES": "memory:"})
 
 
-def test_in_a_model_over_two_tiles(roofrecon_provider, tmp_path):
-    from roofrecon.qgis_compat import model_output_name
-    import processing
-    from qgis.core import (QgsProcessingContext, QgsProcessingFeedback, QgsProcessingModelAlgorithm,
-                           QgsProcessingModelChildAlgorithm, QgsProcessingModelChildParameterSource,
-                           QgsProcessingModelOutput, QgsProcessingModelParameter, QgsProcessingParameterFile,
-                           QgsProject)
-
+def test_in_a_model_over_two_tiles(one_step_model, tmp_path):
     from roofrecon.core.point_cloud_io import read_point_cloud
 
-    model = QgsProcessingModelAlgorithm("primitives", "tests")
-    model.addModelParameter(QgsProcessingParameterFile("points", "points"), QgsProcessingModelParameter("points"))
-    child = QgsProcessingModelChildAlgorithm("roofrecon:fitprimitives")
-    child.setChildId("fit")
-    child.addParameterSources("POINTS", [QgsProcessingModelChildParameterSource.fromModelParameter("points")])
-    child.addParameterSources("METHOD", [QgsProcessingModelChildParameterSource.fromStaticValue(2)])
-    out = QgsProcessingModelOutput("fitted", "fitted")
-    out.setChildOutputName("OUTPUT_POINTS")
-    child.setModelOutputs({"fitted": out})
-    model.addChildAlgorithm(child)
-    name = model_output_name(model, "fit", "fitted")  # differs between 3.22 and 3.40
+    run = one_step_model("fitprimitives", {"METHOD": 2})
     for seed in (31, 32):
         path, _ = _labelled_tile(tmp_path, seed, 40.0)
-        context = QgsProcessingContext()
-        context.setProject(QgsProject.instance())
-        result = processing.run(model, {"points": path, name: str(tmp_path / f"fit{seed}.laz")},
-                                context=context, feedback=QgsProcessingFeedback())
-        fitted = read_point_cloud(result[name])
+        fitted = read_point_cloud(run(path, str(tmp_path / f"fit{seed}.laz")))
         assert (fitted.extra["primitive_id"] >= 0).any()
 
 

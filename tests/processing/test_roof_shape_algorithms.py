@@ -73,36 +73,15 @@ def test_synthesize_train_and_segment_chain(roofrecon_provider, tmp_path):
     assert shapes and all(s in ("flat", "sloped", "cylindrical", "spherical") for s in shapes)
 
 
-def test_modeler_chain_over_two_tiles_with_the_shipped_model(roofrecon_provider, tmp_path):
+def test_modeler_chain_over_two_tiles_with_the_shipped_model(one_step_model, tmp_path):
     """A Graphical Modeler model wrapping 'Segment roof shapes', run over two tiles as batch mode does."""
-    from roofrecon.qgis_compat import model_output_name
-    import processing
-    from qgis.core import (QgsProcessingContext, QgsProcessingFeedback, QgsProcessingModelAlgorithm,
-                           QgsProcessingModelChildAlgorithm, QgsProcessingModelChildParameterSource,
-                           QgsProcessingModelOutput, QgsProcessingModelParameter, QgsProcessingParameterFile,
-                           QgsProject)
-
     from roofrecon.core.evaluation import roof_shape_accuracy
     from roofrecon.core.point_cloud_io import read_point_cloud
 
-    model = QgsProcessingModelAlgorithm("shapes", "tests")
-    model.addModelParameter(QgsProcessingParameterFile("points", "points"), QgsProcessingModelParameter("points"))
-    child = QgsProcessingModelChildAlgorithm("roofrecon:segmentroofshapes")
-    child.setChildId("seg")
-    child.addParameterSources("POINTS", [QgsProcessingModelChildParameterSource.fromModelParameter("points")])
-    child.addParameterSources("SEED", [QgsProcessingModelChildParameterSource.fromStaticValue(0)])
-    out = QgsProcessingModelOutput("shapes", "shapes")
-    out.setChildOutputName("OUTPUT_POINTS")
-    child.setModelOutputs({"shapes": out})
-    model.addChildAlgorithm(child)
-    name = model_output_name(model, "seg", "shapes")  # differs between 3.22 and 3.40
+    run = one_step_model("segmentroofshapes", {"SEED": 0})
     for seed in (5, 6):
         points, _ = _scene_points(tmp_path, seed=seed, size=120.0)
-        context = QgsProcessingContext()
-        context.setProject(QgsProject.instance())
-        result = processing.run(model, {"points": points, name: str(tmp_path / f"out{seed}.laz")},
-                                context=context, feedback=QgsProcessingFeedback())
-        out = read_point_cloud(result[name])
+        out = read_point_cloud(run(points, str(tmp_path / f"out{seed}.laz")))
         inside = out.extra["cluster_id"] >= 0
         accuracy, _, _ = roof_shape_accuracy(out.extra["truth_roof_shape"][inside], out.extra["roof_shape"][inside])
         assert accuracy > 0.7   # 0.76 and 0.87 with the shipped weights (7 buildings per tile)

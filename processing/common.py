@@ -187,6 +187,14 @@ def qgis_crs(wkt: Optional[str]) -> QgsCoordinateReferenceSystem:
     return QgsCoordinateReferenceSystem.fromWkt(wkt) if wkt else QgsCoordinateReferenceSystem()
 
 
+def cpu_threads() -> int:
+    """The CPU threads QGIS allows its work (Options > Rendering > max cores; -1 = all of them)."""
+    from qgis.core import QgsApplication
+
+    n = QgsApplication.maxThreads()
+    return n if n > 0 else (os.cpu_count() or 1)
+
+
 def core_progress(feedback) -> Progress:
     """A core Progress that reports to and is canceled through a QgsProcessingFeedback."""
     if feedback is None:

@@ -84,7 +84,7 @@ class SegmentRoofShapesAlgorithm(common.RoofReconAlgorithm):
             model = roof_shape.load_roof_shape_model(model_path)
             shape, prob = roof_shape.segment_roof_shapes(
                 cloud.xyz, cloud.extra[CLUSTER_ID], cloud.rgb, model=model,
-                seed=self.parameterAsInt(parameters, common.SEED, context),
+                seed=self.parameterAsInt(parameters, common.SEED, context), threads=common.cpu_threads(),
                 progress=common.core_progress(feedback).part(0.0, 0.9))
         cloud = cloud.with_dimension(ROOF_SHAPE, shape).with_dimension(ROOF_SHAPE_PROB, prob)
         labelled = shape != SHAPE_NONE

@@ -24,11 +24,25 @@ K_LARGE = 32          # neighbours of the large-scale normal and the dilated poo
 CHUNK = 100_000
 COARSE_CELL_M = 1.5   # coarse level: one point per cell, k-NN there spans ~3-4 m of satellite noise
 DILATION = 2          # every 2nd of the K_LARGE neighbours: 16 points reaching ~1.4x further
+THINNING_CELL_M = 0.7  # the network sees one point per cell in plan (~2 /m2), in training and inference
 
 
 def _workers(n: int) -> int:
     """cKDTree threads: starting them costs more than small queries take."""
     return -1 if n > 50_000 else 1
+
+
+def thin_to_density(xyz: np.ndarray, cell_m: float = THINNING_CELL_M) -> np.ndarray:
+    """Sorted indices of one point per occupied cell_m x cell_m cell in plan (the first in input order).
+
+    Satellite clouds come at 2 to 20 points per m2, often with several heights at one spot (stereo
+    noise, smeared edges): one point per cell gives the network the same density and context whatever
+    the source, keeps neighbourhoods from collapsing onto one noisy spot, and bounds the cost."""
+    if cell_m <= 0 or len(xyz) == 0:
+        return np.arange(len(xyz))
+    cell = np.floor((xyz[:, :2] - xyz[:, :2].min(axis=0)) / cell_m).astype(np.int64)
+    _, first = np.unique(cell[:, 0] * (int(cell[:, 1].max()) + 1) + cell[:, 1], return_index=True)
+    return np.sort(first)
 
 
 @dataclass
@@ -47,12 +61,34 @@ class SampleFeatures:
     knn_dilated: np.ndarray  # (N, K_LARGE // DILATION) int64 into the sample
 
 
+def smallest_eigenvectors(cov: np.ndarray) -> np.ndarray:
+    """Unit eigenvectors of the smallest eigenvalue of symmetric 3x3 matrices (n, 3, 3), in closed
+    form (trigonometric eigenvalue, then the largest cross product of two rows of cov - lambda I):
+    3x faster than LAPACK's per-matrix eigh. Isotropic matrices, with no such direction, give +z."""
+    a11, a22, a33 = cov[:, 0, 0], cov[:, 1, 1], cov[:, 2, 2]
+    a12, a13, a23 = cov[:, 0, 1], cov[:, 0, 2], cov[:, 1, 2]
+    q = (a11 + a22 + a33) / 3.0
+    p = np.sqrt(np.maximum(((a11 - q) ** 2 + (a22 - q) ** 2 + (a33 - q) ** 2
+                            + 2.0 * (a12 ** 2 + a13 ** 2 + a23 ** 2)) / 6.0, 1e-300))
+    b11, b22, b33, b12, b13, b23 = (a11 - q) / p, (a22 - q) / p, (a33 - q) / p, a12 / p, a13 / p, a23 / p
+    det = b11 * (b22 * b33 - b23 ** 2) - b12 * (b12 * b33 - b23 * b13) + b13 * (b12 * b23 - b22 * b13)
+    lam = q + 2.0 * p * np.cos(np.arccos(np.clip(det / 2.0, -1.0, 1.0)) / 3.0 + 2.0 * np.pi / 3.0)
+    r0 = np.stack([a11 - lam, a12, a13], -1)
+    r1 = np.stack([a12, a22 - lam, a23], -1)
+    r2 = np.stack([a13, a23, a33 - lam], -1)
+    cand = np.stack([np.cross(r0, r1), np.cross(r0, r2), np.cross(r1, r2)], axis=1)
+    norm2 = np.einsum("nij,nij->ni", cand, cand)
+    best = norm2.argmax(axis=1)
+    out = cand[np.arange(len(cand)), best] / np.sqrt(np.maximum(norm2.max(axis=1), 1e-300))[:, None]
+    isotropic = norm2.max(axis=1) <= 1e-12 * np.maximum(p, 1e-300) ** 4
+    out[isotropic] = (0.0, 0.0, 1.0)
+    return out
+
+
 def _upward_normals(local: np.ndarray, idx: np.ndarray) -> np.ndarray:
     nb = local[idx]
     nb = nb - nb.mean(axis=1, keepdims=True)
-    cov = np.matmul(nb.transpose(0, 2, 1), nb)  # 3x faster than einsum here
-    _, v = np.linalg.eigh(cov)
-    normals = v[:, :, 0]
+    normals = smallest_eigenvectors(np.matmul(nb.transpose(0, 2, 1), nb))  # matmul: 3x faster than einsum
     return normals * np.where(normals[:, 2:3] < 0, -1.0, 1.0)
 
 
@@ -135,8 +171,11 @@ def sample_features(xyz: np.ndarray, rgb: Optional[np.ndarray], nbhd: Neighbourh
         feats[:, 12] = 1.0
     # Global neighbour ids -> positions in the (sorted) sample, without an O(cluster) map per tile.
     glob = nbhd.knn[sample].astype(np.int64)
-    pos = np.minimum(np.searchsorted(sample, glob), n - 1)
-    knn = np.where(sample[pos] == glob, pos, np.arange(n)[:, None])
+    if n == n_all:
+        knn = glob
+    else:
+        pos = np.minimum(np.searchsorted(sample, glob), n - 1)
+        knn = np.where(sample[pos] == glob, pos, np.arange(n)[:, None])
     return SampleFeatures(feats, np.ascontiguousarray(knn[:, :K_SMALL]),
                           np.ascontiguousarray(knn[:, ::DILATION][:, :K_LARGE // DILATION]))
 

@@ -8,6 +8,8 @@ one 3,500-point sample per building whatever its size, leaving most points of la
 """
 from __future__ import annotations
 
+from contextlib import closing
+from concurrent.futures import ThreadPoolExecutor, as_completed
 from typing import List, Optional, Tuple
 
 import numpy as np
@@ -85,8 +87,14 @@ def _tile_weight(xy: np.ndarray) -> np.ndarray:
     return np.maximum(1.0 - d2 / max(float(d2.max()), 1e-9), 0.05)
 
 
-def _segment_cluster(torch, net, xyz, rgb, budget) -> np.ndarray:
-    """Averaged softmax votes (n, 4) of the tiles covering one cluster."""
+def _segment_cluster(torch, net, xyz, rgb, budget, thinning_cell_m) -> np.ndarray:
+    """Averaged softmax votes (n, 4) of the tiles covering one cluster, classified at the training
+    density: the points thinning drops take the votes of their nearest kept point."""
+    keep = F.thin_to_density(xyz, thinning_cell_m)
+    if len(keep) < len(xyz) and len(keep) >= MIN_CLUSTER_POINTS:
+        votes = _segment_cluster(torch, net, xyz[keep], None if rgb is None else rgb[keep], budget, 0.0)
+        _, nearest = cKDTree(xyz[keep]).query(xyz, workers=F._workers(len(xyz)))
+        return votes[nearest]
     n = len(xyz)
     nbhd = F.cluster_neighbourhoods(xyz)
     tiles = cluster_tiles(xyz[:, :2], budget)
@@ -114,13 +122,35 @@ def _segment_cluster(torch, net, xyz, rgb, budget) -> np.ndarray:
     return votes
 
 
+def _map_clusters(torch, classify, members, threads):
+    """Yield (k, classify(members[k])) for every cluster, on `threads` threads of one torch thread
+    each: clusters are small, and torch's own threads cost more than they give on 512-point tiles
+    (numpy, scipy and torch release the GIL in the work that counts)."""
+    by_size = sorted(range(len(members)), key=lambda k: -len(members[k]))
+    if threads <= 1 or len(members) <= 1:
+        for k in by_size:  # loop over clusters
+            yield k, classify(members[k])
+        return
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    pool = ThreadPoolExecutor(max_workers=threads)
+    try:
+        futures = {pool.submit(classify, members[k]): k for k in by_size}
+        for future in as_completed(futures):  # loop over clusters
+            yield futures[future], future.result()
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)  # a cancelled run stops after the running clusters
+        torch.set_num_threads(before)
+
+
 def segment_roof_shapes(xyz: np.ndarray, cluster_id: np.ndarray, rgb: Optional[np.ndarray] = None,
-                        model=None, seed: int = 0,
-                        progress: Progress = NO_PROGRESS) -> Tuple[np.ndarray, np.ndarray]:
+                        model=None, seed: int = 0, progress: Progress = NO_PROGRESS,
+                        threads: Optional[int] = None) -> Tuple[np.ndarray, np.ndarray]:
     """roof_shape (uint8, 0 flat, 1 sloped, 2 cylindrical, 3 spherical, 255 none) and roof_shape_prob
     (float32) per point. Points with cluster_id < 0, and clusters too small or degenerate, get 255.
     `seed` is part of the stage contract; tiling and the network in eval mode are deterministic, so
-    the labels do not depend on it."""
+    the labels do not depend on it. `threads`: CPU threads (None: torch's setting); the labels do not
+    depend on them either."""
     torch = _import_torch()
     xyz = np.asarray(xyz, dtype=np.float64).reshape(-1, 3)
     cluster_id = np.asarray(cluster_id).reshape(-1)
@@ -137,25 +167,35 @@ def segment_roof_shapes(xyz: np.ndarray, cluster_id: np.ndarray, rgb: Optional[n
         model = load_roof_shape_model()
     net = model.net
     net.eval()
+    threads = torch.get_num_threads() if threads is None else max(int(threads), 1)
     budget = model.points_per_sample
+    thinning = model.thinning_cell_m
     shape = np.full(len(xyz), SHAPE_NONE, np.uint8)
     prob = np.zeros(len(xyz), np.float32)
     in_cluster = np.flatnonzero(cluster_id >= 0)
     order = in_cluster[np.argsort(cluster_id[in_cluster], kind="stable")]
     ids, starts = np.unique(cluster_id[order], return_index=True)
-    bounds = np.append(starts, len(order))
-    total = max(len(order), 1)
-    done = 0
-    for k, cid in enumerate(ids):  # loop over clusters
-        idx = order[bounds[k]:bounds[k + 1]]
+    members = np.split(order, starts[1:]) if len(order) else []
+
+    def classify(idx):
+        """(argmax, max) of one cluster's votes, or the reason it has no roof shape."""
         reason = degenerate_reason(xyz[idx])
         if reason is not None:
-            progress.info(f"Cluster {int(cid)}: no roof shape, {reason}")
-        else:
-            pts = xyz[idx] - xyz[idx].mean(axis=0)  # local frame: UTM offsets cost float32 precision
-            votes = _segment_cluster(torch, net, pts, None if rgb is None else rgb[idx], budget)
-            shape[idx] = votes.argmax(axis=1).astype(np.uint8)
-            prob[idx] = votes.max(axis=1).astype(np.float32)
-        done += len(idx)
-        progress.update(done / total)
+            return reason
+        pts = xyz[idx] - xyz[idx].mean(axis=0)  # local frame: UTM offsets cost float32 precision
+        votes = _segment_cluster(torch, net, pts, None if rgb is None else rgb[idx], budget, thinning)
+        return votes.argmax(axis=1).astype(np.uint8), votes.max(axis=1).astype(np.float32)
+
+    total = max(len(order), 1)
+    done = 0
+    # Largest clusters first, so one big building does not finish last on a single core.
+    with closing(_map_clusters(torch, classify, members, threads)) as results:
+        for k, result in results:
+            idx = members[k]
+            if isinstance(result, str):
+                progress.info(f"Cluster {int(ids[k])}: no roof shape, {result}")
+            else:
+                shape[idx], prob[idx] = result
+            done += len(idx)
+            progress.update(done / total)
     return shape, prob

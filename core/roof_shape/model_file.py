@@ -25,6 +25,12 @@ class RoofShapeModel:
     def points_per_sample(self) -> int:
         return int(self.metadata.get("points_per_sample", 512))
 
+    @property
+    def thinning_cell_m(self) -> float:
+        """Plan cell of the density the network was trained at (models before it: the default, which
+        they classify better at too)."""
+        return float(self.metadata.get("normalisation", {}).get("thinning_cell_m", F.THINNING_CELL_M))
+
 
 def model_metadata(width: int, points_per_sample: int, extra: Optional[Dict[str, Any]] = None) -> Dict[str, Any]:
     """What a weights file must say about itself so inference can refuse what it cannot use."""
@@ -33,7 +39,9 @@ def model_metadata(width: int, points_per_sample: int, extra: Optional[Dict[str,
         "classes": list(ROOF_SHAPES),
         "input_features": list(F.FEATURE_NAMES),
         "normalisation": {"xyz": "centred on the sample (xy mean, z median), divided by xyz_scale_m",
-                          "xyz_scale_m": F.XYZ_SCALE_M, "normals": "upward unit, k-NN PCA",
+                          "xyz_scale_m": F.XYZ_SCALE_M, "thinning_cell_m": F.THINNING_CELL_M,
+                          "thinning": "one point per thinning_cell_m cell in plan before everything else",
+                          "normals": "upward unit, k-NN PCA",
                           "k_small": F.K_SMALL, "k_large": F.K_LARGE, "dilation": F.DILATION,
                           "rgb": "[0, 1], zero with rgb_present = 0 when the cloud has no colour"},
         "network": {"name": "RoofShapeNet", "width": int(width)},

@@ -178,7 +178,8 @@ def _best_model(state, width, points_per_sample, epochs, batch_size, lr, lr_deca
 
 
 def roofs_from_labelled_points(xyz: np.ndarray, rgb: Optional[np.ndarray], cluster_id: np.ndarray,
-                               labels: np.ndarray, points_per_roof: int = POINTS_PER_SAMPLE) -> List:
+                               labels: np.ndarray, points_per_roof: int = POINTS_PER_SAMPLE,
+                               thinning_cell_m: float = F.THINNING_CELL_M) -> List:
     """Training roofs from a user's labelled cloud (fine-tuning on own roofs, or a synthesized set
     written by 'Synthesize training roofs'): each cluster, cut into tiles of at most points_per_roof
     points as inference does; points labelled outside 0..3 are left out."""
@@ -188,6 +189,7 @@ def roofs_from_labelled_points(xyz: np.ndarray, rgb: Optional[np.ndarray], clust
     roofs = []
     for cid in np.unique(cluster_id[keep]):  # loop over roofs
         idx = np.flatnonzero(keep & (cluster_id == cid))
+        idx = idx[F.thin_to_density(xyz[idx], thinning_cell_m)]  # the density inference classifies at
         if len(idx) < 16:
             continue
         for tile in cluster_tiles(xyz[idx, :2], points_per_roof):

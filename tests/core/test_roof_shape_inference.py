@@ -88,6 +88,14 @@ def test_same_seed_same_labels_and_bad_lengths_refused(model):
     a = segment_roof_shapes(xyz, cid, model=model, seed=3)
     b = segment_roof_shapes(xyz, cid, model=model, seed=3)
     np.testing.assert_array_equal(a[0], b[0])
+    # Clusters spread over threads: the same labels and probabilities as on one.
+    several = np.concatenate([xyz + [100.0 * k, 0, 0] for k in range(3)])
+    ids = np.repeat(np.arange(3, dtype=np.int32), len(xyz))
+    one = segment_roof_shapes(several, ids, model=model, threads=1)
+    two = segment_roof_shapes(several, ids, model=model, threads=2)
+    np.testing.assert_array_equal(one[0], two[0])
+    np.testing.assert_array_equal(one[1], two[1])
+    np.testing.assert_array_equal(one[0][:5000], a[0])
     assert np.mean(a[0] == 1) > 0.8   # a 22-degree gable is sloped
     with pytest.raises(RoofReconError):
         segment_roof_shapes(xyz, cid[:10], model=model)

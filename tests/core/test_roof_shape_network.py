@@ -53,6 +53,34 @@ def test_features_keep_slope_whatever_the_sample_size():
         assert np.median(sf.features[:, 5]) == pytest.approx(np.cos(np.arctan(0.5)), abs=1e-3)
 
 
+def test_closed_form_normals_match_lapack_and_isotropic_neighbourhoods_point_up():
+    rng = np.random.default_rng(7)
+    rot = np.linalg.qr(rng.normal(size=(500, 3, 3)))[0]
+    pts = rng.normal(size=(500, 24, 3)) * rng.uniform(0.05, 3.0, (500, 1, 3)) @ rot
+    pts -= pts.mean(axis=1, keepdims=True)
+    cov = np.matmul(pts.transpose(0, 2, 1), pts)
+    expected = np.linalg.eigh(cov)[1][:, :, 0]
+    got = F.smallest_eigenvectors(cov)
+    np.testing.assert_allclose(np.linalg.norm(got, axis=1), 1.0, atol=1e-9)
+    assert np.abs(np.abs(np.einsum("ni,ni->n", got, expected)) - 1.0).max() < 1e-6
+    flat = np.diag([4.0, 1.0, 0.0])[None]
+    sphere = np.eye(3)[None] * 2.0
+    np.testing.assert_allclose(np.abs(F.smallest_eigenvectors(np.concatenate([flat, sphere]))),
+                               [[0, 0, 1], [0, 0, 1]], atol=1e-12)
+
+
+def test_thinning_keeps_one_point_per_plan_cell():
+    rng = np.random.default_rng(8)
+    xy = rng.uniform(0, 20, (4000, 2))
+    xyz = np.column_stack([xy, rng.normal(0, 2.0, 4000)])   # heights scattered: still one per cell
+    keep = F.thin_to_density(xyz, 0.7)
+    cells = np.floor((xy - xy.min(axis=0)) / 0.7).astype(int)
+    assert len(np.unique(cells[keep], axis=0)) == len(keep)           # no cell twice
+    assert len(keep) == len(np.unique(cells, axis=0))                 # no occupied cell lost
+    assert np.all(np.diff(keep) > 0)
+    np.testing.assert_array_equal(F.thin_to_density(xyz, 0.0), np.arange(4000))
+
+
 def test_tiny_training_reduces_the_loss_and_round_trips_through_its_file(tmp_path):
     train = synthesize_training_roofs(24, seed=3, points_per_roof=128)
     val = synthesize_training_roofs(6, seed=4, points_per_roof=128)
@@ -65,6 +93,7 @@ def test_tiny_training_reduces_the_loss_and_round_trips_through_its_file(tmp_pat
     meta = json.load(open(str(tmp_path / "m.json")))
     assert meta["classes"] == ["flat", "sloped", "cylindrical", "spherical"]
     assert meta["input_features"] == list(F.FEATURE_NAMES) and meta["format_version"] == 1
+    assert meta["normalisation"]["thinning_cell_m"] == F.THINNING_CELL_M
     again = load_roof_shape_model(path)
     _, sf = _sample()
     args = [torch.from_numpy(a)[None] for a in (sf.features, sf.knn, sf.knn_dilated)]

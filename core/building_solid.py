@@ -237,15 +237,12 @@ def _walls(part: PlanPartition, face_z, stacks, ground_z: float) -> Tuple[List[S
     if not walls:
         return walls, []
     rings, ids = _weld(walls)
-    pairs, owner, start = [], [], 0
-    for w, r in enumerate(rings):
-        k = ids[start:start + len(r)]
-        start += len(r)
-        pairs.append(np.stack([k, np.roll(k, -1)], axis=1))
-        owner.append(np.full(len(k), w))
-    pairs, owner = np.concatenate(pairs), np.concatenate(owner)
-    _, inverse, counts = np.unique(pairs, axis=0, return_inverse=True, return_counts=True)
-    shared = counts[inverse.reshape(-1)] > 1
+    lengths = np.array([len(r) for r in rings])
+    owner = np.repeat(np.arange(len(rings)), lengths)
+    pairs = np.stack([ids, ids[_next_in_ring(lengths)]], axis=1)
+    _, inverse, counts = np.unique(_pair_keys(pairs, int(ids.max()) + 1), return_inverse=True,
+                                   return_counts=True)
+    shared = counts[inverse] > 1
     allc = np.concatenate(rings)
     pinched = set()
     for w, a in zip(owner[shared], pairs[shared, 0]):
@@ -270,10 +267,29 @@ def _flatten_vertices(vertices: Sequence[int], face_z, stacks, ground_z: float, 
 
 
 def _weld(surfaces: Sequence[Surface], precision_m: float = 1e-5):
+    """The surfaces' rings and one id per ring vertex, equal for vertices within precision_m."""
     rings = [r for s in surfaces for r in [s.ring] + list(s.holes)]
     allc = np.concatenate(rings)
-    _, inverse = np.unique(np.round(allc / precision_m).astype(np.int64), axis=0, return_inverse=True)
-    return rings, inverse.reshape(-1)
+    q = np.round(allc / precision_m).astype(np.int64)
+    # Rows sorted lexicographically, ids numbered in that order (what np.unique(axis=0) gives, faster).
+    order = np.lexsort(q.T[::-1])
+    new = np.ones(len(q), bool)
+    new[1:] = np.any(q[order[1:]] != q[order[:-1]], axis=1)
+    ids = np.empty(len(q), np.int64)
+    ids[order] = np.cumsum(new) - 1
+    return rings, ids
+
+
+def _next_in_ring(lengths: np.ndarray) -> np.ndarray:
+    """Index of the next vertex of each vertex in rings concatenated with these lengths."""
+    nxt = np.arange(1, int(lengths.sum()) + 1)
+    ends = np.cumsum(lengths)[lengths > 0]
+    nxt[ends - 1] = ends - lengths[lengths > 0]
+    return nxt
+
+
+def _pair_keys(pairs: np.ndarray, n: int) -> np.ndarray:
+    return pairs[:, 0] * n + pairs[:, 1]
 
 
 def solid_is_closed(surfaces: Sequence[Surface]) -> bool:
@@ -281,21 +297,17 @@ def solid_is_closed(surfaces: Sequence[Surface]) -> bool:
     if not surfaces:
         return False
     rings, ids = _weld(surfaces)
-    pairs, start = [], 0
-    for r in rings:
-        k = ids[start:start + len(r)]
-        start += len(r)
-        if len(np.unique(k)) < 3:
-            return False
-        pairs.append(np.stack([k, np.roll(k, -1)], axis=1))
-    pairs = np.concatenate(pairs)
+    n = int(ids.max()) + 1
+    lengths = np.array([len(r) for r in rings])
+    ring_of = np.repeat(np.arange(len(rings)), lengths)
+    if np.any(np.bincount(np.unique(ring_of * n + ids) // n, minlength=len(rings)) < 3):
+        return False  # a ring with fewer than 3 distinct vertices
+    pairs = np.stack([ids, ids[_next_in_ring(lengths)]], axis=1)
     pairs = pairs[pairs[:, 0] != pairs[:, 1]]
-    uniq, counts = np.unique(pairs, axis=0, return_counts=True)
+    fwd, counts = np.unique(_pair_keys(pairs, n), return_counts=True)
     if np.any(counts != 1):
         return False
-    n = int(ids.max()) + 1
-    fwd = uniq[:, 0] * n + uniq[:, 1]
-    back = uniq[:, 1] * n + uniq[:, 0]
+    back = (fwd % n) * n + fwd // n
     return bool(np.all(np.isin(back, fwd)))
 
 

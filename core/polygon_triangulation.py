@@ -52,17 +52,17 @@ def ear_clip(ring: np.ndarray) -> np.ndarray:
     tris: List[Tuple[int, int, int]] = []
     scale = max(float(np.ptp(pts, axis=0).max()), 1e-9)
     eps = 1e-12 * scale * scale
+    cross, quality = _corners(pts, idx, np.arange(len(idx)))
     while len(idx) > 3:
-        a, b, c = pts[np.roll(idx, 1)], pts[idx], pts[np.roll(idx, -1)]
-        cross = (b[:, 0] - a[:, 0]) * (c[:, 1] - b[:, 1]) - (b[:, 1] - a[:, 1]) * (c[:, 0] - b[:, 0])
-        quality = _smallest_angles(a, b, c)
         chosen = None
+        ring_xy = pts[idx]
         for k in np.flatnonzero(cross > eps)[np.argsort(-quality[cross > eps])]:
+            a, b, c = ring_xy[k - 1], ring_xy[k], ring_xy[(k + 1) % len(idx)]
             # The ear's own corners (and copies of them: bridged holes repeat vertices) do not block it.
-            others = pts[idx]
-            others = others[~(np.all(others == a[k], axis=1) | np.all(others == b[k], axis=1)
-                              | np.all(others == c[k], axis=1))]
-            if not len(others) or not _in_triangle(others, a[k], b[k], c[k]).any():
+            corner = ((ring_xy[:, 0] == a[0]) & (ring_xy[:, 1] == a[1])) | \
+                ((ring_xy[:, 0] == b[0]) & (ring_xy[:, 1] == b[1])) | ((ring_xy[:, 0] == c[0]) & (ring_xy[:, 1] == c[1]))
+            others = ring_xy[~corner]
+            if not len(others) or not _in_triangle(others, a, b, c).any():
                 chosen = int(k)
                 break
         if chosen is None:
@@ -73,18 +73,29 @@ def ear_clip(ring: np.ndarray) -> np.ndarray:
             chosen = int(flat[0])
         m = len(idx)
         tris.append((int(idx[chosen - 1]), int(idx[chosen]), int(idx[(chosen + 1) % m])))
-        idx = np.delete(idx, chosen)
+        idx, cross, quality = np.delete(idx, chosen), np.delete(cross, chosen), np.delete(quality, chosen)
+        # Only the two corners beside the clipped one changed.
+        near = np.array([(chosen - 1) % (m - 1), chosen % (m - 1)])
+        cross[near], quality[near] = _corners(pts, idx, near)
     tris.append(tuple(int(i) for i in idx))
     return _flip_slivers(pts, np.asarray(tris, dtype=np.int64).reshape(-1, 3))
 
 
+def _corners(pts: np.ndarray, idx: np.ndarray, at: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
+    """Turn (cross product) and smallest ear angle at positions `at` of the ring pts[idx]."""
+    a, b, c = pts[idx[at - 1]], pts[idx[at]], pts[idx[(at + 1) % len(idx)]]
+    cross = (b[:, 0] - a[:, 0]) * (c[:, 1] - b[:, 1]) - (b[:, 1] - a[:, 1]) * (c[:, 0] - b[:, 0])
+    return cross, _smallest_angles(a, b, c)
+
+
 def _smallest_angles(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
     """Smallest interior angle of each triangle (a, b, c), radians."""
-    def angle(p, q, r):
-        u, v = q - p, r - p
-        norm = np.maximum(np.linalg.norm(u, axis=1) * np.linalg.norm(v, axis=1), 1e-300)
-        return np.arccos(np.clip(np.einsum("ij,ij->i", u, v) / norm, -1.0, 1.0))
-    return np.minimum(np.minimum(angle(a, b, c), angle(b, c, a)), angle(c, a, b))
+    # The three corners in one stack: ear clipping calls this for two triangles at a time.
+    p, q, r = np.concatenate([a, b, c]), np.concatenate([b, c, a]), np.concatenate([c, a, b])
+    u, v = q - p, r - p
+    norm = np.maximum(np.linalg.norm(u, axis=1) * np.linalg.norm(v, axis=1), 1e-300)
+    angle = np.arccos(np.clip(np.einsum("ij,ij->i", u, v) / norm, -1.0, 1.0))
+    return angle.reshape(3, -1).min(axis=0)
 
 
 def _flip_slivers(pts: np.ndarray, tris: np.ndarray, ratio: float = 1e-3) -> np.ndarray:

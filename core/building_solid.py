@@ -31,34 +31,49 @@ class Surface:
 def _split_crossings(part: PlanPartition, heights: Sequence[HeightFunction], tol_m: float) -> PlanPartition:
     """Insert a vertex where two faces' heights cross along their shared edge (a wall changes side)."""
     edges, faces, twin = part.directed_edges()
-    inner = (twin >= 0) & (edges[:, 0] < edges[:, 1])
-    points = {}
-    for e in np.flatnonzero(inner):  # loop over shared edges of one building
-        i, j = edges[e]
-        f, g = faces[e], faces[twin[e]]
-        xy = part.xy[[i, j]]
-        d = heights[f](xy) - heights[g](xy)
-        if d[0] * d[1] < 0 and min(abs(d[0]), abs(d[1])) > tol_m:
-            points[(int(i), int(j))] = _crossing(xy, heights[f], heights[g], d[0])
+    inner = np.flatnonzero((twin >= 0) & (edges[:, 0] < edges[:, 1]))
+    f, g = faces[inner], faces[twin[inner]]
+    ends = part.xy[edges[inner]]                                          # (E, 2 ends, 2)
+    d = _face_heights(heights, f, ends) - _face_heights(heights, g, ends)
+    cross = (d[:, 0] * d[:, 1] < 0) & (np.minimum(np.abs(d[:, 0]), np.abs(d[:, 1])) > tol_m)
+    at = np.zeros((len(inner), 2))
+    pairs = np.stack([f, g], axis=1)[cross]
+    for fg in np.unique(pairs, axis=0):  # loop over pairs of neighbouring faces
+        rows = np.flatnonzero(cross)[np.all(pairs == fg, axis=1)]
+        at[rows] = _crossings(ends[rows], heights[fg[0]], heights[fg[1]], d[rows])
+    points = {(int(edges[e, 0]), int(edges[e, 1])): at[k] for k, e in enumerate(inner) if cross[k]}
     return add_vertices_on_edges(part, points)
 
 
-def _crossing(xy: np.ndarray, hf: HeightFunction, hg: HeightFunction, d0: float) -> np.ndarray:
-    """Where hf - hg changes sign along segment xy[0] -> xy[1] (bisection: curved roofs are not linear)."""
-    d1 = float(hf(xy[1:2])[0] - hg(xy[1:2])[0])
-    t = d0 / (d0 - d1)
-    p = xy[0] + t * (xy[1] - xy[0])
-    if abs(float(hf(p[None])[0] - hg(p[None])[0])) < 1e-6:
-        return p  # planes: the linear estimate is exact
-    lo, hi = 0.0, 1.0
+def _face_heights(heights: Sequence[HeightFunction], face: np.ndarray, ends: np.ndarray) -> np.ndarray:
+    """(E, 2) heights of face[e] at both ends of edge e: one height call per face."""
+    z = np.empty(ends.shape[:2])
+    for f in np.unique(face):
+        rows = face == f
+        z[rows] = heights[f](ends[rows].reshape(-1, 2)).reshape(-1, 2)
+    return z
+
+
+def _crossings(ends: np.ndarray, hf: HeightFunction, hg: HeightFunction, d: np.ndarray) -> np.ndarray:
+    """Where hf - hg changes sign along segments ends[:, 0] -> ends[:, 1], d: hf - hg at the ends
+    (bisection: curved roofs are not linear; all segments of one pair of faces at once)."""
+    a, step, d0 = ends[:, 0], ends[:, 1] - ends[:, 0], d[:, 0]
+    p = a + (d0 / (d0 - d[:, 1]))[:, None] * step
+    bisected = ~(np.abs(hf(p) - hg(p)) < 1e-6)  # planes: the linear estimate is exact
+    active = bisected.copy()
+    lo, hi = np.zeros(len(a)), np.ones(len(a))
     for _ in range(30):
-        mid = 0.5 * (lo + hi)
-        p = xy[0] + mid * (xy[1] - xy[0])
-        d = float(hf(p[None])[0] - hg(p[None])[0])
-        if d == 0.0:
+        rows = np.flatnonzero(active)
+        if not len(rows):
             break
-        lo, hi = (mid, hi) if (d > 0) == (d0 > 0) else (lo, mid)
-    return xy[0] + 0.5 * (lo + hi) * (xy[1] - xy[0])
+        mid = 0.5 * (lo[rows] + hi[rows])
+        q = a[rows] + mid[:, None] * step[rows]
+        dm = hf(q) - hg(q)
+        up = (dm > 0) == (d0[rows] > 0)
+        lo[rows] = np.where(up & (dm != 0.0), mid, lo[rows])
+        hi[rows] = np.where(~up & (dm != 0.0), mid, hi[rows])
+        active[rows[dm == 0.0]] = False
+    return np.where(bisected[:, None], a + (0.5 * (lo + hi))[:, None] * step, p)
 
 
 def _vertex_levels(part: PlanPartition, heights: Sequence[HeightFunction], ground_z: float,

@@ -58,10 +58,12 @@ def alpha_shape(xy: np.ndarray, alpha_m: float) -> Polygon | MultiPolygon:
     if not keep.any():
         return Polygon()
     simplices = tri.simplices[keep]
-    edges = np.concatenate([simplices[:, [0, 1]], simplices[:, [1, 2]], simplices[:, [2, 0]]])
-    edges = np.sort(edges, axis=1)
-    uniq, counts = np.unique(edges, axis=0, return_counts=True)
-    boundary = uniq[counts == 1]
+    edges = np.concatenate([simplices[:, [0, 1]], simplices[:, [1, 2]], simplices[:, [2, 0]]]).astype(np.int64)
+    # Edges as one integer key each (lower vertex first): a 1-D unique sorts them far faster.
+    n = len(xy)
+    keys, counts = np.unique(edges.min(axis=1) * n + edges.max(axis=1), return_counts=True)
+    single = keys[counts == 1]
+    boundary = np.stack([single // n, single % n], axis=1)
     # Boundary edges of a triangulation meet only at vertices: already noded for polygonize.
     faces = list(polygonize(MultiLineString(list(xy[boundary]))))
     if not faces:

@@ -6,7 +6,8 @@ Models: the shipped models/roof_shape.pt (synthesized realistic roofs) and model
 (standard shapes + Gaussian noise; both made by scripts/train_roof_shape.py, same settings but --source).
 Test data never seen in training: generated scenes of seeds 0.. (training used none of them), clusters from
 truth_building_id; and the real lidar of ../shared/data made satellite-like (class 6, Euclidean clusters,
-labels from the lidar's own geometry: flat under 5 degrees of slope, else sloped).
+labels from the lidar's own geometry, benchmarks/lidar_reference.lidar_roof_shapes: flat under 5 degrees of
+roof-face slope, else sloped, facades unscored).
 Prints Markdown tables and writes bench_output/roof_shape.json.
 """
 from __future__ import annotations
@@ -25,7 +26,6 @@ REPO = os.path.dirname(HERE)
 SHARED = os.path.join(os.path.dirname(REPO), "shared", "data")
 PAPER = {"AOI1": (10.5, 89.7), "AOI2": (13.1, 91.6), "AOI3 stadium": (62.8, 57.8), "AOI4 domes": (61.2, 93.0),
          "average": (36.9, 83.0)}
-FLAT_MAX_SLOPE_DEG = 5.0
 
 
 def _import_plugin():
@@ -46,19 +46,19 @@ def held_out_scenes(n, size_m):
 
 def real_lidar_roofs():
     """../shared/data lidar made satellite-like, class 6, labels from the clean lidar's slope."""
+    from lidar_reference import lidar_roof_shapes
     from roofrecon.core.building_points import euclidean_clusters
-    from roofrecon.core.neighbourhood import estimate_normals
     from roofrecon.core.point_cloud import CLASS_BUILDING
     from roofrecon.core.point_cloud_io import read_point_cloud
     from roofrecon.core.satellite_noise import degrade_to_satellite
 
     for path in sorted(glob.glob(os.path.join(SHARED, "*", "*.laz"))):
         cloud = read_point_cloud(path)
+        label = lidar_roof_shapes(cloud)
         roof = cloud.subset(cloud.classification == CLASS_BUILDING)
         if len(roof) < 200:
             continue
-        slope = np.degrees(np.arccos(np.clip(estimate_normals(roof.xyz, 24)[:, 2], -1, 1)))
-        label = np.where(slope < FLAT_MAX_SLOPE_DEG, 0, 1).astype(np.uint8)
+        label = label[cloud.classification == CLASS_BUILDING]
         sat = degrade_to_satellite(roof.with_dimension("truth_shape", label), seed=0)
         cid = euclidean_clusters(sat.xyz, tolerance_m=2.0, min_points=50)
         yield (os.path.basename(path)[:28], sat.xyz, sat.rgb, cid, sat.extra["truth_shape"].astype(np.uint8))
@@ -88,7 +88,7 @@ def run(models, datasets, torch):
             t = time.perf_counter()
             pred, _ = segment_roof_shapes(xyz, cid, rgb, model=model, seed=0)
             dt = time.perf_counter() - t
-            scored = cid >= 0
+            scored = (cid >= 0) & (truth < 4)   # lidar walls have no roof shape truth
             acc, _, conf = roof_shape_accuracy(truth[scored], pred[scored])
             hit, tot = curved_recognised(cid, truth, pred)
             row[name] = acc

@@ -14,6 +14,8 @@ from roofrecon.core.point_cloud import CLASS_BUILDING, CLASS_GROUND
 from roofrecon.core.raster import Raster, grid_for_bounds
 
 FLAT_MAX_SLOPE_DEG = 5.0  # lidar roof points flatter than this are "flat", the rest "sloped"
+ROOF_FACE_RADIUS_M = 1.5
+WALL_MIN_SLOPE_DEG = 70.0
 NOISE_CLASSES = (7, 18)   # ASPRS low and high noise: never part of a surface
 SAMPLES = (  # (scene name, file under ../shared/data)
     ("IGN LiDAR HD (RGB)", "ign_lidarhd_rgb/870000_6618000.subset.postValidation.laz"),
@@ -79,15 +81,23 @@ def reference_rasters(cloud, cell_size_m: float = 0.5):
 
 
 def lidar_roof_shapes(cloud) -> np.ndarray:
-    """Per-point roof shape truth from the clean lidar's own slope (these samples have no curved
-    roofs): 0 flat, 1 sloped on class-6 points, 255 elsewhere (as benchmarks/bench_roof_shape.py)."""
+    """Per-point roof shape truth from the clean lidar's own geometry (these samples have no curved
+    roofs): 0 flat, 1 sloped on class-6 points, 255 elsewhere and on walls. The slope is the roof
+    surface's over about ROOF_FACE_RADIUS_M (a k-NN plane of that reach at the tile's density), not
+    the 24-neighbour normal, which marks chimneys, dormer edges and lidar noise on flat roofs as sloped;
+    class-6 points steeper than WALL_MIN_SLOPE_DEG are facades, which a satellite DSM does not see."""
     from roofrecon.core.neighbourhood import estimate_normals
 
     truth = np.full(len(cloud), 255, np.uint8)
     roof = np.flatnonzero(cloud.classification == CLASS_BUILDING)
     if len(roof) >= 24:
-        normal_z = np.clip(estimate_normals(cloud.xyz[roof], 24)[:, 2], -1.0, 1.0)
-        truth[roof] = np.where(np.degrees(np.arccos(normal_z)) < FLAT_MAX_SLOPE_DEG, 0, 1)
+        xyz = cloud.xyz[roof]
+        density = len(roof) / max(float(np.ptp(xyz[:, 0]) * np.ptp(xyz[:, 1])), 1.0)
+        k = int(np.clip(density * np.pi * ROOF_FACE_RADIUS_M ** 2, 24, min(128, len(roof))))
+        slope_face = np.degrees(np.arccos(np.clip(np.abs(estimate_normals(xyz, k)[:, 2]), 0.0, 1.0)))
+        slope_local = np.degrees(np.arccos(np.clip(np.abs(estimate_normals(xyz, 24)[:, 2]), 0.0, 1.0)))
+        truth[roof] = np.where(slope_face < FLAT_MAX_SLOPE_DEG, 0, 1)
+        truth[roof[slope_local > WALL_MIN_SLOPE_DEG]] = 255
     return truth
 
 

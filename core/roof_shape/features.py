@@ -8,7 +8,7 @@ small and a large neighbourhood, and colour with a presence flag.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Optional
+from typing import Optional, Tuple
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -25,6 +25,8 @@ CHUNK = 100_000
 COARSE_CELL_M = 1.5   # coarse level: one point per cell, k-NN there spans ~3-4 m of satellite noise
 DILATION = 2          # every 2nd of the K_LARGE neighbours: 16 points reaching ~1.4x further
 THINNING_CELL_M = 0.7  # the network sees one point per cell in plan (~2 /m2), in training and inference
+THINNING_MIN_POINTS = 300
+THINNING_TRAINING_CELLS_M = (0.5, 0.9)  # training roofs drawn at densities around it: robust to the source
 
 
 def _workers(n: int) -> int:
@@ -32,17 +34,40 @@ def _workers(n: int) -> int:
     return -1 if n > 50_000 else 1
 
 
-def thin_to_density(xyz: np.ndarray, cell_m: float = THINNING_CELL_M) -> np.ndarray:
-    """Sorted indices of one point per occupied cell_m x cell_m cell in plan (the first in input order).
+def thinning_cells(xyz: np.ndarray, cell_m: float = THINNING_CELL_M,
+                   min_points: int = THINNING_MIN_POINTS) -> Tuple[np.ndarray, np.ndarray]:
+    """(kept, owner): sorted indices of one point per occupied cell_m x cell_m cell in plan (the
+    highest: walls and points smeared below a roof edge give way to the roof), and for every point the position in `kept` of its cell's point.
 
     Satellite clouds come at 2 to 20 points per m2, often with several heights at one spot (stereo
     noise, smeared edges): one point per cell gives the network the same density and context whatever
-    the source, keeps neighbourhoods from collapsing onto one noisy spot, and bounds the cost."""
-    if cell_m <= 0 or len(xyz) == 0:
-        return np.arange(len(xyz))
-    cell = np.floor((xyz[:, :2] - xyz[:, :2].min(axis=0)) / cell_m).astype(np.int64)
-    _, first = np.unique(cell[:, 0] * (int(cell[:, 1].max()) + 1) + cell[:, 1], return_index=True)
-    return np.sort(first)
+    the source, keeps neighbourhoods from collapsing onto one noisy spot, and bounds the cost. A small
+    roof is thinned less (cells down to half the size) so that it keeps min_points: a house-sized
+    dome needs its points to be told from a hip roof."""
+    n = len(xyz)
+    if cell_m <= 0 or n == 0:
+        return np.arange(n), np.arange(n)
+    xy = xyz[:, :2] - xyz[:, :2].min(axis=0)
+    for cell_size in cell_m * np.array([1.0, 0.8, 0.65, 0.5]):  # loop over 4 cell sizes
+        cell = np.floor(xy / cell_size).astype(np.int64)
+        key = cell[:, 0] * (int(cell[:, 1].max()) + 1) + cell[:, 1]
+        order = np.lexsort((-xyz[:, 2], key))   # highest first in each cell: the surface a DSM sees
+        starts = np.flatnonzero(np.r_[True, key[order][1:] != key[order][:-1]])
+        if len(starts) >= min_points:
+            break
+    group = np.empty(n, np.int64)
+    group[order] = np.cumsum(np.isin(np.arange(n), starts)) - 1
+    top = order[starts]
+    by_index = np.argsort(top)
+    rank = np.empty_like(by_index)
+    rank[by_index] = np.arange(len(top))
+    return top[by_index], rank[group]
+
+
+def thin_to_density(xyz: np.ndarray, cell_m: float = THINNING_CELL_M,
+                    min_points: int = THINNING_MIN_POINTS) -> np.ndarray:
+    """The kept points of thinning_cells."""
+    return thinning_cells(xyz, cell_m, min_points)[0]
 
 
 @dataclass

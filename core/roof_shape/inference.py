@@ -89,12 +89,11 @@ def _tile_weight(xy: np.ndarray) -> np.ndarray:
 
 def _segment_cluster(torch, net, xyz, rgb, budget, thinning_cell_m) -> np.ndarray:
     """Averaged softmax votes (n, 4) of the tiles covering one cluster, classified at the training
-    density: the points thinning drops take the votes of their nearest kept point."""
-    keep = F.thin_to_density(xyz, thinning_cell_m)
+    density: the points thinning drops take the votes of the kept point of their cell."""
+    keep, owner = F.thinning_cells(xyz, thinning_cell_m)
     if len(keep) < len(xyz) and len(keep) >= MIN_CLUSTER_POINTS:
         votes = _segment_cluster(torch, net, xyz[keep], None if rgb is None else rgb[keep], budget, 0.0)
-        _, nearest = cKDTree(xyz[keep]).query(xyz, workers=F._workers(len(xyz)))
-        return votes[nearest]
+        return votes[owner]
     n = len(xyz)
     nbhd = F.cluster_neighbourhoods(xyz)
     tiles = cluster_tiles(xyz[:, :2], budget)

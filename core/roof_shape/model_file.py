@@ -40,7 +40,10 @@ def model_metadata(width: int, points_per_sample: int, extra: Optional[Dict[str,
         "input_features": list(F.FEATURE_NAMES),
         "normalisation": {"xyz": "centred on the sample (xy mean, z median), divided by xyz_scale_m",
                           "xyz_scale_m": F.XYZ_SCALE_M, "thinning_cell_m": F.THINNING_CELL_M,
-                          "thinning": "one point per thinning_cell_m cell in plan before everything else",
+                          "thinning_min_points": F.THINNING_MIN_POINTS,
+                          "thinning": "one point per thinning_cell_m cell in plan before everything else, "
+                                      "finer cells (down to half) for clusters that would keep fewer than "
+                                      "thinning_min_points",
                           "normals": "upward unit, k-NN PCA",
                           "k_small": F.K_SMALL, "k_large": F.K_LARGE, "dilation": F.DILATION,
                           "rgb": "[0, 1], zero with rgb_present = 0 when the cloud has no colour"},

@@ -24,7 +24,7 @@ from scipy.spatial import cKDTree
 
 from ..errors import RoofReconError
 from ..satellite_noise import StereoArtefacts, satellite_artefacts
-from .features import THINNING_CELL_M, thin_to_density
+from .features import THINNING_TRAINING_CELLS_M, thin_to_density
 
 FLAT, SLOPED, CYLINDRICAL, SPHERICAL = 0, 1, 2, 3
 Roof = Tuple[np.ndarray, Optional[np.ndarray], np.ndarray]  # xyz, rgb or None, labels uint8
@@ -287,10 +287,10 @@ def synthesize_complex_roof(rng, source: str = "realistic",
     return xyz, (rgb if has_rgb else None), labels
 
 
-def _window(roof: Roof, n_points: int, rng, thinning_cell_m: float = THINNING_CELL_M) -> Roof:
-    """At most n_points of the roof thinned to the network's density: the nearest to a random point,
-    like an inference tile."""
-    keep = thin_to_density(roof[0], thinning_cell_m)
+def _window(roof: Roof, n_points: int, rng) -> Roof:
+    """At most n_points of the roof thinned to about the network's density: the nearest to a random
+    point, like an inference tile."""
+    keep = thin_to_density(roof[0], rng.uniform(*THINNING_TRAINING_CELLS_M))
     xyz, labels = roof[0][keep], roof[2][keep]
     rgb = None if roof[1] is None else roof[1][keep]
     if len(xyz) <= n_points:

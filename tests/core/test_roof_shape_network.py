@@ -73,12 +73,18 @@ def test_thinning_keeps_one_point_per_plan_cell():
     rng = np.random.default_rng(8)
     xy = rng.uniform(0, 20, (4000, 2))
     xyz = np.column_stack([xy, rng.normal(0, 2.0, 4000)])   # heights scattered: still one per cell
-    keep = F.thin_to_density(xyz, 0.7)
+    keep, owner = F.thinning_cells(xyz, 0.7)
     cells = np.floor((xy - xy.min(axis=0)) / 0.7).astype(int)
+    np.testing.assert_array_equal(cells[keep[owner]], cells)          # every point's own cell's point
     assert len(np.unique(cells[keep], axis=0)) == len(keep)           # no cell twice
     assert len(keep) == len(np.unique(cells, axis=0))                 # no occupied cell lost
     assert np.all(np.diff(keep) > 0)
     np.testing.assert_array_equal(F.thin_to_density(xyz, 0.0), np.arange(4000))
+    # A house-sized roof keeps enough points for its shape: finer cells, never coarser ones.
+    small = xyz[(xy[:, 0] < 8) & (xy[:, 1] < 8)]
+    kept = F.thin_to_density(small, 0.7, min_points=300)
+    assert len(F.thin_to_density(small, 0.7, min_points=1)) < len(kept) <= len(small)
+    assert len(kept) >= min(300, len(F.thin_to_density(small, 0.35, min_points=1)))
 
 
 def test_tiny_training_reduces_the_loss_and_round_trips_through_its_file(tmp_path):

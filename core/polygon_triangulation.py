@@ -54,17 +54,8 @@ def ear_clip(ring: np.ndarray) -> np.ndarray:
     eps = 1e-12 * scale * scale
     cross, quality = _corners(pts, idx, np.arange(len(idx)))
     while len(idx) > 3:
-        chosen = None
-        ring_xy = pts[idx]
-        for k in np.flatnonzero(cross > eps)[np.argsort(-quality[cross > eps])]:
-            a, b, c = ring_xy[k - 1], ring_xy[k], ring_xy[(k + 1) % len(idx)]
-            # The ear's own corners (and copies of them: bridged holes repeat vertices) do not block it.
-            corner = ((ring_xy[:, 0] == a[0]) & (ring_xy[:, 1] == a[1])) | \
-                ((ring_xy[:, 0] == b[0]) & (ring_xy[:, 1] == b[1])) | ((ring_xy[:, 0] == c[0]) & (ring_xy[:, 1] == c[1]))
-            others = ring_xy[~corner]
-            if not len(others) or not _in_triangle(others, a, b, c).any():
-                chosen = int(k)
-                break
+        convex = np.flatnonzero(cross > eps)
+        chosen = _first_empty_ear(pts[idx], convex[np.argsort(-quality[convex])])
         if chosen is None:
             # Only flat or reflex corners left: clip a flat one (a zero-area triangle keeps the edges).
             flat = np.flatnonzero(np.abs(cross) <= eps)
@@ -79,6 +70,30 @@ def ear_clip(ring: np.ndarray) -> np.ndarray:
         cross[near], quality[near] = _corners(pts, idx, near)
     tris.append(tuple(int(i) for i in idx))
     return _flip_slivers(pts, np.asarray(tris, dtype=np.int64).reshape(-1, 3))
+
+
+def _first_empty_ear(ring: np.ndarray, candidates: np.ndarray, batch: int = 8) -> Optional[int]:
+    """First candidate corner whose ear holds no other ring vertex, tested a few at a time."""
+    x, y = ring[None, :, 0], ring[None, :, 1]
+    for start in range(0, len(candidates), batch):
+        k = candidates[start:start + batch]
+        a, b, c = ring[k - 1], ring[k], ring[(k + 1) % len(ring)]
+        # The ear's own corners (and copies of them: bridged holes repeat vertices) do not block it.
+        corner = np.zeros((len(k), len(ring)), bool)
+        for q in (a, b, c):
+            corner |= (x == q[:, :1]) & (y == q[:, 1:])
+        inside = _in_triangles(x, y, a, b, c) & ~corner
+        empty = ~inside.any(axis=1)
+        if empty.any():
+            return int(k[np.argmax(empty)])
+    return None
+
+
+def _in_triangles(x: np.ndarray, y: np.ndarray, a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
+    """(K, n): points (x, y) (1, n) inside or on each counter-clockwise triangle a[k] b[k] c[k]."""
+    def side(u, v):
+        return (v[:, :1] - u[:, :1]) * (y - u[:, 1:]) - (v[:, 1:] - u[:, 1:]) * (x - u[:, :1])
+    return (side(a, b) >= 0) & (side(b, c) >= 0) & (side(c, a) >= 0)
 
 
 def _corners(pts: np.ndarray, idx: np.ndarray, at: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
@@ -127,13 +142,6 @@ def _flip_slivers(pts: np.ndarray, tris: np.ndarray, ratio: float = 1e-3) -> np.
         if not flipped:
             stuck.add(t)
     return tris
-
-
-def _in_triangle(p: np.ndarray, a, b, c) -> np.ndarray:
-    """Points inside or on the counter-clockwise triangle abc."""
-    def side(u, v):
-        return (v[0] - u[0]) * (p[:, 1] - u[1]) - (v[1] - u[1]) * (p[:, 0] - u[0])
-    return (side(a, b) >= 0) & (side(b, c) >= 0) & (side(c, a) >= 0)
 
 
 def _ring_edges(rings: List[np.ndarray]) -> np.ndarray:

@@ -27,14 +27,20 @@ def points_in_rings(points: np.ndarray, rings: Sequence[np.ndarray]) -> np.ndarr
     a = np.concatenate([r[:, :2] for r in rings])
     b = np.concatenate([np.roll(r[:, :2], -1, axis=0) for r in rings])
     inside = np.zeros(len(points), bool)
-    for start in range(0, len(points), 4096):
-        p = points[start:start + 4096, None, :]
+    # Points off the rings' bounding box cross no edge or an even number of them: only the others are
+    # tested (the margin covers rounding of the crossing abscissa).
+    margin = 1e-6 * max(1.0, float(np.abs(a).max())) if len(a) else 0.0
+    near = np.flatnonzero(np.all((points >= a.min(axis=0) - margin) & (points <= a.max(axis=0) + margin), axis=1)) \
+        if len(a) else np.arange(len(points))
+    for start in range(0, len(near), 4096):
+        rows = near[start:start + 4096]
+        p = points[rows, None, :]
         cond = (a[None, :, 1] > p[..., 1]) != (b[None, :, 1] > p[..., 1])
         with np.errstate(divide="ignore", invalid="ignore"):
             x_cross = a[None, :, 0] + (p[..., 1] - a[None, :, 1]) * (b[None, :, 0] - a[None, :, 0]) / (
                 b[None, :, 1] - a[None, :, 1])
         crossings = cond & (p[..., 0] < x_cross)
-        inside[start:start + 4096] = (np.count_nonzero(crossings, axis=1) % 2) == 1
+        inside[rows] = (np.count_nonzero(crossings, axis=1) % 2) == 1
     return inside
 
 

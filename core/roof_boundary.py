@@ -10,6 +10,7 @@ from typing import Optional
 
 import numpy as np
 from scipy.spatial import Delaunay, cKDTree
+from shapely import wkb
 from shapely.geometry import MultiLineString, MultiPolygon, Polygon
 from shapely.ops import polygonize, unary_union
 
@@ -65,7 +66,7 @@ def alpha_shape(xy: np.ndarray, alpha_m: float) -> Polygon | MultiPolygon:
     single = keys[counts == 1]
     boundary = np.stack([single // n, single % n], axis=1)
     # Boundary edges of a triangulation meet only at vertices: already noded for polygonize.
-    faces = list(polygonize(MultiLineString(list(xy[boundary]))))
+    faces = list(polygonize([_segments(xy[boundary])]))
     if not faces:
         return Polygon()
     # polygonize also returns the holes as faces: keep the faces covered by kept triangles.
@@ -73,6 +74,16 @@ def alpha_shape(xy: np.ndarray, alpha_m: float) -> Polygon | MultiPolygon:
     inside = [f for f, ok in zip(faces, _in_any_triangle(reps, a[keep], b[keep], c[keep])) if ok]
     shape = unary_union(inside) if inside else Polygon()
     return shape.buffer(0) if not shape.is_valid else shape
+
+
+def _segments(segments: np.ndarray) -> MultiLineString:
+    """(n, 2, 2) segments as one MultiLineString, built from WKB in one call (not one object per segment)."""
+    head = np.zeros(1, np.dtype([("order", "u1"), ("type", "<u4"), ("n", "<u4")]))
+    head[0] = (1, 5, len(segments))
+    body = np.zeros(len(segments), np.dtype([("order", "u1"), ("type", "<u4"), ("n", "<u4"), ("xy", "<f8", (4,))]))
+    body["order"], body["type"], body["n"] = 1, 2, 2
+    body["xy"] = np.asarray(segments, dtype=np.float64).reshape(-1, 4)
+    return wkb.loads(head.tobytes() + body.tobytes())
 
 
 def _in_any_triangle(p: np.ndarray, a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:

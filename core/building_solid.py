@@ -14,7 +14,7 @@ from typing import Callable, Dict, List, Sequence, Tuple
 import numpy as np
 
 from .errors import RoofReconError
-from .plan_partition import PlanPartition, add_vertices_on_edges, densify_edges
+from .plan_partition import PlanPartition, add_vertices_on_edges, densify_edges, unique_rows
 from .polygon_triangulation import points_in_rings, signed_area, triangulate_polygon
 
 ROOF, WALL, GROUND = "RoofSurface", "WallSurface", "GroundSurface"
@@ -282,16 +282,10 @@ def _flatten_vertices(vertices: Sequence[int], face_z, stacks, ground_z: float, 
 
 
 def _weld(surfaces: Sequence[Surface], precision_m: float = 1e-5):
-    """The surfaces' rings and one id per ring vertex, equal for vertices within precision_m."""
+    """The surfaces' rings and one id per ring vertex (equal ids: same point to precision_m)."""
     rings = [r for s in surfaces for r in [s.ring] + list(s.holes)]
     allc = np.concatenate(rings)
-    q = np.round(allc / precision_m).astype(np.int64)
-    # Rows sorted lexicographically, ids numbered in that order (what np.unique(axis=0) gives, faster).
-    order = np.lexsort(q.T[::-1])
-    new = np.ones(len(q), bool)
-    new[1:] = np.any(q[order[1:]] != q[order[:-1]], axis=1)
-    ids = np.empty(len(q), np.int64)
-    ids[order] = np.cumsum(new) - 1
+    _, ids = unique_rows(np.round(allc / precision_m).astype(np.int64))
     return rings, ids
 
 

@@ -47,6 +47,17 @@ class PlanPartition:
         return edges, faces, twin
 
 
+def unique_rows(rows: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
+    """Index of the first occurrence of each distinct row, rows in lexicographic order, and each row's
+    rank: np.unique(axis=0, return_index=True, return_inverse=True) without its slow structured sort."""
+    order = np.lexsort(rows.T[::-1])
+    new = np.ones(len(rows), bool)
+    new[1:] = np.any(rows[order[1:]] != rows[order[:-1]], axis=1)
+    inverse = np.empty(len(rows), np.int64)
+    inverse[order] = np.cumsum(new) - 1
+    return order[new], inverse
+
+
 def _clean_ring(ids: np.ndarray) -> np.ndarray:
     ids = ids[ids != np.roll(ids, 1)] if len(ids) > 1 else ids
     return ids
@@ -71,8 +82,7 @@ def partition_from_polygons(polygons: Sequence[Polygon], labels: Sequence[int],
         raise RoofReconError("No faces to build a partition from")
     allc = np.concatenate(coords)
     keys = np.round(allc / weld_m).astype(np.int64)
-    _, first, inverse = np.unique(keys, axis=0, return_index=True, return_inverse=True)
-    inverse = inverse.reshape(-1)
+    first, inverse = unique_rows(keys)
     xy = allc[first]
     rings, labels_out, start = [], [], 0
     for face, label in zip(pieces, labels):
@@ -118,7 +128,8 @@ def split_edges(part: PlanPartition, inserts: Dict[Tuple[int, int], List[int]]) 
 
 def _undirected_edges(part: PlanPartition) -> np.ndarray:
     e, _, _ = part.directed_edges()
-    return np.unique(np.sort(e, axis=1), axis=0)
+    e = np.sort(e, axis=1)
+    return e[unique_rows(e)[0]]
 
 
 def conform_edges(part: PlanPartition, tolerance_m: float = 1e-5) -> PlanPartition:
@@ -167,7 +178,8 @@ def densify_edges(part: PlanPartition, max_length_m: float, faces: Sequence[int]
     """Extra vertices so that no edge of the given faces (curved roofs) is longer than max_length_m."""
     e, f, _ = part.directed_edges()
     sel = np.isin(f, np.asarray(list(faces), dtype=np.int64))
-    edges = np.unique(np.sort(e[sel], axis=1), axis=0)
+    edges = np.sort(e[sel], axis=1)
+    edges = edges[unique_rows(edges)[0]]
     points = {}
     for i, j in edges:
         a, b = part.xy[i], part.xy[j]

@@ -15,11 +15,18 @@ from shapely.geometry import MultiLineString, MultiPolygon, Polygon
 from shapely.ops import polygonize, unary_union
 
 from .errors import RoofReconError
+from .plan_partition import unique_rows
+
+
+def _unique_points(xy: np.ndarray) -> np.ndarray:
+    """Distinct (x, y) rows, sorted as np.unique(axis=0) sorts them."""
+    xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+    return xy[unique_rows(xy)[0]]
 
 
 def point_spacing_m(xy: np.ndarray) -> float:
     """Median distance from each point to its nearest neighbour in plan (0 for < 2 points)."""
-    xy = np.unique(np.asarray(xy, dtype=np.float64).reshape(-1, 2), axis=0)
+    xy = _unique_points(xy)
     if len(xy) < 2:
         return 0.0
     d, _ = cKDTree(xy).query(xy, k=2)
@@ -37,7 +44,7 @@ def default_alpha_m(spacing_m: float) -> float:
 
 def alpha_shape(xy: np.ndarray, alpha_m: float) -> Polygon | MultiPolygon:
     """Union of the Delaunay triangles whose circumradius is at most alpha_m (holes kept)."""
-    xy = np.unique(np.asarray(xy, dtype=np.float64).reshape(-1, 2), axis=0)
+    xy = _unique_points(xy)
     if not alpha_m > 0:
         raise RoofReconError(f"Alpha must be positive, got {alpha_m}")
     if len(xy) < 3:

@@ -8,7 +8,8 @@ Prints Markdown tables and writes bench_output/bench_preparation.json.
 - DTM: 68th percentile of |DTM - true DTM| and share of cells within 1 m (CORE3D terrain metric);
   on lidar the reference DTM is made from the file's class-2 points.
 - Building points: per-point precision / recall of "building" against truth_building_id (synthetic)
-  or class 6 (lidar), with the scene's imperfect input mask, the true mask, and the derived mask.
+  or class 6 (lidar), with the scene's imperfect input mask (as is, grown, and through the
+  algorithm's default chain: aligned, missed buildings added, grown), the true mask, and the derived mask.
 - Clusters: truth buildings vs clusters, merged (a cluster holding two buildings) and split counts.
 - Speed: every stage runs in its own subprocess on a generated 6 points/m2 scene of 0.5, 2 and 6
   million points; seconds and peak resident memory (VmHWM, inputs included) per stage.
@@ -35,6 +36,7 @@ if not os.path.exists(os.path.join(REPO, ".build", "plugins", "roofrecon")):
 from roofrecon.core.building_points import (building_points, cluster_footprints, derive_building_mask,  # noqa: E402
                                             euclidean_clusters, grow_beyond_mask, height_above_dtm)
 from roofrecon.core.ground_filter import dtm_from_ground, ground_filter  # noqa: E402
+from roofrecon.core.mask_refinement import mask_offset_m, missed_buildings, shifted  # noqa: E402
 from roofrecon.core.preprocessing import fill_holes, median_filter_heights, moving_least_squares  # noqa: E402
 from roofrecon.core.raster import Raster  # noqa: E402
 
@@ -105,11 +107,24 @@ def synthetic_quality(seed: int, size_m: float) -> dict:
             ids = np.full(len(cloud), -1, np.int32)
             ids[selected] = euclidean_clusters(cloud.xyz[selected])
             row["clusters (input mask)"] = cluster_counts(ids, truth_id)
-            grown = grow_beyond_mask(cloud, height_above_dtm(cloud.xyz, dtm), ids)  # the algorithm's default
-            row["input mask, grown 2 m"] = precision_recall(grown >= 0, truth)
+            height = height_above_dtm(cloud.xyz, dtm)
+            row["input mask, grown 2 m"] = precision_recall(grow_beyond_mask(cloud, height, ids) >= 0, truth)
+            row["input mask, algorithm defaults"] = precision_recall(default_chain(cloud, dtm, mask, height) >= 0, truth)
         if name == "true mask":
             row["smoothing"] = smoothing_quality(cloud.xyz[selected & truth], truth_id[selected & truth], scene)
     return row
+
+
+def default_chain(cloud, dtm, mask, height):
+    """cluster_id as "Extract building points" makes it with its defaults: the mask aligned to the
+    points (3 m), the buildings it misses added from the derived mask, clusters grown 2 m."""
+    with np.errstate(invalid="ignore"):
+        mask = shifted(mask, *mask_offset_m(mask, cloud.xyz[:, :2], height >= 2.0, 3.0))
+    selected = building_points(cloud.xyz, dtm, mask, crs_wkt=cloud.crs_wkt, height=height)
+    selected |= missed_buildings(cloud, height, selected, derive_building_mask(cloud, dtm))
+    ids = np.full(len(cloud), -1, np.int32)
+    ids[selected] = euclidean_clusters(cloud.xyz[selected])
+    return grow_beyond_mask(cloud, height, ids)
 
 
 def smoothing_quality(roof_xyz, roof_id, scene) -> dict:
@@ -251,7 +266,7 @@ def print_quality(rows):
     print("| scene | points | roof pts as ground | DTM p68 (m) | DTM cells within 1 m | mask | precision | recall |")
     print("|---|---|---|---|---|---|---|---|")
     for r in rows:
-        for mask in ("input mask", "input mask, grown 2 m", "true mask", "derived mask", "height only"):
+        for mask in ("input mask", "input mask, grown 2 m", "input mask, algorithm defaults", "true mask", "derived mask", "height only"):
             if mask in r:
                 print(f"| {r['scene']} | {r['points']} | {fmt(r['roof_as_ground'])} | {fmt(r.get('dtm_p68_m'))} | "
                       f"{fmt(r.get('dtm_within_1m'))} | {mask} | {fmt(r[mask]['precision'])} | {fmt(r[mask]['recall'])} |")

@@ -23,6 +23,10 @@ from .raster import Raster, grid_for_bounds
 CLUSTER_TILE_POINTS = 250_000  # points per clustering tile: bounds the pair list to a few 100 MB
 GREEN_LIMIT_FACTOR = 0.8       # roughness limit of green cells, times max_roughness_m
 OTHER_LIMIT_FACTOR = 1.35      # ... of other cells when colour exists (stereo roofs can be rough)
+# A roof edge lies within ~1 m of the roof beside it (the eave of a 45 degree roof 1 m in) plus
+# stereo noise; walls and the ground that matching smears up to the eaves lie lower.
+EDGE_MAX_DROP_M = 2.0
+EDGE_ROOF_NEIGHBOURS = 8       # clustered points whose median z is "the roof beside" a candidate
 
 
 def height_above_dtm(xyz: np.ndarray, dtm: Raster) -> np.ndarray:
@@ -137,11 +141,13 @@ def euclidean_clusters(xyz: np.ndarray, tolerance_m: float = 2.0, min_points: in
 
 def grow_beyond_mask(cloud: PointCloud, height: np.ndarray, cluster_id: np.ndarray, min_height_m: float = 2.0,
                      step_m: float = 1.0, max_m: float = 2.0, max_roughness_m: Optional[float] = None,
-                     min_excess_green: float = 0.15) -> np.ndarray:
+                     min_excess_green: float = 0.15, max_drop_m: Optional[float] = EDGE_MAX_DROP_M) -> np.ndarray:
     """cluster_id with the building points a shifted or eroded mask missed: points at least
-    min_height_m above the DTM (`height`), smooth and not green (see derive_building_mask), join the
-    cluster of the nearest clustered point within step_m, ring by ring, at most max_m beyond it.
-    Roof edges are what masks miss most; trees beside them stay out by roughness and colour."""
+    min_height_m above the DTM (`height`), smooth and not green (see derive_building_mask), and no
+    more than max_drop_m below the roof beside them (median z of the nearest clustered points; None:
+    no such test) join the cluster of the nearest clustered point within step_m, ring by ring, at
+    most max_m beyond it. Roof edges are what masks miss most; trees beside them stay out by
+    roughness and colour, walls and ground smeared up by stereo matching by their height."""
     ids = np.asarray(cluster_id, np.int32).copy()
     clustered = np.flatnonzero(ids >= 0)
     if not (step_m > 0 and max_m > 0) or len(clustered) == 0:
@@ -159,6 +165,12 @@ def grow_beyond_mask(cloud: PointCloud, height: np.ndarray, cluster_id: np.ndarr
     roughness, green = roughness_and_green(cloud.subset(pool))
     limit = auto_roughness_limit_m(roughness) if max_roughness_m is None else max_roughness_m
     ok = (roughness[len(clustered):] <= limit) & (green[len(clustered):] <= min_excess_green)
+    if max_drop_m is not None:
+        dist, j = cKDTree(cloud.xyz[clustered, :2]).query(cloud.xyz[near, :2], k=EDGE_ROOF_NEIGHBOURS,
+                                                           distance_upper_bound=max_m + 1e-6)
+        roof_z = np.where(np.isfinite(dist), cloud.xyz[clustered[np.minimum(j, len(clustered) - 1)], 2], np.nan)
+        with np.errstate(invalid="ignore"):  # every row has its nearest neighbour: no all-NaN median
+            ok &= cloud.xyz[near, 2] >= np.nanmedian(roof_z, axis=1) - max_drop_m
     candidates = near[ok]
     frontier = clustered
     # Ring by ring until nothing joins (the pool already ends max_m out); the cap only bounds the loop.

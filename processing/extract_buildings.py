@@ -5,6 +5,7 @@ import numpy as np
 from qgis.core import (
     QgsGeometry,
     QgsProcessingException,
+    QgsProcessingParameterBoolean,
     QgsProcessingParameterFeatureSink,
     QgsProcessingParameterNumber,
     QgsProcessingParameterRasterDestination,
@@ -14,6 +15,7 @@ from qgis.core import (
 from . import common
 from ..core.building_points import (building_points, cluster_footprints, derive_building_mask, euclidean_clusters,
                                     grow_beyond_mask, height_above_dtm)
+from ..core.mask_refinement import mask_offset_m, missed_buildings, shifted
 from ..core.point_cloud import CLASS_BUILDING, CLASS_UNCLASSIFIED, CLUSTER_ID
 from ..qgis_compat import WKB_POLYGON
 
@@ -24,6 +26,8 @@ MAX_POINTS = "MAX_POINTS"
 SEED_HEIGHT = "SEED_HEIGHT"
 MASK_CELL = "MASK_CELL"
 GROW = "GROW"
+ALIGN = "ALIGN"
+ADD_MISSED = "ADD_MISSED"
 FOOTPRINT_FIELDS = [("cluster_id", int), ("n_points", int), ("min_height", float), ("median_height", float),
                     ("max_height", float)]
 
@@ -37,7 +41,12 @@ class ExtractBuildingsAlgorithm(common.RoofReconAlgorithm):
             "minimum height above the DTM; they get class 6 and are split into buildings by Euclidean cluster "
             "extraction (points closer than the tolerance are linked; clusters outside the size limits get "
             "cluster_id -1); smooth, non-green points above the minimum height just outside the mask (a shifted "
-            "or eroded mask cuts roof edges off) join the nearest building up to the growth distance. "
+            "or eroded mask cuts roof edges off) join the nearest building up to the growth distance, unless they lie "
+            "more than 2 m below the roof beside them (walls, ground smeared up). A given mask is first moved onto "
+            "the points (the translation, up to the alignment distance, that puts the most high and the fewest low "
+            "points inside it: map footprints are offset from satellite clouds by their geolocation error), and "
+            "buildings it misses are added: regions of a mask derived from the points (see below) at least 2 m "
+            "from every mapped building, at least 20 m2 and smooth as a whole. "
             "Without a mask, one is derived as Danesfield's height segmentation did: cells "
             "above the minimum height whose points are smooth (trees are rough and green), grown from seeds "
             "above the seed height, small and thin regions dropped; it can be saved as a GeoTIFF. Optional "
@@ -61,6 +70,10 @@ class ExtractBuildingsAlgorithm(common.RoofReconAlgorithm):
                                  minValue=0.05))
         self.addParameter(number(GROW, self.tr("Grow clusters beyond the mask edge by up to (m; 0: off)"),
                                  number.Double, 2.0, minValue=0.0))
+        self.addParameter(number(ALIGN, self.tr("Align the mask to the points by up to (m; 0: off)"),
+                                 number.Double, 3.0, minValue=0.0))
+        self.addParameter(QgsProcessingParameterBoolean(
+            ADD_MISSED, self.tr("Add buildings the mask misses, found from the points"), True))
         common.add_points_destination(self, "Points with building class and cluster_id")
         self.addParameter(QgsProcessingParameterFeatureSink(
             common.FOOTPRINTS, self.tr("Cluster footprints"), optional=True, createByDefault=False))
@@ -80,15 +93,29 @@ class ExtractBuildingsAlgorithm(common.RoofReconAlgorithm):
         progress = common.core_progress(feedback)
         results = {}
         with common.core_errors():
-            if mask is None:
-                mask = derive_building_mask(cloud, dtm, self.parameterAsDouble(parameters, MASK_CELL, context),
+            height = height_above_dtm(cloud.xyz, dtm)  # once, for the mask fit, the selection and the growth
+            given = mask is not None
+
+            def derive(part):
+                return derive_building_mask(cloud, dtm, self.parameterAsDouble(parameters, MASK_CELL, context),
                                             min_height, self.parameterAsDouble(parameters, SEED_HEIGHT, context),
-                                            progress=progress.part(0.0, 0.4))
+                                            progress=part)
+            if not given:
+                mask = derive(progress.part(0.0, 0.4))
                 if parameters.get(common.OUTPUT_MASK):
                     results[common.OUTPUT_MASK] = common.write_raster_output(
                         mask, self.parameterAsOutputLayer(parameters, common.OUTPUT_MASK, context))
-            height = height_above_dtm(cloud.xyz, dtm)  # once, for the selection and the growth
+            align = self.parameterAsDouble(parameters, ALIGN, context)
+            if given and align > 0:
+                with np.errstate(invalid="ignore"):
+                    dx, dy = mask_offset_m(mask, cloud.xyz[:, :2], height >= min_height, align)
+                mask = shifted(mask, dx, dy)
+                feedback.pushInfo(self.tr("Building mask moved by {:.2f}, {:.2f} m onto the points").format(dx, dy))
             selected = building_points(cloud.xyz, dtm, mask, min_height, cloud.crs_wkt, progress, height)
+            if given and self.parameterAsBool(parameters, ADD_MISSED, context) and selected.any():
+                added = missed_buildings(cloud, height, selected, derive(progress.part(0.0, 0.4)), min_height)
+                selected = selected | added
+                feedback.pushInfo(self.tr("{} points of buildings the mask misses added").format(int(added.sum())))
             index = np.flatnonzero(selected)
             ids = np.full(len(cloud), -1, np.int32)
             ids[index] = euclidean_clusters(

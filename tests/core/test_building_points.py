@@ -1,4 +1,5 @@
-"""Building points, Euclidean clusters, derived building mask and cluster footprints."""
+"""Building points, Euclidean clusters, derived building mask, the fit of a given mask to the
+points (alignment, missed buildings, growth) and cluster footprints."""
 from __future__ import annotations
 
 import numpy as np
@@ -9,6 +10,7 @@ from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
 from roofrecon.core import building_points as bp
+from roofrecon.core import mask_refinement
 from roofrecon.core.building_points import (building_points, cluster_footprints, derive_building_mask,
                                             euclidean_clusters)
 from roofrecon.core.errors import Canceled, RoofReconError
@@ -175,3 +177,61 @@ def test_growth_beyond_a_shifted_mask_takes_the_roof_edge_but_not_the_tree_besid
     assert (grown[is_roof] >= 0).mean() > 0.99 and set(grown[is_roof & (grown >= 0)]) == {0}
     assert (grown[~is_roof] >= 0).mean() < 0.1                           # the tree stays out
     np.testing.assert_array_equal(bp.grow_beyond_mask(cloud, height, ids, max_m=0.0), ids)
+
+
+def test_growth_leaves_out_walls_and_ground_smeared_below_the_roof():
+    roof = box_points(20, 20, 20, 20, 60.0, seed=5)                    # 10 m high flat roof
+    ramp = box_points(40.1, 20, 1.5, 20, 0.0, spacing=0.25, seed=6)    # matching smears the wall down the side
+    ramp[:, 2] += 59.5 - 3.4 * (ramp[:, 0] - X0 - 40.1)                 # 59.5 m at the eave to 54.4 m 1.5 m out
+    xyz = np.concatenate([roof, ramp])
+    ids = np.full(len(xyz), -1, np.int32)
+    ids[:len(roof)] = 0
+    height = bp.height_above_dtm(xyz, flat_dtm())
+    # A roughness limit that lets the fold at the eave through: only the height test differs.
+    without_test = bp.grow_beyond_mask(PointCloud(xyz), height, ids, max_roughness_m=0.5, max_drop_m=None)
+    assert (without_test[len(roof):] >= 0).mean() > 0.9                # high and not green: it used to join
+    grown = bp.grow_beyond_mask(PointCloud(xyz), height, ids, max_roughness_m=0.5)
+    low = ramp[:, 2] < 58.0 - 0.2
+    assert not (grown[len(roof):][low] >= 0).any()
+
+
+def _houses_on_bare_ground():
+    """two_houses without the ground points under the roofs (a surface model has one height per place)."""
+    xyz, n_ground, n_a, n_b = two_houses()
+    x, y = xyz[:n_ground, 0] - X0, xyz[:n_ground, 1] - Y0
+    under = ((x >= 10) & (x < 30) & (y >= 10) & (y < 25)) | ((x >= 60) & (x < 85) & (y >= 60) & (y < 80))
+    xyz = np.concatenate([xyz[:n_ground][~under], xyz[n_ground:]])
+    xyz[:, :2] += 0.13  # off the cell edges, where a point's cell is a matter of rounding
+    return xyz, int((~under).sum()), n_a, n_b
+
+
+def test_a_shifted_mask_is_moved_back_onto_the_points():
+    xyz, n_ground, n_a, n_b = _houses_on_bare_ground()
+    dtm = flat_dtm()
+    high = bp.height_above_dtm(xyz, dtm) >= 2.0
+    mask = mask_over(10, 10, 20, 15)
+    mask.array |= mask_over(60, 60, 25, 20).array
+    moved = mask_refinement.shifted(mask, 1.5, -1.0)                    # the map's offset from the cloud
+    dx, dy = mask_refinement.mask_offset_m(moved, xyz[:, :2], high)
+    assert dx == pytest.approx(-1.5, abs=0.15) and dy == pytest.approx(1.0, abs=0.15)
+    selected = building_points(xyz, dtm, mask_refinement.shifted(moved, dx, dy), crs_wkt=UTM31)
+    assert selected[n_ground:].mean() > 0.98 and not selected[:n_ground].any()
+    assert mask_refinement.mask_offset_m(mask, xyz[:, :2], high) == (0.0, 0.0)   # an aligned mask stays
+
+
+def test_a_building_the_mask_misses_is_added_but_not_a_tree_or_an_edge():
+    rng = np.random.default_rng(7)
+    xyz, n_ground, n_a, n_b = _houses_on_bare_ground()                            # house a mapped, house b missed
+    tree_xy = rng.uniform(0, 12, (2500, 2)) + [40, 70]
+    tree = np.c_[tree_xy + [X0, Y0], 50 + rng.uniform(3, 12, 2500)]     # a rough crown the mask misses too
+    annex = box_points(31, 10, 8, 8, 57.0, seed=8)                     # 1 m from house a: its edge, not a building
+    xyz = np.concatenate([xyz, tree, annex])
+    cloud = PointCloud(xyz, np.full((len(xyz), 3), 0.5, np.float32), crs_wkt=UTM31)
+    dtm = flat_dtm()
+    height = bp.height_above_dtm(xyz, dtm)
+    selected = building_points(xyz, dtm, mask_over(10, 10, 20, 15), crs_wkt=UTM31)
+    added = mask_refinement.missed_buildings(cloud, height, selected, derive_building_mask(cloud, dtm))
+    a, b = slice(n_ground, n_ground + n_a), slice(n_ground + n_a, n_ground + n_a + n_b)
+    assert added[b].mean() > 0.95
+    assert not added[:n_ground].any() and not added[a].any()
+    assert not added[n_ground + n_a + n_b:].any()                      # neither the tree nor the annex

@@ -102,25 +102,21 @@ def _vertex_levels(part: PlanPartition, heights: Sequence[HeightFunction], groun
     has_ground[group[f < 0]] = True
     level_z[has_ground] = ground_z
     face_z = {(int(a), int(b)): float(level_z[g]) for a, b, g in zip(f, v, group) if a >= 0}
-    stacks: Dict[int, np.ndarray] = {}
     starts = np.flatnonzero(new_group)
-    gv = v[starts]
-    for vertex in np.unique(gv):
-        stacks[int(vertex)] = np.sort(level_z[group[starts[gv == vertex]]])
+    gv = v[starts]                                   # vertex of each level, sorted
+    cut = np.flatnonzero(np.diff(gv)) + 1
+    levels = np.split(level_z[group[starts]], cut)
+    stacks: Dict[int, np.ndarray] = {int(vertex): np.sort(lv) for vertex, lv in zip(gv[np.r_[0, cut]], levels)}
     return face_z, stacks
 
 
 def _wall_ring(xy, i, j, a_i, a_j, b_i, b_j, stacks) -> np.ndarray:
     """Wall piece along plan edge i->j: bottom b, top a; outward normal to the right of the edge."""
-    pts = [(xy[i], b_i), (xy[j], b_j)]
     sj, si = stacks[j], stacks[i]
-    pts += [(xy[j], z) for z in sj[(sj > b_j) & (sj < a_j)]]
-    if a_j > b_j:
-        pts.append((xy[j], a_j))
-    if a_i > b_i:
-        pts.append((xy[i], a_i))
-    pts += [(xy[i], z) for z in si[(si > b_i) & (si < a_i)][::-1]]
-    return np.array([[p[0], p[1], z] for p, z in pts])
+    up_j = sj[(sj > b_j) & (sj < a_j)].tolist() + ([a_j] if a_j > b_j else [])
+    down_i = ([a_i] if a_i > b_i else []) + si[(si > b_i) & (si < a_i)][::-1].tolist()
+    at = [i, j] + [j] * len(up_j) + [i] * len(down_i)
+    return np.column_stack([xy[at], [b_i, b_j] + up_j + down_i])
 
 
 def _boundary_loops(edges: np.ndarray, outside: np.ndarray) -> List[List[int]]:

@@ -96,15 +96,21 @@ def _fill_nearest(labels: np.ndarray) -> np.ndarray:
 
 def _drop_small_regions(labels: np.ndarray, n_labels: int, min_cells: int) -> np.ndarray:
     out = labels.copy()
-    for k in range(n_labels):
-        comp, n = ndimage.label(labels == k)
-        if n == 0:
+    # Each label's regions are found within its bounding box (one pass over the grid for all boxes).
+    for k, box in enumerate(ndimage.find_objects(labels + 1, max_label=n_labels + 1)[:n_labels]):
+        if box is None:
             continue
+        comp, _ = ndimage.label(labels[box] == k)
         sizes = np.bincount(comp.ravel())
         small = sizes < min_cells
         small[0] = False
-        out[small[comp]] = -1
+        out[box][small[comp]] = -1
     return _fill_nearest(out)
+
+
+def _grown(box: Tuple[slice, slice], cells: int, shape) -> Tuple[slice, slice]:
+    """A bounding box grown by `cells` on every side, within the grid."""
+    return tuple(slice(max(s.start - cells, 0), min(s.stop + cells, n)) for s, n in zip(box, shape))
 
 
 def _adjacent_pairs(labels: np.ndarray) -> Dict[Tuple[int, int], int]:
@@ -112,11 +118,11 @@ def _adjacent_pairs(labels: np.ndarray) -> Dict[Tuple[int, int], int]:
     a = np.concatenate([labels[:, :-1].ravel(), labels[:-1, :].ravel()])
     b = np.concatenate([labels[:, 1:].ravel(), labels[1:, :].ravel()])
     diff = (a != b) & (a >= 0) & (b >= 0)
-    pairs = np.stack([np.minimum(a[diff], b[diff]), np.maximum(a[diff], b[diff])], axis=1)
-    if len(pairs) == 0:
+    if not diff.any():
         return {}
-    uniq, counts = np.unique(pairs, axis=0, return_counts=True)
-    return {(int(p[0]), int(p[1])): int(c) for p, c in zip(uniq, counts)}
+    n = int(labels.max()) + 1
+    keys, counts = np.unique(np.minimum(a[diff], b[diff]) * n + np.maximum(a[diff], b[diff]), return_counts=True)
+    return {(int(k // n), int(k % n)): int(c) for k, c in zip(keys, counts)}
 
 
 def label_roof_grid(grid: _Grid, xy: np.ndarray, point_label: np.ndarray, n_labels: int,
@@ -184,6 +190,7 @@ def snap_ridges(grid: _Grid, labels: np.ndarray, xy: np.ndarray, point_label: np
     dist = {}
     ridges = {}
     out = labels.copy()
+    boxes = ndimage.find_objects(labels + 1)
     for (a, b), _ in _adjacent_pairs(labels).items():
         if coefs[a] is None or coefs[b] is None:
             continue
@@ -198,27 +205,36 @@ def snap_ridges(grid: _Grid, labels: np.ndarray, xy: np.ndarray, point_label: np
         side = np.sign(np.median(fa))
         if side == 0 or np.mean(np.sign(fa) == side) < 0.75 or np.mean(np.sign(fb) == -side) < 0.75:
             continue
-        boundary = _pair_boundary(labels, a, b)
+        boundary = _pair_boundary(labels, a, b, boxes)
         fcell = f[0] + f[1] * cx[boundary] + f[2] * cy[boundary]
         if not len(fcell) or np.median(np.abs(fcell)) > step_m:
             continue
         for k in (a, b):
             if k not in dist:
-                dist[k] = ndimage.distance_transform_edt(labels != k) * grid.cell
+                dist[k] = _distance_to_label(labels, k, boxes[k], grid.cell, reach_m)
         contested = ((labels == a) & (dist[b] < reach_m)) | ((labels == b) & (dist[a] < reach_m))
-        fgrid = f[0] + f[1] * cx + f[2] * cy
-        out[contested] = np.where(np.sign(fgrid[contested]) == side, a, b)
+        out[contested] = np.where(np.sign(f[0] + f[1] * cx[contested] + f[2] * cy[contested]) == side, a, b)
         # Side a holds where a is the lower plane: the roof is the lower envelope, a ridge.
         ridges[(a, b)] = ("ridge" if side < 0 else "valley", line[0], line[1])
     return out, ridges
 
 
-def _pair_boundary(labels: np.ndarray, a: int, b: int) -> np.ndarray:
-    """Cells of label a or b touching a cell of the other one."""
+def _distance_to_label(labels: np.ndarray, k: int, box, cell_m: float, reach_m: float) -> np.ndarray:
+    """Distance (m) of every cell to the nearest cell of label k, computed in k's bounding box grown by
+    the reach (all of k's cells lie inside it, so distances there are exact); inf beyond."""
+    window = _grown(box, int(np.ceil(reach_m / cell_m)) + 1, labels.shape)
+    dist = np.full(labels.shape, np.inf)
+    dist[window] = ndimage.distance_transform_edt(labels[window] != k) * cell_m
+    return dist
+
+
+def _pair_boundary(labels: np.ndarray, a: int, b: int, boxes) -> np.ndarray:
+    """Cells of label a or b touching a cell of the other one (searched in their bounding boxes)."""
     mask = np.zeros(labels.shape, bool)
     for la, lb in ((a, b), (b, a)):
-        other = ndimage.binary_dilation(labels == lb)
-        mask |= (labels == la) & other
+        window = _grown(boxes[la], 1, labels.shape)
+        sub = labels[window]
+        mask[window] |= (sub == la) & ndimage.binary_dilation(sub == lb)
     return mask
 
 

@@ -110,13 +110,22 @@ def _vertex_levels(part: PlanPartition, heights: Sequence[HeightFunction], groun
     return face_z, stacks
 
 
-def _wall_ring(xy, i, j, a_i, a_j, b_i, b_j, stacks) -> np.ndarray:
-    """Wall piece along plan edge i->j: bottom b, top a; outward normal to the right of the edge."""
-    sj, si = stacks[j], stacks[i]
-    up_j = sj[(sj > b_j) & (sj < a_j)].tolist() + ([a_j] if a_j > b_j else [])
-    down_i = ([a_i] if a_i > b_i else []) + si[(si > b_i) & (si < a_i)][::-1].tolist()
-    at = [i, j] + [j] * len(up_j) + [i] * len(down_i)
-    return np.column_stack([xy[at], [b_i, b_j] + up_j + down_i])
+def _wall_rings(xy, i, j, a_i, a_j, b_i, b_j, stacks) -> List[np.ndarray]:
+    """Wall pieces along plan edges i->j, bottom b, top a (outward normal to the right of the edge):
+    up the j side through the levels of j's stack in between, down the i side likewise."""
+    levels = list(stacks.values())
+    lens = np.array([len(s) for s in levels])
+    table = np.full((len(xy), lens.max()), np.inf)                        # stacks padded with inf
+    table[np.repeat(np.fromiter(stacks, np.int64, len(stacks)), lens),
+          np.arange(lens.sum()) - np.repeat(np.cumsum(lens) - lens, lens)] = np.concatenate(levels)
+    up_j, down_i = table[j], table[i][:, ::-1]
+    n = len(i)
+    z = np.column_stack([b_i, b_j, up_j, a_j, a_i, down_i])
+    vertex = np.column_stack([i, j] + [j] * up_j.shape[1] + [j, i] + [i] * down_i.shape[1])
+    used = np.column_stack([np.ones((n, 2), bool), (up_j > b_j[:, None]) & (up_j < a_j[:, None]), a_j > b_j,
+                            a_i > b_i, (down_i > b_i[:, None]) & (down_i < a_i[:, None])])
+    pts = np.column_stack([xy[vertex[used]], z[used]])
+    return np.split(pts, np.cumsum(used.sum(axis=1))[:-1])
 
 
 def _boundary_loops(edges: np.ndarray, outside: np.ndarray) -> List[List[int]]:
@@ -232,21 +241,17 @@ def _walls(part: PlanPartition, face_z, stacks, ground_z: float) -> Tuple[List[S
     vertical segment used by more than two walls (heights alternating around the vertex)."""
     xy = part.xy
     edges, faces, twin = part.directed_edges()
-    walls, at = [], []
-    for e, (i, j) in enumerate(edges):
-        f = faces[e]
-        a_i, a_j = face_z[(f, int(i))], face_z[(f, int(j))]
-        if twin[e] >= 0:
-            g = faces[twin[e]]
-            b_i, b_j = face_z[(g, int(i))], face_z[(g, int(j))]
-        else:
-            b_i = b_j = ground_z
-        if a_i < b_i or a_j < b_j or (a_i == b_i and a_j == b_j):
-            continue  # built from the other side, or no step here
-        walls.append(Surface(WALL, _wall_ring(xy, i, j, a_i, a_j, b_i, b_j, stacks)))
-        at.append((int(i), int(j)))
-    if not walls:
-        return walls, []
+    i, j = edges[:, 0], edges[:, 1]
+    other = np.where(twin >= 0, faces[twin], -1).tolist()
+    a_i, a_j = (np.array([face_z[(f, v)] for f, v in zip(faces.tolist(), end.tolist())]) for end in (i, j))
+    b_i, b_j = (np.array([face_z[(g, v)] if g >= 0 else ground_z for g, v in zip(other, end.tolist())])
+                for end in (i, j))
+    step = ~((a_i < b_i) | (a_j < b_j) | ((a_i == b_i) & (a_j == b_j)))  # else built from the other side, or flat
+    if not step.any():
+        return [], []
+    i, j = i[step], j[step]
+    walls = [Surface(WALL, r) for r in _wall_rings(xy, i, j, a_i[step], a_j[step], b_i[step], b_j[step], stacks)]
+    at = list(zip(i.tolist(), j.tolist()))
     rings, ids = _weld(walls)
     lengths = np.array([len(r) for r in rings])
     owner = np.repeat(np.arange(len(rings)), lengths)

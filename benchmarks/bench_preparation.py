@@ -9,7 +9,8 @@ Prints Markdown tables and writes bench_output/bench_preparation.json.
   on lidar the reference DTM is made from the file's class-2 points.
 - Building points: per-point precision / recall of "building" against truth_building_id (synthetic)
   or class 6 (lidar), with the scene's imperfect input mask (as is, grown, and through the
-  algorithm's default chain: aligned, missed buildings added, grown), the true mask, and the derived mask.
+  algorithm's default chain: aligned, missed buildings added, crowns dropped, grown), the true mask,
+  and the derived mask.
 - Clusters: truth buildings vs clusters, merged (a cluster holding two buildings) and split counts.
 - Speed: every stage runs in its own subprocess on a generated 6 points/m2 scene of 0.5, 2 and 6
   million points; seconds and peak resident memory (VmHWM, inputs included) per stage.
@@ -36,7 +37,8 @@ if not os.path.exists(os.path.join(REPO, ".build", "plugins", "roofrecon")):
 from roofrecon.core.building_points import (building_points, cluster_footprints, derive_building_mask,  # noqa: E402
                                             euclidean_clusters, grow_beyond_mask, height_above_dtm)
 from roofrecon.core.ground_filter import dtm_from_ground, ground_filter  # noqa: E402
-from roofrecon.core.mask_refinement import mask_offset_m, missed_buildings, shifted  # noqa: E402
+from roofrecon.core.mask_refinement import (crowns_on_buildings, mask_offset_m, missed_buildings,  # noqa: E402
+                                            shifted)
 from roofrecon.core.preprocessing import fill_holes, median_filter_heights, moving_least_squares  # noqa: E402
 from roofrecon.core.raster import Raster  # noqa: E402
 
@@ -117,13 +119,15 @@ def synthetic_quality(seed: int, size_m: float) -> dict:
 
 def default_chain(cloud, dtm, mask, height):
     """cluster_id as "Extract building points" makes it with its defaults: the mask aligned to the
-    points (3 m), the buildings it misses added from the derived mask, clusters grown 2 m."""
+    points (3 m), the buildings it misses added from the derived mask, tree crowns on buildings
+    dropped, clusters grown 2 m."""
     with np.errstate(invalid="ignore"):
         mask = shifted(mask, *mask_offset_m(mask, cloud.xyz[:, :2], height >= 2.0, 3.0))
     selected = building_points(cloud.xyz, dtm, mask, crs_wkt=cloud.crs_wkt, height=height)
     selected |= missed_buildings(cloud, height, selected, derive_building_mask(cloud, dtm))
     ids = np.full(len(cloud), -1, np.int32)
     ids[selected] = euclidean_clusters(cloud.xyz[selected])
+    ids[crowns_on_buildings(cloud, ids)] = -1
     return grow_beyond_mask(cloud, height, ids)
 
 

@@ -143,11 +143,12 @@ def grow_beyond_mask(cloud: PointCloud, height: np.ndarray, cluster_id: np.ndarr
                      step_m: float = 1.0, max_m: float = 2.0, max_roughness_m: Optional[float] = None,
                      min_excess_green: float = 0.15, max_drop_m: Optional[float] = EDGE_MAX_DROP_M) -> np.ndarray:
     """cluster_id with the building points a shifted or eroded mask missed: points at least
-    min_height_m above the DTM (`height`), smooth and not green (see derive_building_mask), and no
-    more than max_drop_m below the roof beside them (median z of the nearest clustered points; None:
-    no such test) join the cluster of the nearest clustered point within step_m, ring by ring, at
-    most max_m beyond it. Roof edges are what masks miss most; trees beside them stay out by
-    roughness and colour, walls and ground smeared up by stereo matching by their height."""
+    min_height_m above the DTM (`height`), smooth (with RGB the limit is OTHER_LIMIT_FACTOR looser)
+    and not green (see derive_building_mask), and no more than max_drop_m below the roof beside them
+    (median z of the nearest clustered points; None: no such test) join the cluster of the nearest
+    clustered point within step_m, ring by ring, at most max_m beyond it. Roof edges are what masks
+    miss most; trees beside them stay out by roughness and colour, walls and ground smeared up by
+    stereo matching by their height."""
     ids = np.asarray(cluster_id, np.int32).copy()
     clustered = np.flatnonzero(ids >= 0)
     if not (step_m > 0 and max_m > 0) or len(clustered) == 0:
@@ -164,6 +165,8 @@ def grow_beyond_mask(cloud: PointCloud, height: np.ndarray, cluster_id: np.ndarr
     pool = np.concatenate([clustered, near])
     roughness, green = roughness_and_green(cloud.subset(pool))
     limit = auto_roughness_limit_m(roughness) if max_roughness_m is None else max_roughness_m
+    if cloud.rgb is not None and max_roughness_m is None:
+        limit *= OTHER_LIMIT_FACTOR  # colour keeps trees out surer than roughness (as in derive_building_mask)
     ok = (roughness[len(clustered):] <= limit) & (green[len(clustered):] <= min_excess_green)
     if max_drop_m is not None:
         dist, j = cKDTree(cloud.xyz[clustered, :2]).query(cloud.xyz[near, :2], k=EDGE_ROOF_NEIGHBOURS,

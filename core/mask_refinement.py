@@ -1,6 +1,8 @@
 """A user's building mask fitted to the point cloud it is used with: footprints from a map or a
 cadastre are offset from a satellite cloud by its geolocation error (a translation of a metre or
-more, the same for the whole tile), miss recent buildings and cover trees beside the walls."""
+more, the same for the whole tile), miss recent buildings and cover trees beside the walls.
+Regions are judged as wholes (a building, a crown patch), never single points: stereo colour and
+roughness are too noisy per point."""
 from __future__ import annotations
 
 import copy
@@ -9,6 +11,8 @@ from typing import Tuple
 import numpy as np
 from affine import Affine
 from scipy import ndimage
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
 from .building_points import GREEN_LIMIT_FACTOR, OTHER_LIMIT_FACTOR, auto_roughness_limit_m, roughness_and_green
@@ -17,6 +21,8 @@ from .raster import Raster
 
 GREEN_MIN_EXCESS = 0.15      # excess green 2g - r - b of a green point (derive_building_mask's default)
 OFFSET_SAMPLE_POINTS = 500_000  # points enough to score a shift; more only cost time
+CROWN_MIN_AREA_M2 = 4.0      # the smallest crown patch dropped: a tree about 2 m across
+CROWN_CELL_M = 0.5           # cell of the plan area of a patch
 
 
 def mask_offset_m(mask: Raster, xy: np.ndarray, high: np.ndarray, max_shift_m: float = 3.0) -> Tuple[float, float]:
@@ -104,3 +110,36 @@ def missed_buildings(cloud: PointCloud, height: np.ndarray, selected: np.ndarray
         if np.median(roughness[members]) <= factor * limit:
             add[candidates[members]] = True
     return add
+
+
+def crowns_on_buildings(cloud: PointCloud, cluster_id: np.ndarray, link_m: float = 1.0,
+                        min_area_m2: float = CROWN_MIN_AREA_M2) -> np.ndarray:
+    """Bool (N,): points of tree crowns over or beside a building inside its cluster, judged as
+    patches: green points of a cluster that is not green as a whole, linked within link_m in plan,
+    whose patch covers at least min_area_m2 and is rough as a whole (median roughness above the
+    cloud's roof/foliage limit). Stereo colour noise scatters green points singly over a roof; a
+    crown is a compact, rough green patch. Green roofs (green clusters) are left alone."""
+    crowns = np.zeros(len(cloud), bool)
+    clustered = np.flatnonzero(np.asarray(cluster_id) >= 0)
+    if len(clustered) == 0 or cloud.rgb is None:
+        return crowns
+    ids = cluster_id[clustered]
+    roughness, green = roughness_and_green(cloud.subset(clustered))
+    rough = roughness > auto_roughness_limit_m(roughness)
+    green = green > GREEN_MIN_EXCESS
+    green_share = np.bincount(ids, green) / np.bincount(ids)
+    candidates = np.flatnonzero(green & (green_share[ids] <= 0.5))
+    if len(candidates) == 0:
+        return crowns
+    xy = cloud.xyz[clustered[candidates], :2]
+    pairs = cKDTree(xy).query_pairs(link_m, output_type="ndarray")
+    pairs = pairs[ids[candidates[pairs[:, 0]]] == ids[candidates[pairs[:, 1]]]]  # patches stay in one building
+    m = len(candidates)
+    _, patch = connected_components(coo_matrix((np.ones(len(pairs), np.int8), (pairs[:, 0], pairs[:, 1])),
+                                               shape=(m, m)), directed=False)
+    n = patch.max() + 1
+    rough_share = np.bincount(patch, rough[candidates], minlength=n) / np.bincount(patch, minlength=n)
+    cells = np.unique(np.c_[patch, np.floor(xy / CROWN_CELL_M).astype(np.int64)], axis=0)  # plan area
+    area = np.bincount(cells[:, 0], minlength=n) * CROWN_CELL_M ** 2
+    crowns[clustered[candidates]] = ((rough_share > 0.5) & (area >= min_area_m2))[patch]
+    return crowns

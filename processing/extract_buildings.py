@@ -15,7 +15,7 @@ from qgis.core import (
 from . import common
 from ..core.building_points import (building_points, cluster_footprints, derive_building_mask, euclidean_clusters,
                                     grow_beyond_mask, height_above_dtm)
-from ..core.mask_refinement import mask_offset_m, missed_buildings, shifted
+from ..core.mask_refinement import crowns_on_buildings, mask_offset_m, missed_buildings, shifted
 from ..core.point_cloud import CLASS_BUILDING, CLASS_UNCLASSIFIED, CLUSTER_ID
 from ..qgis_compat import WKB_POLYGON
 
@@ -28,6 +28,7 @@ MASK_CELL = "MASK_CELL"
 GROW = "GROW"
 ALIGN = "ALIGN"
 ADD_MISSED = "ADD_MISSED"
+DROP_CROWNS = "DROP_CROWNS"
 FOOTPRINT_FIELDS = [("cluster_id", int), ("n_points", int), ("min_height", float), ("median_height", float),
                     ("max_height", float)]
 
@@ -46,7 +47,8 @@ class ExtractBuildingsAlgorithm(common.RoofReconAlgorithm):
             "the points (the translation, up to the alignment distance, that puts the most high and the fewest low "
             "points inside it: map footprints are offset from satellite clouds by their geolocation error), and "
             "buildings it misses are added: regions of a mask derived from the points (see below) at least 2 m "
-            "from every mapped building, at least 20 m2 and smooth as a whole. "
+            "from every mapped building, at least 20 m2 and smooth as a whole; tree crowns the mask covers are "
+            "dropped: patches of green points at least 4 m2 and rough as a whole, on buildings not green as a whole. "
             "Without a mask, one is derived as Danesfield's height segmentation did: cells "
             "above the minimum height whose points are smooth (trees are rough and green), grown from seeds "
             "above the seed height, small and thin regions dropped; it can be saved as a GeoTIFF. Optional "
@@ -74,6 +76,8 @@ class ExtractBuildingsAlgorithm(common.RoofReconAlgorithm):
                                  number.Double, 3.0, minValue=0.0))
         self.addParameter(QgsProcessingParameterBoolean(
             ADD_MISSED, self.tr("Add buildings the mask misses, found from the points"), True))
+        self.addParameter(QgsProcessingParameterBoolean(
+            DROP_CROWNS, self.tr("Drop tree crowns the mask covers (compact rough green patches)"), True))
         common.add_points_destination(self, "Points with building class and cluster_id")
         self.addParameter(QgsProcessingParameterFeatureSink(
             common.FOOTPRINTS, self.tr("Cluster footprints"), optional=True, createByDefault=False))
@@ -122,6 +126,15 @@ class ExtractBuildingsAlgorithm(common.RoofReconAlgorithm):
                 cloud.xyz[index], self.parameterAsDouble(parameters, TOLERANCE, context),
                 self.parameterAsInt(parameters, MIN_POINTS, context),
                 self.parameterAsInt(parameters, MAX_POINTS, context), progress.part(0.4, 0.85))
+            if given and self.parameterAsBool(parameters, DROP_CROWNS, context):
+                crowns = crowns_on_buildings(cloud, ids)
+                selected = selected & ~crowns
+                ids[crowns] = -1
+                kept = ids >= 0  # ids stay 0..n-1 when a whole cluster was a tree group
+                ids[kept] = np.unique(ids[kept], return_inverse=True)[1].astype(np.int32)
+                index = np.flatnonzero(selected)
+                feedback.pushInfo(self.tr("{} points of tree crowns on mapped buildings dropped").format(
+                    int(crowns.sum())))
             grow = self.parameterAsDouble(parameters, GROW, context)
             if grow > 0 and len(index):
                 n_before = int((ids >= 0).sum())

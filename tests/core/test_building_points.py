@@ -235,3 +235,25 @@ def test_a_building_the_mask_misses_is_added_but_not_a_tree_or_an_edge():
     assert added[b].mean() > 0.95
     assert not added[:n_ground].any() and not added[a].any()
     assert not added[n_ground + n_a + n_b:].any()                      # neither the tree nor the annex
+
+
+def test_a_tree_crown_on_a_mapped_building_is_dropped_but_not_the_roof_or_a_green_roof():
+    rng = np.random.default_rng(9)
+    roof = box_points(20, 20, 20, 20, 60.0, seed=9)                    # a grey roof
+    crown_xy = rng.uniform(0, 5, (400, 2)) + [36, 36]                  # a crown over its north-east corner
+    crown = np.c_[crown_xy + [X0, Y0], 62.0 + rng.normal(0, 1.0, 400)]
+    green_roof = box_points(60, 20, 15, 15, 58.0, seed=10)             # a smooth green roof elsewhere
+    xyz = np.concatenate([roof, crown, green_roof])
+    grey, green = np.array([0.5, 0.5, 0.5]), np.array([0.2, 0.6, 0.2])
+    rgb = np.tile(grey, (len(xyz), 1))
+    rgb[len(roof):] = green
+    rgb[rng.choice(len(roof), len(roof) // 20, replace=False)] = green  # stereo colour noise on the roof
+    cloud = PointCloud(xyz, rgb.astype(np.float32), crs_wkt=UTM31)
+    ids = np.r_[np.zeros(len(roof) + len(crown), np.int32), np.ones(len(green_roof), np.int32)]
+    crowns = mask_refinement.crowns_on_buildings(cloud, ids)
+    is_crown = np.zeros(len(xyz), bool)
+    is_crown[len(roof):len(roof) + len(crown)] = True
+    assert crowns[is_crown].mean() > 0.9
+    assert crowns[:len(roof)].mean() < 0.01                            # single green points stay
+    assert not crowns[len(roof) + len(crown):].any()                   # a green roof is a building
+    assert not mask_refinement.crowns_on_buildings(PointCloud(xyz), ids).any()  # no colour: no judgement

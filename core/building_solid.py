@@ -14,7 +14,7 @@ from typing import Callable, Dict, List, Sequence, Tuple
 import numpy as np
 
 from .errors import RoofReconError
-from .plan_partition import PlanPartition, add_vertices_on_edges, densify_edges, unique_rows
+from .plan_partition import PlanPartition, add_vertices_on_edges, densify_edges, next_in_ring, unique_rows
 from .polygon_triangulation import points_in_rings, signed_area, triangulate_polygon
 
 ROOF, WALL, GROUND = "RoofSurface", "WallSurface", "GroundSurface"
@@ -255,7 +255,7 @@ def _walls(part: PlanPartition, face_z, stacks, ground_z: float) -> Tuple[List[S
     rings, ids = _weld(walls)
     lengths = np.array([len(r) for r in rings])
     owner = np.repeat(np.arange(len(rings)), lengths)
-    pairs = np.stack([ids, ids[_next_in_ring(lengths)]], axis=1)
+    pairs = np.stack([ids, ids[next_in_ring(lengths)]], axis=1)
     _, inverse, counts = np.unique(_pair_keys(pairs, int(ids.max()) + 1), return_inverse=True,
                                    return_counts=True)
     shared = counts[inverse] > 1
@@ -290,14 +290,6 @@ def _weld(surfaces: Sequence[Surface], precision_m: float = 1e-5):
     return rings, ids
 
 
-def _next_in_ring(lengths: np.ndarray) -> np.ndarray:
-    """Index of the next vertex of each vertex in rings concatenated with these lengths."""
-    nxt = np.arange(1, int(lengths.sum()) + 1)
-    ends = np.cumsum(lengths)[lengths > 0]
-    nxt[ends - 1] = ends - lengths[lengths > 0]
-    return nxt
-
-
 def _pair_keys(pairs: np.ndarray, n: int) -> np.ndarray:
     return pairs[:, 0] * n + pairs[:, 1]
 
@@ -312,7 +304,7 @@ def solid_is_closed(surfaces: Sequence[Surface]) -> bool:
     ring_of = np.repeat(np.arange(len(rings)), lengths)
     if np.any(np.bincount(np.unique(ring_of * n + ids) // n, minlength=len(rings)) < 3):
         return False  # a ring with fewer than 3 distinct vertices
-    pairs = np.stack([ids, ids[_next_in_ring(lengths)]], axis=1)
+    pairs = np.stack([ids, ids[next_in_ring(lengths)]], axis=1)
     pairs = pairs[pairs[:, 0] != pairs[:, 1]]
     fwd, counts = np.unique(_pair_keys(pairs, n), return_counts=True)
     if np.any(counts != 1):

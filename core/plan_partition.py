@@ -29,13 +29,11 @@ class PlanPartition:
 
     def directed_edges(self) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(E, 2) vertex pairs with their face on the left, the face of each and its twin edge (-1: outside)."""
-        edges, faces = [], []
-        for f, rings in enumerate(self.rings):
-            for r in rings:
-                edges.append(np.stack([r, np.roll(r, -1)], axis=1))
-                faces.append(np.full(len(r), f))
-        edges = np.concatenate(edges)
-        faces = np.concatenate(faces)
+        rings = [r for face in self.rings for r in face]
+        lengths = np.array([len(r) for r in rings])
+        start = np.concatenate(rings)
+        edges = np.stack([start, start[next_in_ring(lengths)]], axis=1)
+        faces = np.repeat(np.repeat(np.arange(len(self.rings)), [len(face) for face in self.rings]), lengths)
         n = len(self.xy)
         key = edges[:, 0] * n + edges[:, 1]
         twin_key = edges[:, 1] * n + edges[:, 0]
@@ -45,6 +43,14 @@ class PlanPartition:
         found = key[order][pos] == twin_key
         twin = np.where(found, order[pos], -1)
         return edges, faces, twin
+
+
+def next_in_ring(lengths: np.ndarray) -> np.ndarray:
+    """Index of each vertex's successor in rings of these lengths laid end to end."""
+    nxt = np.arange(1, int(lengths.sum()) + 1)
+    ends = np.cumsum(lengths)[lengths > 0]
+    nxt[ends - 1] = ends - lengths[lengths > 0]
+    return nxt
 
 
 def unique_rows(rows: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:

@@ -15,17 +15,22 @@ from scipy.spatial import Delaunay
 from .errors import RoofReconError
 
 
+def _following(ring: np.ndarray) -> np.ndarray:
+    """Each vertex's successor along an open ring: np.roll(ring, -1, axis=0) without its overhead."""
+    return np.concatenate([ring[1:], ring[:1]])
+
+
 def signed_area(ring: np.ndarray) -> float:
     """Shoelace area of an open ring (k, >=2); positive when counter-clockwise."""
     x, y = ring[:, 0] - ring[0, 0], ring[:, 1] - ring[0, 1]  # no cancellation at map offsets
-    return 0.5 * float(np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y))
+    return 0.5 * float(np.sum(x * _following(y) - _following(x) * y))
 
 
 def points_in_rings(points: np.ndarray, rings: Sequence[np.ndarray]) -> np.ndarray:
     """Even-odd point-in-polygon test of (n, 2) points against open rings (exterior and holes)."""
     points = np.asarray(points, dtype=np.float64).reshape(-1, 2)
     a = np.concatenate([r[:, :2] for r in rings])
-    b = np.concatenate([np.roll(r[:, :2], -1, axis=0) for r in rings])
+    b = np.concatenate([_following(r[:, :2]) for r in rings])
     inside = np.zeros(len(points), bool)
     # Points off the rings' bounding box cross no edge or an even number of them: only the others are
     # tested (the margin covers rounding of the crossing abscissa).
@@ -154,7 +159,7 @@ def _ring_edges(rings: List[np.ndarray]) -> np.ndarray:
     edges, start = [], 0
     for r in rings:
         i = np.arange(start, start + len(r))
-        edges.append(np.stack([i, np.roll(i, -1)], axis=1))
+        edges.append(np.stack([i, _following(i)], axis=1))
         start += len(r)
     return np.concatenate(edges)
 

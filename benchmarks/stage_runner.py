@@ -136,6 +136,8 @@ def prepare_points(log: StageLog, cloud, mask, cell_size_m: float, seed: int):
     dtm_from_ground = core_function("ground_filter", "dtm_from_ground")
     xyz = cloud.xyz
     ground = log.run("1 ground filter (CSF)", ground_filter, xyz)
+    if ground is not None and mask is not None:
+        ground = core_function("ground_filter", "ground_outside_buildings")(xyz, ground, mask)
     dtm = None
     if ground is not None:
         xy = xyz[:, :2]

@@ -177,6 +177,30 @@ def _quiet_stdout():
         os.close(devnull)
 
 
+def ground_outside_buildings(xyz: np.ndarray, ground: np.ndarray, mask: Raster,
+                             progress: Progress = NO_PROGRESS) -> np.ndarray:
+    """The ground flag with the points inside the building mask (cells > 0) cleared.
+
+    The cloth takes low roofs for ground where a house is built into a slope (its uphill side stands
+    at ground level); the DTM under it would then carry the roof and push the house below the height
+    threshold of the building points. With a footprint mask, the terrain under a building is
+    interpolated from the ground around it instead, as DTM production does with footprints. When the
+    mask covers every ground point, the flag is returned unchanged, with a warning."""
+    xyz = np.asarray(xyz, dtype=np.float64).reshape(-1, 3)
+    row, col, inside = mask.cell_index(xyz[:, :2])
+    if not inside.any():
+        raise RoofReconError("The building mask does not overlap the point cloud")
+    with np.errstate(invalid="ignore"):
+        in_building = inside & mask.valid()[row, col] & (mask.array[row, col] > 0)
+    kept = ground & ~in_building
+    if not kept.any():
+        progress.info("Every ground point lies inside the building mask: the mask is not used for the DTM")
+        return ground
+    progress.info(f"{int(np.count_nonzero(ground & in_building))} ground points inside the building mask "
+                  f"left out of the DTM")
+    return kept
+
+
 def dtm_from_ground(ground_xyz: np.ndarray, bounds: Tuple[float, float, float, float],
                     cell_size_m: float = 0.5, crs_wkt: Optional[str] = None,
                     smoothing_cells: int = 3, linear_fill: bool = True) -> Raster:

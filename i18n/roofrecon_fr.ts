@@ -14,82 +14,82 @@
       <translation>Générer une scène satellite synthétique…</translation>
     </message>
     <message>
-      <location filename="../processing/build_models.py" line="54" />
+      <location filename="../processing/build_models.py" line="47" />
       <source>Build 3D models</source>
       <translation>Construire les modèles 3D</translation>
     </message>
     <message>
-      <location filename="../processing/build_models.py" line="55" />
+      <location filename="../processing/build_models.py" line="48" />
       <source>Building models</source>
       <translation>Modèles de bâtiments</translation>
     </message>
     <message>
-      <location filename="../processing/build_models.py" line="57" />
+      <location filename="../processing/build_models.py" line="50" />
       <source>Turns fitted roof primitives into 3D building models. Each primitive's points get an alpha-shape outline; the building footprint (the outline of all its points, regularised to its main directions) is split among its primitives so that neighbouring roof faces share their edges, with ridges and valleys on the intersection lines of adjacent planes and step edges (vertical walls) where heights jump. Walls are draped down to the DTM and closed by a floor: one closed solid per building at LoD2.2, plus LoD1.2 (footprint extruded to the median roof height) and LoD1.3 (one block per roof level), which stand in when the roof fit fails. Every building gets a row in BUILDINGS with its status and the reason for a fallback. OUTLINES (optional, e.g. cadastre footprints or the building mask as polygons) replace the outlines traced from the points; an outline without points gets a 'failed' row. PRIMITIVES is the layer written by 'Fit roof primitives'; without it, planes, cylinders and spheres are re-fitted by least squares to the points of each primitive_id.</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/build_models.py" line="101" />
+      <location filename="../processing/build_models.py" line="94" />
       <source>DTM</source>
       <translation>MNT</translation>
     </message>
     <message>
-      <location filename="../processing/build_models.py" line="73" />
+      <location filename="../processing/build_models.py" line="66" />
       <source>Roof primitives</source>
       <translation>Primitives de toit</translation>
     </message>
     <message>
-      <location filename="../processing/build_models.py" line="76" />
+      <location filename="../processing/build_models.py" line="69" />
       <source>Building outlines (optional: cadastre or mask polygons used as footprints)</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/build_models.py" line="79" />
+      <location filename="../processing/build_models.py" line="72" />
       <source>Alpha-shape radius (m, 0 = from the point spacing)</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/build_models.py" line="81" />
+      <location filename="../processing/build_models.py" line="74" />
       <source>Roof faces</source>
       <translation>Pans de toit</translation>
     </message>
     <message>
-      <location filename="../processing/build_models.py" line="82" />
+      <location filename="../processing/build_models.py" line="75" />
       <source>Buildings (3D solids)</source>
       <translation>Bâtiments (solides 3D)</translation>
     </message>
     <message>
-      <location filename="../processing/build_models.py" line="83" />
+      <location filename="../processing/build_models.py" line="76" />
       <source>Footprints</source>
       <translation>Emprises</translation>
     </message>
     <message>
-      <location filename="../processing/build_models.py" line="85" />
+      <location filename="../processing/build_models.py" line="78" />
       <source>CityJSON file</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/build_models.py" line="87" />
+      <location filename="../processing/build_models.py" line="80" />
       <source>OBJ file</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/build_models.py" line="97" />
+      <location filename="../processing/build_models.py" line="90" />
       <source>The points have no cluster_id and primitive_id: run 'Extract building points' and 'Fit roof primitives' first</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/build_models.py" line="138" />
+      <location filename="../processing/build_models.py" line="131" />
       <source>{} buildings: {} LoD2.2, {} fallback, {} failed; {} roof faces</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/build_models.py" line="191" />
+      <location filename="../processing/build_models.py" line="184" />
       <source>{} primitives not in the layer were re-fitted to their points</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/build_models.py" line="142" />
+      <location filename="../processing/build_models.py" line="135" />
       <source>building {}: {} ({})</source>
       <translation type="unfinished" />
     </message>
@@ -114,12 +114,12 @@
       <translation>Fichier de nuage de points introuvable : {}</translation>
     </message>
     <message>
-      <location filename="../processing/common.py" line="203" />
+      <location filename="../processing/common.py" line="211" />
       <source>Canceled: no output was written</source>
       <translation>Annulé : aucune sortie n'a été écrite</translation>
     </message>
     <message>
-      <location filename="../processing/common.py" line="207" />
+      <location filename="../processing/common.py" line="215" />
       <source>Out of memory; process a smaller tile</source>
       <translation>Mémoire insuffisante ; traitez une dalle plus petite</translation>
     </message>
@@ -209,87 +209,117 @@
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/extract_buildings.py" line="33" />
+      <location filename="../processing/extract_buildings.py" line="38" />
       <source>Extract building points</source>
       <translation>Extraire les points des bâtiments</translation>
     </message>
     <message>
-      <location filename="../processing/extract_buildings.py" line="34" />
+      <location filename="../processing/extract_buildings.py" line="39" />
       <source>Point cloud preparation</source>
       <translation>Préparation du nuage de points</translation>
     </message>
     <message>
-      <location filename="../processing/extract_buildings.py" line="36" />
-      <source>Building points are the points inside the building mask (any cell value &gt; 0) and at least the minimum height above the DTM; they get class 6 and are split into buildings by Euclidean cluster extraction (points closer than the tolerance are linked; clusters outside the size limits get cluster_id -1); smooth, non-green points above the minimum height just outside the mask (a shifted or eroded mask cuts roof edges off) join the nearest building up to the growth distance. Without a mask, one is derived as Danesfield's height segmentation did: cells above the minimum height whose points are smooth (trees are rough and green), grown from seeds above the seed height, small and thin regions dropped; it can be saved as a GeoTIFF. Optional output: a concave-hull footprint per cluster with its point count and heights above the DTM.</source>
+      <location filename="../processing/extract_buildings.py" line="41" />
+      <source>Building points are the points inside the building mask (any cell value &gt; 0) and at least the minimum height above the DTM; they get class 6 and are split into buildings by Euclidean cluster extraction (points closer than the tolerance are linked; clusters outside the size limits get cluster_id -1); smooth, non-green points above the minimum height just outside the mask (a shifted or eroded mask cuts roof edges off) join the nearest building up to the growth distance, unless they lie more than 2 m below the roof beside them (walls, ground smeared up). A given mask is first moved onto the points (the translation, up to the alignment distance, that puts the most high and the fewest low points inside it: map footprints are offset from satellite clouds by their geolocation error), and buildings it misses are added: regions of a mask derived from the points (see below) at least 2 m from every mapped building, at least 20 m2 and smooth as a whole; tree crowns the mask covers are dropped: patches of green points at least 4 m2 and rough as a whole, on buildings not green as a whole. Without a mask, one is derived as Danesfield's height segmentation did: cells above the minimum height whose points are smooth (trees are rough and green), grown from seeds above the seed height, small and thin regions dropped; it can be saved as a GeoTIFF. Optional output: a concave-hull footprint per cluster with its point count and heights above the DTM.</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/extract_buildings.py" line="50" />
+      <location filename="../processing/extract_buildings.py" line="61" />
       <source>Building mask (empty: derive one from the points)</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/extract_buildings.py" line="52" />
+      <location filename="../processing/extract_buildings.py" line="63" />
       <source>Minimum height above the DTM (m)</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/extract_buildings.py" line="54" />
+      <location filename="../processing/extract_buildings.py" line="65" />
       <source>Cluster tolerance (m)</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/extract_buildings.py" line="55" />
+      <location filename="../processing/extract_buildings.py" line="66" />
       <source>Minimum points per cluster</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/extract_buildings.py" line="56" />
+      <location filename="../processing/extract_buildings.py" line="67" />
       <source>Maximum points per cluster</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/extract_buildings.py" line="58" />
+      <location filename="../processing/extract_buildings.py" line="69" />
       <source>Seed height of a derived mask (m)</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/extract_buildings.py" line="60" />
+      <location filename="../processing/extract_buildings.py" line="71" />
       <source>Cell size of a derived mask (m)</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/extract_buildings.py" line="62" />
+      <location filename="../processing/extract_buildings.py" line="73" />
       <source>Grow clusters beyond the mask edge by up to (m; 0: off)</source>
       <translation>Étendre les groupes au-delà du bord du masque jusqu'à (m ; 0 : non)</translation>
     </message>
     <message>
-      <location filename="../processing/extract_buildings.py" line="66" />
+      <location filename="../processing/extract_buildings.py" line="75" />
+      <source>Align the mask to the points by up to (m; 0: off)</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/extract_buildings.py" line="78" />
+      <source>Add buildings the mask misses, found from the points</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/extract_buildings.py" line="80" />
+      <source>Drop tree crowns the mask covers (compact rough green patches)</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/extract_buildings.py" line="83" />
       <source>Cluster footprints</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/extract_buildings.py" line="68" />
+      <location filename="../processing/extract_buildings.py" line="85" />
       <source>Derived building mask</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/extract_buildings.py" line="74" />
+      <location filename="../processing/extract_buildings.py" line="91" />
       <source>A DTM is required: run 'Ground filter and DTM' first</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/extract_buildings.py" line="105" />
+      <location filename="../processing/extract_buildings.py" line="147" />
       <source>No building points found: the output has no cluster</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/extract_buildings.py" line="112" />
+      <location filename="../processing/extract_buildings.py" line="154" />
       <source>{} building points, {} clusters</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/extract_buildings.py" line="100" />
+      <location filename="../processing/extract_buildings.py" line="117" />
+      <source>Building mask moved by {:.2f}, {:.2f} m onto the points</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/extract_buildings.py" line="122" />
+      <source>{} points of buildings the mask misses added</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/extract_buildings.py" line="136" />
+      <source>{} points of tree crowns on mapped buildings dropped</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/extract_buildings.py" line="142" />
       <source>{} points beyond the mask edge joined their building</source>
       <translation>{} points au-delà du bord du masque rattachés à leur bâtiment</translation>
     </message>
@@ -394,62 +424,72 @@
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/ground_filter.py" line="26" />
+      <location filename="../processing/ground_filter.py" line="27" />
       <source>Ground filter and DTM</source>
       <translation>Filtre du sol et MNT</translation>
     </message>
     <message>
-      <location filename="../processing/ground_filter.py" line="29" />
-      <source>Separates ground from everything above it with the Cloth Simulation Filter (Zhang et al. 2016): the cloud is turned upside down and a cloth of the given resolution and rigidness settles on it; points within the class threshold of the cloth are ground (class 2). Noisy satellite clouds are thinned to a low point per cell before the cloth is dropped. Writes the classified points and a DTM GeoTIFF (mean ground height per cell, voids under buildings filled by interpolation, same CRS as the points). Rigidness: 1 steep terrain, 2 relief, 3 flat city.</source>
-      <translation type="unfinished" />
-    </message>
-    <message>
-      <location filename="../processing/ground_filter.py" line="39" />
-      <source>Cloth resolution (m)</source>
+      <location filename="../processing/ground_filter.py" line="30" />
+      <source>Separates ground from everything above it with the Cloth Simulation Filter (Zhang et al. 2016): the cloud is turned upside down and a cloth of the given resolution and rigidness settles on it; points within the class threshold of the cloth are ground (class 2). Noisy satellite clouds are thinned to a low point per cell before the cloth is dropped. Writes the classified points and a DTM GeoTIFF (mean ground height per cell, voids under buildings filled by interpolation, same CRS as the points). Rigidness: 1 steep terrain, 2 relief, 3 flat city. With a building mask, ground points inside it (low roofs on a slope that the cloth took for ground) stay out of the DTM, which is interpolated under the buildings from the ground around them.</source>
       <translation type="unfinished" />
     </message>
     <message>
       <location filename="../processing/ground_filter.py" line="42" />
-      <source>Cloth rigidness</source>
+      <source>Cloth resolution (m)</source>
       <translation type="unfinished" />
     </message>
     <message>
       <location filename="../processing/ground_filter.py" line="45" />
-      <source>Class threshold: largest height of a ground point above the cloth (m)</source>
+      <source>Cloth rigidness</source>
       <translation type="unfinished" />
     </message>
     <message>
       <location filename="../processing/ground_filter.py" line="48" />
+      <source>Class threshold: largest height of a ground point above the cloth (m)</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/ground_filter.py" line="51" />
       <source>Slope smoothing (post-processing on steep slopes)</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/ground_filter.py" line="50" />
+      <location filename="../processing/ground_filter.py" line="53" />
       <source>Maximum cloth iterations</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/ground_filter.py" line="53" />
+      <location filename="../processing/ground_filter.py" line="56" />
       <source>DTM cell size (m)</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/ground_filter.py" line="43" />
+      <location filename="../processing/ground_filter.py" line="60" />
+      <source>Building mask (optional: no ground inside it for the DTM)</source>
+      <translation>Masque du bâti (facultatif : aucun sol à l'intérieur pour le MNT)</translation>
+    </message>
+    <message>
+      <location filename="../processing/ground_filter.py" line="46" />
       <source>1: steep slopes</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/ground_filter.py" line="43" />
+      <location filename="../processing/ground_filter.py" line="46" />
       <source>2: relief</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/ground_filter.py" line="43" />
+      <location filename="../processing/ground_filter.py" line="46" />
       <source>3: flat terrain</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/ground_filter.py" line="78" />
+      <location filename="../processing/ground_filter.py" line="77" />
+      <source>building mask</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/ground_filter.py" line="87" />
       <source>{} of {} points are ground</source>
       <translation type="unfinished" />
     </message>

@@ -7,10 +7,11 @@ from qgis.core import (
     QgsProcessingParameterEnum,
     QgsProcessingParameterNumber,
     QgsProcessingParameterRasterDestination,
+    QgsProcessingParameterRasterLayer,
 )
 
 from . import common
-from ..core.ground_filter import dtm_from_ground, ground_filter
+from ..core.ground_filter import dtm_from_ground, ground_filter, ground_outside_buildings
 from ..core.point_cloud import CLASS_GROUND, CLASS_UNCLASSIFIED
 
 CLOTH_RESOLUTION = "CLOTH_RESOLUTION"
@@ -31,7 +32,9 @@ class GroundFilterAlgorithm(common.RoofReconAlgorithm):
             "points within the class threshold of the cloth are ground (class 2). Noisy satellite clouds are "
             "thinned to a low point per cell before the cloth is dropped. Writes the classified points and a "
             "DTM GeoTIFF (mean ground height per cell, voids under buildings filled by interpolation, same CRS "
-            "as the points). Rigidness: 1 steep terrain, 2 relief, 3 flat city.")
+            "as the points). Rigidness: 1 steep terrain, 2 relief, 3 flat city. With a building mask, ground points "
+            "inside it (low roofs on a slope that the cloth took for ground) stay out of the DTM, which is "
+            "interpolated under the buildings from the ground around them.")
 
     def initAlgorithm(self, config=None):
         common.add_points_parameter(self)
@@ -53,6 +56,8 @@ class GroundFilterAlgorithm(common.RoofReconAlgorithm):
             CELL_SIZE, self.tr("DTM cell size (m)"), QgsProcessingParameterNumber.Double, 0.5,
             minValue=0.05, maxValue=100.0))
         common.add_points_destination(self, "Points with ground classified")
+        self.addParameter(QgsProcessingParameterRasterLayer(
+            common.MASK, self.tr("Building mask (optional: no ground inside it for the DTM)"), optional=True))
         self.addParameter(QgsProcessingParameterRasterDestination(common.OUTPUT_DTM, self.tr("DTM")))
 
     def processAlgorithm(self, parameters, context, feedback):
@@ -67,6 +72,10 @@ class GroundFilterAlgorithm(common.RoofReconAlgorithm):
                 slope_smoothing=self.parameterAsBool(parameters, SLOPE_SMOOTHING, context),
                 iterations=self.parameterAsInt(parameters, ITERATIONS, context),
                 progress=progress.part(0.0, 0.8))
+            mask = common.read_raster_parameter(self, parameters, context, common.MASK)
+            if mask is not None:
+                common.check_same_crs(self, cloud, mask, self.tr("building mask"))
+                ground = ground_outside_buildings(cloud.xyz, ground, mask, progress)
             bounds = (*cloud.xyz[:, :2].min(axis=0), *cloud.xyz[:, :2].max(axis=0))
             dtm = dtm_from_ground(cloud.xyz[ground], bounds,
                                   self.parameterAsDouble(parameters, CELL_SIZE, context), cloud.crs_wkt)

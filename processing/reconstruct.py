@@ -75,7 +75,8 @@ class ReconstructBuildingsAlgorithm(common.RoofReconAlgorithm):
             return processing.run(algorithm, params, context=context, feedback=steps, is_child_algorithm=True)
 
         ground = run(0, "roofrecon:groundfilter", {
-            common.POINTS: points, common.CRS: crs, common.OUTPUT_POINTS: temp("ground.laz"),
+            common.POINTS: points, common.CRS: crs, common.MASK: parameters.get(common.MASK),
+            common.OUTPUT_POINTS: temp("ground.laz"),
             common.OUTPUT_DTM: parameters[common.OUTPUT_DTM]})
         dtm = ground[common.OUTPUT_DTM]
         buildings = run(1, "roofrecon:extractbuildings", {

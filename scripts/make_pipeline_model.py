@@ -60,7 +60,8 @@ def build_model():
         return c
 
     child("ground_filter", "roofrecon:groundfilter", 400, 80,
-          {"POINTS": Source.fromModelParameter("points")}, [("OUTPUT_DTM", "DTM")])
+          {"POINTS": Source.fromModelParameter("points"), "MASK": Source.fromModelParameter("mask")},
+          [("OUTPUT_DTM", "DTM")])
     child("building_points", "roofrecon:extractbuildings", 400, 200,
           {"POINTS": Source.fromChildOutput("ground_filter", "OUTPUT_POINTS"),
            "DTM": Source.fromChildOutput("ground_filter", "OUTPUT_DTM"),

@@ -118,3 +118,33 @@ def test_cloth_simulation_prints_nothing_on_stdout():
                           env={**__import__("os").environ, "PYTHONPATH": str(plugins)})
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout.startswith("ground ") and "Configuring" not in proc.stdout
+
+
+def test_ground_inside_the_building_mask_stays_out_of_the_dtm():
+    from roofrecon.core.ground_filter import ground_outside_buildings
+    from roofrecon.core.raster import Raster, grid_for_bounds
+
+    # A low roof on a hillside taken for ground (as the cloth does when a house's uphill side is at
+    # ground level): with the footprint mask, the DTM under it is the terrain around it, not the roof.
+    xyz, building = scene(buildings=((100, 100, 30, 20, 3.0),))
+    ground = np.ones(len(xyz), bool)
+    bounds = (*xyz[:, :2].min(axis=0), *xyz[:, :2].max(axis=0))
+    transform, shape = grid_for_bounds(*bounds, 1.0)
+    mask = Raster(np.zeros(shape, np.uint8), transform)
+    x, y = mask.cell_centers()
+    mask.array[(np.abs(x - ORIGIN[0] - 100) < 16) & (np.abs(y - ORIGIN[1] - 100) < 11)] = 1
+    messages = []
+    kept = ground_outside_buildings(xyz, ground, mask, Progress(log=messages.append))
+    assert not kept[building].any() and kept[~building].mean() > 0.97
+    assert "left out of the DTM" in messages[0]
+    centre = ORIGIN[None, :] + [[100.0, 100.0]]
+    truth = terrain(centre - ORIGIN)[0]
+    with_mask = dtm_from_ground(xyz[kept], bounds, 1.0).sample(centre)[0]
+    without = dtm_from_ground(xyz[ground], bounds, 1.0).sample(centre)[0]
+    assert abs(with_mask - truth) < 0.5 and without - truth > 2.0
+    # A mask over every ground point is not used; one off the cloud is refused.
+    mask.array[:] = 1
+    np.testing.assert_array_equal(ground_outside_buildings(xyz, ground, mask), ground)
+    far = Raster(mask.array, transform * transform.translation(1e6, 0))
+    with pytest.raises(RoofReconError, match="does not overlap"):
+        ground_outside_buildings(xyz, ground, far)

@@ -40,7 +40,7 @@ def test_three_stages_one_by_one(roofrecon_provider, tile, tmp_path):
 
     folder, scene = tile
     ground = run("groundfilter", {"POINTS": str(folder / "points.laz"), "OUTPUT_POINTS": str(tmp_path / "g.laz"),
-                                  "OUTPUT_DTM": str(tmp_path / "dtm.tif")})
+                                  "MASK": str(folder / "mask.tif"), "OUTPUT_DTM": str(tmp_path / "dtm.tif")})
     dtm = read_raster(ground["OUTPUT_DTM"])
     assert dtm.valid().all() and dtm.crs_wkt
     x, y = dtm.cell_centers()
@@ -49,6 +49,8 @@ def test_three_stages_one_by_one(roofrecon_provider, tile, tmp_path):
     assert np.mean(np.abs(dtm.array.ravel()[ok] - truth[ok]) < 1.0) > 0.95
     classified = read_point_cloud(ground["OUTPUT_POINTS"])
     assert 0.3 < np.mean(classified.classification == 2) < 0.95
+    in_mask = read_raster(str(folder / "mask.tif")).sample(classified.xyz[:, :2], outside=0.0) > 0
+    assert in_mask.any() and not np.any(classified.classification[in_mask] == 2)   # no ground under buildings
 
     out = run("extractbuildings", {"POINTS": ground["OUTPUT_POINTS"], "DTM": ground["OUTPUT_DTM"],
                                    "MASK": str(folder / "mask.tif"), "OUTPUT_POINTS": str(tmp_path / "b.laz"),

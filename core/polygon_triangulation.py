@@ -39,13 +39,12 @@ def points_in_rings(points: np.ndarray, rings: Sequence[np.ndarray]) -> np.ndarr
         if len(a) else np.arange(len(points))
     for start in range(0, len(near), 4096):
         rows = near[start:start + 4096]
-        p = points[rows, None, :]
-        cond = (a[None, :, 1] > p[..., 1]) != (b[None, :, 1] > p[..., 1])
-        with np.errstate(divide="ignore", invalid="ignore"):
-            x_cross = a[None, :, 0] + (p[..., 1] - a[None, :, 1]) * (b[None, :, 0] - a[None, :, 0]) / (
-                b[None, :, 1] - a[None, :, 1])
-        crossings = cond & (p[..., 0] < x_cross)
-        inside[rows] = (np.count_nonzero(crossings, axis=1) % 2) == 1
+        p = points[rows]
+        # Edges straddling each point's y, then where they cross it (only there: few per point).
+        pi, ei = np.nonzero((a[None, :, 1] > p[:, None, 1]) != (b[None, :, 1] > p[:, None, 1]))
+        x_cross = a[ei, 0] + (p[pi, 1] - a[ei, 1]) * (b[ei, 0] - a[ei, 0]) / (b[ei, 1] - a[ei, 1])
+        crossings = np.bincount(pi[p[pi, 0] < x_cross], minlength=len(rows))
+        inside[rows] = (crossings % 2) == 1
     return inside
 
 

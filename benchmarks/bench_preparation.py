@@ -10,7 +10,8 @@ Prints Markdown tables and writes bench_output/bench_preparation.json.
 - Building points: per-point precision / recall of "building" against truth_building_id (synthetic)
   or class 6 (lidar), with the scene's imperfect input mask (as is, grown, and through the
   algorithm's default chain: aligned, missed buildings added, crowns dropped, grown), the true mask,
-  and the derived mask.
+  and the derived mask; on lidar also a map-like mask (the class-6 cells moved 1 m) as is and
+  through the algorithm's default chain.
 - Clusters: truth buildings vs clusters, merged (a cluster holding two buildings) and split counts.
 - Speed: every stage runs in its own subprocess on a generated 6 points/m2 scene of 0.5, 2 and 6
   million points; seconds and peak resident memory (VmHWM, inputs included) per stage.
@@ -40,7 +41,7 @@ from roofrecon.core.ground_filter import dtm_from_ground, ground_filter  # noqa:
 from roofrecon.core.mask_refinement import (crowns_on_buildings, mask_offset_m, missed_buildings,  # noqa: E402
                                             shifted)
 from roofrecon.core.preprocessing import fill_holes, median_filter_heights, moving_least_squares  # noqa: E402
-from roofrecon.core.raster import Raster  # noqa: E402
+from roofrecon.core.raster import Raster, grid_for_bounds  # noqa: E402
 
 OUT = os.path.join(REPO, "bench_output")
 LIDAR = (("IGN LiDAR HD (RGB)", "ign_lidarhd_rgb/870000_6618000.subset.postValidation.laz"),
@@ -48,6 +49,7 @@ LIDAR = (("IGN LiDAR HD (RGB)", "ign_lidarhd_rgb/870000_6618000.subset.postValid
          ("AHN Amsterdam 1", "ahn_amsterdam/ahn_2386_9702.laz"),
          ("AHN Amsterdam 2", "ahn_amsterdam/ahn_2397_9705.laz"))
 NOISE_CLASSES = (7, 18)
+LIDAR_MASK_OFFSET_M = (0.8, -0.6)
 
 
 def bounds_of(xyz):
@@ -111,10 +113,23 @@ def synthetic_quality(seed: int, size_m: float) -> dict:
             row["clusters (input mask)"] = cluster_counts(ids, truth_id)
             height = height_above_dtm(cloud.xyz, dtm)
             row["input mask, grown 2 m"] = precision_recall(grow_beyond_mask(cloud, height, ids) >= 0, truth)
-            row["input mask, algorithm defaults"] = precision_recall(default_chain(cloud, dtm, mask, height) >= 0, truth)
+            row["input mask, algorithm defaults"] = precision_recall(
+                default_chain(cloud, dtm, mask, height) >= 0, truth)
         if name == "true mask":
             row["smoothing"] = smoothing_quality(cloud.xyz[selected & truth], truth_id[selected & truth], scene)
     return row
+
+
+def class_mask(xyz, bounds, cell_m=0.5) -> Raster:
+    """Uint8 mask of the cells holding a point, one-cell gaps closed."""
+    from scipy import ndimage
+
+    transform, shape = grid_for_bounds(*bounds, cell_m)
+    mask = Raster(np.zeros(shape, np.uint8), transform)
+    row, col, _ = mask.cell_index(xyz[:, :2])
+    mask.array[row, col] = 1
+    mask.array[:] = ndimage.binary_closing(mask.array, np.ones((3, 3), bool)) | mask.array
+    return mask
 
 
 def default_chain(cloud, dtm, mask, height):
@@ -172,6 +187,12 @@ def lidar_quality(shared: str, seed: int) -> list:
             selected = building_points(cloud.xyz, dtm, derive_building_mask(cloud, dtm))
             row["derived mask"] = precision_recall(selected, truth)
             row["height only"] = precision_recall(building_points(cloud.xyz, dtm, None), truth)
+            if truth.any():  # a map-like mask: the class-6 footprint offset as a satellite cloud would be
+                mask = shifted(class_mask(cloud.xyz[truth], bounds), *LIDAR_MASK_OFFSET_M)
+                height = height_above_dtm(cloud.xyz, dtm)
+                row["class-6 mask offset 1 m"] = precision_recall(building_points(cloud.xyz, dtm, mask), truth)
+                row["class-6 mask offset 1 m, algorithm defaults"] = precision_recall(
+                    default_chain(cloud, dtm, mask, height) >= 0, truth)
             rows.append(row)
     return rows
 
@@ -270,7 +291,9 @@ def print_quality(rows):
     print("| scene | points | roof pts as ground | DTM p68 (m) | DTM cells within 1 m | mask | precision | recall |")
     print("|---|---|---|---|---|---|---|---|")
     for r in rows:
-        for mask in ("input mask", "input mask, grown 2 m", "input mask, algorithm defaults", "true mask", "derived mask", "height only"):
+        for mask in ("input mask", "input mask, grown 2 m", "input mask, algorithm defaults", "true mask",
+                     "derived mask", "height only", "class-6 mask offset 1 m",
+                     "class-6 mask offset 1 m, algorithm defaults"):
             if mask in r:
                 print(f"| {r['scene']} | {r['points']} | {fmt(r['roof_as_ground'])} | {fmt(r.get('dtm_p68_m'))} | "
                       f"{fmt(r.get('dtm_within_1m'))} | {mask} | {fmt(r[mask]['precision'])} | {fmt(r[mask]['recall'])} |")

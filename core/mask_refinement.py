@@ -79,8 +79,9 @@ def missed_buildings(cloud: PointCloud, height: np.ndarray, selected: np.ndarray
     """Bool (N,): points of the buildings a mask missed: regions of the mask derived from the points
     (derive_building_mask) that come no closer than clearance_m to the selected points (closer, they
     are the edge of a mapped building: growth's job) and pass whole-region tests: at least
-    min_area_m2, and as smooth as the derived mask asks of a cell (green regions smoother still),
-    judged by the median roughness of the whole region, which single noisy points cannot sway."""
+    min_area_m2, and as smooth as the derived mask asks of a cell (with colour: green regions
+    smoother, others rougher), judged by the median roughness of the whole region, which single
+    noisy points cannot sway."""
     add = np.zeros(len(cloud), bool)
     regions, n_regions = ndimage.label(derived.valid() & (derived.array > 0), structure=np.ones((3, 3), bool))
     if n_regions == 0 or not selected.any():
@@ -106,7 +107,9 @@ def missed_buildings(cloud: PointCloud, height: np.ndarray, selected: np.ndarray
     order = np.argsort(region[candidates], kind="stable")
     starts = np.flatnonzero(np.r_[True, np.diff(region[candidates][order]) != 0])
     for members in np.split(order, starts[1:]):  # loop over regions, a handful per tile
-        factor = GREEN_LIMIT_FACTOR if green[members].mean() > 0.5 else OTHER_LIMIT_FACTOR
+        # As derive_building_mask: colour, where it exists, says how rough a region may be.
+        factor = 1.0 if cloud.rgb is None else (
+            GREEN_LIMIT_FACTOR if green[members].mean() > 0.5 else OTHER_LIMIT_FACTOR)
         if np.median(roughness[members]) <= factor * limit:
             add[candidates[members]] = True
     return add

@@ -238,15 +238,15 @@ def _pair_boundary(labels: np.ndarray, a: int, b: int, boxes) -> np.ndarray:
     return mask
 
 
-def _arc_sides(grid: _Grid, labels: np.ndarray, coords: np.ndarray) -> Tuple[int, int]:
+def _arc_probes(grid: _Grid, coords: np.ndarray) -> np.ndarray:
+    """Two points half a cell left and right of an arc's middle segment."""
     k = max((len(coords) - 1) // 2, 0)
     p, q = coords[k], coords[min(k + 1, len(coords) - 1)]
     d = q - p
     d = d / max(np.linalg.norm(d), 1e-12)
     mid = (p + q) / 2.0
     normal = np.array([-d[1], d[0]]) * grid.cell * 0.5
-    left, right = grid.sample(labels, np.array([mid + normal, mid - normal]))
-    return int(left), int(right)
+    return np.array([mid + normal, mid - normal])
 
 
 def _node_key(p) -> Tuple[int, int]:
@@ -265,9 +265,9 @@ def _snapped_arcs(grid: _Grid, labels: np.ndarray, ridges: Dict, tolerance_m: fl
     arcs = list(merged.geoms) if hasattr(merged, "geoms") else [merged]
     node_lines = defaultdict(list)
     kinds = []
-    for arc in arcs:
-        c = np.asarray(arc.coords)
-        left, right = _arc_sides(grid, labels, c)
+    coords = [np.asarray(arc.coords) for arc in arcs]
+    sides = grid.sample(labels, np.concatenate([_arc_probes(grid, c) for c in coords])).reshape(-1, 2).tolist()
+    for arc, c, (left, right) in zip(arcs, coords, sides):
         pair = (min(left, right), max(left, right))
         ridge = ridges.get(pair)
         kinds.append(ridge)
@@ -286,8 +286,7 @@ def _snapped_arcs(grid: _Grid, labels: np.ndarray, ridges: Dict, tolerance_m: fl
         if np.linalg.norm(q - p) <= reach_m:
             moved[key] = q
     out = []
-    for arc, ridge in zip(arcs, kinds):
-        c = np.asarray(arc.coords)
+    for arc, c, ridge in zip(arcs, coords, kinds):
         if ridge is not None and not arc.is_ring:
             c = np.array([c[0], c[-1]])
         else:
@@ -306,12 +305,12 @@ def _faces_from_arcs(arcs: List[LineString], footprint: Polygon, grid: _Grid, la
                      min_face_area_m2: float) -> List[Tuple[int, Polygon]]:
     rings = [LineString(footprint.exterior.coords)] + [LineString(r.coords) for r in footprint.interiors]
     inside = prep(footprint)
-    cells = [p for p in polygonize(unary_union(arcs + rings))
-             if p.area > 1e-9 and inside.contains(p.representative_point())]
+    cells = [(p, rp) for p in polygonize(unary_union(arcs + rings))
+             for rp in [p.representative_point()] if p.area > 1e-9 and inside.contains(rp)]
     by_label = defaultdict(list)
-    for p in cells:
-        rp = p.representative_point()
-        by_label[int(grid.sample(labels, np.array([[rp.x, rp.y]]))[0])].append(p)
+    at = grid.sample(labels, np.array([[rp.x, rp.y] for _, rp in cells]).reshape(-1, 2))
+    for (p, _), label in zip(cells, at):
+        by_label[int(label)].append(p)
     faces = []
     for label, polys in by_label.items():
         u = unary_union(polys)

@@ -266,17 +266,17 @@
     <message>
       <location filename="../processing/extract_buildings.py" line="75" />
       <source>Align the mask to the points by up to (m; 0: off)</source>
-      <translation type="unfinished" />
+      <translation>Aligner le masque sur les points jusqu'à (m ; 0 : non)</translation>
     </message>
     <message>
       <location filename="../processing/extract_buildings.py" line="78" />
       <source>Add buildings the mask misses, found from the points</source>
-      <translation type="unfinished" />
+      <translation>Ajouter les bâtiments absents du masque, trouvés dans les points</translation>
     </message>
     <message>
       <location filename="../processing/extract_buildings.py" line="80" />
       <source>Drop tree crowns the mask covers (compact rough green patches)</source>
-      <translation type="unfinished" />
+      <translation>Retirer les houppiers couverts par le masque (taches vertes, compactes et rugueuses)</translation>
     </message>
     <message>
       <location filename="../processing/extract_buildings.py" line="83" />
@@ -306,17 +306,17 @@
     <message>
       <location filename="../processing/extract_buildings.py" line="117" />
       <source>Building mask moved by {:.2f}, {:.2f} m onto the points</source>
-      <translation type="unfinished" />
+      <translation>Masque de bâti déplacé de {:.2f}, {:.2f} m sur les points</translation>
     </message>
     <message>
       <location filename="../processing/extract_buildings.py" line="122" />
       <source>{} points of buildings the mask misses added</source>
-      <translation type="unfinished" />
+      <translation>{} points de bâtiments absents du masque ajoutés</translation>
     </message>
     <message>
       <location filename="../processing/extract_buildings.py" line="136" />
       <source>{} points of tree crowns on mapped buildings dropped</source>
-      <translation type="unfinished" />
+      <translation>{} points de houppiers sur des bâtiments du masque retirés</translation>
     </message>
     <message>
       <location filename="../processing/extract_buildings.py" line="142" />

@@ -74,7 +74,7 @@ def ear_clip(ring: np.ndarray) -> np.ndarray:
             chosen = int(flat[0])
         m = len(idx)
         tris.append((int(idx[chosen - 1]), int(idx[chosen]), int(idx[(chosen + 1) % m])))
-        idx, cross, quality = np.delete(idx, chosen), np.delete(cross, chosen), np.delete(quality, chosen)
+        idx, cross, quality = (np.concatenate([a[:chosen], a[chosen + 1:]]) for a in (idx, cross, quality))
         # Only the two corners beside the clipped one changed.
         near = np.array([(chosen - 1) % (m - 1), chosen % (m - 1)])
         cross[near], quality[near] = _corners(pts, idx, near)
@@ -108,7 +108,7 @@ def _in_triangles(x: np.ndarray, y: np.ndarray, a: np.ndarray, b: np.ndarray, c:
 
 def _corners(pts: np.ndarray, idx: np.ndarray, at: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
     """Turn (cross product) and smallest ear angle at positions `at` of the ring pts[idx]."""
-    a, b, c = pts[idx[at - 1]], pts[idx[at]], pts[idx[(at + 1) % len(idx)]]
+    a, b, c = pts[idx[np.concatenate([at - 1, at, (at + 1) % len(idx)])]].reshape(3, len(at), 2)
     cross = (b[:, 0] - a[:, 0]) * (c[:, 1] - b[:, 1]) - (b[:, 1] - a[:, 1]) * (c[:, 0] - b[:, 0])
     return cross, _smallest_angles(a, b, c)
 

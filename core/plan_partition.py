@@ -147,10 +147,11 @@ def conform_edges(part: PlanPartition, tolerance_m: float = 1e-5) -> PlanPartiti
     tree = cKDTree(xy)
     candidates = tree.query_ball_point((a + b) / 2.0, half + tolerance_m)
     inserts: Dict[Tuple[int, int], List[int]] = {}
-    for k, cand in enumerate(candidates):  # loop over edges, each with a handful of candidates
-        cand = np.asarray([c for c in cand if c != edges[k, 0] and c != edges[k, 1]], dtype=np.int64)
-        if len(cand) == 0:
+    for k, (cand, ends) in enumerate(zip(candidates, edges.tolist())):  # loop over edges, a handful of candidates each
+        cand = [c for c in cand if c not in ends]
+        if not cand:
             continue
+        cand = np.asarray(cand, dtype=np.int64)
         d = b[k] - a[k]
         dd = max(float(d @ d), 1e-300)
         t = (xy[cand] - a[k]) @ d / dd

@@ -151,10 +151,13 @@ def _lod2(bid, xyz, point_label, prims, footprint, ground_z, z_cap):
     if not solid_is_closed(surfaces):
         raise RoofReconError("LoD2.2 solid is not closed")
     faces = []
+    roofs_of = defaultdict(list)
+    for s, o in zip(surfaces, owner):
+        roofs_of[o].append(s)
     for f, rings in enumerate(part.rings):
         k = labels[part.labels[f]]
         prim = prims[k]
-        roofs = [s for s, o in zip(surfaces, owner) if o == f]
+        roofs = roofs_of[f]
         ring_z = [np.column_stack([part.xy[r], heights[f](part.xy[r])]) for r in rings]
         sel = point_label == k
         inside = points_in_rings(xyz[sel, :2], [part.xy[r] for r in rings])

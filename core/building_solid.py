@@ -101,7 +101,7 @@ def _vertex_levels(part: PlanPartition, heights: Sequence[HeightFunction], groun
     has_ground = np.zeros(group[-1] + 1, bool)
     has_ground[group[f < 0]] = True
     level_z[has_ground] = ground_z
-    face_z = {(int(a), int(b)): float(level_z[g]) for a, b, g in zip(f, v, group) if a >= 0}
+    face_z = {(a, b): z for a, b, z in zip(f.tolist(), v.tolist(), level_z[group].tolist()) if a >= 0}
     starts = np.flatnonzero(new_group)
     gv = v[starts]                                   # vertex of each level, sorted
     cut = np.flatnonzero(np.diff(gv)) + 1

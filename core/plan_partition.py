@@ -117,8 +117,9 @@ def split_edges(part: PlanPartition, inserts: Dict[Tuple[int, int], List[int]]) 
         out = []
         for r in rings:
             seq = []
-            present = set(r.tolist())
-            for a, b in zip(r, np.roll(r, -1)):
+            ids = r.tolist()
+            present = set(ids)
+            for a, b in zip(ids, ids[1:] + ids[:1]):
                 seq.append(a)
                 extra = inserts.get((min(a, b), max(a, b)))
                 # A ring never passes twice through a vertex (that would be a self-touching ring).

@@ -35,11 +35,11 @@ if not os.path.exists(os.path.join(REPO, ".build", "plugins", "roofrecon")):
     os.makedirs(os.path.join(REPO, ".build", "plugins"), exist_ok=True)
     os.symlink(REPO, os.path.join(REPO, ".build", "plugins", "roofrecon"))
 
+from roofrecon.core.building_extraction import extract_building_points  # noqa: E402
 from roofrecon.core.building_points import (building_points, cluster_footprints, derive_building_mask,  # noqa: E402
                                             euclidean_clusters, grow_beyond_mask, height_above_dtm)
 from roofrecon.core.ground_filter import dtm_from_ground, ground_filter  # noqa: E402
-from roofrecon.core.mask_refinement import (crowns_on_buildings, mask_offset_m, missed_buildings,  # noqa: E402
-                                            shifted)
+from roofrecon.core.mask_refinement import shifted  # noqa: E402
 from roofrecon.core.preprocessing import fill_holes, median_filter_heights, moving_least_squares  # noqa: E402
 from roofrecon.core.raster import Raster, grid_for_bounds  # noqa: E402
 
@@ -114,7 +114,7 @@ def synthetic_quality(seed: int, size_m: float) -> dict:
             height = height_above_dtm(cloud.xyz, dtm)
             row["input mask, grown 2 m"] = precision_recall(grow_beyond_mask(cloud, height, ids) >= 0, truth)
             row["input mask, algorithm defaults"] = precision_recall(
-                default_chain(cloud, dtm, mask, height) >= 0, truth)
+                default_chain(cloud, dtm, mask) >= 0, truth)
         if name == "true mask":
             row["smoothing"] = smoothing_quality(cloud.xyz[selected & truth], truth_id[selected & truth], scene)
     return row
@@ -132,18 +132,11 @@ def class_mask(xyz, bounds, cell_m=0.5) -> Raster:
     return mask
 
 
-def default_chain(cloud, dtm, mask, height):
+def default_chain(cloud, dtm, mask):
     """cluster_id as "Extract building points" makes it with its defaults: the mask aligned to the
     points (3 m), the buildings it misses added from the derived mask, tree crowns on buildings
     dropped, clusters grown 2 m."""
-    with np.errstate(invalid="ignore"):
-        mask = shifted(mask, *mask_offset_m(mask, cloud.xyz[:, :2], height >= 2.0, 3.0))
-    selected = building_points(cloud.xyz, dtm, mask, crs_wkt=cloud.crs_wkt, height=height)
-    selected |= missed_buildings(cloud, height, selected, derive_building_mask(cloud, dtm))
-    ids = np.full(len(cloud), -1, np.int32)
-    ids[selected] = euclidean_clusters(cloud.xyz[selected])
-    ids[crowns_on_buildings(cloud, ids)] = -1
-    return grow_beyond_mask(cloud, height, ids)
+    return extract_building_points(cloud, dtm, mask).cluster_id
 
 
 def smoothing_quality(roof_xyz, roof_id, scene) -> dict:
@@ -192,7 +185,7 @@ def lidar_quality(shared: str, seed: int) -> list:
                 height = height_above_dtm(cloud.xyz, dtm)
                 row["class-6 mask offset 1 m"] = precision_recall(building_points(cloud.xyz, dtm, mask), truth)
                 row["class-6 mask offset 1 m, algorithm defaults"] = precision_recall(
-                    default_chain(cloud, dtm, mask, height) >= 0, truth)
+                    default_chain(cloud, dtm, mask) >= 0, truth)
             rows.append(row)
     return rows
 
@@ -217,9 +210,11 @@ def stage_worker(stage: str, folder: str) -> dict:
         dtm = Raster(data["dtm"], Affine(*data["dtm_transform"]))
         mask = Raster(data["mask"], Affine(*data["mask_transform"]))
         if stage == "building points + clusters":
-            selected = building_points(xyz, dtm, mask)
-            ids = euclidean_clusters(xyz[selected])
-            result = {"selected": selected, "ids": ids}
+            from roofrecon.core.point_cloud import PointCloud
+
+            all_ids = default_chain(PointCloud(xyz, data["rgb"]), dtm, mask)
+            selected = all_ids >= 0
+            result = {"selected": selected, "ids": all_ids[selected]}
         elif stage == "derived mask":
             from roofrecon.core.point_cloud import PointCloud
 

@@ -145,18 +145,12 @@ def prepare_points(log: StageLog, cloud, mask, cell_size_m: float, seed: int):
         dtm = log.run("1 DTM from ground", dtm_from_ground, xyz[ground], bounds, cell_size_m, cloud.crs_wkt)
     else:
         log.run("1 DTM from ground", dtm_from_ground, needs_ok=False)
-    select = core_function("building_points", "building_points")
-    clusters = core_function("building_points", "euclidean_clusters")
-    inside = log.run("3 building points", select, xyz, dtm, mask, 2.0, cloud.crs_wkt, needs_ok=dtm is not None)
-    cid = None
-    if inside is not None:
-        cid = log.run("3 Euclidean clusters", clusters, xyz[inside], 2.0, 100)
-    else:
-        log.run("3 Euclidean clusters", clusters, needs_ok=False)
-    if cid is None:
+    extract = core_function("building_extraction", "extract_building_points")
+    found = log.run("3 building points + clusters", extract, cloud, dtm, mask, needs_ok=dtm is not None)
+    if found is None:
         return dtm, None, None, None
-    index = np.flatnonzero(inside)[cid >= 0]
-    cid = cid[cid >= 0]
+    index = np.flatnonzero(found.cluster_id >= 0)
+    cid = found.cluster_id[index]
     bxyz = xyz[index]
     mls = core_function("preprocessing", "moving_least_squares")
     median = core_function("preprocessing", "median_filter_heights")

@@ -209,119 +209,119 @@
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/extract_buildings.py" line="38" />
+      <location filename="../processing/extract_buildings.py" line="37" />
       <source>Extract building points</source>
       <translation>Extraire les points des bâtiments</translation>
     </message>
     <message>
-      <location filename="../processing/extract_buildings.py" line="39" />
+      <location filename="../processing/extract_buildings.py" line="38" />
       <source>Point cloud preparation</source>
       <translation>Préparation du nuage de points</translation>
     </message>
     <message>
-      <location filename="../processing/extract_buildings.py" line="41" />
+      <location filename="../processing/extract_buildings.py" line="40" />
       <source>Building points are the points inside the building mask (any cell value &gt; 0) and at least the minimum height above the DTM; they get class 6 and are split into buildings by Euclidean cluster extraction (points closer than the tolerance are linked; clusters outside the size limits get cluster_id -1); smooth, non-green points above the minimum height just outside the mask (a shifted or eroded mask cuts roof edges off) join the nearest building up to the growth distance, unless they lie more than 2 m below the roof beside them (walls, ground smeared up). A given mask is first moved onto the points (the translation, up to the alignment distance, that puts the most high and the fewest low points inside it: map footprints are offset from satellite clouds by their geolocation error), and buildings it misses are added: regions of a mask derived from the points (see below) at least 2 m from every mapped building, at least 20 m2 and smooth as a whole; tree crowns the mask covers are dropped: patches of green points at least 4 m2 and rough as a whole, on buildings not green as a whole. Without a mask, one is derived as Danesfield's height segmentation did: cells above the minimum height whose points are smooth (trees are rough and green), grown from seeds above the seed height, small and thin regions dropped; it can be saved as a GeoTIFF. Optional output: a concave-hull footprint per cluster with its point count and heights above the DTM.</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/extract_buildings.py" line="61" />
+      <location filename="../processing/extract_buildings.py" line="60" />
       <source>Building mask (empty: derive one from the points)</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/extract_buildings.py" line="63" />
+      <location filename="../processing/extract_buildings.py" line="62" />
       <source>Minimum height above the DTM (m)</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/extract_buildings.py" line="65" />
+      <location filename="../processing/extract_buildings.py" line="64" />
       <source>Cluster tolerance (m)</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/extract_buildings.py" line="66" />
+      <location filename="../processing/extract_buildings.py" line="65" />
       <source>Minimum points per cluster</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/extract_buildings.py" line="67" />
+      <location filename="../processing/extract_buildings.py" line="66" />
       <source>Maximum points per cluster</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/extract_buildings.py" line="69" />
+      <location filename="../processing/extract_buildings.py" line="68" />
       <source>Seed height of a derived mask (m)</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/extract_buildings.py" line="71" />
+      <location filename="../processing/extract_buildings.py" line="70" />
       <source>Cell size of a derived mask (m)</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/extract_buildings.py" line="73" />
+      <location filename="../processing/extract_buildings.py" line="72" />
       <source>Grow clusters beyond the mask edge by up to (m; 0: off)</source>
       <translation>Étendre les groupes au-delà du bord du masque jusqu'à (m ; 0 : non)</translation>
     </message>
     <message>
-      <location filename="../processing/extract_buildings.py" line="75" />
+      <location filename="../processing/extract_buildings.py" line="74" />
       <source>Align the mask to the points by up to (m; 0: off)</source>
       <translation>Aligner le masque sur les points jusqu'à (m ; 0 : non)</translation>
     </message>
     <message>
-      <location filename="../processing/extract_buildings.py" line="78" />
+      <location filename="../processing/extract_buildings.py" line="77" />
       <source>Add buildings the mask misses, found from the points</source>
       <translation>Ajouter les bâtiments absents du masque, trouvés dans les points</translation>
     </message>
     <message>
-      <location filename="../processing/extract_buildings.py" line="80" />
+      <location filename="../processing/extract_buildings.py" line="79" />
       <source>Drop tree crowns the mask covers (compact rough green patches)</source>
       <translation>Retirer les houppiers couverts par le masque (taches vertes, compactes et rugueuses)</translation>
     </message>
     <message>
-      <location filename="../processing/extract_buildings.py" line="83" />
+      <location filename="../processing/extract_buildings.py" line="82" />
       <source>Cluster footprints</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/extract_buildings.py" line="85" />
+      <location filename="../processing/extract_buildings.py" line="84" />
       <source>Derived building mask</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/extract_buildings.py" line="91" />
+      <location filename="../processing/extract_buildings.py" line="90" />
       <source>A DTM is required: run 'Ground filter and DTM' first</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/extract_buildings.py" line="147" />
+      <location filename="../processing/extract_buildings.py" line="122" />
       <source>No building points found: the output has no cluster</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/extract_buildings.py" line="154" />
+      <location filename="../processing/extract_buildings.py" line="118" />
+      <source>{} points beyond the mask edge joined their building</source>
+      <translation>{} points au-delà du bord du masque rattachés à leur bâtiment</translation>
+    </message>
+    <message>
+      <location filename="../processing/extract_buildings.py" line="129" />
       <source>{} building points, {} clusters</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/extract_buildings.py" line="117" />
+      <location filename="../processing/extract_buildings.py" line="113" />
       <source>Building mask moved by {:.2f}, {:.2f} m onto the points</source>
       <translation>Masque de bâti déplacé de {:.2f}, {:.2f} m sur les points</translation>
     </message>
     <message>
-      <location filename="../processing/extract_buildings.py" line="122" />
+      <location filename="../processing/extract_buildings.py" line="115" />
       <source>{} points of buildings the mask misses added</source>
       <translation>{} points de bâtiments absents du masque ajoutés</translation>
     </message>
     <message>
-      <location filename="../processing/extract_buildings.py" line="136" />
+      <location filename="../processing/extract_buildings.py" line="116" />
       <source>{} points of tree crowns on mapped buildings dropped</source>
       <translation>{} points de houppiers sur des bâtiments du masque retirés</translation>
-    </message>
-    <message>
-      <location filename="../processing/extract_buildings.py" line="142" />
-      <source>{} points beyond the mask edge joined their building</source>
-      <translation>{} points au-delà du bord du masque rattachés à leur bâtiment</translation>
     </message>
     <message>
       <location filename="../processing/fit_primitives.py" line="57" />

@@ -13,9 +13,8 @@ from qgis.core import (
 )
 
 from . import common
-from ..core.building_points import (building_points, cluster_footprints, derive_building_mask, euclidean_clusters,
-                                    grow_beyond_mask, height_above_dtm)
-from ..core.mask_refinement import crowns_on_buildings, mask_offset_m, missed_buildings, shifted
+from ..core.building_extraction import extract_building_points
+from ..core.building_points import cluster_footprints
 from ..core.point_cloud import CLASS_BUILDING, CLASS_UNCLASSIFIED, CLUSTER_ID
 from ..qgis_compat import WKB_POLYGON
 
@@ -93,56 +92,32 @@ class ExtractBuildingsAlgorithm(common.RoofReconAlgorithm):
         mask = common.read_raster_parameter(self, parameters, context, common.MASK)
         if mask is not None:
             common.check_same_crs(self, cloud, mask, "building mask")
-        min_height = self.parameterAsDouble(parameters, MIN_HEIGHT, context)
         progress = common.core_progress(feedback)
         results = {}
         with common.core_errors():
-            height = height_above_dtm(cloud.xyz, dtm)  # once, for the mask fit, the selection and the growth
-            given = mask is not None
-
-            def derive(part):
-                return derive_building_mask(cloud, dtm, self.parameterAsDouble(parameters, MASK_CELL, context),
-                                            min_height, self.parameterAsDouble(parameters, SEED_HEIGHT, context),
-                                            progress=part)
-            if not given:
-                mask = derive(progress.part(0.0, 0.4))
-                if parameters.get(common.OUTPUT_MASK):
-                    results[common.OUTPUT_MASK] = common.write_raster_output(
-                        mask, self.parameterAsOutputLayer(parameters, common.OUTPUT_MASK, context))
-            align = self.parameterAsDouble(parameters, ALIGN, context)
-            if given and align > 0:
-                with np.errstate(invalid="ignore"):
-                    dx, dy = mask_offset_m(mask, cloud.xyz[:, :2], height >= min_height, align)
-                mask = shifted(mask, dx, dy)
-                feedback.pushInfo(self.tr("Building mask moved by {:.2f}, {:.2f} m onto the points").format(dx, dy))
-            selected = building_points(cloud.xyz, dtm, mask, min_height, cloud.crs_wkt, progress, height)
-            if given and self.parameterAsBool(parameters, ADD_MISSED, context) and selected.any():
-                added = missed_buildings(cloud, height, selected, derive(progress.part(0.0, 0.4)), min_height)
-                selected = selected | added
-                feedback.pushInfo(self.tr("{} points of buildings the mask misses added").format(int(added.sum())))
-            index = np.flatnonzero(selected)
-            ids = np.full(len(cloud), -1, np.int32)
-            ids[index] = euclidean_clusters(
-                cloud.xyz[index], self.parameterAsDouble(parameters, TOLERANCE, context),
+            found = extract_building_points(
+                cloud, dtm, mask, self.parameterAsDouble(parameters, MIN_HEIGHT, context),
+                self.parameterAsDouble(parameters, TOLERANCE, context),
                 self.parameterAsInt(parameters, MIN_POINTS, context),
-                self.parameterAsInt(parameters, MAX_POINTS, context), progress.part(0.4, 0.85))
-            if given and self.parameterAsBool(parameters, DROP_CROWNS, context):
-                crowns = crowns_on_buildings(cloud, ids)
-                selected = selected & ~crowns
-                ids[crowns] = -1
-                kept = ids >= 0  # ids stay 0..n-1 when a whole cluster was a tree group
-                ids[kept] = np.unique(ids[kept], return_inverse=True)[1].astype(np.int32)
-                index = np.flatnonzero(selected)
-                feedback.pushInfo(self.tr("{} points of tree crowns on mapped buildings dropped").format(
-                    int(crowns.sum())))
-            grow = self.parameterAsDouble(parameters, GROW, context)
-            if grow > 0 and len(index):
-                n_before = int((ids >= 0).sum())
-                ids = grow_beyond_mask(cloud, height, ids, min_height, max_m=grow)
-                feedback.pushInfo(self.tr("{} points beyond the mask edge joined their building").format(
-                    int((ids >= 0).sum()) - n_before))
-                selected = selected | (ids >= 0)
-                index = np.flatnonzero(selected)
+                self.parameterAsInt(parameters, MAX_POINTS, context),
+                self.parameterAsDouble(parameters, SEED_HEIGHT, context),
+                self.parameterAsDouble(parameters, MASK_CELL, context),
+                grow_m=self.parameterAsDouble(parameters, GROW, context),
+                align_m=self.parameterAsDouble(parameters, ALIGN, context),
+                add_missed=self.parameterAsBool(parameters, ADD_MISSED, context),
+                drop_crowns=self.parameterAsBool(parameters, DROP_CROWNS, context), progress=progress)
+        if found.derived_mask is not None and parameters.get(common.OUTPUT_MASK):
+            results[common.OUTPUT_MASK] = common.write_raster_output(
+                found.derived_mask, self.parameterAsOutputLayer(parameters, common.OUTPUT_MASK, context))
+        if mask is not None:
+            feedback.pushInfo(self.tr("Building mask moved by {:.2f}, {:.2f} m onto the points").format(
+                *found.mask_shift_m))
+            feedback.pushInfo(self.tr("{} points of buildings the mask misses added").format(found.added_points))
+            feedback.pushInfo(self.tr("{} points of tree crowns on mapped buildings dropped").format(
+                found.crown_points))
+        feedback.pushInfo(self.tr("{} points beyond the mask edge joined their building").format(found.grown_points))
+        selected, ids = found.selected, found.cluster_id
+        index = np.flatnonzero(selected)
         if len(index) == 0:
             feedback.pushWarning(self.tr("No building points found: the output has no cluster"))
         classes = cloud.classification.copy()

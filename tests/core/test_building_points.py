@@ -257,3 +257,19 @@ def test_a_tree_crown_on_a_mapped_building_is_dropped_but_not_the_roof_or_a_gree
     assert crowns[:len(roof)].mean() < 0.01                            # single green points stay
     assert not crowns[len(roof) + len(crown):].any()                   # a green roof is a building
     assert not mask_refinement.crowns_on_buildings(PointCloud(xyz), ids).any()  # no colour: no judgement
+
+
+def test_the_stage_chain_aligns_the_mask_adds_the_missed_house_and_derives_a_mask_without_one():
+    from roofrecon.core.building_extraction import extract_building_points
+
+    xyz, n_ground, n_a, n_b = _houses_on_bare_ground()
+    cloud = PointCloud(xyz, np.full((len(xyz), 3), 0.5, np.float32), crs_wkt=UTM31)
+    mapped = mask_refinement.shifted(mask_over(10, 10, 20, 15), 1.0, 0.0)   # house b unmapped, map offset 1 m
+    found = extract_building_points(cloud, flat_dtm(), mapped)
+    assert found.mask_shift_m[0] == pytest.approx(-1.0, abs=0.15) and found.derived_mask is None
+    assert found.added_points > 0.95 * n_b
+    ids = found.cluster_id
+    assert not found.selected[:n_ground].any() and set(np.unique(ids[n_ground:])) == {0, 1}
+    alone = extract_building_points(cloud, flat_dtm(), None)
+    assert alone.derived_mask is not None and alone.mask_shift_m == (0.0, 0.0)
+    np.testing.assert_array_equal(alone.cluster_id >= 0, ids >= 0)

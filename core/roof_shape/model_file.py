@@ -41,7 +41,7 @@ def model_metadata(width: int, points_per_sample: int, extra: Optional[Dict[str,
         "normalisation": {"xyz": "centred on the sample (xy mean, z median), divided by xyz_scale_m",
                           "xyz_scale_m": F.XYZ_SCALE_M, "thinning_cell_m": F.THINNING_CELL_M,
                           "thinning_min_points": F.THINNING_MIN_POINTS,
-                          "thinning": "one point per thinning_cell_m cell in plan before everything else, "
+                          "thinning": "the highest point per thinning_cell_m cell in plan before everything else, "
                                       "finer cells (down to half) for clusters that would keep fewer than "
                                       "thinning_min_points",
                           "normals": "upward unit, k-NN PCA",

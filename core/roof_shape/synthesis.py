@@ -27,6 +27,9 @@ from ..satellite_noise import StereoArtefacts, satellite_artefacts
 from .features import THINNING_TRAINING_CELLS_M, thin_to_density
 
 FLAT, SLOPED, CYLINDRICAL, SPHERICAL = 0, 1, 2, 3
+# Sloped pitches: low-pitch roofs (sheds, industrial halls) are common and, under satellite noise, the
+# ones most easily taken for flat, so they get a share of their own; flat roofs stay within 2 degrees.
+LOW_PITCH_DEG, STEEP_PITCH_DEG, LOW_PITCH_SHARE = (6.0, 15.0), (15.0, 50.0), 0.4
 Roof = Tuple[np.ndarray, Optional[np.ndarray], np.ndarray]  # xyz, rgb or None, labels uint8
 FlatPatch = Tuple[np.ndarray, Optional[np.ndarray]]        # xyz, rgb or None
 
@@ -147,7 +150,8 @@ def _roof_surface(label: int, half_w: float, half_l: float, rng) -> Callable[[np
         t = np.tan(np.radians(rng.uniform(0.0, 2.0)))  # drainage slope is still "flat"
         return lambda xy: t * (xy[:, 0] + half_w)
     if label == SLOPED:
-        t = np.tan(np.radians(rng.uniform(10.0, 45.0)))
+        low, high = LOW_PITCH_DEG if rng.random() < LOW_PITCH_SHARE else STEEP_PITCH_DEG
+        t = np.tan(np.radians(rng.uniform(low, high)))
         kind = rng.choice(["shed", "gable", "gable", "hip"])
         if kind == "shed":
             return lambda xy: t * (xy[:, 0] + half_w)

@@ -158,21 +158,6 @@ LIDAR = (  # (name, laz under ../shared/data, reference outlines or None)
 )
 
 
-def _outlines(path):
-    from shapely.geometry import Polygon
-    from shapely import wkt as shapely_wkt
-
-    if path is None or not os.path.isfile(path):
-        return []
-    if path.endswith(".csv"):
-        import csv
-        with open(path, newline="") as f:
-            return [Polygon(json.loads(row["polygon"])).buffer(0) for row in csv.DictReader(f)]
-    from osgeo import ogr
-    ds = ogr.Open(path)
-    return [shapely_wkt.loads(f.GetGeometryRef().ExportToWkt()).buffer(0) for f in ds.GetLayer()]
-
-
 def _lidar_inputs(cloud):
     """DTM from class 2 (nearest), clusters = connected 1 m cells of class-6 points (>= 100 points)."""
     from scipy import ndimage
@@ -202,6 +187,7 @@ def lidar(args) -> list:
     from shapely.geometry import box
     from shapely.ops import unary_union
 
+    from lidar_reference import reference_outlines
     from roofrecon.core.point_cloud_io import read_point_cloud
     from roofrecon.core.roof_primitives import fit_roof_primitives
 
@@ -219,7 +205,7 @@ def lidar(args) -> list:
         faces, models = build_building_models(cloud.xyz, cid, pid, prims, dtm)
         seconds, cpu = time.perf_counter() - t, time.process_time() - cpu
         extent = box(cloud.xyz[:, 0].min(), cloud.xyz[:, 1].min(), cloud.xyz[:, 0].max(), cloud.xyz[:, 1].max())
-        truth = [t.intersection(extent) for t in _outlines(os.path.join(data, ref) if ref else None)
+        truth = [t.intersection(extent) for t in reference_outlines(os.path.join(data, ref) if ref else None)
                  if t.intersects(extent)]
         matched = {}
         for m in models:  # the reference outlines a model overlaps, merged (clusters join terraced houses)

@@ -183,7 +183,7 @@ def lidar():
     out = []
     if folder is None:
         return out
-    for name, relative in SAMPLES:
+    for name, relative, _ in SAMPLES:
         path = os.path.join(folder, relative)
         if not os.path.isfile(path):
             continue

@@ -1,5 +1,6 @@
 """Real airborne lidar (../shared/data) as a benchmark scene: the original lidar is the reference
-(DSM, DTM from class 2, building mask from class 6, as CORE3D's lidar truth), and a satellite-like
+(DSM, DTM from class 2, building mask from class 6 and the raised part of the official outlines, as
+CORE3D's lidar truth), and a satellite-like
 cloud made from it (thinned to a few points per m2, correlated noise, voids) is the input."""
 from __future__ import annotations
 
@@ -17,12 +18,14 @@ FLAT_MAX_SLOPE_DEG = 5.0  # lidar roof points flatter than this are "flat", the 
 ROOF_FACE_RADIUS_M = 1.5
 WALL_MIN_SLOPE_DEG = 70.0
 NOISE_CLASSES = (7, 18)   # ASPRS low and high noise: never part of a surface
-SAMPLES = (  # (scene name, file under ../shared/data)
-    ("IGN LiDAR HD (RGB)", "ign_lidarhd_rgb/870000_6618000.subset.postValidation.laz"),
-    ("IGN St Barth", "ign_st_barth/St_Barth_RGAF09_UTM20N_IGN_1988_SB_subset_100m.laz"),
-    ("AHN Amsterdam 1", "ahn_amsterdam/ahn_2386_9702.laz"),
-    ("AHN Amsterdam 2", "ahn_amsterdam/ahn_2397_9705.laz"),
+SAMPLES = (  # (scene name, file under ../shared/data, its official building outlines or None)
+    ("IGN LiDAR HD (RGB)", "ign_lidarhd_rgb/870000_6618000.subset.postValidation.laz",
+     "ign_lidarhd_rgb/870000_6618000.subset.postIA.shp"),
+    ("IGN St Barth", "ign_st_barth/St_Barth_RGAF09_UTM20N_IGN_1988_SB_subset_100m.laz", None),
+    ("AHN Amsterdam 1", "ahn_amsterdam/ahn_2386_9702.laz", "ahn_amsterdam/bag_buildings_demo.csv"),
+    ("AHN Amsterdam 2", "ahn_amsterdam/ahn_2397_9705.laz", "ahn_amsterdam/bag_buildings_demo.csv"),
 )
+RAISED_M = 2.0  # an outline cell counts as building where the lidar surface is this far above the DTM
 
 
 @dataclass
@@ -46,8 +49,51 @@ def _filled(grid: np.ndarray) -> np.ndarray:
     return grid[idx[0], idx[1]]
 
 
-def reference_rasters(cloud, cell_size_m: float = 0.5):
-    """(DSM, DTM, building mask) of a classified lidar cloud on one grid."""
+def reference_outlines(path: Optional[str]) -> list:
+    """Shapely polygons of a sample's official outlines (BD TOPO shapefile, or the BAG csv of JSON
+    coordinate lists); [] when there are none."""
+    from shapely.geometry import Polygon
+
+    if path is None or not os.path.isfile(path):
+        return []
+    if path.endswith(".csv"):
+        import csv
+        import json
+
+        with open(path, newline="") as f:
+            return [Polygon(json.loads(row["polygon"])).buffer(0) for row in csv.DictReader(f)]
+    return [p.buffer(0) for p in _shapefile_polygons(path)]
+
+
+def _shapefile_polygons(path: str) -> list:
+    """Polygons (shape types 5, 15, 25; their z and m are ignored) of an ESRI shapefile, read directly: GDAL's Python bindings and
+    rasterio's bundled GDAL crash when both are loaded in one process."""
+    import struct
+
+    from shapely.geometry import Polygon
+
+    data = open(path, "rb").read()
+    polygons, pos = [], 100
+    while pos + 8 <= len(data):  # loop over records
+        length = struct.unpack(">i", data[pos + 4:pos + 8])[0] * 2
+        body = data[pos + 8:pos + 8 + length]
+        pos += 8 + length
+        if struct.unpack("<i", body[:4])[0] not in (5, 15, 25):   # polygon, polygonZ, polygonM: xy first
+            continue
+        n_parts, n_points = struct.unpack("<2i", body[36:44])
+        parts = list(struct.unpack(f"<{n_parts}i", body[44:44 + 4 * n_parts])) + [n_points]
+        xy = np.frombuffer(body, "<f8", 2 * n_points, 44 + 4 * n_parts).reshape(-1, 2)
+        rings = [xy[a:b] for a, b in zip(parts[:-1], parts[1:])]
+        polygons.append(Polygon(rings[0], rings[1:]))
+    return polygons
+
+
+def reference_rasters(cloud, cell_size_m: float = 0.5, outlines=()):
+    """(DSM, DTM, building mask) of a classified lidar cloud on one grid. The mask is class 6, and,
+    where official outlines exist, also the outline cells whose lidar surface is raised RAISED_M above
+    the DTM: the lidar classes miss buildings (the IGN sample has an outline with no class-6 point,
+    a planar 5-8 m high structure with walls all round), the outlines are what the data's README names
+    as the reference."""
     keep = ~np.isin(cloud.classification, NOISE_CLASSES)
     xyz, cls = cloud.xyz[keep], cloud.classification[keep]
     transform, shape = grid_for_bounds(*xyz[:, :2].min(axis=0), *xyz[:, :2].max(axis=0), cell_size_m)
@@ -69,6 +115,12 @@ def reference_rasters(cloud, cell_size_m: float = 0.5):
         count = np.bincount(key[g], minlength=dsm.size)
         dtm = _filled(np.where(count > 0, total / np.maximum(count, 1), np.nan).reshape(shape))
     building = np.bincount(key[cls == CLASS_BUILDING], minlength=dsm.size).reshape(shape) > 0
+    if len(outlines):
+        from rasterio.features import rasterize
+
+        inside = rasterize([(p, 1) for p in outlines if not p.is_empty], out_shape=shape, transform=transform,
+                           fill=0, dtype="uint8").astype(bool)
+        building |= inside & (np.maximum(dsm, dtm) - dtm >= RAISED_M)
     # Close the gaps between lidar footprints on roofs; drop specks under 2 m2.
     building = ndimage.binary_closing(building, iterations=2) | building
     labels, n = ndimage.label(building)
@@ -110,12 +162,13 @@ def lidar_scenes(shared_data: str, seed: int, density_per_m2: float = 6.0) -> Li
     except ImportError:
         return []
     scenes = []
-    for name, relative in SAMPLES:
+    for name, relative, outlines in SAMPLES:
         path = os.path.join(shared_data, relative)
         if not os.path.isfile(path):
             continue
         lidar = read_point_cloud(path)
-        dsm, dtm, mask = reference_rasters(lidar)
+        dsm, dtm, mask = reference_rasters(
+            lidar, outlines=reference_outlines(os.path.join(shared_data, outlines) if outlines else None))
         lidar = lidar.with_dimension("truth_roof_shape", lidar_roof_shapes(lidar))
         satellite = degrade_to_satellite(lidar, seed=seed, density_per_m2=density_per_m2)
         satellite.classification[:] = 1   # the input carries no lidar classes

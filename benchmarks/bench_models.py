@@ -78,7 +78,6 @@ def face_fit(faces, prims, xyz, cid, pid):
 
 
 def score(faces, models, prims, truth_footprints, seconds, points=None) -> dict:
-    by_id = {p.primitive_id: p for p in prims}
     fit = face_fit(faces, prims, *points) if points is not None else []
     closed = [solid_is_closed(m.surfaces[m.lod]) for m in models if m.lod]
     closed_all = [solid_is_closed(s) for m in models for s in m.surfaces.values()]

@@ -182,7 +182,6 @@ def lidar_quality(shared: str, seed: int) -> list:
             row["height only"] = precision_recall(building_points(cloud.xyz, dtm, None), truth)
             if truth.any():  # a map-like mask: the class-6 footprint offset as a satellite cloud would be
                 mask = shifted(class_mask(cloud.xyz[truth], bounds), *LIDAR_MASK_OFFSET_M)
-                height = height_above_dtm(cloud.xyz, dtm)
                 row["class-6 mask offset 1 m"] = precision_recall(building_points(cloud.xyz, dtm, mask), truth)
                 row["class-6 mask offset 1 m, algorithm defaults"] = precision_recall(
                     default_chain(cloud, dtm, mask) >= 0, truth)

@@ -1,8 +1,6 @@
 """Processing algorithm: Reconstruct buildings — the whole pipeline, built from the stage algorithms."""
 from __future__ import annotations
 
-import os
-
 from qgis.core import (
     QgsProcessingException,
     QgsProcessingMultiStepFeedback,

@@ -76,4 +76,5 @@ def extract_building_points(cloud: PointCloud, dtm: Raster, mask: Optional[Raste
         before = int(np.count_nonzero(ids >= 0))
         ids = grow_beyond_mask(cloud, height, ids, min_height_m, max_m=grow_m)
         grown = int(np.count_nonzero(ids >= 0)) - before
-    return BuildingExtraction(selected | (ids >= 0), ids, derived, (float(shift[0]), float(shift[1])), added, crowns, grown)
+    return BuildingExtraction(selected | (ids >= 0), ids, derived, (float(shift[0]), float(shift[1])),
+                              added, crowns, grown)

@@ -66,12 +66,10 @@ def building_points(xyz: np.ndarray, dtm: Raster, mask: Optional[Raster], min_he
     with np.errstate(invalid="ignore"):
         selected = (height_above_dtm(xyz, dtm) if height is None else height) >= min_height_m
     if mask is not None:
-        row, col, inside = mask.cell_index(xyz[:, :2])
+        in_mask, inside = mask.set_at(xyz[:, :2])
         if not inside.any():
             raise RoofReconError(f"The building mask (extent {_extent(mask.bounds)}) does not overlap the "
                                  f"point cloud (extent {_extent(_xy_bounds(xyz))})")
-        with np.errstate(invalid="ignore"):
-            in_mask = inside & mask.valid()[row, col] & (mask.array[row, col] > 0)
         selected &= in_mask
     if not selected.any():
         progress.info(f"No point is inside the building mask and {min_height_m:g} m above the DTM: "

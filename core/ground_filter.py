@@ -187,11 +187,9 @@ def ground_outside_buildings(xyz: np.ndarray, ground: np.ndarray, mask: Raster,
     interpolated from the ground around it instead, as DTM production does with footprints. When the
     mask covers every ground point, the flag is returned unchanged, with a warning."""
     xyz = np.asarray(xyz, dtype=np.float64).reshape(-1, 3)
-    row, col, inside = mask.cell_index(xyz[:, :2])
+    in_building, inside = mask.set_at(xyz[:, :2])
     if not inside.any():
         raise RoofReconError("The building mask does not overlap the point cloud")
-    with np.errstate(invalid="ignore"):
-        in_building = inside & mask.valid()[row, col] & (mask.array[row, col] > 0)
     kept = ground & ~in_building
     if not kept.any():
         progress.info("Every ground point lies inside the building mask: the mask is not used for the DTM")

@@ -53,6 +53,12 @@ class Raster:
         inside = (row >= 0) & (row < rows) & (col >= 0) & (col < cols)
         return np.clip(row, 0, rows - 1), np.clip(col, 0, cols - 1), inside
 
+    def set_at(self, xy: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
+        """(set, inside) per map point: on a valid cell whose value is > 0 (a mask), and on the grid."""
+        row, col, inside = self.cell_index(xy)
+        with np.errstate(invalid="ignore"):
+            return inside & self.valid()[row, col] & (self.array[row, col] > 0), inside
+
     def sample(self, xy: np.ndarray, outside: float = np.nan) -> np.ndarray:
         """Value of the cell under each point (float64); `outside` off the grid or on nodata."""
         row, col, inside = self.cell_index(xy)

@@ -37,7 +37,8 @@ def _workers(n: int) -> int:
 def thinning_cells(xyz: np.ndarray, cell_m: float = THINNING_CELL_M,
                    min_points: int = THINNING_MIN_POINTS) -> Tuple[np.ndarray, np.ndarray]:
     """(kept, owner): sorted indices of one point per occupied cell_m x cell_m cell in plan (the
-    highest: walls and points smeared below a roof edge give way to the roof), and for every point the position in `kept` of its cell's point.
+    highest: walls and points smeared below a roof edge give way to the roof), and for every point
+    the position in `kept` of its cell's point.
 
     Satellite clouds come at 2 to 20 points per m2, often with several heights at one spot (stereo
     noise, smeared edges): one point per cell gives the network the same density and context whatever
@@ -55,8 +56,10 @@ def thinning_cells(xyz: np.ndarray, cell_m: float = THINNING_CELL_M,
         starts = np.flatnonzero(np.r_[True, key[order][1:] != key[order][:-1]])
         if len(starts) >= min_points:
             break
+    first = np.zeros(n, bool)
+    first[starts] = True
     group = np.empty(n, np.int64)
-    group[order] = np.cumsum(np.isin(np.arange(n), starts)) - 1
+    group[order] = np.cumsum(first) - 1
     top = order[starts]
     by_index = np.argsort(top)
     rank = np.empty_like(by_index)

@@ -43,3 +43,11 @@ def test_unreadable_raster_names_the_file(tmp_path):
         read_raster(str(tmp_path / "broken.tif"))
     with pytest.raises(RoofReconError, match="not found"):
         read_raster(str(tmp_path / "missing.tif"))
+
+
+def test_set_at_is_true_on_valid_positive_cells_only():
+    mask = Raster(np.array([[1, 0], [255, 3]], np.uint8), Affine(1.0, 0, 10.0, 0, -1.0, 22.0), None, 255)
+    xy = np.array([[10.5, 21.5], [11.5, 21.5], [10.5, 20.5], [11.5, 20.5], [50.0, 50.0]])
+    is_set, inside = mask.set_at(xy)
+    assert is_set.tolist() == [True, False, False, True, False]    # 0 unset, 255 nodata, off the grid
+    assert inside.tolist() == [True, True, True, True, False]

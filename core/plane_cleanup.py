@@ -10,18 +10,19 @@ import numpy as np
 from scipy import ndimage
 from scipy.spatial import cKDTree
 
-from .multicue_ransac import (connected_parts, fit_plane_svd, fit_plane_weighted, multicue_weights,
-                              normal_agrees, plausible_plan_shape)
+from .multicue_ransac import connected_parts, multicue_weights, normal_agrees, plausible_plan_shape
 from .ransac_parameters import RansacParameters
 
 
-def plane_moments(xyz, labels, k):
-    """Count, sum and sum of outer products of each plane's points (for joint fits without refitting)."""
+def plane_moments(xyz, labels, k, weights=None):
+    """Count (or weight sum), sum and sum of outer products of each plane's points, weighted when
+    weights are given (for joint fits and refits of all planes without a loop over planes)."""
     sel = labels >= 0
     lab, p = labels[sel], xyz[sel]
-    count = np.bincount(lab, minlength=k).astype(float)
-    s1 = np.stack([np.bincount(lab, p[:, i], minlength=k) for i in range(3)], axis=1)
-    outer = (p[:, :, None] * p[:, None, :]).reshape(-1, 9)
+    w = np.ones(len(p)) if weights is None else weights[sel]
+    count = np.bincount(lab, w, minlength=k).astype(float)
+    s1 = np.stack([np.bincount(lab, w * p[:, i], minlength=k) for i in range(3)], axis=1)
+    outer = (p[:, :, None] * p[:, None, :]).reshape(-1, 9) * w[:, None]
     s2 = np.stack([np.bincount(lab, outer[:, i], minlength=k) for i in range(9)], axis=1).reshape(k, 3, 3)
     return count, s1, s2
 
@@ -194,18 +195,28 @@ def split_disconnected(xyz, labels, gap_m: float, min_points: int, bridge_xy=Non
 def refit_all(xyz, labels, normals=None, params: RansacParameters = None):
     """Plane per label: normals (K, 3), offsets (K,). Least squares, then with params two refits
     weighted by W = W_dis * W_nv to the previous fit, so that the few points of a neighbouring face
-    or a smeared edge a plane holds do not tilt it (an unweighted refit drifts flatter on hips)."""
+    or a smeared edge a plane holds do not tilt it (an unweighted refit drifts flatter on hips).
+    All planes at once from their (weighted) moments."""
     k = int(labels.max()) + 1 if len(labels) else 0
-    fits = []
-    for j in range(k):
-        members = labels == j
-        p = xyz[members]
-        plane = fit_plane_svd(p)
-        for _ in range(2 if params is not None and len(p) > 3 else 0):
-            cos = None if normals is None else normals[members] @ plane[0]
-            plane = fit_plane_weighted(p, multicue_weights(np.abs(p @ plane[0] + plane[1]), cos, None, params))
-        fits.append(plane)
-    return np.array([f[0] for f in fits]).reshape(-1, 3), np.array([f[1] for f in fits])
+    if k == 0:
+        return np.zeros((0, 3)), np.zeros(0)
+    count, s1, s2 = plane_moments(xyz, labels, k)
+    _, n = _fit_from_moments(count, s1, s2)
+    n = n * np.where(n[:, 2:3] < 0, -1.0, 1.0)
+    d = -np.einsum("ki,ki->k", n, s1) / np.maximum(count, 1)
+    lab = np.maximum(labels, 0)
+    robust = count > 3  # a minimal set is not reweighted
+    for _ in range(2 if params is not None else 0):
+        dist = np.abs(np.einsum("ij,ij->i", xyz, n[lab]) + d[lab])
+        cos = None if normals is None else np.einsum("ij,ij->i", normals, n[lab])
+        w = multicue_weights(dist, cos, None, params)
+        wc, w1, w2 = plane_moments(xyz, labels, k, w)
+        _, wn = _fit_from_moments(wc, w1, w2)
+        wn = wn * np.where(wn[:, 2:3] < 0, -1.0, 1.0)
+        ok = robust & (wc > 1e-12)
+        n = np.where(ok[:, None], wn, n)
+        d = np.where(ok, -np.einsum("ki,ki->k", wn, w1) / np.maximum(wc, 1e-12), d)
+    return n.reshape(-1, 3), d
 
 
 def drop_implausible_planes(xyz, labels, levels, plane_n, plane_d, slope_range_deg, min_width_m: float):

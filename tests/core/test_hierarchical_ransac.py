@@ -205,3 +205,23 @@ def test_small_hip_and_gable_roofs_get_all_their_faces():
             found, n_true = found + q.found, n_true + q.n_true
             correct, n_fitted = correct + q.correct, n_fitted + q.n_fitted
     assert found / n_true >= 0.92 and correct / n_fitted >= 0.95, (found, n_true, correct, n_fitted)
+
+
+def test_refit_of_all_planes_at_once_matches_per_plane_fits():
+    from roofrecon.core.plane_cleanup import refit_all
+
+    rng = np.random.default_rng(3)
+    normals = np.array([[0.0, 0.5, 0.866], [0.0, 0.0, 1.0], [0.4, 0.0, 0.9165]])
+    xy = rng.uniform(-10, 10, (3000, 2))
+    labels = rng.integers(0, 3, 3000)
+    z = -(normals[labels, 0] * xy[:, 0] + normals[labels, 1] * xy[:, 1] + 2.0 * labels) / normals[labels, 2]
+    xyz = np.column_stack([xy, z + rng.normal(0, 0.1, 3000)])
+    strip = (labels == 0) & (xy[:, 0] > 8.0)
+    xyz[strip, 2] -= 1.5  # a drooping edge: tilts a least-squares fit, not the weighted one
+    plain_n, plain_d = refit_all(xyz, labels)
+    for k in range(3):
+        n, d = fit_plane_svd(xyz[labels == k])
+        assert np.abs(plain_n[k] - n).max() < 1e-9 and abs(plain_d[k] - d) < 1e-6
+    robust_n, _ = refit_all(xyz, labels, None, RansacParameters())
+    assert _angle_deg(robust_n[0], normals[0]) < 0.5 * _angle_deg(plain_n[0], normals[0])
+    assert all(_angle_deg(robust_n[k], normals[k] / np.linalg.norm(normals[k])) < 1.0 for k in (1, 2))

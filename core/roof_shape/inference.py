@@ -104,7 +104,7 @@ def _segment_cluster(torch, net, xyz, rgb, budget, thinning_cell_m) -> np.ndarra
         feats = torch.from_numpy(np.stack([s.features for s in sfs]))
         knn = torch.from_numpy(np.stack([s.knn for s in sfs]))
         dil = torch.from_numpy(np.stack([s.knn_dilated for s in sfs]))
-        with torch.no_grad():
+        with torch.inference_mode():
             prob = torch.softmax(net(feats, knn, dil), dim=-1).numpy()
         for t, p in zip(batch, prob):
             w = _tile_weight(xyz[t, :2])
@@ -164,8 +164,9 @@ def segment_roof_shapes(xyz: np.ndarray, cluster_id: np.ndarray, rgb: Optional[n
     if model is None:
         from .model_file import load_roof_shape_model
         model = load_roof_shape_model()
-    net = model.net
-    net.eval()
+    from .network import FoldedRoofShapeNet
+    model.net.eval()
+    net = FoldedRoofShapeNet(model.net)
     threads = torch.get_num_threads() if threads is None else max(int(threads), 1)
     budget = model.points_per_sample
     thinning = model.thinning_cell_m

@@ -8,9 +8,12 @@ local geometry, which plain PointNet lacks and roof shape depends on:
 - a dilated max pool of the mixed features over a wider neighbourhood (like a
   second PointNet++ set-abstraction scale, without its sampling cost on CPU).
 Neighbour indices come precomputed (features.sample_features, cKDTree) so a forward
-pass is matrix products and gathers only.
+pass is matrix products and gathers only. Inference runs FoldedRoofShapeNet: the same network in
+eval mode with its batch norms folded into the linear layers, on oneDNN.
 """
 from __future__ import annotations
+
+from typing import Tuple
 
 import torch
 from torch import nn
@@ -72,6 +75,80 @@ class RoofShapeNet(nn.Module):
         y = (torch.cat([local, point], dim=-1).reshape(b * n, -1) @ torch.cat([w_local, w_point], dim=1).t())
         y = (y.reshape(b, n, -1) + (glob @ w_glob.t()) + first.bias).reshape(b * n, -1)
         return self.head[1:](self.head[0][1:](y)).reshape(b, n, -1)
+
+
+def _fold(linear: nn.Linear, bn: nn.BatchNorm1d) -> Tuple[torch.Tensor, torch.Tensor]:
+    """Weight and bias of linear followed by bn in eval mode, as one linear layer."""
+    scale = bn.weight / torch.sqrt(bn.running_var + bn.eps)
+    return ((linear.weight * scale[:, None]).detach().contiguous(),
+            ((linear.bias - bn.running_mean) * scale + bn.bias).detach().contiguous())
+
+
+def _fold_mlp(seq: nn.Sequential):
+    """(weight, bias) per Linear + BatchNorm1d + ReLU triple of an _mlp."""
+    return [_fold(seq[i], seq[i + 1]) for i in range(0, len(seq), 3)]
+
+
+def _max_over_neighbours(x: torch.Tensor) -> torch.Tensor:
+    """amax over dim 2 of (B, N, K, C) by halving K: 3x faster than amax for narrow C on CPU."""
+    while x.shape[2] > 1 and x.shape[2] % 2 == 0:
+        half = x.shape[2] // 2
+        x = torch.maximum(x[:, :, :half], x[:, :, half:])
+    return x.amax(dim=2)
+
+
+class FoldedRoofShapeNet:
+    """RoofShapeNet's eval-mode forward with each Linear + BatchNorm1d folded into one linear layer
+    and the layers run on oneDNN (torch's mkldnn tensors) where torch has it: 3x faster than its
+    BLAS on these narrow layers (and OpenBLAS may not know the CPU). Logits match the module's to
+    float32 rounding. Read-only once built: threads can share one."""
+
+    def __init__(self, net: RoofShapeNet):
+        self.mkldnn = bool(torch.backends.mkldnn.is_available())
+        with torch.no_grad():
+            self.point, self.edge, self.mix, self.wide = (
+                _fold_mlp(net.point_mlp), _fold_mlp(net.edge_mlp), _fold_mlp(net.mix), _fold_mlp(net.wide))
+            (w1, b1), = _fold_mlp(net.head[0])
+            c = self.wide[-1][0].shape[0]
+            w_local, self.w_glob, w_point = w1.split([c, c, w1.shape[1] - 2 * c], dim=1)
+            self.w_glob = self.w_glob.t().contiguous()
+            # the global feature's product is taken once per sample and added before the ReLU
+            self.head_first = [(torch.cat([w_local, w_point], dim=1).contiguous(), b1)]
+            self.head_rest = _fold_mlp(net.head[2]) + [(net.head[3].weight.detach().contiguous(),
+                                                   net.head[3].bias.detach().contiguous())]
+        if self.mkldnn:
+            for name in ("point", "edge", "mix", "wide", "head_first", "head_rest"):
+                setattr(self, name, [(w.to_mkldnn(), b.to_mkldnn()) for w, b in getattr(self, name)])
+
+    def _layers(self, layers, x: torch.Tensor, relu_last: bool = True) -> torch.Tensor:
+        """Dense (R, C) through linear layers, ReLU after each (but the last if not relu_last)."""
+        if self.mkldnn:
+            x = x.to_mkldnn()
+        for i, (w, b) in enumerate(layers):  # loop over layers
+            x = torch._C._nn.mkldnn_linear(x, w, b) if self.mkldnn else torch.addmm(b, x, w.t())
+            if relu_last or i < len(layers) - 1:
+                x = torch.relu(x)
+        return x.to_dense() if self.mkldnn else x
+
+    def __call__(self, features: torch.Tensor, knn: torch.Tensor, knn_dilated: torch.Tensor) -> torch.Tensor:
+        """As RoofShapeNet.forward in eval mode: features (B, N, C), knn (B, N, K), knn_dilated
+        (B, N, Kd) -> logits (B, N, 4)."""
+        b, n, _ = features.shape
+        offset = (torch.arange(b) * n).view(b, 1, 1)
+        knn = (knn + offset).reshape(-1)
+        dilated = (knn_dilated + offset).reshape(-1)
+        point = self._layers(self.point, features.reshape(b * n, -1))
+        geom = torch.cat([features[..., 0:3] * EDGE_OFFSET_SCALE, features[..., 3:6]], dim=-1).reshape(b * n, -1)
+        edges = torch.index_select(geom, 0, knn).view(b * n, -1, geom.shape[-1]) - geom.unsqueeze(1)
+        edge = self._layers(self.edge, edges.reshape(-1, geom.shape[-1]))
+        edge = _max_over_neighbours(edge.view(b, n, -1, edge.shape[-1])).reshape(b * n, -1)
+        mixed = self._layers(self.mix, torch.cat([point, edge], dim=-1))
+        wide = torch.index_select(mixed, 0, dilated).view(b * n, -1, mixed.shape[-1]).amax(dim=1)
+        local = self._layers(self.wide, torch.cat([mixed, wide], dim=-1))
+        glob = local.view(b, n, -1).amax(dim=1, keepdim=True) @ self.w_glob
+        y = self._layers(self.head_first, torch.cat([local, point], dim=-1), relu_last=False)
+        y = torch.relu(y.view(b, n, -1) + glob).reshape(b * n, -1)
+        return self._layers(self.head_rest, y, relu_last=False).view(b, n, -1)
 
 
 def count_parameters(net: nn.Module) -> int:

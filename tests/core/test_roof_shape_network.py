@@ -14,7 +14,7 @@ from roofrecon.core.roof_shape import (  # noqa: E402
     load_roof_shape_model, save_roof_shape_model, synthesize_training_roofs, train_roof_shape_model)
 from roofrecon.core.roof_shape import features as F  # noqa: E402
 from roofrecon.core.roof_shape.model_file import SHIPPED_MODEL  # noqa: E402
-from roofrecon.core.roof_shape.network import RoofShapeNet, count_parameters  # noqa: E402
+from roofrecon.core.roof_shape.network import FoldedRoofShapeNet, RoofShapeNet, count_parameters  # noqa: E402
 
 
 def _sample(n=300, seed=0):
@@ -39,6 +39,26 @@ def test_per_point_output_follows_the_points_when_they_are_shuffled():
     shuffled = run(sf.features[perm], inverse[sf.knn[perm]], inverse[sf.knn_dilated[perm]]).numpy()
     np.testing.assert_allclose(shuffled, out[perm], atol=1e-5)
     assert count_parameters(net) < 1_000_000
+
+
+def test_folded_network_gives_the_module_logits():
+    model = load_roof_shape_model()
+    net = model.net.eval()
+    with torch.no_grad():  # batch norm statistics away from (0, 1), so a wrong fold shows
+        for m in net.modules():
+            if isinstance(m, torch.nn.BatchNorm1d):
+                m.running_mean.add_(0.3)
+                m.running_var.mul_(2.0)
+    rng = np.random.default_rng(2)
+    for b, n in ((1, 37), (3, 200)):
+        feats = torch.from_numpy(rng.normal(0, 0.5, (b, n, F.N_FEATURES)).astype(np.float32))
+        knn = torch.from_numpy(rng.integers(0, n, (b, n, F.K_SMALL)))
+        dil = torch.from_numpy(rng.integers(0, n, (b, n, F.K_LARGE // F.DILATION)))
+        with torch.no_grad():
+            expected = net(feats, knn, dil).numpy()
+        got = FoldedRoofShapeNet(net)(feats, knn, dil).numpy()
+        assert got.shape == (b, n, 4) and np.abs(expected).max() > 0.1, np.abs(expected).max()
+        np.testing.assert_allclose(got, expected, atol=1e-4 * np.abs(expected).max())
 
 
 def test_features_keep_slope_whatever_the_sample_size():

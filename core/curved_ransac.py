@@ -198,6 +198,11 @@ def curved_ransac(xyz: np.ndarray, normals, kind: str, params: RansacParameters,
         if arc_extent_deg(pts[inl], kind, model) < params.curved_min_arc_deg:
             failures += 1  # a barely bent patch across several vaults or a flat part, not a curved roof
             continue
+        same = same_roof(kind, model, models)
+        if same >= 0:  # the smeared base of a fitted dome (or eave of a vault) is that roof, not a second one
+            labels[remaining[inl]] = same
+            remaining = np.delete(remaining, inl)
+            continue
         labels[remaining[inl]] = len(found)
         found.append(_describe(pts[inl], kind, model))
         models.append(model)
@@ -209,6 +214,23 @@ def curved_ransac(xyz: np.ndarray, normals, kind: str, params: RansacParameters,
         close = dist[np.arange(len(remaining)), j] < 1.5 * params.distance_threshold_m
         labels[remaining[close]] = j[close]
     return labels, found
+
+
+def same_roof(kind, model, models, max_axis_angle_deg: float = 20.0) -> int:
+    """Index of the fitted primitive whose plan footprint holds the new one's centre (sphere) or axis
+    (a parallel cylinder), -1 if none: two curved roofs of one building stand side by side."""
+    for j, m in enumerate(models):
+        if kind == "sphere":
+            if np.hypot(*(model[0][:2] - m[0][:2])) < m[1]:
+                return j
+            continue
+        axis = m[0][:2] / max(np.linalg.norm(m[0][:2]), 1e-9)
+        if abs(float(_unit(model[0]) @ _unit(m[0]))) < np.cos(np.radians(max_axis_angle_deg)):
+            continue
+        v = model[1][:2] - m[1][:2]
+        if abs(float(v[0] * axis[1] - v[1] * axis[0])) < m[2]:
+            return j
+    return -1
 
 
 def _best_curved_hypothesis(pts, nrm, normals, remaining, kind, params, rng, weighted, deadline):

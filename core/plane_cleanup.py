@@ -21,9 +21,12 @@ def plane_moments(xyz, labels, k, weights=None):
     lab, p = labels[sel], xyz[sel]
     w = np.ones(len(p)) if weights is None else weights[sel]
     count = np.bincount(lab, w, minlength=k).astype(float)
-    s1 = np.stack([np.bincount(lab, w * p[:, i], minlength=k) for i in range(3)], axis=1)
+    # one bincount per moment: the index runs over (plane, component)
+    s1 = np.bincount((lab[:, None] * 3 + np.arange(3)).reshape(-1), (p * w[:, None]).reshape(-1),
+                     minlength=3 * k).reshape(k, 3)
     outer = (p[:, :, None] * p[:, None, :]).reshape(-1, 9) * w[:, None]
-    s2 = np.stack([np.bincount(lab, outer[:, i], minlength=k) for i in range(9)], axis=1).reshape(k, 3, 3)
+    s2 = np.bincount((lab[:, None] * 9 + np.arange(9)).reshape(-1), outer.reshape(-1),
+                     minlength=9 * k).reshape(k, 3, 3)
     return count, s1, s2
 
 

@@ -115,3 +115,24 @@ def test_a_barely_bent_roof_is_a_plane_not_a_vault():
     pid, prims = fit_roof_primitives(xyz + OFFSET, np.zeros(len(xyz), int), np.full(len(xyz), 2), seed=3)
     assert [p.kind for p in prims] == ["plane"]
     assert np.mean(pid >= 0) > 0.8
+
+
+def test_a_domes_smeared_base_is_part_of_the_dome_and_two_vaults_stay_two():
+    from roofrecon.core.curved_ransac import same_roof
+
+    dome_model = (np.array([0.0, 0.0, 3.0]), 2.6)
+    # smoothing drags a small dome's rim down the walls, and a lower sphere of about the same centre fits it
+    assert same_roof("sphere", (np.array([0.1, -0.05, 0.1]), 2.9), [dome_model]) == 0
+    assert same_roof("sphere", (np.array([8.0, 0.0, 3.0]), 2.6), [dome_model]) == -1
+    vault_model = (np.array([1.0, 0.0, 0.0]), np.array([0.0, 0.0, 0.0]), 6.0)
+    eave = (np.array([0.99, 0.1, 0.0]), np.array([5.0, 2.0, -1.0]), 7.0)
+    beside = (np.array([1.0, 0.0, 0.0]), np.array([3.0, 8.5, 0.0]), 6.0)
+    across = (np.array([0.0, 1.0, 0.0]), np.array([0.0, 0.0, 0.0]), 6.0)
+    assert same_roof("cylinder", eave, [vault_model]) == 0
+    assert same_roof("cylinder", beside, [vault_model]) == -1
+    assert same_roof("cylinder", across, [vault_model]) == -1
+    # two vaults side by side are two roofs
+    a, axis = vault(5, radius=6.0, chord=8.0, length=20.0, azimuth_deg=0.0, noise=0.1)
+    b = a + [0.0, 8.5, 0.0]
+    pid, prims = fit_roof_primitives(np.concatenate([a, b]) + OFFSET, np.zeros(2 * len(a)), np.full(2 * len(a), 2))
+    assert sum(p.kind == "cylinder" for p in prims) == 2

@@ -295,7 +295,9 @@ def extract_planes(xyz, normals, rgb, active, params: RansacParameters, rng: np.
             continue
         biggest = inl[parts == keep[int(np.argmax(sizes[keep]))]]
         n, d = fit_plane_svd(pts[biggest])
-        if not slope_ok(n[2], (0.0, slope_range_deg[1])):
+        # the refit may be up to twice as steep as the hypotheses (a small flat roof whose eaves the
+        # smoothing dragged down refits 7-10 deg steep), never steeper than a roof
+        if not slope_ok(n[2], (0.0, min(2.0 * slope_range_deg[1], params.max_slope_deg))):
             failures += 1  # a wall or smeared edge, not a roof (the lower bound only guides hypotheses)
             continue
         if np.mean((pts[biggest] @ n + d) ** 2) > max_mse_m2:

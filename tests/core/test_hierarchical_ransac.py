@@ -225,3 +225,14 @@ def test_refit_of_all_planes_at_once_matches_per_plane_fits():
     robust_n, _ = refit_all(xyz, labels, None, RansacParameters())
     assert _angle_deg(robust_n[0], normals[0]) < 0.5 * _angle_deg(plain_n[0], normals[0])
     assert all(_angle_deg(robust_n[k], normals[k] / np.linalg.norm(normals[k])) < 1.0 for k in (1, 2))
+
+
+def test_a_small_flat_roof_with_drooping_eaves_is_one_flat_plane():
+    # the smoothing domes a small flat roof (eaves dragged down, unevenly): least squares on the
+    # points near a level plane tilts it past the flat limit, yet it is one flat roof
+    rng = np.random.default_rng(7)
+    xy = rng.uniform([0.0, 0.0], [5.0, 6.0], (180, 2))
+    dome = 0.06 * ((xy[:, 0] - 1.5) ** 2 + (xy[:, 1] - 3.0) ** 2)
+    xyz = np.column_stack([xy, 10.0 - dome + rng.normal(0.0, 0.08, 180)]) + OFFSET
+    pid, prims = fit_roof_primitives(xyz, np.zeros(180, int), np.zeros(180, int), seed=2)
+    assert len(prims) == 1 and prims[0].roof_shape == 0 and (pid == 0).mean() > 0.8

@@ -113,11 +113,22 @@ def smallest_eigenvectors(cov: np.ndarray) -> np.ndarray:
     return out
 
 
-def _upward_normals(local: np.ndarray, idx: np.ndarray) -> np.ndarray:
-    nb = local[idx]
-    nb = nb - nb.mean(axis=1, keepdims=True)
-    normals = smallest_eigenvectors(np.matmul(nb.transpose(0, 2, 1), nb))  # matmul: 3x faster than einsum
-    return normals * np.where(normals[:, 2:3] < 0, -1.0, 1.0)
+def _upward_normals(local: np.ndarray, idx: np.ndarray,
+                    k_small: int = K_SMALL) -> Tuple[np.ndarray, np.ndarray]:
+    """Upward normals from the first k_small and from all neighbours in idx (nearest first), with one
+    gather: the small neighbourhood's moments are a prefix of the large one's."""
+    n, k = idx.shape
+    nb = local[idx] - local[:, None]   # offsets from the point: moments well conditioned without a mean pass
+    first, rest = nb[:, :k_small], nb[:, k_small:]
+    m2_small = np.matmul(first.transpose(0, 2, 1), first)  # matmul: 3x faster than einsum
+    m2_large = m2_small + np.matmul(rest.transpose(0, 2, 1), rest)
+    m1_small = first.sum(axis=1)
+    m1_large = m1_small + rest.sum(axis=1)
+    cov = np.concatenate([m2_small - m1_small[:, :, None] * m1_small[:, None, :] / k_small,
+                          m2_large - m1_large[:, :, None] * m1_large[:, None, :] / k])
+    normals = smallest_eigenvectors(cov)
+    normals *= np.where(normals[:, 2:3] < 0, -1.0, 1.0)
+    return normals[:n], normals[n:]
 
 
 def cluster_neighbourhoods(xyz: np.ndarray) -> Neighbourhoods:
@@ -142,8 +153,7 @@ def cluster_neighbourhoods(xyz: np.ndarray) -> Neighbourhoods:
         if k < K_LARGE:  # tiny clusters: repeat the farthest neighbour to keep shapes fixed
             idx = np.concatenate([idx, np.repeat(idx[:, -1:], K_LARGE - k, axis=1)], axis=1)
         knn[start:stop] = idx
-        normals_small[start:stop] = _upward_normals(local, idx[:, :K_SMALL])
-        normals_large[start:stop] = _upward_normals(local, idx)
+        normals_small[start:stop], normals_large[start:stop] = _upward_normals(local, idx)
     return Neighbourhoods(knn, normals_small, normals_large, coarse_geometry(local))
 
 
@@ -197,13 +207,14 @@ def sample_features(xyz: np.ndarray, rgb: Optional[np.ndarray], nbhd: Neighbourh
     if rgb is not None:
         feats[:, 9:12] = np.asarray(rgb, np.float32)[sample]
         feats[:, 12] = 1.0
-    # Global neighbour ids -> positions in the (sorted) sample, without an O(cluster) map per tile.
-    glob = nbhd.knn[sample].astype(np.int64)
+    glob = nbhd.knn[sample]
     if n == n_all:
-        knn = glob
-    else:
-        pos = np.minimum(np.searchsorted(sample, glob), n - 1)
-        knn = np.where(sample[pos] == glob, pos, np.arange(n)[:, None])
+        knn = glob.astype(np.int64)
+    else:  # global neighbour ids -> positions in the sample (-1: outside), 10x faster than searchsorted
+        pos = np.full(n_all, -1, np.int64)
+        pos[sample] = np.arange(n)
+        knn = pos[glob]
+        knn = np.where(knn < 0, np.arange(n)[:, None], knn)
     return SampleFeatures(feats, np.ascontiguousarray(knn[:, :K_SMALL]),
                           np.ascontiguousarray(knn[:, ::DILATION][:, :K_LARGE // DILATION]))
 

@@ -13,6 +13,7 @@ from concurrent.futures import ThreadPoolExecutor, as_completed
 from typing import List, Optional, Tuple
 
 import numpy as np
+from scipy.sparse import csr_matrix
 from scipy.spatial import cKDTree
 
 from ..errors import RoofReconError
@@ -116,8 +117,11 @@ def _segment_cluster(torch, net, xyz, rgb, budget, thinning_cell_m) -> np.ndarra
     total = np.bincount(members, weights=np.concatenate(weights), minlength=n)
     votes = np.column_stack([np.bincount(members, weights=weighted[:, k], minlength=n) for k in range(4)])
     votes = votes / np.maximum(total, 1e-12)[:, None]
-    for _ in range(SMOOTHING_PASSES):  # roofs are piecewise one shape: average votes over neighbours
-        votes = votes[nbhd.knn].mean(axis=1)
+    # Roofs are piecewise one shape: average votes over neighbours (a sparse product: no (n, k, 4) gather).
+    k = nbhd.knn.shape[1]
+    mean = csr_matrix((np.full(n * k, 1.0 / k), nbhd.knn.reshape(-1), np.arange(0, n * k + 1, k)), shape=(n, n))
+    for _ in range(SMOOTHING_PASSES):
+        votes = mean @ votes
     return votes
 
 

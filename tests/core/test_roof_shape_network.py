@@ -89,6 +89,26 @@ def test_closed_form_normals_match_lapack_and_isotropic_neighbourhoods_point_up(
                                [[0, 0, 1], [0, 0, 1]], atol=1e-12)
 
 
+def test_cluster_normals_and_sample_neighbours_match_brute_force():
+    rng = np.random.default_rng(9)
+    xy = rng.uniform(0, 12, (400, 2))
+    xyz = np.column_stack([xy, 0.4 * xy[:, 0] + 0.1 * xy[:, 1] ** 1.5 + rng.normal(0, 0.1, 400)]) + 5e5
+    nbhd = F.cluster_neighbourhoods(xyz)
+    local = xyz - xyz.mean(axis=0)
+    order = np.argsort(((local[:, None] - local[None]) ** 2).sum(-1), axis=1, kind="stable")
+    np.testing.assert_array_equal(nbhd.knn, order[:, :F.K_LARGE])
+    for k, got in ((F.K_SMALL, nbhd.normals_small), (F.K_LARGE, nbhd.normals_large)):
+        nb = local[order[:, :k]] - local[order[:, :k]].mean(axis=1, keepdims=True)
+        normal = np.linalg.eigh(np.matmul(nb.transpose(0, 2, 1), nb))[1][:, :, 0]
+        normal *= np.sign(normal[:, 2:3])
+        np.testing.assert_allclose(got, normal, atol=1e-9)
+    sample = np.sort(rng.choice(400, 150, replace=False))
+    sf = F.sample_features(xyz, None, nbhd, sample)
+    inside = np.isin(order[sample, :F.K_SMALL], sample)
+    np.testing.assert_array_equal(sample[sf.knn][inside], order[sample, :F.K_SMALL][inside])
+    np.testing.assert_array_equal(sf.knn[~inside], np.nonzero(~inside)[0])  # outside: the point itself
+
+
 def test_thinning_keeps_one_point_per_plan_cell():
     rng = np.random.default_rng(8)
     xy = rng.uniform(0, 20, (4000, 2))

@@ -7,8 +7,10 @@ and on real lidar from ../shared/data.
 Prints Markdown tables and writes bench_output/bench_models.json. Modes:
 - "truth primitives": the scene's true clusters, plane labels and face parameters (stages 7-8 alone);
 - "RANSAC primitives": the true clusters and roof shapes, primitives from fit_roof_primitives;
-- lidar (IGN LiDAR HD sample): class-6 points clustered on a 1 m grid, RANSAC primitives, DTM from
-  class 2; footprints scored against the BD TOPO outlines.
+- lidar (../shared/data): class-6 points clustered on a 1 m grid, RANSAC primitives, DTM from
+  class 2; footprints scored against the BD TOPO / BAG outlines.
+RANSAC runs with the thresholds "Fit roof primitives" uses by default: tightened for clouds whose
+measured roof noise is below the satellite level (core/roof_noise.py; roof_noise_m in the table).
 """
 from __future__ import annotations
 
@@ -29,6 +31,8 @@ if not os.path.exists(os.path.join(REPO, ".build", "plugins", "roofrecon")):
 from roofrecon.core.building_model import build_building_models, solid_is_closed  # noqa: E402
 from roofrecon.core.building_solid import solid_problems  # noqa: E402
 from roofrecon.core.primitives import RoofPrimitive, plane_slope_azimuth  # noqa: E402
+from roofrecon.core.ransac_parameters import RansacParameters  # noqa: E402
+from roofrecon.core.roof_noise import parameters_for_cloud  # noqa: E402
 
 
 def _iou(a, b) -> float:
@@ -135,7 +139,8 @@ def synthetic(args) -> list:
     rows.append(("synthetic, truth primitives", row))
     shape = cloud.extra[TRUTH_ROOF_SHAPE].astype(np.uint8)
     t = time.perf_counter()
-    pid, prims = fit_roof_primitives(cloud.xyz, cid, shape, cloud.rgb, seed=args.seed)
+    params, noise = parameters_for_cloud(RansacParameters(), cloud.xyz, cid, shape, args.seed)
+    pid, prims = fit_roof_primitives(cloud.xyz, cid, shape, cloud.rgb, params=params, seed=args.seed)
     t_fit = time.perf_counter() - t
     t, cpu = time.perf_counter(), time.process_time()
     faces, models = build_building_models(cloud.xyz, cid, pid, prims, scene.truth_dtm)
@@ -143,6 +148,7 @@ def synthetic(args) -> list:
     row = score(faces, models, prims, truth_fp, seconds, (cloud.xyz, cid, pid))
     row["cpu_seconds"] = cpu
     row["ransac_seconds"] = t_fit
+    row["roof_noise_m"], row["inlier_threshold_m"] = noise, params.distance_threshold_m
     row.update(dsm_error(models, scene.truth_dsm, scene.truth_mask))
     rows.append(("synthetic, RANSAC primitives", row))
     return rows
@@ -198,7 +204,9 @@ def lidar(args) -> list:
         cloud = read_point_cloud(os.path.join(data, laz), require_crs=False)
         dtm, cid = _lidar_inputs(cloud)
         t = time.perf_counter()
-        pid, prims = fit_roof_primitives(cloud.xyz, cid, np.ones(len(cloud), np.uint8), cloud.rgb, seed=args.seed)
+        shape = np.ones(len(cloud), np.uint8)
+        params, noise = parameters_for_cloud(RansacParameters(), cloud.xyz, cid, shape, args.seed)
+        pid, prims = fit_roof_primitives(cloud.xyz, cid, shape, cloud.rgb, params=params, seed=args.seed)
         t_fit = time.perf_counter() - t
         t, cpu = time.perf_counter(), time.process_time()
         faces, models = build_building_models(cloud.xyz, cid, pid, prims, dtm)
@@ -214,6 +222,7 @@ def lidar(args) -> list:
         row = score(faces, models, prims, matched, seconds, (cloud.xyz, cid, pid))
         row["ransac_seconds"] = t_fit
         row["cpu_seconds"] = cpu
+        row["roof_noise_m"], row["inlier_threshold_m"] = noise, params.distance_threshold_m
         if truth:
             row["scene_footprint_iou"] = _iou(unary_union([m.footprint for m in models if not m.footprint.is_empty]),
                                               unary_union(truth))
@@ -231,6 +240,7 @@ def main():
     keys = ["buildings", "ok", "fallback", "failed", "closed_share", "closed_share_all_lods", "valid_share", "faces",
             "face_within_primitive_rmse_share", "median_face_rmse_m", "median_model_rmse_m",
             "median_footprint_iou", "footprint_iou_ge_085_share", "scene_footprint_iou", "dsm_rmse_m",
+            "roof_noise_m", "inlier_threshold_m",
             "dsm_le68_m", "seconds", "cpu_seconds"]
     print("| scene | " + " | ".join(keys) + " |")
     print("|---" * (len(keys) + 1) + "|")

@@ -206,7 +206,13 @@ def run_pipeline(cloud, mask, seed: int, roof_models: Optional[dict] = None,
         out.roof_shape = roof_shape[:n_orig]
 
     fit = core_function("roof_primitives", "fit_roof_primitives")
-    fitted = log.run("6 primitives (hierarchical RANSAC)", fit, pxyz, pcid, roof_shape, prgb, seed=seed)
+    adapt = core_function("roof_noise", "parameters_for_cloud")
+    kwargs = {}
+    if adapt is not None and fit is not None:  # as "Fit roof primitives" does by default
+        kwargs["params"], noise = adapt(core_function("ransac_parameters", "RansacParameters")(), pxyz, pcid,
+                                        roof_shape, seed)
+        log.note(f"roof noise {noise:.3f} m: inlier threshold {kwargs['params'].distance_threshold_m:.2f} m")
+    fitted = log.run("6 primitives (hierarchical RANSAC)", fit, pxyz, pcid, roof_shape, prgb, seed=seed, **kwargs)
     build = core_function("building_model", "build_building_models")
     triangles_of = core_function("building_model", "model_triangles")
     if fitted is None or dtm is None:

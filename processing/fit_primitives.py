@@ -5,6 +5,7 @@ import numpy as np
 from qgis.core import (
     QgsGeometry,
     QgsProcessingException,
+    QgsProcessingParameterBoolean,
     QgsProcessingParameterEnum,
     QgsProcessingParameterFeatureSink,
     QgsProcessingParameterNumber,
@@ -21,10 +22,12 @@ from . import common
 from ..core.point_cloud import CLUSTER_ID, PRIMITIVE_ID, ROOF_SHAPE, ROOF_SHAPES
 from ..core.primitive_records import primitive_record
 from ..core.ransac_parameters import RansacParameters
+from ..core.roof_noise import parameters_for_cloud
 from ..core.roof_primitives import METHODS, fit_roof_primitives
 from ..qgis_compat import WKB_POLYGON
 
 METHOD = "METHOD"
+ADAPT_TO_NOISE = "ADAPT_TO_NOISE"
 # (parameter name, RansacParameters field, label, type, minimum, maximum)
 NUMBERS = [
     ("DISTANCE_THRESHOLD", "distance_threshold_m", "Inlier distance threshold (m)", float, 0.01, 10.0),
@@ -66,7 +69,10 @@ class FitPrimitivesAlgorithm(common.RoofReconAlgorithm):
             "RMSE, inlier count, pyramid level; geometry: convex hull of its points). METHOD also offers "
             "the baselines the paper compares with. The defaults suit satellite clouds after 'Smooth and "
             "fill roofs'; for unsmoothed clouds use a threshold of about 0.8 m (distance sigma 0.5 m, MSE "
-            "0.25 m²), for airborne lidar about 0.15 m (sigma 0.1 m, MSE 0.01 m²). Same seed, same result.")
+            "0.25 m²). With 'Tighten thresholds for clean clouds' (on by default) the roofs' noise is "
+            "measured (spread about the dominant plane of 12 m roof patches) and, below 0.06 m, the threshold, "
+            "distance sigma and MSE are scaled down with it, to 0.3 times at most: airborne lidar gets "
+            "about 0.15 m, so dormers and chimneys become primitives of their own. Same seed, same result.")
 
     def initAlgorithm(self, config=None):
         common.add_points_parameter(self, "Labelled building points with cluster_id and roof_shape (LAS/LAZ)")
@@ -77,6 +83,8 @@ class FitPrimitivesAlgorithm(common.RoofReconAlgorithm):
             number = QgsProcessingParameterNumber.Double if kind is float else QgsProcessingParameterNumber.Integer
             self.addParameter(QgsProcessingParameterNumber(name, self.tr(label), number,
                                                            getattr(defaults, attr), minValue=lo, maxValue=hi))
+        self.addParameter(QgsProcessingParameterBoolean(
+            ADAPT_TO_NOISE, self.tr("Tighten thresholds for clean clouds (measured roof noise)"), True))
         common.add_seed_parameter(self)
         common.add_points_destination(self, "Points with primitive_id")
         self.addParameter(QgsProcessingParameterFeatureSink(common.PRIMITIVES, self.tr("Roof primitives")))
@@ -94,10 +102,19 @@ class FitPrimitivesAlgorithm(common.RoofReconAlgorithm):
         if params.min_radius_m > params.max_radius_m:
             raise QgsProcessingException(self.tr("The minimum radius is larger than the maximum radius"))
         method = METHODS[self.parameterAsEnum(parameters, METHOD, context)]
+        seed = self.parameterAsInt(parameters, common.SEED, context)
+        if self.parameterAsBoolean(parameters, ADAPT_TO_NOISE, context):
+            adapted, noise = parameters_for_cloud(params, cloud.xyz, cloud.extra[CLUSTER_ID], cloud.extra[ROOF_SHAPE],
+                                                  seed)
+            if adapted is not params:
+                feedback.pushInfo(self.tr("Roof noise {:.3f} m: inlier threshold {:.2f} m, distance sigma {:.2f} m, "
+                                          "plane MSE {:.4f} m²").format(noise, adapted.distance_threshold_m,
+                                                                        adapted.sigma_dis_m, adapted.max_plane_mse_m2))
+            params = adapted
         with common.core_errors():
             primitive_id, primitives = fit_roof_primitives(
                 cloud.xyz, cloud.extra[CLUSTER_ID], cloud.extra[ROOF_SHAPE], cloud.rgb, params=params,
-                seed=self.parameterAsInt(parameters, common.SEED, context), method=method,
+                seed=seed, method=method,
                 progress=common.core_progress(feedback).part(0.0, 0.9))
         feedback.pushInfo(self.tr("{} primitives; {:.1f} % of the labelled points fitted").format(
             len(primitives), 100.0 * np.mean(primitive_id[cloud.extra[ROOF_SHAPE] < 4] >= 0)

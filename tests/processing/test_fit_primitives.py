@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import subprocess
 
 import numpy as np
@@ -83,6 +84,42 @@ def test_missing_labels_are_refused(roofrecon_provider, tmp_path):
     with pytest.raises(QgsProcessingException, match="cluster_id"):
         processing.run("roofrecon:fitprimitives", {"POINTS": path, "OUTPUT_POINTS": str(tmp_path / "o.laz"),
                                                    "PRIMITIVES": "memory:"})
+
+
+def test_thresholds_tighten_for_a_lidar_clean_roof(roofrecon_provider, tmp_path):
+    """A flat roof with a slab 0.45 m higher in 0.02 m noise: with the measured noise (the default) the
+    slab is a primitive of its own and the log names the tightened threshold; without it, not."""
+    import processing
+    from qgis.core import QgsProcessingFeedback
+
+    from roofrecon.core.point_cloud import CLUSTER_ID, ROOF_SHAPE, PointCloud
+    from roofrecon.core.point_cloud_io import read_point_cloud, write_point_cloud
+
+    rng = np.random.default_rng(4)
+    xy = rng.random((6000, 2)) * 20.0 + [500_000.0, 6_600_000.0]
+    slab = (np.abs(xy - xy.min(axis=0) - 10.0) < 3.0).all(axis=1)
+    cloud = PointCloud(np.c_[xy, 10.0 + 0.45 * slab + rng.normal(0, 0.02, len(xy))])
+    cloud = cloud.with_dimension(CLUSTER_ID, np.zeros(len(xy), np.int32))
+    cloud = cloud.with_dimension(ROOF_SHAPE, np.zeros(len(xy), np.uint8))
+    path = write_point_cloud(str(tmp_path / "lidar.laz"), cloud)
+
+    class Log(QgsProcessingFeedback):
+        text = ""
+
+        def pushInfo(self, info):
+            Log.text += info + "\n"
+
+    slab_alone = {}
+    for adapt in (True, False):
+        out = processing.run("roofrecon:fitprimitives", {
+            "POINTS": path, "ADAPT_TO_NOISE": adapt, "OUTPUT_POINTS": str(tmp_path / f"o{adapt}.laz"),
+            "PRIMITIVES": "memory:"}, feedback=Log())
+        pid = read_point_cloud(out["OUTPUT_POINTS"]).extra["primitive_id"]
+        main = np.bincount(pid[slab & (pid >= 0)]).argmax()
+        slab_alone[adapt] = np.mean(pid[~slab] == main) < 0.02
+    assert slab_alone == {True: True, False: False}
+    used = re.findall(r"inlier threshold ([0-9.]+) m", Log.text)
+    assert len(used) == 1 and float(used[0]) < 0.2  # logged once: the run without adaptation keeps 0.5
 
 
 def test_in_a_model_over_two_tiles(one_step_model, tmp_path):

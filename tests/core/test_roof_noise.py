@@ -1,0 +1,74 @@
+"""Roof noise measured on the points, and RANSAC thresholds tightened for clean (lidar-like) clouds."""
+from __future__ import annotations
+
+import importlib.util
+from pathlib import Path
+
+import numpy as np
+
+from roofrecon.core.ransac_parameters import RansacParameters
+from roofrecon.core.roof_noise import (MIN_THRESHOLD_FACTOR, dominant_plane_noise_m, parameters_for_cloud,
+                                       roof_noise_m, thresholds_for_noise)
+from roofrecon.core.roof_primitives import fit_roof_primitives
+
+
+def _known_roofs():
+    spec = importlib.util.spec_from_file_location("known_roofs", Path(__file__).with_name("known_roofs.py"))
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+KR = _known_roofs()
+
+
+def _white_gable(noise_m, seed=0):
+    xyz, _, _, _ = KR.gable(seed=seed, noise_rms_m=0.0, density_per_m2=10.0, colour=False)
+    xyz[:, 2] += np.random.default_rng(seed).normal(0.0, noise_m, len(xyz))
+    return xyz
+
+
+def test_dominant_plane_noise_finds_the_spread_of_one_face_not_of_the_roof():
+    rng = np.random.default_rng(1)
+    for sigma in (0.02, 0.1):
+        noise = dominant_plane_noise_m(_white_gable(sigma), rng)
+        assert 0.8 * sigma < noise < 1.25 * sigma, (sigma, noise)  # a 30-degree gable: two faces 3 m apart
+
+
+def test_roof_noise_separates_lidar_from_satellite_noise():
+    lidar = _white_gable(0.02)
+    satellite, _, _, _ = KR.l_shape(seed=2, noise_rms_m=0.3)
+    ids = np.zeros(len(lidar), np.int32)
+    assert roof_noise_m(lidar, ids) < 0.03
+    assert roof_noise_m(satellite, np.zeros(len(satellite), np.int32)) > 0.1
+    assert np.isnan(roof_noise_m(lidar, np.full(len(lidar), -1)))  # no building
+
+
+def test_thresholds_tighten_only_for_clean_roofs():
+    base = RansacParameters()
+    assert thresholds_for_noise(base, 0.3) is base and thresholds_for_noise(base, float("nan")) is base
+    clean = thresholds_for_noise(base, 0.001)
+    assert np.isclose(clean.distance_threshold_m, MIN_THRESHOLD_FACTOR * base.distance_threshold_m)
+    assert np.isclose(clean.max_plane_mse_m2, MIN_THRESHOLD_FACTOR ** 2 * base.max_plane_mse_m2)
+    middle = thresholds_for_noise(base, 0.03)
+    assert clean.sigma_dis_m < middle.sigma_dis_m < base.sigma_dis_m
+    assert middle.min_points == base.min_points and middle.iterations == base.iterations
+
+
+def test_tightened_thresholds_model_a_raised_slab_a_lidar_roof_holds():
+    """A flat 20 x 20 m roof with a 6 x 6 m slab 0.45 m higher (a plant deck) in 0.02 m noise: the
+    satellite band (0.5 m) takes both as one plane, the measured one separates them."""
+    rng = np.random.default_rng(4)
+    xy = rng.random((6000, 2)) * 20.0
+    slab = (np.abs(xy - 10.0) < 3.0).all(axis=1)
+    xyz = np.c_[xy, 10.0 + 0.45 * slab + rng.normal(0, 0.02, len(xy))]
+    ids, shape = np.zeros(len(xyz), np.int32), np.zeros(len(xyz), np.uint8)
+    params, noise = parameters_for_cloud(RansacParameters(), xyz, ids, shape)
+    assert noise < 0.03 and params.distance_threshold_m < 0.2
+    pid, prims = fit_roof_primitives(xyz, ids, shape, params=params, seed=0)
+    heights = {p.primitive_id: float(np.median(xyz[pid == p.primitive_id, 2])) for p in prims}
+    slab_prim = np.bincount(pid[slab & (pid >= 0)]).argmax()
+    assert abs(heights[slab_prim] - 10.45) < 0.05
+    assert np.mean(pid[slab] == slab_prim) > 0.8 and np.mean(pid[~slab] == slab_prim) < 0.02
+    pid_default, _ = fit_roof_primitives(xyz, ids, shape, seed=0)
+    assert np.mean(pid_default[slab] == np.bincount(pid_default[~slab & (pid_default >= 0)]).argmax()) > 0.5

@@ -224,8 +224,12 @@ def lidar(args) -> list:
         row["cpu_seconds"] = cpu
         row["roof_noise_m"], row["inlier_threshold_m"] = noise, params.distance_threshold_m
         if truth:
-            row["scene_footprint_iou"] = _iou(unary_union([m.footprint for m in models if not m.footprint.is_empty]),
-                                              unary_union(truth))
+            modelled, outlined = unary_union([m.footprint for m in models if not m.footprint.is_empty]), unary_union(truth)
+            row["scene_footprint_iou"] = _iou(modelled, outlined)
+            # The outlines are drawn at the walls, the models at the roof's edge (eaves, annexes the
+            # map leaves out): coverage of the outlines and model area beyond them tell the two apart.
+            row["outline_covered_share"] = float(outlined.intersection(modelled).area / outlined.area)
+            row["model_beyond_outline_share"] = float(modelled.difference(outlined).area / max(modelled.area, 1e-9))
         rows.append((name + ", RANSAC primitives", row))
     return rows
 
@@ -239,7 +243,8 @@ def main():
     rows = (synthetic(args) if args.only != "lidar" else []) + (lidar(args) if args.only != "synthetic" else [])
     keys = ["buildings", "ok", "fallback", "failed", "closed_share", "closed_share_all_lods", "valid_share", "faces",
             "face_within_primitive_rmse_share", "median_face_rmse_m", "median_model_rmse_m",
-            "median_footprint_iou", "footprint_iou_ge_085_share", "scene_footprint_iou", "dsm_rmse_m",
+            "median_footprint_iou", "footprint_iou_ge_085_share", "scene_footprint_iou", "outline_covered_share",
+            "model_beyond_outline_share", "dsm_rmse_m",
             "roof_noise_m", "inlier_threshold_m",
             "dsm_le68_m", "seconds", "cpu_seconds"]
     print("| scene | " + " | ".join(keys) + " |")

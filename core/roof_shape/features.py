@@ -89,10 +89,11 @@ class SampleFeatures:
     knn_dilated: np.ndarray  # (N, K_LARGE // DILATION) int64 into the sample
 
 
-def smallest_eigenvectors(cov: np.ndarray) -> np.ndarray:
-    """Unit eigenvectors of the smallest eigenvalue of symmetric 3x3 matrices (n, 3, 3), in closed
-    form (trigonometric eigenvalue, then the largest cross product of two rows of cov - lambda I):
-    3x faster than LAPACK's per-matrix eigh. Isotropic matrices, with no such direction, give +z."""
+def smallest_eigenpairs(cov: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
+    """Smallest eigenvalue (n,) and its unit eigenvector (n, 3) of symmetric 3x3 matrices (n, 3, 3),
+    in closed form (trigonometric eigenvalue, then the largest cross product of two rows of
+    cov - lambda I): 5x faster than LAPACK's per-matrix eigh. Isotropic matrices, with no such
+    direction, give +z."""
     a11, a22, a33 = cov[:, 0, 0], cov[:, 1, 1], cov[:, 2, 2]
     a12, a13, a23 = cov[:, 0, 1], cov[:, 0, 2], cov[:, 1, 2]
     q = (a11 + a22 + a33) / 3.0
@@ -101,16 +102,18 @@ def smallest_eigenvectors(cov: np.ndarray) -> np.ndarray:
     b11, b22, b33, b12, b13, b23 = (a11 - q) / p, (a22 - q) / p, (a33 - q) / p, a12 / p, a13 / p, a23 / p
     det = b11 * (b22 * b33 - b23 ** 2) - b12 * (b12 * b33 - b23 * b13) + b13 * (b12 * b23 - b22 * b13)
     lam = q + 2.0 * p * np.cos(np.arccos(np.clip(det / 2.0, -1.0, 1.0)) / 3.0 + 2.0 * np.pi / 3.0)
-    r0 = np.stack([a11 - lam, a12, a13], -1)
-    r1 = np.stack([a12, a22 - lam, a23], -1)
-    r2 = np.stack([a13, a23, a33 - lam], -1)
-    cand = np.stack([np.cross(r0, r1), np.cross(r0, r2), np.cross(r1, r2)], axis=1)
+    d1, d2, d3 = a11 - lam, a22 - lam, a33 - lam
+    # cross products of rows (0, 1), (0, 2), (1, 2) of cov - lambda I, written out (np.cross: 2x slower)
+    cand = np.empty((len(cov), 3, 3))
+    cand[:, 0, 0], cand[:, 0, 1], cand[:, 0, 2] = a12 * a23 - a13 * d2, a13 * a12 - d1 * a23, d1 * d2 - a12 * a12
+    cand[:, 1, 0], cand[:, 1, 1], cand[:, 1, 2] = a12 * d3 - a13 * a23, a13 * a13 - d1 * d3, d1 * a23 - a12 * a13
+    cand[:, 2, 0], cand[:, 2, 1], cand[:, 2, 2] = d2 * d3 - a23 * a23, a23 * a13 - a12 * d3, a12 * a23 - d2 * a13
     norm2 = np.einsum("nij,nij->ni", cand, cand)
     best = norm2.argmax(axis=1)
-    out = cand[np.arange(len(cand)), best] / np.sqrt(np.maximum(norm2.max(axis=1), 1e-300))[:, None]
-    isotropic = norm2.max(axis=1) <= 1e-12 * np.maximum(p, 1e-300) ** 4
-    out[isotropic] = (0.0, 0.0, 1.0)
-    return out
+    top = norm2[np.arange(len(cand)), best]
+    out = cand[np.arange(len(cand)), best] / np.sqrt(np.maximum(top, 1e-300))[:, None]
+    out[top <= 1e-12 * np.maximum(p, 1e-300) ** 4] = (0.0, 0.0, 1.0)
+    return lam, out
 
 
 def _upward_normals(local: np.ndarray, idx: np.ndarray,
@@ -126,7 +129,7 @@ def _upward_normals(local: np.ndarray, idx: np.ndarray,
     m1_large = m1_small + rest.sum(axis=1)
     cov = np.concatenate([m2_small - m1_small[:, :, None] * m1_small[:, None, :] / k_small,
                           m2_large - m1_large[:, :, None] * m1_large[:, None, :] / k])
-    normals = smallest_eigenvectors(cov)
+    normals = smallest_eigenpairs(cov)[1]
     normals *= np.where(normals[:, 2:3] < 0, -1.0, 1.0)
     return normals[:n], normals[n:]
 
@@ -175,9 +178,10 @@ def coarse_geometry(local: np.ndarray) -> np.ndarray:
     nb = coarse[idx.reshape(m, k)]
     mean = nb.mean(axis=1)
     nb = nb - mean[:, None]
-    w, v = np.linalg.eigh(np.matmul(nb.transpose(0, 2, 1), nb))
-    normal = v[:, :, 0] * np.where(v[:, 2:3, 0] < 0, -1.0, 1.0)
-    variation = w[:, 0] / np.maximum(w.sum(axis=1), 1e-12)
+    cov = np.matmul(nb.transpose(0, 2, 1), nb)
+    lam, normal = smallest_eigenpairs(cov)
+    normal *= np.where(normal[:, 2:3] < 0, -1.0, 1.0)
+    variation = lam / np.maximum(np.trace(cov, axis1=1, axis2=2), 1e-12)
     _, near = cKDTree(coarse[:, :2]).query(local[:, :2], workers=_workers(n))
     out[:, 0:3] = normal[near]
     out[:, 3] = variation[near] * 10.0   # 0..~3, like the other channels

@@ -79,13 +79,15 @@ def test_closed_form_normals_match_lapack_and_isotropic_neighbourhoods_point_up(
     pts = rng.normal(size=(500, 24, 3)) * rng.uniform(0.05, 3.0, (500, 1, 3)) @ rot
     pts -= pts.mean(axis=1, keepdims=True)
     cov = np.matmul(pts.transpose(0, 2, 1), pts)
-    expected = np.linalg.eigh(cov)[1][:, :, 0]
-    got = F.smallest_eigenvectors(cov)
+    values, vectors = np.linalg.eigh(cov)
+    expected = vectors[:, :, 0]
+    lam, got = F.smallest_eigenpairs(cov)
+    np.testing.assert_allclose(lam, values[:, 0], atol=1e-9 * np.abs(values).max())
     np.testing.assert_allclose(np.linalg.norm(got, axis=1), 1.0, atol=1e-9)
     assert np.abs(np.abs(np.einsum("ni,ni->n", got, expected)) - 1.0).max() < 1e-6
     flat = np.diag([4.0, 1.0, 0.0])[None]
     sphere = np.eye(3)[None] * 2.0
-    np.testing.assert_allclose(np.abs(F.smallest_eigenvectors(np.concatenate([flat, sphere]))),
+    np.testing.assert_allclose(np.abs(F.smallest_eigenpairs(np.concatenate([flat, sphere]))[1]),
                                [[0, 0, 1], [0, 0, 1]], atol=1e-12)
 
 

@@ -128,21 +128,24 @@ def _segment_cluster(torch, net, xyz, rgb, budget, thinning_cell_m) -> np.ndarra
 def _map_clusters(torch, classify, members, threads):
     """Yield (k, classify(members[k])) for every cluster, on `threads` threads of one torch thread
     each: clusters are small, and torch's own threads cost more than they give on 512-point tiles
-    (numpy, scipy and torch release the GIL in the work that counts)."""
+    (numpy, scipy and torch release the GIL in the work that counts). A single cluster, or a single
+    thread, runs here with torch on `threads` threads."""
     by_size = sorted(range(len(members)), key=lambda k: -len(members[k]))
-    if threads <= 1 or len(members) <= 1:
-        for k in by_size:  # loop over clusters
-            yield k, classify(members[k])
-        return
+    parallel = threads > 1 and len(members) > 1
     before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    pool = ThreadPoolExecutor(max_workers=threads)
+    torch.set_num_threads(1 if parallel else threads)
+    pool = ThreadPoolExecutor(max_workers=threads) if parallel else None
     try:
+        if pool is None:
+            for k in by_size:  # loop over clusters
+                yield k, classify(members[k])
+            return
         futures = {pool.submit(classify, members[k]): k for k in by_size}
         for future in as_completed(futures):  # loop over clusters
             yield futures[future], future.result()
     finally:
-        pool.shutdown(wait=True, cancel_futures=True)  # a cancelled run stops after the running clusters
+        if pool is not None:
+            pool.shutdown(wait=True, cancel_futures=True)  # a cancelled run stops after the running clusters
         torch.set_num_threads(before)
 
 

@@ -22,6 +22,7 @@ from .features import N_FEATURES
 
 N_CLASSES = 4
 EDGE_OFFSET_SCALE = 10.0  # offsets arrive divided by XYZ_SCALE_M; bring 1-2 m offsets to ~1
+PAD_POINTS = 64   # inference pads samples to a multiple: oneDNN builds primitives (~3 ms) for each new shape
 
 
 def _mlp(sizes):
@@ -133,6 +134,11 @@ class FoldedRoofShapeNet:
     def __call__(self, features: torch.Tensor, knn: torch.Tensor, knn_dilated: torch.Tensor) -> torch.Tensor:
         """As RoofShapeNet.forward in eval mode: features (B, N, C), knn (B, N, K), knn_dilated
         (B, N, Kd) -> logits (B, N, 4)."""
+        n_points = features.shape[1]
+        pad = -n_points % PAD_POINTS
+        if pad:  # copies of the first point: the same global max, and one oneDNN primitive per padded size
+            features, knn, knn_dilated = (torch.cat([t, t[:, :1].expand(-1, pad, -1)], dim=1)
+                                          for t in (features, knn, knn_dilated))
         b, n, _ = features.shape
         offset = (torch.arange(b) * n).view(b, 1, 1)
         knn = (knn + offset).reshape(-1)
@@ -148,7 +154,7 @@ class FoldedRoofShapeNet:
         glob = local.view(b, n, -1).amax(dim=1, keepdim=True) @ self.w_glob
         y = self._layers(self.head_first, torch.cat([local, point], dim=-1), relu_last=False)
         y = torch.relu(y.view(b, n, -1) + glob).reshape(b * n, -1)
-        return self._layers(self.head_rest, y, relu_last=False).view(b, n, -1)
+        return self._layers(self.head_rest, y, relu_last=False).view(b, n, -1)[:, :n_points]
 
 
 def count_parameters(net: nn.Module) -> int:

@@ -116,12 +116,13 @@ def smallest_eigenpairs(cov: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
     return lam, out
 
 
-def _upward_normals(local: np.ndarray, idx: np.ndarray,
+def _upward_normals(local: np.ndarray, points: np.ndarray, idx: np.ndarray,
                     k_small: int = K_SMALL) -> Tuple[np.ndarray, np.ndarray]:
-    """Upward normals from the first k_small and from all neighbours in idx (nearest first), with one
-    gather: the small neighbourhood's moments are a prefix of the large one's."""
+    """Upward normals at `points` from the first k_small and from all of their neighbours idx (rows of
+    indices into local, nearest first), with one gather: the small neighbourhood's moments are a
+    prefix of the large one's."""
     n, k = idx.shape
-    nb = local[idx] - local[:, None]   # offsets from the point: moments well conditioned without a mean pass
+    nb = local[idx] - points[:, None]   # offsets from the point: moments well conditioned without a mean pass
     first, rest = nb[:, :k_small], nb[:, k_small:]
     m2_small = np.matmul(first.transpose(0, 2, 1), first)  # matmul: 3x faster than einsum
     m2_large = m2_small + np.matmul(rest.transpose(0, 2, 1), rest)
@@ -156,7 +157,7 @@ def cluster_neighbourhoods(xyz: np.ndarray) -> Neighbourhoods:
         if k < K_LARGE:  # tiny clusters: repeat the farthest neighbour to keep shapes fixed
             idx = np.concatenate([idx, np.repeat(idx[:, -1:], K_LARGE - k, axis=1)], axis=1)
         knn[start:stop] = idx
-        normals_small[start:stop], normals_large[start:stop] = _upward_normals(local, idx)
+        normals_small[start:stop], normals_large[start:stop] = _upward_normals(local, local[start:stop], idx)
     return Neighbourhoods(knn, normals_small, normals_large, coarse_geometry(local))
 
 

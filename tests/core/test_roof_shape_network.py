@@ -91,10 +91,11 @@ def test_closed_form_normals_match_lapack_and_isotropic_neighbourhoods_point_up(
                                [[0, 0, 1], [0, 0, 1]], atol=1e-12)
 
 
-def test_cluster_normals_and_sample_neighbours_match_brute_force():
+def test_cluster_normals_and_sample_neighbours_match_brute_force(monkeypatch):
     rng = np.random.default_rng(9)
     xy = rng.uniform(0, 12, (400, 2))
     xyz = np.column_stack([xy, 0.4 * xy[:, 0] + 0.1 * xy[:, 1] ** 1.5 + rng.normal(0, 0.1, 400)]) + 5e5
+    monkeypatch.setattr(F, "CHUNK", 150)  # chunks as on million-point clusters, with a short last one
     nbhd = F.cluster_neighbourhoods(xyz)
     local = xyz - xyz.mean(axis=0)
     order = np.argsort(((local[:, None] - local[None]) ** 2).sum(-1), axis=1, kind="stable")

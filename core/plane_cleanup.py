@@ -18,16 +18,30 @@ def plane_moments(xyz, labels, k, weights=None):
     """Count (or weight sum), sum and sum of outer products of each plane's points, weighted when
     weights are given (for joint fits and refits of all planes without a loop over planes)."""
     sel = labels >= 0
-    lab, p = labels[sel], xyz[sel]
-    w = np.ones(len(p)) if weights is None else weights[sel]
-    count = np.bincount(lab, w, minlength=k).astype(float)
-    # one bincount per moment: the index runs over (plane, component)
-    s1 = np.bincount((lab[:, None] * 3 + np.arange(3)).reshape(-1), (p * w[:, None]).reshape(-1),
-                     minlength=3 * k).reshape(k, 3)
-    outer = (p[:, :, None] * p[:, None, :]).reshape(-1, 9) * w[:, None]
-    s2 = np.bincount((lab[:, None] * 9 + np.arange(9)).reshape(-1), outer.reshape(-1),
-                     minlength=9 * k).reshape(k, 3, 3)
-    return count, s1, s2
+    return _grouped_moments(MomentTerms(xyz[sel], labels[sel]), k, None if weights is None else weights[sel])
+
+
+class MomentTerms:
+    """Per-point terms of the moments (coordinates, the 6 distinct products, bincount indices over
+    (plane, component)), computed once for the refits that only change the weights."""
+
+    def __init__(self, p, lab):
+        self.p, self.lab = p, lab
+        i, j = np.triu_indices(3)
+        self.p6 = p[:, i] * p[:, j]
+        self.idx3 = (lab[:, None] * 3 + np.arange(3)).reshape(-1)
+        self.idx6 = (lab[:, None] * 6 + np.arange(6)).reshape(-1)
+
+
+_SYMMETRIC = np.array([0, 1, 2, 1, 3, 4, 2, 4, 5])  # 3 x 3 entries from the 6 distinct products
+
+
+def _grouped_moments(t: MomentTerms, k, w=None):
+    w = np.ones(len(t.p)) if w is None else w
+    count = np.bincount(t.lab, w, minlength=k).astype(float)
+    s1 = np.bincount(t.idx3, (t.p * w[:, None]).reshape(-1), minlength=3 * k).reshape(k, 3)
+    s6 = np.bincount(t.idx6, (t.p6 * w[:, None]).reshape(-1), minlength=6 * k).reshape(k, 6)
+    return count, s1, s6[:, _SYMMETRIC].reshape(k, 3, 3)
 
 
 def _fit_from_moments(count, s1, s2):
@@ -203,17 +217,19 @@ def refit_all(xyz, labels, normals=None, params: RansacParameters = None):
     k = int(labels.max()) + 1 if len(labels) else 0
     if k == 0:
         return np.zeros((0, 3)), np.zeros(0)
-    count, s1, s2 = plane_moments(xyz, labels, k)
+    sel = labels >= 0
+    terms = MomentTerms(xyz[sel], labels[sel])
+    lab = terms.lab
+    nrm = None if normals is None else normals[sel]
+    count, s1, s2 = _grouped_moments(terms, k)
     _, n = _fit_from_moments(count, s1, s2)
     n = n * np.where(n[:, 2:3] < 0, -1.0, 1.0)
     d = -np.einsum("ki,ki->k", n, s1) / np.maximum(count, 1)
-    lab = np.maximum(labels, 0)
     robust = count > 3  # a minimal set is not reweighted
     for _ in range(2 if params is not None else 0):
-        dist = np.abs(np.einsum("ij,ij->i", xyz, n[lab]) + d[lab])
-        cos = None if normals is None else np.einsum("ij,ij->i", normals, n[lab])
-        w = multicue_weights(dist, cos, None, params)
-        wc, w1, w2 = plane_moments(xyz, labels, k, w)
+        dist = np.abs(np.einsum("ij,ij->i", terms.p, n[lab]) + d[lab])
+        cos = None if nrm is None else np.einsum("ij,ij->i", nrm, n[lab])
+        wc, w1, w2 = _grouped_moments(terms, k, multicue_weights(dist, cos, None, params))
         _, wn = _fit_from_moments(wc, w1, w2)
         wn = wn * np.where(wn[:, 2:3] < 0, -1.0, 1.0)
         ok = robust & (wc > 1e-12)

@@ -104,8 +104,15 @@ def adjacent_plane_pairs(labels, nb):
     ok = (a >= 0) & (b >= 0) & (a != b)
     if not ok.any():
         return np.zeros((0, 2), np.int64), np.zeros(0, np.int64)
-    pair = np.stack([np.minimum(a[ok], b[ok]), np.maximum(a[ok], b[ok])], axis=1)
-    return np.unique(pair, axis=0, return_counts=True)
+    return unique_pairs(np.minimum(a[ok], b[ok]), np.maximum(a[ok], b[ok]), int(labels.max()) + 1)
+
+
+def unique_pairs(a, b, k, weights=None):
+    """Distinct pairs (a, b) of ints below k, sorted, with their counts (or summed weights); one
+    int64 key per pair (much cheaper to sort than rows)."""
+    keys, inverse = np.unique(a.astype(np.int64) * k + b, return_inverse=True)
+    counts = np.bincount(inverse.reshape(-1), weights, minlength=len(keys))
+    return np.stack([keys // k, keys % k], axis=1), counts.astype(np.int64)
 
 
 def merge_coplanar_planes(xyz, labels, levels, params: RansacParameters, nb, merge_angle_deg: float = 15.0,
@@ -152,8 +159,7 @@ def merge_coplanar_planes(xyz, labels, levels, params: RansacParameters, nb, mer
         pairs = np.where(pairs == drop, keep, pairs)
         pairs = np.sort(pairs, axis=1)
         alive = pairs[:, 0] != pairs[:, 1]
-        pairs, inverse = np.unique(pairs[alive], axis=0, return_inverse=True)
-        contacts = np.bincount(inverse.reshape(-1), contacts[alive], minlength=len(pairs)).astype(np.int64)
+        pairs, contacts = unique_pairs(pairs[alive, 0], pairs[alive, 1], k, contacts[alive])
     alive = np.zeros(k, bool)
     alive[np.unique(target)] = True
     new_id = np.cumsum(alive) - 1
@@ -195,7 +201,52 @@ def assign_to_best_plane(xyz, normals, labels, plane_n, plane_d, params: RansacP
 
 def split_disconnected(xyz, labels, gap_m: float, min_points: int, bridge_xy=None):
     """Connected-component check: each plane's connected parts of min_points or more become planes
-    of their own (separate roofs are not one plane); smaller parts are unfitted. Returns labels, source plane."""
+    of their own (separate roofs are not one plane); smaller parts are unfitted. Returns labels, source plane.
+
+    All planes are labelled in one image: each plane's grid (cells of gap_m from its own corner, as
+    connected_parts) is a block of rows of its own, blocks one empty row apart.
+    """
+    k = int(labels.max()) + 1 if len(labels) else 0
+    members = np.flatnonzero(labels >= 0)
+    lab = labels[members]
+    count = np.bincount(lab, minlength=k)
+    members, lab = members[count[lab] >= 3], lab[count[lab] >= 3]
+    if len(members) == 0:
+        return np.full(len(labels), -1, np.int64), np.zeros(0, np.int64)
+    order = np.argsort(lab, kind="stable")
+    members, lab = members[order], lab[order]
+    xy = xyz[members, :2]
+    planes, starts = np.unique(lab, return_index=True)
+    lo = np.zeros((k, 2))
+    lo[planes] = np.minimum.reduceat(xy, starts, axis=0)
+    extent = np.zeros(k)
+    extent[planes] = np.max(np.maximum.reduceat(xy, starts, axis=0) - lo[planes], axis=1)
+    gap = np.maximum(np.maximum(gap_m, extent / 4000.0), 1e-6)  # as connected_parts
+    ij = np.floor((xy - lo[lab]) / gap[lab, None]).astype(np.int64)
+    size = np.zeros((k, 2), np.int64)
+    size[planes] = np.maximum.reduceat(ij, starts, axis=0) + 1
+    offset = np.cumsum(size[:, 0] + 1) - (size[:, 0] + 1)
+    if bridge_xy is not None and len(bridge_xy) or (offset[-1] + size[-1, 0]) * size[:, 1].max() > 16_000_000:
+        return _split_disconnected_per_plane(xyz, labels, gap_m, min_points, bridge_xy)
+    grid = np.zeros((int(offset[-1] + size[-1, 0]), int(size[:, 1].max())), bool)
+    rows = offset[lab] + ij[:, 0]
+    grid[rows, ij[:, 1]] = True
+    image, _ = ndimage.label(grid, structure=np.ones((3, 3), bool))
+    part = image[rows, ij[:, 1]]
+    sizes = np.bincount(part)
+    kept = sizes >= min_points
+    kept[0] = False
+    new_id = np.cumsum(kept) - 1
+    out = np.full(len(labels), -1, np.int64)
+    take = kept[part]
+    out[members[take]] = new_id[part[take]]
+    source = np.zeros(int(kept.sum()), np.int64)
+    source[new_id[part[take]]] = lab[take]
+    return out, source
+
+
+def _split_disconnected_per_plane(xyz, labels, gap_m: float, min_points: int, bridge_xy=None):
+    """split_disconnected plane by plane: with bridge points, or when one image would be too big."""
     out = np.full(len(labels), -1, np.int64)
     source = []
     for k in range(int(labels.max()) + 1 if len(labels) else 0):

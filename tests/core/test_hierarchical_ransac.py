@@ -236,3 +236,21 @@ def test_a_small_flat_roof_with_drooping_eaves_is_one_flat_plane():
     xyz = np.column_stack([xy, 10.0 - dome + rng.normal(0.0, 0.08, 180)]) + OFFSET
     pid, prims = fit_roof_primitives(xyz, np.zeros(180, int), np.zeros(180, int), seed=2)
     assert len(prims) == 1 and prims[0].roof_shape == 0 and (pid == 0).mean() > 0.8
+
+
+def test_connected_component_check_of_all_planes_at_once_matches_plane_by_plane():
+    from roofrecon.core.plane_cleanup import _split_disconnected_per_plane, split_disconnected
+
+    rng = np.random.default_rng(5)
+    for _ in range(30):
+        n = int(rng.integers(5, 2000))
+        xyz = rng.uniform(0.0, rng.uniform(3.0, 80.0), (n, 3))
+        labels = np.where(rng.random(n) < 0.3, -1, rng.integers(0, int(rng.integers(1, 12)), n))
+        gap, min_points = rng.uniform(0.3, 3.0), int(rng.integers(1, 40))
+        out, source = split_disconnected(xyz, labels, gap, min_points)
+        ref_out, ref_source = _split_disconnected_per_plane(xyz, labels, gap, min_points)
+        assert (out == ref_out).all() and (source == ref_source).all()
+    # two roofs 10 m apart on one plane are two planes
+    xyz = np.concatenate([rng.uniform(0, 5, (100, 3)), rng.uniform(0, 5, (100, 3)) + [15.0, 0.0, 0.0]])
+    out, source = split_disconnected(xyz, np.zeros(200, int), 1.0, 30)
+    assert len(source) == 2 and (source == 0).all() and len(np.unique(out[:100])) == 1 and out[0] != out[150]

@@ -105,7 +105,7 @@ class FoldedRoofShapeNet:
     float32 rounding. Read-only once built: threads can share one."""
 
     def __init__(self, net: RoofShapeNet):
-        self.mkldnn = bool(torch.backends.mkldnn.is_available())
+        self.mkldnn = bool(torch.backends.mkldnn.is_available() and torch.backends.mkldnn.enabled)
         with torch.no_grad():
             self.point, self.edge, self.mix, self.wide = (
                 _fold_mlp(net.point_mlp), _fold_mlp(net.edge_mlp), _fold_mlp(net.mix), _fold_mlp(net.wide))

@@ -56,9 +56,13 @@ def test_folded_network_gives_the_module_logits():
         dil = torch.from_numpy(rng.integers(0, n, (b, n, F.K_LARGE // F.DILATION)))
         with torch.no_grad():
             expected = net(feats, knn, dil).numpy()
-        got = FoldedRoofShapeNet(net)(feats, knn, dil).numpy()
-        assert got.shape == (b, n, 4) and np.abs(expected).max() > 0.1, np.abs(expected).max()
-        np.testing.assert_allclose(got, expected, atol=1e-4 * np.abs(expected).max())
+        for onednn in (True, False):  # and the plain torch path, for builds without oneDNN
+            with torch.backends.mkldnn.flags(enabled=onednn):
+                folded = FoldedRoofShapeNet(net)
+            assert folded.mkldnn == (onednn and torch.backends.mkldnn.is_available())
+            got = folded(feats, knn, dil).numpy()
+            assert got.shape == (b, n, 4) and np.abs(expected).max() > 0.1, np.abs(expected).max()
+            np.testing.assert_allclose(got, expected, atol=1e-4 * np.abs(expected).max())
 
 
 def test_features_keep_slope_whatever_the_sample_size():

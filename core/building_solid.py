@@ -314,6 +314,8 @@ def solid_is_closed(surfaces: Sequence[Surface]) -> bool:
 
 
 def newell_normal(ring: np.ndarray) -> np.ndarray:
+    # Centred first: with map coordinates (10^6 m) the products cancel, and a sliver's normal is noise.
+    ring = ring - ring.mean(axis=0)
     nxt = np.roll(ring, -1, axis=0)
     n = np.array([np.sum((ring[:, 1] - nxt[:, 1]) * (ring[:, 2] + nxt[:, 2])),
                   np.sum((ring[:, 2] - nxt[:, 2]) * (ring[:, 0] + nxt[:, 0])),

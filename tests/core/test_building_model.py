@@ -169,15 +169,16 @@ def test_given_outlines_become_the_footprints():
 
 
 def test_newell_normal_of_a_sliver_at_map_coordinates_is_its_own():
-    """A near-degenerate roof triangle (three almost collinear vertices, as ear clipping leaves on a
-    straight edge) at UTM coordinates: the normal stays perpendicular to its edges, so the planarity
-    check does not call a triangle non-planar."""
+    """A sliver roof triangle (three almost collinear vertices, as ear clipping leaves on a straight
+    edge) at UTM coordinates: the normal stays perpendicular to its edges (it was rounding noise)."""
     from roofrecon.core.building_solid import newell_normal
 
-    offset = np.array([478_130.0, 3_638_060.0, 40.0])
-    tri = offset + np.array([[0.0, -2.0, 0.56], [0.001, 1.26, -0.35], [0.0, 0.74, -0.21]])
+    tri = np.array([[478231.99419798306, 3638021.7304546605, 131.47098686617625],  # from a generated scene
+                    [478231.99419798306, 3638024.9909243714, 130.5645163022354],
+                    [478231.99419798306, 3638024.4761133646, 130.70764323323763]])
     n = newell_normal(tri)
     edges = np.diff(np.vstack([tri, tri[:1]]), axis=0)
     assert np.allclose(edges @ n, 0.0, atol=1e-6)
+    offset = tri[0]
     # the same triangle at the origin gives the same normal
     assert np.allclose(np.abs(newell_normal(tri - offset)), np.abs(n), atol=1e-6)

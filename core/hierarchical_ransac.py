@@ -139,10 +139,7 @@ def hierarchical_ransac(xyz: np.ndarray, rgb: Optional[np.ndarray], normals: Opt
         found = extract_planes(pts, nrm, col, labels < 0, params, rng, weighted, min_pts,
                                params.max_plane_mse_m2 * strict, params.segmented_ratio,
                                params.component_gap_factor * spacing, deadline,
-                               params.max_primitives_per_building - len(plane_n), slope_range_deg, bridge_xy,
-                               # a coarse level gives up at its first rejected candidate: what it
-                               # leaves is searched again, with more points, one level down
-                               1 if level else 3)
+                               params.max_primitives_per_building - len(plane_n), slope_range_deg, bridge_xy)
         for n, d, members in found:
             labels[members] = len(plane_n)
             plane_n.append(n)

@@ -255,13 +255,12 @@ def connected_parts(xy: np.ndarray, gap_m: float, bridge_xy: Optional[np.ndarray
 def extract_planes(xyz, normals, rgb, active, params: RansacParameters, rng: np.random.Generator,
                    weighted: bool, min_points: int, max_mse_m2: float, segmented_ratio: float,
                    gap_m: float, deadline: float, max_planes: int, slope_range_deg=(0.0, 90.0),
-                   bridge_xy: Optional[np.ndarray] = None,
-                   max_failures: int = 3) -> List[Tuple[np.ndarray, float, np.ndarray]]:
+                   bridge_xy: Optional[np.ndarray] = None) -> List[Tuple[np.ndarray, float, np.ndarray]]:
     """Iterative RANSAC on the active points: find the best plane, keep its connected inliers, repeat.
 
     Stops when the segmented ratio (of all points given, fitted before or now) is reached, when the
     best plane has fewer than min_points connected inliers, or its MSE exceeds max_mse_m2, or after
-    max_failures candidates in a row were rejected. Hypotheses
+    3 candidates in a row were rejected. Hypotheses
     have a slope within slope_range_deg (the roof shape label tells flat from sloped roofs); a refitted
     plane may leave the range but never exceed its maximum.
     Returns (normal, d, indices) per plane; a plane spanning separate roofs becomes one per part.
@@ -273,7 +272,7 @@ def extract_planes(xyz, normals, rgb, active, params: RansacParameters, rng: np.
     rejected: List[Tuple[np.ndarray, float]] = []
     failures = 0
     while (len(remaining) >= max(min_points, 3) and fitted < segmented_ratio * len(xyz)
-           and len(planes) < max_planes and failures < max_failures and time.monotonic() < deadline):
+           and len(planes) < max_planes and failures < 3 and time.monotonic() < deadline):
         pts = xyz[remaining]
         nrm = None if normals is None else normals[remaining]
         plane = best_plane_hypothesis(pts, nrm, None if rgb is None else rgb[remaining], rng, params,

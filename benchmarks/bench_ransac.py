@@ -18,7 +18,8 @@ Prints Markdown tables and writes bench_output/bench_ransac.json.
   primitives holding >= 2 true planes almost whole. Plane angle error (deg) and offset (m, height
   difference at the true face's centroid) over matched planes; curved radius error (%) over matched
   cylinders and spheres.
-- Growth: one L-shaped building (hip + gable wing, 0.4 m noise) of 1k, 5k, 20k and 100k points.
+- Growth: one L-shaped building (hip + gable wing, 0.4 m noise) of 1k, 5k, 20k and 100k points; per
+  variant the fastest of 3 timed runs, taken in turns with the other variants after an untimed round.
 - Tile: a generated scene of about --tile-million million points, hierarchical only, measured.
 - Lidar: the class-6 points of ../shared/data (Euclidean clusters, flat/sloped from the lidar's own
   slope) with lidar thresholds; no plane truth, so segment counts, fitted share and RMSE.
@@ -140,16 +141,23 @@ def growth(sizes=(1000, 5000, 20000, 100000), repeats=3):
         xyz = smoothed(xyz, np.zeros(len(xyz), np.int64), np.ones(len(xyz), bool))
         variants = [(m, m, RansacParameters()) for m, _ in METHODS]
         variants += [(m + "_full", m, RansacParameters(score_sample_points=10 ** 9)) for m in ("hierarchical", "multicue")]
-        for name, method, params in variants:
-            best = np.inf
-            for _ in range(repeats):  # the machine is shared: the fastest of a few runs is the cost
+        best = {name: np.inf for name, _, _ in variants}
+        # the machine is shared: the fastest of a few runs is the cost; the runs go round the
+        # variants after one untimed round, so that neither warming up nor a busy spell of the
+        # machine falls on one variant only (the first one timed used to look up to 1.6x slower)
+        for run in range(repeats + 1):
+            for name, method, params in variants:
                 t0 = time.process_time()
                 pid, prims = fit_roof_primitives(xyz, np.zeros(len(xyz)), np.ones(len(xyz)), rgb, params=params,
                                                  method=method)
-                best = min(best, time.process_time() - t0)
-            q = segmentation_quality(truth, pid)
-            out.append(dict(points=len(xyz), method=name, seconds=best, completeness=q.completeness,
-                            correctness=q.correctness, primitives=len(prims)))
+                if run:
+                    best[name] = min(best[name], time.process_time() - t0)
+                else:
+                    q = segmentation_quality(truth, pid)
+                    out.append(dict(points=len(xyz), method=name, seconds=np.inf, completeness=q.completeness,
+                                    correctness=q.correctness, primitives=len(prims)))
+        for row in out[-len(variants):]:
+            row["seconds"] = best[row["method"]]
         print(f"  growth {len(xyz)} points", file=sys.stderr)
     return out
 
@@ -227,7 +235,7 @@ def markdown(syn, grow, tile_row, lidar_rows, args):
         names = [(m, label) for m, label in METHODS] + [("hierarchical_full", "hierarchical, all points scored"),
                                                         ("multicue_full", "level 0 only, all points scored")]
         lines += ["", "### CPU seconds per building by its size (L-shaped hip + gable, 0.4 m noise, smoothed; "
-                  "fastest of 3 runs)", "",
+                  "fastest of 3 runs, in turns)", "",
                   "| points | " + " | ".join(label for _, label in names) + " | speed-up (default / all scored) |",
                   "|---|" + "---|" * (len(names) + 1)]
         for n in sorted({g["points"] for g in grow}):

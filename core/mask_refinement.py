@@ -23,6 +23,8 @@ GREEN_MIN_EXCESS = 0.15      # excess green 2g - r - b of a green point (derive_
 OFFSET_SAMPLE_POINTS = 500_000  # points enough to score a shift; more only cost time
 CROWN_MIN_AREA_M2 = 4.0      # the smallest crown patch dropped: a tree about 2 m across
 CROWN_CELL_M = 0.5           # cell of the plan area of a patch
+GREY_MAX_GREEN_SHARE = 0.05  # a region with fewer green points holds no foliage at all ...
+GREY_LIMIT_FACTOR = 1.6      # ... so only its roughness speaks against it: a noisy roof passes
 
 
 def mask_offset_m(mask: Raster, xy: np.ndarray, high: np.ndarray, max_shift_m: float = 3.0) -> Tuple[float, float]:
@@ -80,8 +82,8 @@ def missed_buildings(cloud: PointCloud, height: np.ndarray, selected: np.ndarray
     (derive_building_mask) that come no closer than clearance_m to the selected points (closer, they
     are the edge of a mapped building: growth's job) and pass whole-region tests: at least
     min_area_m2, and as smooth as the derived mask asks of a cell (with colour: green regions
-    smoother, others rougher), judged by the median roughness of the whole region, which single
-    noisy points cannot sway."""
+    smoother, others rougher, regions without a green point rougher still), judged by the median
+    roughness of the whole region, which single noisy points cannot sway."""
     add = np.zeros(len(cloud), bool)
     regions, n_regions = ndimage.label(derived.valid() & (derived.array > 0), structure=np.ones((3, 3), bool))
     if n_regions == 0 or not selected.any():
@@ -108,8 +110,10 @@ def missed_buildings(cloud: PointCloud, height: np.ndarray, selected: np.ndarray
     starts = np.flatnonzero(np.r_[True, np.diff(region[candidates][order]) != 0])
     for members in np.split(order, starts[1:]):  # loop over regions, a handful per tile
         # As derive_building_mask: colour, where it exists, says how rough a region may be.
+        share = green[members].mean()
         factor = 1.0 if cloud.rgb is None else (
-            GREEN_LIMIT_FACTOR if green[members].mean() > 0.5 else OTHER_LIMIT_FACTOR)
+            GREEN_LIMIT_FACTOR if share > 0.5 else GREY_LIMIT_FACTOR if share < GREY_MAX_GREEN_SHARE
+            else OTHER_LIMIT_FACTOR)
         if np.median(roughness[members]) <= factor * limit:
             add[candidates[members]] = True
     return add

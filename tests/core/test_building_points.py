@@ -237,6 +237,27 @@ def test_a_building_the_mask_misses_is_added_but_not_a_tree_or_an_edge():
     assert not added[n_ground + n_a + n_b:].any()                      # neither the tree nor the annex
 
 
+def test_a_noisy_unmapped_roof_without_foliage_colour_is_added_but_not_a_greenish_one():
+    """Stereo roofs vary in noise: an unmapped roof rougher than the mapped ones is still a building
+    when none of its points is green, but not once a fifth of them are, and not when tree-rough."""
+    added = {}
+    for noise, green_share in ((0.14, 0.0), (0.14, 0.2), (0.6, 0.0)):
+        xyz, n_ground, n_a, n_b = _houses_on_bare_ground()                        # house a mapped, b missed
+        rng = np.random.default_rng(3)
+        b = np.arange(n_ground + n_a, n_ground + n_a + n_b)
+        xyz[b, 2] += rng.normal(0, noise, n_b)
+        rgb = np.full((len(xyz), 3), 0.5, np.float32)
+        rgb[b[rng.random(n_b) < green_share]] = [0.2, 0.6, 0.2]
+        cloud = PointCloud(xyz, rgb, crs_wkt=UTM31)
+        dtm = flat_dtm()
+        selected = building_points(xyz, dtm, mask_over(10, 10, 20, 15), crs_wkt=UTM31)
+        derived = derive_building_mask(cloud, dtm, max_roughness_m=1.0)  # the region exists; its test decides
+        found = mask_refinement.missed_buildings(cloud, bp.height_above_dtm(xyz, dtm), selected, derived)
+        added[(noise, green_share)] = found[b].mean()
+    assert added[(0.14, 0.0)] > 0.95
+    assert added[(0.14, 0.2)] < 0.05 and added[(0.6, 0.0)] < 0.05
+
+
 def test_a_tree_crown_on_a_mapped_building_is_dropped_but_not_the_roof_or_a_green_roof():
     rng = np.random.default_rng(9)
     roof = box_points(20, 20, 20, 20, 60.0, seed=9)                    # a grey roof

@@ -3,9 +3,9 @@ satellite stereo (0.1-0.35 m left after the paper's smoothing) tighten for clean
 airborne lidar (0.01-0.05 m). With satellite thresholds a lidar roof's dormers, chimneys and
 mansard bands fall inside one plane's band and are never modelled.
 
-The noise is the spread about a building's dominant plane, not the roughness of a k-NN patch:
-smoothing leaves satellite roofs locally smooth but wavy over metres, and that waviness is what a
-threshold must accept.
+The noise is the spread about the dominant plane of roof patches 12 m across, not the roughness of
+a k-NN neighbourhood: smoothing leaves satellite roofs locally smooth but wavy over metres, and
+that waviness is what a threshold must accept.
 """
 from __future__ import annotations
 
@@ -25,7 +25,7 @@ PATCH_M = 12.0               # plan patch of one noise estimate: a face or two, 
 def dominant_plane_noise_m(xyz: np.ndarray, rng: np.random.Generator, hypotheses: int = 256,
                            sample_points: int = 3000, start_m: float = 0.05, max_m: float = 1.0,
                            rounds: int = 12) -> float:
-    """Robust spread (1.4826 x MAD) of one building's points about its dominant plane.
+    """Robust spread (1.4826 x MAD) of a roof patch's points about its dominant plane.
 
     The inlier band starts narrow and is set to 2.5 sigma of its own inliers until it settles:
     a band narrower than the noise holds uniformly spread residuals and widens the next round, a

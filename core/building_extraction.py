@@ -14,7 +14,7 @@ from typing import Optional, Tuple
 import numpy as np
 
 from .building_points import (building_points, derive_building_mask, euclidean_clusters, grow_beyond_mask,
-                              height_above_dtm)
+                              height_above_dtm, high_points_surface)
 from .mask_refinement import crowns_on_buildings, mask_offset_m, missed_buildings, shifted
 from .point_cloud import PointCloud
 from .progress import NO_PROGRESS, Progress
@@ -41,9 +41,13 @@ def extract_building_points(cloud: PointCloud, dtm: Raster, mask: Optional[Raste
     building_points against cloud.crs_wkt."""
     height = height_above_dtm(cloud.xyz, dtm)  # once, for the mask fit, the selection and the growth
     given = mask is not None
+    with np.errstate(invalid="ignore"):
+        # roughness and colour once, among all high points, for every test below
+        surface = high_points_surface(cloud, height >= min_height_m)
 
     def derive(part):
-        return derive_building_mask(cloud, dtm, mask_cell_m, min_height_m, seed_height_m, progress=part)
+        return derive_building_mask(cloud, dtm, mask_cell_m, min_height_m, seed_height_m, progress=part,
+                                    surface=surface)
 
     derived = None
     shift = (0.0, 0.0)
@@ -56,7 +60,8 @@ def extract_building_points(cloud: PointCloud, dtm: Raster, mask: Optional[Raste
     selected = building_points(cloud.xyz, dtm, mask, min_height_m, cloud.crs_wkt, progress, height)
     added = 0
     if given and add_missed and selected.any():
-        extra = missed_buildings(cloud, height, selected, derive(progress.part(0.0, 0.4)), min_height_m)
+        extra = missed_buildings(cloud, height, selected, derive(progress.part(0.0, 0.4)), min_height_m,
+                                 surface=surface)
         added = int(np.count_nonzero(extra & ~selected))
         selected |= extra
     index = np.flatnonzero(selected)
@@ -65,7 +70,7 @@ def extract_building_points(cloud: PointCloud, dtm: Raster, mask: Optional[Raste
                                     progress.part(0.4, 0.85))
     crowns = 0
     if given and drop_crowns:
-        crown = crowns_on_buildings(cloud, ids)
+        crown = crowns_on_buildings(cloud, ids, surface=surface)
         crowns = int(np.count_nonzero(crown))
         ids[crown] = -1
         selected &= ~crown
@@ -74,7 +79,7 @@ def extract_building_points(cloud: PointCloud, dtm: Raster, mask: Optional[Raste
     grown = 0
     if grow_m > 0 and (ids >= 0).any():
         before = int(np.count_nonzero(ids >= 0))
-        ids = grow_beyond_mask(cloud, height, ids, min_height_m, max_m=grow_m)
+        ids = grow_beyond_mask(cloud, height, ids, min_height_m, max_m=grow_m, surface=surface)
         grown = int(np.count_nonzero(ids >= 0)) - before
     return BuildingExtraction(selected | (ids >= 0), ids, derived, (float(shift[0]), float(shift[1])),
                               added, crowns, grown)

@@ -15,7 +15,7 @@ from scipy.spatial import cKDTree
 from shapely.geometry import MultiPoint
 
 from .errors import RoofReconError
-from .neighbourhood import local_covariance
+from .neighbourhood import local_roughness
 from .point_cloud import PointCloud
 from .progress import NO_PROGRESS, Progress
 from .raster import Raster, grid_for_bounds
@@ -139,7 +139,8 @@ def euclidean_clusters(xyz: np.ndarray, tolerance_m: float = 2.0, min_points: in
 
 def grow_beyond_mask(cloud: PointCloud, height: np.ndarray, cluster_id: np.ndarray, min_height_m: float = 2.0,
                      step_m: float = 1.0, max_m: float = 2.0, max_roughness_m: Optional[float] = None,
-                     min_excess_green: float = 0.15, max_drop_m: Optional[float] = EDGE_MAX_DROP_M) -> np.ndarray:
+                     min_excess_green: float = 0.15, max_drop_m: Optional[float] = EDGE_MAX_DROP_M,
+                     surface: Optional[tuple] = None) -> np.ndarray:
     """cluster_id with the building points a shifted or eroded mask missed: points at least
     min_height_m above the DTM (`height`), smooth (with RGB the limit is OTHER_LIMIT_FACTOR looser)
     and not green (see derive_building_mask), and no more than max_drop_m below the roof beside them
@@ -161,7 +162,7 @@ def grow_beyond_mask(cloud: PointCloud, height: np.ndarray, cluster_id: np.ndarr
         return ids
     # Roughness among the clustered points and the candidates together: candidates' neighbours are roof.
     pool = np.concatenate([clustered, near])
-    roughness, green = roughness_and_green(cloud.subset(pool))
+    roughness, green = surface_at(cloud, pool, surface)
     limit = auto_roughness_limit_m(roughness) if max_roughness_m is None else max_roughness_m
     if cloud.rgb is not None and max_roughness_m is None:
         limit *= OTHER_LIMIT_FACTOR  # colour keeps trees out surer than roughness (as in derive_building_mask)
@@ -190,12 +191,28 @@ def roughness_and_green(cloud: PointCloud, k: int = 24) -> tuple:
     2g - r - b (zeros without RGB): foliage is rough, and green where colour exists."""
     if len(cloud) == 0:
         return np.zeros(0), np.zeros(0)
-    evals, _ = local_covariance(cloud.xyz, k)
-    roughness = np.sqrt(np.maximum(evals[:, 0], 0.0))
+    roughness = local_roughness(cloud.xyz, k)
     if cloud.rgb is None:
         return roughness, np.zeros(len(cloud))
     r, g, b = cloud.rgb[:, 0], cloud.rgb[:, 1], cloud.rgb[:, 2]
     return roughness, 2.0 * g - r - b
+
+
+def surface_at(cloud: PointCloud, index: np.ndarray, surface: Optional[tuple] = None) -> tuple:
+    """roughness_and_green of the points `index`: among themselves, or looked up in `surface`
+    ((N,) roughness and excess green of the whole cloud, made once by high_points_surface)."""
+    if surface is None:
+        return roughness_and_green(cloud.subset(index))
+    return surface[0][index], surface[1][index]
+
+
+def high_points_surface(cloud: PointCloud, high: np.ndarray) -> tuple:
+    """(N,) roughness and excess green of the points where `high` (NaN and 0 elsewhere), computed
+    among the high points once for every stage-3 test that judges them."""
+    roughness, green = np.full(len(cloud), np.nan), np.zeros(len(cloud))
+    index = np.flatnonzero(high)
+    roughness[index], green[index] = roughness_and_green(cloud.subset(index))
+    return roughness, green
 
 
 def auto_roughness_limit_m(roughness: np.ndarray) -> float:
@@ -219,7 +236,7 @@ def derive_building_mask(cloud: PointCloud, dtm: Raster, cell_size_m: float = 0.
                          mask_height_m: float = 2.0, seed_height_m: float = 4.0,
                          min_area_m2: float = 20.0, min_width_m: float = 2.0,
                          max_roughness_m: Optional[float] = None, min_excess_green: float = 0.15,
-                         progress: Progress = NO_PROGRESS) -> Raster:
+                         progress: Progress = NO_PROGRESS, surface: Optional[tuple] = None) -> Raster:
     """Uint8 building mask (1 building, 0 not) from height above the DTM, roughness and colour:
     cells mostly covered by points mask_height_m above the DTM whose mean roughness (over 3 x 3
     cells) stays below max_roughness_m (None: from the cloud, see auto_roughness_limit_m; with RGB
@@ -238,7 +255,7 @@ def derive_building_mask(cloud: PointCloud, dtm: Raster, cell_size_m: float = 0.
     if len(above) == 0:
         progress.info(f"No point is {mask_height_m:g} m above the DTM: the building mask is empty")
         return out
-    roughness, green = roughness_and_green(cloud.subset(above))
+    roughness, green = surface_at(cloud, above, surface)
     if max_roughness_m is None:
         max_roughness_m = auto_roughness_limit_m(roughness)
     progress.update(0.7)

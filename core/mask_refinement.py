@@ -6,7 +6,7 @@ roughness are too noisy per point."""
 from __future__ import annotations
 
 import copy
-from typing import Tuple
+from typing import Optional, Tuple
 
 import numpy as np
 from affine import Affine
@@ -15,7 +15,7 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
-from .building_points import GREEN_LIMIT_FACTOR, OTHER_LIMIT_FACTOR, auto_roughness_limit_m, roughness_and_green
+from .building_points import GREEN_LIMIT_FACTOR, OTHER_LIMIT_FACTOR, auto_roughness_limit_m, surface_at
 from .point_cloud import PointCloud
 from .raster import Raster
 
@@ -77,7 +77,8 @@ def shifted(raster: Raster, dx_m: float, dy_m: float) -> Raster:
 
 
 def missed_buildings(cloud: PointCloud, height: np.ndarray, selected: np.ndarray, derived: Raster,
-                     min_height_m: float = 2.0, clearance_m: float = 2.0, min_area_m2: float = 20.0) -> np.ndarray:
+                     min_height_m: float = 2.0, clearance_m: float = 2.0, min_area_m2: float = 20.0,
+                     surface: Optional[tuple] = None) -> np.ndarray:
     """Bool (N,): points of the buildings a mask missed: regions of the mask derived from the points
     (derive_building_mask) that come no closer than clearance_m to the selected points (closer, they
     are the edge of a mapped building: growth's job) and pass whole-region tests: at least
@@ -103,7 +104,7 @@ def missed_buildings(cloud: PointCloud, height: np.ndarray, selected: np.ndarray
         return add
     # Roughness over the mapped buildings and the candidates: the limit comes from this cloud's roofs.
     pool = np.concatenate([np.flatnonzero(selected), candidates])
-    roughness, green = roughness_and_green(cloud.subset(pool))
+    roughness, green = surface_at(cloud, pool, surface)
     limit = auto_roughness_limit_m(roughness)
     roughness, green = roughness[-len(candidates):], green[-len(candidates):] > GREEN_MIN_EXCESS
     order = np.argsort(region[candidates], kind="stable")
@@ -120,7 +121,7 @@ def missed_buildings(cloud: PointCloud, height: np.ndarray, selected: np.ndarray
 
 
 def crowns_on_buildings(cloud: PointCloud, cluster_id: np.ndarray, link_m: float = 1.0,
-                        min_area_m2: float = CROWN_MIN_AREA_M2) -> np.ndarray:
+                        min_area_m2: float = CROWN_MIN_AREA_M2, surface: Optional[tuple] = None) -> np.ndarray:
     """Bool (N,): points of tree crowns over or beside a building inside its cluster, judged as
     patches: green points of a cluster that is not green as a whole, linked within link_m in plan,
     whose patch covers at least min_area_m2 and is rough as a whole (median roughness above the
@@ -131,7 +132,7 @@ def crowns_on_buildings(cloud: PointCloud, cluster_id: np.ndarray, link_m: float
     if len(clustered) == 0 or cloud.rgb is None:
         return crowns
     ids = cluster_id[clustered]
-    roughness, green = roughness_and_green(cloud.subset(clustered))
+    roughness, green = surface_at(cloud, clustered, surface)
     rough = roughness > auto_roughness_limit_m(roughness)
     green = green > GREEN_MIN_EXCESS
     green_share = np.bincount(ids, green) / np.bincount(ids)

@@ -31,6 +31,40 @@ def local_covariance(xyz: np.ndarray, k: int = 12, chunk: int = 200_000) -> Tupl
     return evals, evecs
 
 
+def smallest_eigenvalues(cov: np.ndarray) -> np.ndarray:
+    """Smallest eigenvalue (n,) of symmetric 3x3 matrices (n, 3, 3) in closed form (the
+    trigonometric solution of the characteristic cubic): several times faster than LAPACK's eigh."""
+    a11, a22, a33 = cov[:, 0, 0], cov[:, 1, 1], cov[:, 2, 2]
+    a12, a13, a23 = cov[:, 0, 1], cov[:, 0, 2], cov[:, 1, 2]
+    q = (a11 + a22 + a33) / 3.0
+    p = np.sqrt(np.maximum(((a11 - q) ** 2 + (a22 - q) ** 2 + (a33 - q) ** 2
+                            + 2.0 * (a12 ** 2 + a13 ** 2 + a23 ** 2)) / 6.0, 1e-300))
+    b11, b22, b33, b12, b13, b23 = (a11 - q) / p, (a22 - q) / p, (a33 - q) / p, a12 / p, a13 / p, a23 / p
+    det = b11 * (b22 * b33 - b23 ** 2) - b12 * (b12 * b33 - b23 * b13) + b13 * (b12 * b23 - b22 * b13)
+    return q + 2.0 * p * np.cos(np.arccos(np.clip(det / 2.0, -1.0, 1.0)) / 3.0 + 2.0 * np.pi / 3.0)
+
+
+def local_roughness(xyz: np.ndarray, k: int = 24, chunk: int = 200_000) -> np.ndarray:
+    """RMS distance (N,) of each point's k nearest neighbours from their best-fit plane: the square
+    root of the smallest eigenvalue of local_covariance, without the eigenvectors."""
+    xyz = np.asarray(xyz, dtype=np.float64)
+    n = len(xyz)
+    k = int(min(max(k, 3), n))
+    out = np.zeros(n)
+    if n < 3:
+        return out
+    local = xyz - xyz.mean(axis=0)
+    tree = cKDTree(local)
+    for start in range(0, n, chunk):
+        stop = min(start + chunk, n)
+        _, idx = tree.query(local[start:stop], k=k, workers=-1)
+        nb = local[idx]
+        nb = nb - nb.mean(axis=1, keepdims=True)
+        cov = np.matmul(nb.transpose(0, 2, 1), nb) / k  # matmul: several times faster than einsum here
+        out[start:stop] = np.sqrt(np.maximum(smallest_eigenvalues(cov), 0.0))
+    return out
+
+
 def estimate_normals(xyz: np.ndarray, k: int = 12) -> np.ndarray:
     """Unit normals from the k-NN covariance (smallest eigenvector), oriented upwards (z >= 0)."""
     _, evecs = local_covariance(xyz, k)

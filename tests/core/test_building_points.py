@@ -294,3 +294,15 @@ def test_the_stage_chain_aligns_the_mask_adds_the_missed_house_and_derives_a_mas
     alone = extract_building_points(cloud, flat_dtm(), None)
     assert alone.derived_mask is not None and alone.mask_shift_m == (0.0, 0.0)
     np.testing.assert_array_equal(alone.cluster_id >= 0, ids >= 0)
+
+
+def test_local_roughness_is_the_root_of_the_smallest_covariance_eigenvalue():
+    from roofrecon.core.neighbourhood import local_covariance, local_roughness
+
+    rng = np.random.default_rng(11)
+    xyz = np.c_[rng.random((3000, 2)) * 30 + [X0, Y0], 55.0 + rng.normal(0, 0.1, 3000)]
+    xyz[:1000, 2] += rng.uniform(0, 6, 1000)                            # a rough (tree-like) third
+    evals, _ = local_covariance(xyz, 24)
+    rough = local_roughness(xyz, 24)
+    assert np.allclose(rough, np.sqrt(np.maximum(evals[:, 0], 0.0)), rtol=1e-9, atol=1e-9)
+    assert np.median(rough[:1000]) > 3 * np.median(rough[1000:])

@@ -82,25 +82,59 @@ def normal_agrees(cos_nv, max_angle_deg: float):
 
 def score_hypotheses(xyz32, normals32, rgb32, hyp_normals, hyp_d, hyp_rgb, params: RansacParameters,
                      weighted: bool, threshold_m: float):
-    """Scores S (H,) and inlier counts (H,) of plane hypotheses, in blocks of points."""
+    """Scores S (H,) and inlier counts (H,) of plane hypotheses, in blocks of points.
+
+    W is taken as one exponential of the summed exponents of multicue_weights (one exp per matrix
+    element instead of three), and outliers get an infinite exponent so that I(p, a) costs no select.
+    """
     hn = hyp_normals.astype(np.float32)
     hd = hyp_d.astype(np.float32)
-    hc = None if hyp_rgb is None else hyp_rgb.astype(np.float32)
+    hc = None if (hyp_rgb is None or rgb32 is None or not weighted) else hyp_rgb.astype(np.float32)
+    use_nv = weighted and normals32 is not None
+    if use_nv:  # a NaN normal adds nothing to the exponent: zeroed, with no constant term on its row
+        missing = np.isnan(normals32).any(axis=1)
+        normals32 = np.where(missing[:, None], np.float32(0.0), normals32)
+        nv_scale = np.float32(2.0 / params.sigma_nv ** 2)
+        nv_const = np.where(missing, np.float32(0.0), nv_scale)[:, None]
+    if hc is not None:
+        rgb_scale = np.float32(1.0 / params.sigma_rgb ** 2)
+        point_c2 = np.sum(rgb32 * rgb32, axis=1)[:, None]
+        hyp_c2 = np.sum(hc * hc, axis=1)[None, :]
+    dis_scale = np.float32(1.0 / params.sigma_dis_m ** 2)
     scores = np.zeros(len(hn))
     counts = np.zeros(len(hn))
     step = max(1, _CHUNK_ELEMENTS // max(len(hn), 1))
     for start in range(0, len(xyz32), step):
         sl = slice(start, start + step)
-        dist = np.abs(xyz32[sl] @ hn.T + hd)
-        inlier = dist < threshold_m
-        counts += inlier.sum(axis=0)
-        if weighted:
-            cos = None if normals32 is None else normals32[sl] @ hn.T
-            c2 = None if (rgb32 is None or hc is None) else colour_distance2(rgb32[sl], hc)
-            scores += np.where(inlier, multicue_weights(dist, cos, c2, params), 0.0).sum(axis=0)
-        else:
-            scores += inlier.sum(axis=0)
-    return scores, counts
+        dist = xyz32[sl] @ hn.T
+        dist += hd
+        np.abs(dist, out=dist)
+        outlier = dist >= threshold_m
+        counts += len(dist) - np.count_nonzero(outlier, axis=0)
+        if not weighted:
+            continue
+        expo = dist
+        expo *= expo
+        expo *= dis_scale
+        if use_nv:  # ||n(p) - n(a)||^2 / sigma^2 = (2 - 2 |cos|) / sigma^2 for unit normals
+            cos = np.abs(normals32[sl] @ hn.T)
+            np.minimum(cos, 1.0, out=cos)
+            cos *= -nv_scale
+            cos += nv_const[sl]
+            expo += cos
+        if hc is not None:
+            c2 = rgb32[sl] @ hc.T
+            c2 *= -2.0
+            c2 += point_c2[sl]
+            c2 += hyp_c2
+            np.maximum(c2, 0.0, out=c2)
+            c2 *= rgb_scale
+            expo += c2
+        expo[outlier] = np.inf
+        np.negative(expo, out=expo)
+        np.exp(expo, out=expo)
+        scores += expo.sum(axis=0, dtype=np.float64)
+    return (scores if weighted else counts.copy()), counts
 
 
 def slope_ok(nz, slope_range_deg) -> np.ndarray:

@@ -9,7 +9,7 @@ import pytest
 
 from roofrecon.core.errors import Canceled, RoofReconError
 from roofrecon.core.hierarchical_ransac import hierarchical_ransac, median_height_pooling, point_pyramid
-from roofrecon.core.multicue_ransac import fit_plane_svd, multicue_weights
+from roofrecon.core.multicue_ransac import fit_plane_svd, multicue_weights, score_hypotheses
 from roofrecon.core.preprocessing import median_filter_heights, moving_least_squares
 from roofrecon.core.progress import Progress
 from roofrecon.core.ransac_parameters import RansacParameters
@@ -96,6 +96,34 @@ def test_multicue_weights_follow_the_paper():
     assert w[1, 0] == pytest.approx(expected)
     assert multicue_weights(dist, np.array([[np.nan], [np.nan]]), None, params)[1, 0] == pytest.approx(np.exp(-1.0))
 
+
+
+@pytest.mark.parametrize("with_normals,with_colour", [(True, True), (True, False), (False, True)])
+def test_hypothesis_scores_are_the_sums_of_the_paper_weights_over_the_inliers(with_normals, with_colour):
+    """The fused exponent of score_hypotheses is the product W = W_dis W_nv W_rgb, NaN normals weigh 1."""
+    rng = np.random.default_rng(3)
+    m, h = 500, 40
+    xyz = rng.normal(size=(m, 3)) * [5.0, 5.0, 0.4]
+    nrm = rng.normal(size=(m, 3)) + [0.0, 0.0, 3.0]
+    nrm /= np.linalg.norm(nrm, axis=1)[:, None]
+    nrm[::7] = np.nan
+    rgb = rng.random((m, 3))
+    hn = rng.normal(size=(h, 3)) + [0.0, 0.0, 4.0]
+    hn /= np.linalg.norm(hn, axis=1)[:, None]
+    hd = rng.normal(size=h) * 0.3
+    hc = rng.random((h, 3))
+    params = RansacParameters()
+    n = nrm if with_normals else None
+    c = rgb if with_colour else None
+    s, counts = score_hypotheses(xyz.astype(np.float32), None if n is None else n.astype(np.float32),
+                                 None if c is None else c.astype(np.float32), hn, hd, hc, params, True, 0.5)
+    dist = np.abs(xyz @ hn.T + hd)
+    w = multicue_weights(dist, None if n is None else n @ hn.T,
+                         None if c is None else ((rgb[:, None, :] - hc[None]) ** 2).sum(axis=2), params)
+    assert np.array_equal(counts, (dist < 0.5).sum(axis=0))
+    np.testing.assert_allclose(s, np.where(dist < 0.5, w, 0.0).sum(axis=0), rtol=1e-4)
+    plain, plain_counts = score_hypotheses(xyz.astype(np.float32), None, None, hn, hd, None, params, False, 0.5)
+    assert np.array_equal(plain, plain_counts) and np.array_equal(plain, counts)
 
 def test_hierarchical_is_at_least_as_good_as_plain_ransac():
     xyz, rgb, truth, _ = KR.l_shape(seed=8, noise_rms_m=0.4)

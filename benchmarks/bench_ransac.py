@@ -17,7 +17,8 @@ Prints Markdown tables and writes bench_output/bench_ransac.json.
   over-segmented = true planes that are the main truth of >= 2 primitives, under-segmented =
   primitives holding >= 2 true planes almost whole. Plane angle error (deg) and offset (m, height
   difference at the true face's centroid) over matched planes; curved radius error (%) over matched
-  cylinders and spheres.
+  cylinders and spheres. CPU s per building is the whole fit (curved primitives and records too, the
+  same work for every method); 'of which planes' is the time in plane segmentation, where they differ.
 - Growth: one L-shaped building (hip + gable wing, 0.4 m noise) of 1k, 5k, 20k and 100k points; per
   variant the fastest of 3 timed runs, taken in turns with the other variants after an untimed round.
 - Tile: a generated scene of about --tile-million million points, hierarchical only, measured.
@@ -46,6 +47,7 @@ if not os.path.exists(os.path.join(REPO, ".build", "plugins", "roofrecon")):
 
 from roofrecon.core.preprocessing import median_filter_heights, moving_least_squares  # noqa: E402
 from roofrecon.core.ransac_parameters import RansacParameters  # noqa: E402
+from roofrecon.core import roof_primitives  # noqa: E402
 from roofrecon.core.roof_primitives import fit_roof_primitives  # noqa: E402
 from roofrecon.core.segmentation_quality import segmentation_quality  # noqa: E402
 
@@ -100,17 +102,36 @@ def plane_errors(xyz, truth, prims, q, faces):
     return angles, offsets, radius
 
 
+class PlanarClock:
+    """CPU seconds spent in plane segmentation (the part the methods differ in; the curved fit and the
+    primitive records are the same for all) by wrapping roof_primitives.segment_planes."""
+
+    def __init__(self):
+        self.seconds = 0.0
+        self._inner = roof_primitives.segment_planes
+        roof_primitives.segment_planes = self._timed
+
+    def _timed(self, *args, **kwargs):
+        t0 = time.process_time()
+        try:
+            return self._inner(*args, **kwargs)
+        finally:
+            self.seconds += time.process_time() - t0
+
+
 def synthetic(seeds, size_m, raw):
     rows = {m: dict(found=0, correct=0, n_true=0, n_fitted=0, over=0, under=0, angles=[], offsets=[],
-                    radius=[], seconds=0.0, buildings=0, points=0) for m, _ in METHODS}
+                    radius=[], seconds=0.0, planar_seconds=0.0, buildings=0, points=0) for m, _ in METHODS}
+    clock = PlanarClock()
     params = RansacParameters(**RAW_PARAMS) if raw else RansacParameters()
     for seed in seeds:
         xyz, rgb, bid, shape, truth, faces = scene_input(seed, size_m, raw)
         n_buildings = len(np.unique(bid[(bid >= 0) & (shape <= 3)]))
         for method, _ in METHODS:
-            t0 = time.process_time()
+            t0, planar0 = time.process_time(), clock.seconds
             pid, prims = fit_roof_primitives(xyz, bid, shape, rgb, params=params, seed=seed, method=method)
             dt = time.process_time() - t0
+            rows[method]["planar_seconds"] += clock.seconds - planar0
             q = segmentation_quality(truth, pid, min_true_points=30, ignore_unlabelled=True)
             a, o, r = plane_errors(xyz, truth, prims, q, faces)
             row = rows[method]
@@ -223,14 +244,15 @@ def markdown(syn, grow, tile_row, lidar_rows, args):
     lines = [f"### Roof primitive fitting on synthetic scenes (seeds {args.seeds}, {args.size:g} m, "
              f"{'raw points, thresholds ' + str(RAW_PARAMS) if args.raw else 'smoothed points, default thresholds'})", "",
              "| method | completeness | correctness | true planes | fitted | over-seg. | under-seg. | "
-             "angle err. median (deg) | offset err. median (m) | curved radius err. median (%) | CPU s per building |",
-             "|---|---|---|---|---|---|---|---|---|---|---|"]
+             "angle err. median (deg) | offset err. median (m) | curved radius err. median (%) | CPU s per building | of which planes |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for method, label in METHODS:
         r = syn[method]
         med = lambda v: float(np.median(v)) if v else float("nan")  # noqa: E731
         lines.append(f"| {label} | {fmt(r['found'] / max(r['n_true'], 1))} | {fmt(r['correct'] / max(r['n_fitted'], 1))} "
                      f"| {r['n_true']} | {r['n_fitted']} | {r['over']} | {r['under']} | {fmt(med(r['angles']), 1)} "
-                     f"| {fmt(med(r['offsets']))} | {fmt(med(r['radius']), 1)} | {fmt(r['seconds'] / max(r['buildings'], 1), 3)} |")
+                     f"| {fmt(med(r['offsets']))} | {fmt(med(r['radius']), 1)} | {fmt(r['seconds'] / max(r['buildings'], 1), 3)} "
+                     f"| {fmt(r.get('planar_seconds', 0.0) / max(r['buildings'], 1), 3)} |")
     if grow:
         names = [(m, label) for m, label in METHODS] + [("hierarchical_full", "hierarchical, all points scored"),
                                                         ("multicue_full", "level 0 only, all points scored")]

@@ -69,12 +69,6 @@ def multicue_weights(dist_m, cos_nv, colour_dist2, params: RansacParameters) -> 
     return w
 
 
-def colour_distance2(point_rgb, model_rgb):
-    """||c(p) - c(a)||^2 of points (rows) to hypothesis colours (columns)."""
-    return (np.sum(point_rgb ** 2, axis=1)[:, None] - 2.0 * point_rgb @ model_rgb.T
-            + np.sum(model_rgb ** 2, axis=1)[None, :])
-
-
 def normal_agrees(cos_nv, max_angle_deg: float):
     """Inlier test on normals: within max_angle_deg of the model (NaN normals pass)."""
     return np.isnan(cos_nv) | (np.abs(cos_nv) >= np.cos(np.radians(max_angle_deg)))

@@ -31,9 +31,10 @@ def local_covariance(xyz: np.ndarray, k: int = 12, chunk: int = 200_000) -> Tupl
     return evals, evecs
 
 
-def smallest_eigenvalues(cov: np.ndarray) -> np.ndarray:
+def smallest_eigenvalues(cov: np.ndarray, return_scale: bool = False):
     """Smallest eigenvalue (n,) of symmetric 3x3 matrices (n, 3, 3) in closed form (the
-    trigonometric solution of the characteristic cubic): several times faster than LAPACK's eigh."""
+    trigonometric solution of the characteristic cubic): several times faster than LAPACK's eigh.
+    With return_scale also the spread p of the eigenvalues about their mean (isotropic: ~0)."""
     a11, a22, a33 = cov[:, 0, 0], cov[:, 1, 1], cov[:, 2, 2]
     a12, a13, a23 = cov[:, 0, 1], cov[:, 0, 2], cov[:, 1, 2]
     q = (a11 + a22 + a33) / 3.0
@@ -41,7 +42,8 @@ def smallest_eigenvalues(cov: np.ndarray) -> np.ndarray:
                             + 2.0 * (a12 ** 2 + a13 ** 2 + a23 ** 2)) / 6.0, 1e-300))
     b11, b22, b33, b12, b13, b23 = (a11 - q) / p, (a22 - q) / p, (a33 - q) / p, a12 / p, a13 / p, a23 / p
     det = b11 * (b22 * b33 - b23 ** 2) - b12 * (b12 * b33 - b23 * b13) + b13 * (b12 * b23 - b22 * b13)
-    return q + 2.0 * p * np.cos(np.arccos(np.clip(det / 2.0, -1.0, 1.0)) / 3.0 + 2.0 * np.pi / 3.0)
+    lam = q + 2.0 * p * np.cos(np.arccos(np.clip(det / 2.0, -1.0, 1.0)) / 3.0 + 2.0 * np.pi / 3.0)
+    return (lam, p) if return_scale else lam
 
 
 def local_roughness(xyz: np.ndarray, k: int = 24, chunk: int = 200_000) -> np.ndarray:

@@ -13,6 +13,8 @@ from typing import Optional, Tuple
 import numpy as np
 from scipy.spatial import cKDTree
 
+from ..neighbourhood import smallest_eigenvalues
+
 # Channel order of SampleFeatures.features; stored in the model's JSON.
 FEATURE_NAMES = ("x", "y", "z", "nx", "ny", "nz", "nx_large", "ny_large", "nz_large",
                  "red", "green", "blue", "rgb_present",
@@ -96,12 +98,7 @@ def smallest_eigenpairs(cov: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
     direction, give +z."""
     a11, a22, a33 = cov[:, 0, 0], cov[:, 1, 1], cov[:, 2, 2]
     a12, a13, a23 = cov[:, 0, 1], cov[:, 0, 2], cov[:, 1, 2]
-    q = (a11 + a22 + a33) / 3.0
-    p = np.sqrt(np.maximum(((a11 - q) ** 2 + (a22 - q) ** 2 + (a33 - q) ** 2
-                            + 2.0 * (a12 ** 2 + a13 ** 2 + a23 ** 2)) / 6.0, 1e-300))
-    b11, b22, b33, b12, b13, b23 = (a11 - q) / p, (a22 - q) / p, (a33 - q) / p, a12 / p, a13 / p, a23 / p
-    det = b11 * (b22 * b33 - b23 ** 2) - b12 * (b12 * b33 - b23 * b13) + b13 * (b12 * b23 - b22 * b13)
-    lam = q + 2.0 * p * np.cos(np.arccos(np.clip(det / 2.0, -1.0, 1.0)) / 3.0 + 2.0 * np.pi / 3.0)
+    lam, p = smallest_eigenvalues(cov, return_scale=True)
     d1, d2, d3 = a11 - lam, a22 - lam, a33 - lam
     # cross products of rows (0, 1), (0, 2), (1, 2) of cov - lambda I, written out (np.cross: 2x slower)
     cand = np.empty((len(cov), 3, 3))

@@ -160,7 +160,8 @@ def grow_beyond_mask(cloud: PointCloud, height: np.ndarray, cluster_id: np.ndarr
     near = high[np.isfinite(dist)]
     if len(near) == 0:
         return ids
-    # Roughness among the clustered points and the candidates together: candidates' neighbours are roof.
+    # Roughness of the clustered points and the candidates (from `surface`, among all high points, or
+    # among these points alone): the limit comes from the roofs and the edges beside them.
     pool = np.concatenate([clustered, near])
     roughness, green = surface_at(cloud, pool, surface)
     limit = auto_roughness_limit_m(roughness) if max_roughness_m is None else max_roughness_m

@@ -7,7 +7,8 @@ Models: the shipped models/roof_shape.pt (synthesized realistic roofs) and model
 Test data never seen in training: generated scenes of seeds 0.. (training used none of them), clusters from
 truth_building_id; and the real lidar of ../shared/data made satellite-like (class 6, Euclidean clusters,
 labels from the lidar's own geometry, benchmarks/lidar_reference.lidar_roof_shapes: flat under 5 degrees of
-roof-face slope, else sloped, facades unscored).
+roof-face slope (a robust plane over 1.5 m, so step edges and chimneys take their roof's label), else
+sloped, facades unscored).
 Prints Markdown tables and writes bench_output/roof_shape.json.
 """
 from __future__ import annotations

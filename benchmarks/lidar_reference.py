@@ -17,6 +17,7 @@ from roofrecon.core.raster import Raster, grid_for_bounds
 FLAT_MAX_SLOPE_DEG = 5.0  # lidar roof points flatter than this are "flat", the rest "sloped"
 ROOF_FACE_RADIUS_M = 1.5
 WALL_MIN_SLOPE_DEG = 70.0
+ROBUST_SCALE_M = 0.15    # Cauchy scale of the face fit: lidar noise is a few cm, steps are metres
 NOISE_CLASSES = (7, 18)   # ASPRS low and high noise: never part of a surface
 SAMPLES = (  # (scene name, file under ../shared/data, its official building outlines or None)
     ("IGN LiDAR HD (RGB)", "ign_lidarhd_rgb/870000_6618000.subset.postValidation.laz",
@@ -132,24 +133,46 @@ def reference_rasters(cloud, cell_size_m: float = 0.5, outlines=()):
             Raster(building.astype(np.uint8), transform, cloud.crs_wkt, None))
 
 
+def robust_face_normals(xyz: np.ndarray, k: int, scale_m: float = ROBUST_SCALE_M, rounds: int = 4) -> np.ndarray:
+    """Upward normal of the dominant plane through each point's k nearest neighbours: Cauchy-weighted
+    (IRLS) so that at a step edge, a parapet or a chimney the minority of neighbours on the other
+    surface does not tilt the fit (a least-squares plane across a 3 m step reads as a 40-degree roof)."""
+    from scipy.spatial import cKDTree
+
+    _, nb = cKDTree(xyz).query(xyz, k=k)
+    pts = xyz[nb]                                    # (n, k, 3)
+    w = np.ones(pts.shape[:2])
+    for _ in range(rounds + 1):                      # loop over reweighting rounds
+        w = w / w.sum(axis=1, keepdims=True)
+        centred = pts - np.einsum("nk,nkd->nd", w, pts)[:, None]
+        _, vec = np.linalg.eigh(np.einsum("nk,nki,nkj->nij", w, centred, centred))
+        normal = vec[:, :, 0]
+        w = 1.0 / (1.0 + (np.einsum("nkd,nd->nk", centred, normal) / scale_m) ** 2)
+    return normal * np.where(normal[:, 2:3] < 0, -1.0, 1.0)
+
+
 def lidar_roof_shapes(cloud) -> np.ndarray:
     """Per-point roof shape truth from the clean lidar's own geometry (these samples have no curved
     roofs): 0 flat, 1 sloped on class-6 points, 255 elsewhere and on walls. The slope is the roof
-    surface's over about ROOF_FACE_RADIUS_M (a k-NN plane of that reach at the tile's density), not
-    the 24-neighbour normal, which marks chimneys, dormer edges and lidar noise on flat roofs as sloped;
-    class-6 points steeper than WALL_MIN_SLOPE_DEG are facades, which a satellite DSM does not see."""
+    surface's over about ROOF_FACE_RADIUS_M (a robust k-NN plane of that reach at the tile's density,
+    on the roof points only), not the 24-neighbour normal, which marks chimneys, dormer edges and lidar
+    noise on flat roofs as sloped; class-6 points steeper than WALL_MIN_SLOPE_DEG are facades, which a
+    satellite DSM does not see. A chimney or parapet point takes the label of the roof around it, as
+    the training roofs' clutter does."""
     from roofrecon.core.neighbourhood import estimate_normals
 
     truth = np.full(len(cloud), 255, np.uint8)
     roof = np.flatnonzero(cloud.classification == CLASS_BUILDING)
     if len(roof) >= 24:
         xyz = cloud.xyz[roof]
+        slope_local = np.degrees(np.arccos(np.clip(np.abs(estimate_normals(xyz, 24)[:, 2]), 0.0, 1.0)))
+        roof = roof[slope_local <= WALL_MIN_SLOPE_DEG]
+        xyz = cloud.xyz[roof]
         density = len(roof) / max(float(np.ptp(xyz[:, 0]) * np.ptp(xyz[:, 1])), 1.0)
         k = int(np.clip(density * np.pi * ROOF_FACE_RADIUS_M ** 2, 24, min(128, len(roof))))
-        slope_face = np.degrees(np.arccos(np.clip(np.abs(estimate_normals(xyz, k)[:, 2]), 0.0, 1.0)))
-        slope_local = np.degrees(np.arccos(np.clip(np.abs(estimate_normals(xyz, 24)[:, 2]), 0.0, 1.0)))
-        truth[roof] = np.where(slope_face < FLAT_MAX_SLOPE_DEG, 0, 1)
-        truth[roof[slope_local > WALL_MIN_SLOPE_DEG]] = 255
+        if len(roof) >= 3:
+            slope_face = np.degrees(np.arccos(np.clip(robust_face_normals(xyz, k)[:, 2], 0.0, 1.0)))
+            truth[roof] = np.where(slope_face < FLAT_MAX_SLOPE_DEG, 0, 1)
     return truth
 
 

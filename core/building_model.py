@@ -13,7 +13,7 @@ import numpy as np
 from shapely.geometry import Polygon
 from shapely.ops import unary_union
 
-from .building_solid import ROOF, Surface, partition_solid, solid_is_closed, surface_triangles
+from .building_solid import ROOF, Surface, partition_solid, solid_is_closed, surface_triangles, surfaces_area_m2
 from .errors import Canceled, RoofReconError
 from .plan_partition import PlanPartition, partition_from_polygons
 from .polygon_triangulation import points_in_rings
@@ -163,8 +163,7 @@ def _lod2(bid, xyz, point_label, prims, footprint, ground_z, z_cap):
         inside = points_in_rings(xyz[sel, :2], [part.xy[r] for r in rings])
         pts = xyz[sel][inside]
         rmse = float(np.sqrt(np.mean(prim.distance(pts) ** 2))) if len(pts) else float("nan")
-        tri = np.concatenate([surface_triangles(s) for s in roofs])
-        area = 0.5 * float(np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1).sum())
+        area = surfaces_area_m2(roofs)
         faces.append(RoofFace(bid, prim.primitive_id, prim.roof_shape, prim.kind,
                               Polygon(ring_z[0], ring_z[1:]), float(prim.slope_deg), float(prim.azimuth_deg),
                               rmse, area, int(len(pts))))
@@ -324,18 +323,21 @@ def build_building_models(xyz, cluster_id, primitive_id, primitives: Sequence[Ro
     faces: List[RoofFace] = []
     models: List[BuildingModel] = []
     empty = np.zeros(0, np.int64)
-    for n, bid in enumerate(buildings):
-        progress.update(n / max(len(buildings), 1))
-        idx = groups.get(bid, empty)
-        try:
-            f, m = _model_building(bid, xyz[idx], primitive_id[idx], by_building.get(bid, []), dtm,
-                                   footprints.get(bid), alpha_m)
-        except Canceled:
-            raise
-        except Exception as exc:  # one bad building must not stop the others
-            f, m = [], BuildingModel(bid, "failed", f"model building failed: {exc}", "", n_points=len(idx))
-        faces += f
-        models.append(m)
+    from rasterio import Env
+
+    with Env():  # one GDAL environment for every roof's polygonizing (rasterio opens one per call otherwise)
+        for n, bid in enumerate(buildings):
+            progress.update(n / max(len(buildings), 1))
+            idx = groups.get(bid, empty)
+            try:
+                f, m = _model_building(bid, xyz[idx], primitive_id[idx], by_building.get(bid, []), dtm,
+                                       footprints.get(bid), alpha_m)
+            except Canceled:
+                raise
+            except Exception as exc:  # one bad building must not stop the others
+                f, m = [], BuildingModel(bid, "failed", f"model building failed: {exc}", "", n_points=len(idx))
+            faces += f
+            models.append(m)
     progress.update(1.0)
     return faces, models
 

@@ -36,12 +36,14 @@ def _split_crossings(part: PlanPartition, heights: Sequence[HeightFunction], tol
     ends = part.xy[edges[inner]]                                          # (E, 2 ends, 2)
     d = _face_heights(heights, f, ends) - _face_heights(heights, g, ends)
     cross = (d[:, 0] * d[:, 1] < 0) & (np.minimum(np.abs(d[:, 0]), np.abs(d[:, 1])) > tol_m)
+    if not cross.any():
+        return part
     at = np.zeros((len(inner), 2))
     pairs = np.stack([f, g], axis=1)[cross]
-    for fg in np.unique(pairs, axis=0):  # loop over pairs of neighbouring faces
+    for fg in pairs[unique_rows(pairs)[0]]:  # loop over pairs of neighbouring faces
         rows = np.flatnonzero(cross)[np.all(pairs == fg, axis=1)]
         at[rows] = _crossings(ends[rows], heights[fg[0]], heights[fg[1]], d[rows])
-    points = {(int(edges[e, 0]), int(edges[e, 1])): at[k] for k, e in enumerate(inner) if cross[k]}
+    points = {(int(edges[inner[k], 0]), int(edges[inner[k], 1])): at[k] for k in np.flatnonzero(cross)}
     return add_vertices_on_edges(part, points)
 
 
@@ -105,8 +107,9 @@ def _vertex_levels(part: PlanPartition, heights: Sequence[HeightFunction], groun
     starts = np.flatnonzero(new_group)
     gv = v[starts]                                   # vertex of each level, sorted
     cut = np.flatnonzero(np.diff(gv)) + 1
-    levels = np.split(level_z[group[starts]], cut)
-    stacks: Dict[int, np.ndarray] = {int(vertex): np.sort(lv) for vertex, lv in zip(gv[np.r_[0, cut]], levels)}
+    levels = level_z[group[starts]]
+    levels = levels[np.lexsort((levels, gv))]        # each vertex's levels sorted, all at once
+    stacks: Dict[int, np.ndarray] = dict(zip(gv[np.r_[0, cut]].tolist(), np.split(levels, cut)))
     return face_z, stacks
 
 
@@ -315,12 +318,28 @@ def solid_is_closed(surfaces: Sequence[Surface]) -> bool:
 
 def newell_normal(ring: np.ndarray) -> np.ndarray:
     # Centred first: with map coordinates (10^6 m) the products cancel, and a sliver's normal is noise.
-    ring = ring - ring.mean(axis=0)
-    nxt = np.roll(ring, -1, axis=0)
-    n = np.array([np.sum((ring[:, 1] - nxt[:, 1]) * (ring[:, 2] + nxt[:, 2])),
-                  np.sum((ring[:, 2] - nxt[:, 2]) * (ring[:, 0] + nxt[:, 0])),
-                  np.sum((ring[:, 0] - nxt[:, 0]) * (ring[:, 1] + nxt[:, 1]))])
+    n = _newell_vector(ring - ring.mean(axis=0))
     return n / max(np.linalg.norm(n), 1e-300)
+
+
+def surfaces_area_m2(surfaces: Sequence[Surface]) -> float:
+    """Total area of planar surfaces: triangles by their cross product, polygons by half their rings'
+    Newell vector (holes run the other way round and subtract), so no polygon is triangulated."""
+    tri = np.array([s.ring for s in surfaces if len(s.ring) == 3 and not s.holes]).reshape(-1, 3, 3)
+    area = 0.5 * float(np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1).sum())
+    for s in surfaces:
+        if len(s.ring) != 3 or s.holes:
+            origin = s.ring.mean(axis=0)  # centred as in newell_normal
+            area += 0.5 * float(np.linalg.norm(sum(_newell_vector(r - origin) for r in [s.ring] + list(s.holes))))
+    return area
+
+
+def _newell_vector(ring: np.ndarray) -> np.ndarray:
+    """Twice the vector area of a closed 3D ring (Newell's method)."""
+    nxt = np.roll(ring, -1, axis=0)
+    return np.array([np.sum((ring[:, 1] - nxt[:, 1]) * (ring[:, 2] + nxt[:, 2])),
+                     np.sum((ring[:, 2] - nxt[:, 2]) * (ring[:, 0] + nxt[:, 0])),
+                     np.sum((ring[:, 0] - nxt[:, 0]) * (ring[:, 1] + nxt[:, 1]))])
 
 
 def surface_triangles(surface: Surface) -> np.ndarray:

@@ -6,8 +6,8 @@ inserted into that edge (no T-junctions).
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Dict, List, Sequence, Tuple
+from dataclasses import dataclass, field
+from typing import Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -22,13 +22,22 @@ class PlanPartition:
     xy: np.ndarray                   # (V, 2) plan vertices
     rings: List[List[np.ndarray]]    # per face: exterior (counter-clockwise) then holes (clockwise)
     labels: List[int]                # per face: what it belongs to (a primitive, a roof level)
+    # directed_edges() once per partition: building a solid asks for them several times.
+    _edges: Optional[Tuple[np.ndarray, np.ndarray, np.ndarray]] = field(default=None, init=False, repr=False,
+                                                                        compare=False)
 
     def face_polygon(self, f: int) -> Polygon:
         r = self.rings[f]
         return Polygon(self.xy[r[0]], [self.xy[h] for h in r[1:]])
 
     def directed_edges(self) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(E, 2) vertex pairs with their face on the left, the face of each and its twin edge (-1: outside)."""
+        """(E, 2) vertex pairs with their face on the left, the face of each and its twin edge (-1: outside);
+        read-only arrays (a partition's rings are not changed once made)."""
+        if self._edges is None:
+            self._edges = self._find_directed_edges()
+        return self._edges
+
+    def _find_directed_edges(self) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
         rings = [r for face in self.rings for r in face]
         lengths = np.array([len(r) for r in rings])
         start = np.concatenate(rings)
@@ -42,6 +51,8 @@ class PlanPartition:
         pos = np.minimum(pos, len(key) - 1)
         found = key[order][pos] == twin_key
         twin = np.where(found, order[pos], -1)
+        for a in (edges, faces, twin):
+            a.flags.writeable = False
         return edges, faces, twin
 
 

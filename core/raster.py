@@ -37,10 +37,13 @@ class Raster:
 
     def valid(self) -> np.ndarray:
         """Boolean grid of cells holding data."""
-        a = self.array
-        ok = np.isfinite(a) if np.issubdtype(a.dtype, np.floating) else np.ones(a.shape, bool)
+        return self.holds_data(self.array)
+
+    def holds_data(self, values: np.ndarray) -> np.ndarray:
+        """Whether values of this raster (the grid or cells taken from it) hold data."""
+        ok = np.isfinite(values) if np.issubdtype(values.dtype, np.floating) else np.ones(values.shape, bool)
         if self.nodata is not None and not (isinstance(self.nodata, float) and np.isnan(self.nodata)):
-            ok &= a != self.nodata
+            ok &= values != self.nodata
         return ok
 
     def cell_index(self, xy: np.ndarray) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -56,14 +59,17 @@ class Raster:
     def set_at(self, xy: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
         """(set, inside) per map point: on a valid cell whose value is > 0 (a mask), and on the grid."""
         row, col, inside = self.cell_index(xy)
+        values = self.array[row, col]
         with np.errstate(invalid="ignore"):
-            return inside & self.valid()[row, col] & (self.array[row, col] > 0), inside
+            return inside & self.holds_data(values) & (values > 0), inside
 
     def sample(self, xy: np.ndarray, outside: float = np.nan) -> np.ndarray:
         """Value of the cell under each point (float64); `outside` off the grid or on nodata."""
         row, col, inside = self.cell_index(xy)
-        values = self.array[row, col].astype(np.float64)
-        ok = inside & self.valid()[row, col]
+        cells = self.array[row, col]
+        values = cells.astype(np.float64)
+        # Only the sampled cells are checked: one building's outline samples a tile's DTM.
+        ok = inside & self.holds_data(cells)
         values[~ok] = outside
         return values
 

@@ -29,7 +29,8 @@ def point_spacing_m(xy: np.ndarray) -> float:
     xy = _unique_points(xy)
     if len(xy) < 2:
         return 0.0
-    d, _ = cKDTree(xy).query(xy, k=2)
+    # Only distances are used: a tree quicker to build (not balanced) gives the very same ones.
+    d, _ = cKDTree(xy, balanced_tree=False, compact_nodes=False).query(xy, k=2)
     return float(np.median(d[:, 1]))
 
 
@@ -47,14 +48,41 @@ def alpha_shape(xy: np.ndarray, alpha_m: float) -> Polygon | MultiPolygon:
     xy = _unique_points(xy)
     if not alpha_m > 0:
         raise RoofReconError(f"Alpha must be positive, got {alpha_m}")
+    return _alpha_shape(xy, _triangulation(xy), alpha_m)
+
+
+def _triangulation(xy: np.ndarray) -> Optional[Delaunay]:
+    """Delaunay triangulation of distinct points about their mean (well conditioned at UTM offsets);
+    None for fewer than 3 points or all collinear."""
     if len(xy) < 3:
+        return None
+    try:
+        return Delaunay(xy - xy.mean(axis=0))
+    except Exception:  # all points collinear
+        return None
+
+
+def _spacing_from_triangulation(xy: np.ndarray, tri: Optional[Delaunay]) -> Optional[float]:
+    """point_spacing_m of distinct points from their triangulation, whose edges hold every point's
+    nearest neighbour (distances from the same coordinates, so the same median); None when a point
+    is not a vertex of it."""
+    if tri is None:
+        return None
+    indptr, neighbours = tri.vertex_neighbor_vertices
+    count = np.diff(indptr)
+    if len(count) != len(xy) or not np.all(count > 0):
+        return None
+    d = xy[neighbours] - np.repeat(xy, count, axis=0)
+    nearest = np.minimum.reduceat(np.sqrt(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1]), indptr[:-1])
+    return float(np.median(nearest))
+
+
+def _alpha_shape(xy: np.ndarray, tri: Optional[Delaunay], alpha_m: float) -> Polygon | MultiPolygon:
+    """alpha_shape of distinct points xy given their _triangulation."""
+    if tri is None:
         return Polygon()
     origin = xy.mean(axis=0)
-    local = xy - origin  # keeps Delaunay well conditioned at UTM offsets
-    try:
-        tri = Delaunay(local)
-    except Exception:  # all points collinear
-        return Polygon()
+    local = tri.points
     a, b, c = (local[tri.simplices[:, k]] for k in range(3))
     la = np.linalg.norm(b - c, axis=1)
     lb = np.linalg.norm(c - a, axis=1)
@@ -226,12 +254,17 @@ def roof_outline(xy: np.ndarray, alpha_m: Optional[float] = None, tolerance_m: O
     is pushed out by edge_offset_m (default: half of sqrt(area per point); 0 keeps it on the points).
     """
     xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
-    spacing = point_spacing_m(xy)
+    distinct = _unique_points(xy)
+    tri = _triangulation(distinct)  # one triangulation for the spacing and the alpha shape
+    spacing = _spacing_from_triangulation(distinct, tri)
+    spacing = point_spacing_m(distinct) if spacing is None else spacing
     if alpha_m is None:
         alpha_m = default_alpha_m(spacing)
     if tolerance_m is None:
         tolerance_m = max(spacing, 0.3)
-    shape = alpha_shape(xy, alpha_m)
+    if not alpha_m > 0:
+        raise RoofReconError(f"Alpha must be positive, got {alpha_m}")
+    shape = _alpha_shape(distinct, tri, alpha_m)
     parts = [g for g in getattr(shape, "geoms", [shape]) if not g.is_empty and g.area >= min_part_area_m2]
     out = []
     for part in parts:

@@ -9,6 +9,7 @@ simplified once, and the faces rebuilt from those arcs so neighbours share every
 """
 from __future__ import annotations
 
+import struct
 from collections import defaultdict
 from dataclasses import dataclass
 from typing import Dict, List, Optional, Sequence, Tuple
@@ -17,7 +18,8 @@ import numpy as np
 from affine import Affine
 from scipy import ndimage
 from shapely.affinity import translate
-from shapely.geometry import LineString, Polygon, shape
+from shapely import wkb
+from shapely.geometry import LineString, MultiLineString, Polygon
 from shapely.ops import linemerge, polygonize, unary_union
 from shapely.prepared import prep
 
@@ -133,19 +135,60 @@ def label_roof_grid(grid: _Grid, xy: np.ndarray, point_label: np.ndarray, n_labe
     from scipy.spatial import cKDTree
 
     ok = point_label >= 0
-    cx, cy = grid.centers()
-    cells = np.column_stack([cx.ravel(), cy.ravel()])
     k = int(min(k_nearest, ok.sum()))
-    _, nn = cKDTree(xy[ok]).query(cells, k=k)
-    nn = nn.reshape(len(cells), k)
     if k == 1:
-        labels = point_label[ok][nn[:, 0]].reshape(grid.rows, grid.cols).astype(np.int64)
+        labels = nearest_inlier_labels(grid, xy[ok], point_label[ok])
     else:
+        cx, cy = grid.centers()
+        cells = np.column_stack([cx.ravel(), cy.ravel()])
+        _, nn = cKDTree(xy[ok]).query(cells, k=k)
         flat = np.repeat(np.arange(len(cells)) * n_labels, k) + point_label[ok][nn].ravel()
         votes = np.bincount(flat, minlength=len(cells) * n_labels).reshape(len(cells), n_labels)
         labels = np.argmax(votes, axis=1).reshape(grid.rows, grid.cols).astype(np.int64)
     min_cells = max(4, int(min_face_area_m2 / grid.cell ** 2))
     return _drop_small_regions(labels, n_labels, min_cells)
+
+
+def nearest_inlier_labels(grid: _Grid, xy: np.ndarray, label: np.ndarray, block_cells: int = 4) -> np.ndarray:
+    """(rows, cols) label of the inlier nearest to each cell centre, mostly found a block of cells at a time.
+
+    Let a block's centre c have its nearest inlier p at distance d and h be the block's half-diagonal:
+    every cell's nearest inlier lies within d + 2h of c. So when no inlier of another label lies within
+    2d + 2h of p, the whole block takes p's label; only the other cells are queried one by one (the same
+    tree answers them, so the labels are those of a query per cell, ties included).
+    """
+    from scipy.spatial import cKDTree
+
+    tree = cKDTree(xy)
+    rows, cols = -(-grid.rows // block_cells), -(-grid.cols // block_cells)
+    c, r = np.meshgrid((np.arange(cols) + 0.5) * block_cells, (np.arange(rows) + 0.5) * block_cells)
+    centres = np.column_stack([(grid.x0 + c * grid.cell).ravel(), (grid.y1 - r * grid.cell).ravel()])
+    d, nearest = tree.query(centres, k=1)
+    clear_m = 2.0 * d + 2.0 * np.sqrt(0.5) * block_cells * grid.cell + 1e-6   # the margin covers rounding
+    seen, back = np.unique(nearest, return_inverse=True)
+    uniform = _other_label_distance(xy, label, seen, float(clear_m.max()))[back] > clear_m
+    block = np.where(uniform, label[nearest], -1).reshape(rows, cols)
+    out = np.repeat(np.repeat(block, block_cells, axis=0), block_cells, axis=1)[:grid.rows, :grid.cols].ravel()
+    todo = np.flatnonzero(out < 0)
+    r, c = np.divmod(todo, grid.cols)
+    out[todo] = label[tree.query(np.column_stack([grid.x0 + (c + 0.5) * grid.cell,
+                                                  grid.y1 - (r + 0.5) * grid.cell]), k=1)[1]]
+    return out.reshape(grid.rows, grid.cols).astype(np.int64)
+
+
+def _other_label_distance(xy: np.ndarray, label: np.ndarray, which: np.ndarray, upto_m: float) -> np.ndarray:
+    """Distance from points xy[which] to the nearest point of another label; inf beyond upto_m."""
+    from scipy.spatial import cKDTree
+
+    out = np.full(len(which), np.inf)
+    if len(np.unique(label)) < 2:
+        return out
+    own = label[which]
+    for k in np.unique(own):  # loop over labels
+        sel = own == k
+        tree = cKDTree(xy[label != k], balanced_tree=False, compact_nodes=False)  # distances only: quick to build
+        out[sel] = tree.query(xy[which[sel]], k=1, distance_upper_bound=upto_m)[0]
+    return out
 
 
 def best_fitting_labels(xyz: np.ndarray, point_label: np.ndarray, primitives: Sequence[RoofPrimitive],
@@ -253,14 +296,22 @@ def _node_key(p) -> Tuple[int, int]:
     return int(round(p[0] * 1e6)), int(round(p[1] * 1e6))
 
 
+def _region_rings(grid: _Grid, labels: np.ndarray) -> MultiLineString:
+    """The rings of the label regions (GDAL's polygonizing) in order, as lines of one MultiLineString
+    built from WKB in one call: the same linework as the regions' boundaries, without making polygons."""
+    from rasterio import features
+
+    rings = [np.asarray(r, dtype="<f8") for g, _ in features.shapes(labels.astype(np.int32), connectivity=4,
+                                                                    transform=grid.transform)
+             for r in g["coordinates"]]
+    return wkb.loads(struct.pack("<BII", 1, 5, len(rings)) +
+                     b"".join(struct.pack("<BII", 1, 2, len(r)) + r.tobytes() for r in rings))
+
+
 def _snapped_arcs(grid: _Grid, labels: np.ndarray, ridges: Dict, tolerance_m: float,
                   reach_m: float) -> List[LineString]:
     """Region boundaries as arcs: ridge arcs on their intersection lines, others simplified."""
-    from rasterio import features
-
-    regions = [shape(g) for g, _ in features.shapes(labels.astype(np.int32), connectivity=4,
-                                                    transform=grid.transform)]
-    noded = unary_union([r.boundary for r in regions])
+    noded = unary_union(_region_rings(grid, labels))
     merged = linemerge(noded) if hasattr(noded, "geoms") else noded
     arcs = list(merged.geoms) if hasattr(merged, "geoms") else [merged]
     node_lines = defaultdict(list)
@@ -390,4 +441,4 @@ def roof_topology(xy: np.ndarray, point_label: np.ndarray, primitives: Sequence[
 
 
 __all__ = ["RoofEdge", "RoofTopology", "roof_topology", "intersection_line", "plane_height_coefficients",
-           "label_roof_grid", "snap_ridges", "best_fitting_labels"]
+           "label_roof_grid", "nearest_inlier_labels", "snap_ridges", "best_fitting_labels"]

@@ -182,3 +182,20 @@ def test_newell_normal_of_a_sliver_at_map_coordinates_is_its_own():
     offset = tri[0]
     # the same triangle at the origin gives the same normal
     assert np.allclose(np.abs(newell_normal(tri - offset)), np.abs(n), atol=1e-6)
+
+
+def test_roof_face_areas_are_those_of_their_triangles(built):
+    """Face areas come from the surfaces' Newell vectors (holes subtracting), not a triangulation."""
+    from roofrecon.core.building_solid import Surface, surface_triangles, surfaces_area_m2
+
+    def triangulated(surfaces):
+        tri = np.concatenate([surface_triangles(s) for s in surfaces])
+        return 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1).sum()
+
+    for m in built[5]:
+        roofs = [s for s in m.surfaces["2.2"] if s.semantic == ROOF]
+        assert surfaces_area_m2(roofs) == pytest.approx(triangulated(roofs), rel=1e-9)
+    # a sloped 10 x 10 m square with a 2 x 2 m hole, at map coordinates
+    ring = np.array([[0, 0, 0], [10, 0, 0], [10, 10, 5], [0, 10, 5]], float) + [478000, 3638000, 100]
+    hole = np.array([[4, 4, 2], [4, 6, 3], [6, 6, 3], [6, 4, 2]], float) + [478000, 3638000, 100]
+    assert surfaces_area_m2([Surface(ROOF, ring, [hole])]) == pytest.approx(96.0 * np.hypot(1, 0.5), rel=1e-9)

@@ -10,7 +10,8 @@ from shapely.geometry import box
 from shapely.ops import unary_union
 
 from roofrecon.core.roof_boundary import roof_outline
-from roofrecon.core.roof_topology import intersection_line, plane_height_coefficients, roof_topology
+from roofrecon.core.roof_topology import (_Grid, intersection_line, nearest_inlier_labels, plane_height_coefficients,
+                                          roof_topology)
 
 
 def load_model_roofs():
@@ -118,3 +119,33 @@ def test_points_move_to_the_primitive_that_fits_them():
     fixed = best_fitting_labels(np.column_stack([g, z]), label, [low, high])
     assert np.array_equal(fixed[~on_high], label[~on_high])
     assert np.mean(fixed[on_high] == 1) > np.mean(label[on_high] == 1)
+
+
+
+def _inlier_scene(kind):
+    """Inliers of four faces (quadrants): a lattice (many equidistant inliers) with stray inliers of
+    other faces, or sparse random points (cells much finer than the points); some duplicated with
+    another label."""
+    rng = np.random.default_rng(3)
+    if kind == "lattice":
+        gx, gy = np.meshgrid(np.arange(0.0, 20.0, 0.4), np.arange(0.0, 12.0, 0.4))
+        xy = np.column_stack([gx.ravel(), gy.ravel()])
+    else:
+        xy = rng.random((300, 2)) * [20.0, 12.0]
+    label = (xy[:, 0] > 8.0).astype(np.int64) + 2 * (xy[:, 1] > 6.0)
+    stray = rng.random(len(xy)) < (0.03 if kind == "lattice" else 0.0)
+    label[stray] = rng.integers(0, 4, stray.sum())
+    return np.vstack([xy, xy[:20]]), np.concatenate([label, (label[:20] + 1) % 4])
+
+
+@pytest.mark.parametrize("kind", ["lattice", "sparse"])
+@pytest.mark.parametrize("block_cells", [2, 4, 7])
+def test_block_labels_are_those_of_one_query_per_cell(kind, block_cells):
+    from scipy.spatial import cKDTree
+
+    xy, label = _inlier_scene(kind)
+    grid = _Grid((-1.0, -1.0, 21.0, 13.0), 0.2)
+    cx, cy = grid.centers()
+    expected = label[cKDTree(xy).query(np.column_stack([cx.ravel(), cy.ravel()]), k=1)[1]]
+    got = nearest_inlier_labels(grid, xy, label, block_cells=block_cells)
+    np.testing.assert_array_equal(got, expected.reshape(grid.rows, grid.cols))

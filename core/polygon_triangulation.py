@@ -32,16 +32,26 @@ def points_in_rings(points: np.ndarray, rings: Sequence[np.ndarray]) -> np.ndarr
     a = np.concatenate([r[:, :2] for r in rings])
     b = np.concatenate([_following(r[:, :2]) for r in rings])
     inside = np.zeros(len(points), bool)
+    if not len(a):
+        return inside
     # Points off the rings' bounding box cross no edge or an even number of them: only the others are
     # tested (the margin covers rounding of the crossing abscissa).
-    margin = 1e-6 * max(1.0, float(np.abs(a).max())) if len(a) else 0.0
-    near = np.flatnonzero(np.all((points >= a.min(axis=0) - margin) & (points <= a.max(axis=0) + margin), axis=1)) \
-        if len(a) else np.arange(len(points))
-    for start in range(0, len(near), 4096):
-        rows = near[start:start + 4096]
+    margin = 1e-6 * max(1.0, float(np.abs(a).max()))
+    (x0, y0), (x1, y1) = a.min(axis=0) - margin, a.max(axis=0) + margin
+    x, y = points[:, 0], points[:, 1]
+    near = np.flatnonzero((x >= x0) & (x <= x1) & (y >= y0) & (y <= y1))
+    # An edge straddles the points with lo <= y < hi (the test (a_y > y) != (b_y > y)): among points sorted
+    # by y a run of them, found by bisection instead of testing every point against every edge.
+    lo, hi = np.minimum(a[:, 1], b[:, 1]), np.maximum(a[:, 1], b[:, 1])
+    by_y = near[np.argsort(points[near, 1], kind="stable")]
+    for start in range(0, len(by_y), 4096):
+        rows = by_y[start:start + 4096]
         p = points[rows]
-        # Edges straddling each point's y, then where they cross it (only there: few per point).
-        pi, ei = np.nonzero((a[None, :, 1] > p[:, None, 1]) != (b[None, :, 1] > p[:, None, 1]))
+        first = np.searchsorted(p[:, 1], lo, side="left")
+        count = np.searchsorted(p[:, 1], hi, side="left") - first
+        ei = np.repeat(np.arange(len(a)), count)
+        pi = np.arange(count.sum()) - np.repeat(np.cumsum(count) - count - first, count)
+        # Where the straddling edges cross each point's y (only there: few per point).
         x_cross = a[ei, 0] + (p[pi, 1] - a[ei, 1]) * (b[ei, 0] - a[ei, 0]) / (b[ei, 1] - a[ei, 1])
         crossings = np.bincount(pi[p[pi, 0] < x_cross], minlength=len(rows))
         inside[rows] = (crossings % 2) == 1

@@ -93,12 +93,14 @@ def _alpha_shape(xy: np.ndarray, tri: Optional[Delaunay], alpha_m: float) -> Pol
     keep = (area2 > 1e-12) & (radius <= alpha_m)
     if not keep.any():
         return Polygon()
-    simplices = tri.simplices[keep]
-    edges = np.concatenate([simplices[:, [0, 1]], simplices[:, [1, 2]], simplices[:, [2, 0]]]).astype(np.int64)
-    # Edges as one integer key each (lower vertex first): a 1-D unique sorts them far faster.
+    # Boundary edges: those of a kept triangle whose neighbour across them (opposite vertex k) is not kept.
+    across = tri.neighbors[keep]
+    side = (across < 0) | ~keep[np.maximum(across, 0)]
+    simplices = tri.simplices[keep].astype(np.int64)
+    edges = np.stack([simplices[:, [1, 2, 0]][side], simplices[:, [2, 0, 1]][side]], axis=1)
+    # Edges as one integer key each (lower vertex first), in the order of their keys.
     n = len(xy)
-    keys, counts = np.unique(edges.min(axis=1) * n + edges.max(axis=1), return_counts=True)
-    single = keys[counts == 1]
+    single = np.sort(edges.min(axis=1) * n + edges.max(axis=1))
     boundary = np.stack([single // n, single % n], axis=1)
     # Boundary edges of a triangulation meet only at vertices: already noded for polygonize.
     faces = list(polygonize([_segments(xy[boundary])]))

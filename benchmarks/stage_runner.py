@@ -219,7 +219,13 @@ def run_pipeline(cloud, mask, seed: int, roof_models: Optional[dict] = None,
         log.run("7-8 boundaries, topology, models", build, needs_ok=False)
         return out
     primitive_id, primitives = fitted
-    built = log.run("7-8 boundaries, topology, models", build, pxyz, pcid, primitive_id, primitives, dtm)
+    # the other points too, as "Reconstruct buildings" passes them: the ground they show tells a
+    # courtyard from a matching void
+    others = np.ones(len(cloud), bool)
+    others[index] = False
+    none = np.full(int(others.sum()), -1)
+    built = log.run("7-8 boundaries, topology, models", build, np.concatenate([pxyz, cloud.xyz[others]]),
+                    np.concatenate([pcid, none]), np.concatenate([primitive_id, none]), primitives, dtm)
     if built is not None and triangles_of is not None:
         out.triangles = model_triangle_sets(built, triangles_of)
         out.n_buildings_modelled = len(out.triangles)

@@ -198,14 +198,15 @@ def _lod13(part: PlanPartition, face_prims: List[int], xyz, point_label, ground_
 
 
 def _model_building(bid: int, xyz: np.ndarray, pids: np.ndarray, prims: List[RoofPrimitive],
-                    dtm: Raster, footprint, alpha_m) -> Tuple[List[RoofFace], BuildingModel]:
+                    dtm: Raster, footprint, alpha_m, seen_xy=None) -> Tuple[List[RoofFace], BuildingModel]:
     model = BuildingModel(bid, "failed", "", "", n_points=len(xyz))
     if len(xyz) < 3:
         model.reason = "no points in the building" if len(xyz) == 0 else "fewer than 3 points"
         if footprint is not None:
             model.footprint = _largest_polygon(footprint)
         return [], model
-    fp = _largest_polygon(footprint if footprint is not None else roof_outline(xyz[:, :2], alpha_m))
+    fp = _largest_polygon(footprint if footprint is not None else
+                          roof_outline(xyz[:, :2], alpha_m, seen_xy=seen_xy))
     if fp.is_empty or fp.area < 1.0:
         model.reason = "points cover no area in plan (only a wall?)"
         return [], model
@@ -294,13 +295,33 @@ def outlines_by_building(xy: np.ndarray, cluster_id: np.ndarray, outlines: Seque
     return {b: _largest_polygon(unary_union(p)) for b, p in parts.items()}
 
 
+def points_of_no_building(xyz: np.ndarray, cluster_id: np.ndarray):
+    """A function giving, for a building's points (M, 2), the plan positions of the cloud's points of
+    no building (cluster_id < 0) in their box, or None when the input holds building points only.
+    A courtyard shows them (ground, a tree), a void of the matching shows nothing."""
+    other = np.flatnonzero(cluster_id < 0)
+    if len(other) == 0:
+        return lambda xy: None
+    seen = xyz[other, :2][np.argsort(xyz[other, 0], kind="stable")]
+
+    def near(xy: np.ndarray) -> np.ndarray:
+        if len(xy) == 0:
+            return seen[:0]
+        lo, hi = xy.min(axis=0), xy.max(axis=0)  # the building's box: points sorted by x, cut by y
+        sel = seen[np.searchsorted(seen[:, 0], lo[0]):np.searchsorted(seen[:, 0], hi[0], side="right")]
+        return sel[(sel[:, 1] >= lo[1]) & (sel[:, 1] <= hi[1])]
+    return near
+
+
 def build_building_models(xyz, cluster_id, primitive_id, primitives: Sequence[RoofPrimitive], dtm: Raster,
                           footprints: Optional[Dict[int, Polygon]] = None, alpha_m: Optional[float] = None,
                           progress: Progress = NO_PROGRESS) -> Tuple[List[RoofFace], List[BuildingModel]]:
     """Roof faces and one model per building (every cluster id >= 0 and every footprint key).
 
     xyz (N, 3); cluster_id and primitive_id (N,) as written by the earlier stages; footprints,
-    when given (e.g. from the building mask), replace the alpha-shape outlines of the points.
+    when given (e.g. from the building mask), replace the alpha-shape outlines of the points. The
+    points of no building (cluster_id < 0), when given, tell a courtyard (something seen in it) from
+    a void of the matching (nothing seen: roofed over).
     """
     xyz = np.asarray(xyz, dtype=np.float64).reshape(-1, 3)
     cluster_id = np.asarray(cluster_id).reshape(-1)
@@ -318,6 +339,7 @@ def build_building_models(xyz, cluster_id, primitive_id, primitives: Sequence[Ro
     for p in primitives:
         by_building[int(p.building_id)].append(p)
     buildings = sorted(set(groups) | {int(k) for k in footprints})
+    seen_near = points_of_no_building(xyz, cluster_id)
     if not buildings:
         progress.info("No buildings in the input: no models built")
     faces: List[RoofFace] = []
@@ -331,7 +353,7 @@ def build_building_models(xyz, cluster_id, primitive_id, primitives: Sequence[Ro
             idx = groups.get(bid, empty)
             try:
                 f, m = _model_building(bid, xyz[idx], primitive_id[idx], by_building.get(bid, []), dtm,
-                                       footprints.get(bid), alpha_m)
+                                       footprints.get(bid), alpha_m, seen_near(xyz[idx, :2]))
             except Canceled:
                 raise
             except Exception as exc:  # one bad building must not stop the others

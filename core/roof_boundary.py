@@ -16,6 +16,7 @@ from shapely.ops import polygonize, unary_union
 
 from .errors import RoofReconError
 from .plan_partition import unique_rows
+from .polygon_triangulation import points_in_rings
 
 
 def _unique_points(xy: np.ndarray) -> np.ndarray:
@@ -245,13 +246,35 @@ def regularize_outline(polygon: Polygon, tolerance_m: float, max_angle_deg: floa
     return result
 
 
+COURTYARD_MIN_SEEN_SHARE = 0.1
+
+
+def courtyard_holes(holes, seen_xy: np.ndarray, roof_density_per_m2: float) -> list:
+    """The holes of an outline that are courtyards: the cloud sees something other than the roof in
+    them (ground, a tree; points of no building), at least COURTYARD_MIN_SEEN_SHARE of the roof's
+    point density. A hole where nothing is seen is a void of the stereo matching (shadow, glass, a
+    sparse patch), and the roof goes on across it."""
+    kept = []
+    for ring in holes:  # loop over holes (a few per building)
+        hole = Polygon(ring)
+        lo, hi = np.asarray(hole.bounds[:2]), np.asarray(hole.bounds[2:])
+        near = seen_xy[np.all((seen_xy >= lo) & (seen_xy <= hi), axis=1)]
+        seen = int(points_in_rings(near, [np.asarray(ring.coords)[:-1]]).sum()) if len(near) else 0
+        if seen >= max(3.0, COURTYARD_MIN_SEEN_SHARE * roof_density_per_m2 * hole.area):
+            kept.append(ring)
+    return kept
+
+
 def roof_outline(xy: np.ndarray, alpha_m: Optional[float] = None, tolerance_m: Optional[float] = None,
                  min_hole_area_m2: float = 10.0, min_part_area_m2: float = 2.0,
-                 regularize: bool = True, edge_offset_m: Optional[float] = None) -> Polygon | MultiPolygon:
+                 regularize: bool = True, edge_offset_m: Optional[float] = None,
+                 seen_xy: Optional[np.ndarray] = None) -> Polygon | MultiPolygon:
     """Outline of a primitive's or a building's points: alpha shape, simplified, regularised.
 
     alpha_m defaults to default_alpha_m(point spacing); tolerance_m (simplification and snapping)
-    to one point spacing, at least 0.3 m. Holes larger than min_hole_area_m2 (courtyards) stay.
+    to one point spacing, at least 0.3 m. Holes larger than min_hole_area_m2 (courtyards) stay;
+    given seen_xy (the cloud's points of no building near it), only those where something other than
+    the roof is seen (courtyard_holes).
     The outermost points sit about half a point spacing inside the real roof edge, so the outline
     is pushed out by edge_offset_m (default: half of sqrt(area per point); 0 keeps it on the points).
     """
@@ -271,6 +294,8 @@ def roof_outline(xy: np.ndarray, alpha_m: Optional[float] = None, tolerance_m: O
     out = []
     for part in parts:
         holes = [h for h in part.interiors if Polygon(h).area >= min_hole_area_m2]
+        if seen_xy is not None:
+            holes = courtyard_holes(holes, seen_xy, len(xy) / max(shape.area, 1e-9))
         part = Polygon(part.exterior, holes)
         if regularize:
             part = regularize_outline(part, tolerance_m)

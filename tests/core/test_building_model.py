@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from shapely.geometry import box
+from shapely.geometry import Polygon, box
 
 from roofrecon.core.building_model import build_building_models, model_triangles, solid_is_closed
 from roofrecon.core.building_solid import ROOF, WALL, solid_problems, solid_volume_m3
@@ -199,3 +199,26 @@ def test_roof_face_areas_are_those_of_their_triangles(built):
     ring = np.array([[0, 0, 0], [10, 0, 0], [10, 10, 5], [0, 10, 5]], float) + [478000, 3638000, 100]
     hole = np.array([[4, 4, 2], [4, 6, 3], [6, 6, 3], [6, 4, 2]], float) + [478000, 3638000, 100]
     assert surfaces_area_m2([Surface(ROOF, ring, [hole])]) == pytest.approx(96.0 * np.hypot(1, 0.5), rel=1e-9)
+
+
+def test_a_courtyard_needs_the_ground_seen_in_it():
+    """The 6 x 6 m hole of the courtyard roof is kept when the cloud holds points of no building in
+    it (ground, a tree), and roofed over when nothing is seen there (a void of the matching); a cloud
+    of building points only keeps every hole, as before."""
+    xyz, cid, pid, prims, _ = mr.scene(names=("courtyard",), noise_m=0.05)
+    g = np.mgrid[7.25:13:0.5, 7.25:13:0.5].reshape(2, -1).T
+    yard = np.column_stack([g, np.full(len(g), mr.GROUND_Z + 0.1)])   # ground seen in the yard
+    street = yard + [30.0, 0.0, 0.0]                                   # ground elsewhere only
+    tree = yard[::3] + [0.0, 0.0, 6.0]                                 # a tree's crown in the yard
+    holes = {}
+    for name, extra in (("buildings only", np.zeros((0, 3))), ("yard", yard), ("street", street),
+                        ("tree", tree)):
+        none = np.full(len(extra), -1, np.int32)
+        _, models = build_building_models(np.concatenate([xyz, extra]), np.concatenate([cid, none]),
+                                          np.concatenate([pid, none]), prims, mr.flat_dtm())
+        fp = models[0].footprint
+        holes[name] = sum(Polygon(r).area for r in fp.interiors)
+        assert models[0].status == "ok" and solid_is_closed(models[0].surfaces["2.2"])
+    assert holes["yard"] == pytest.approx(36.0, rel=0.25)
+    assert holes["buildings only"] == holes["tree"] == holes["yard"]
+    assert holes["street"] == 0.0

@@ -6,7 +6,8 @@ and on real lidar from ../shared/data.
 
 Prints Markdown tables and writes bench_output/bench_models.json. Modes:
 - "truth primitives": the scene's true clusters, plane labels and face parameters (stages 7-8 alone);
-- "RANSAC primitives": the true clusters and roof shapes, primitives from fit_roof_primitives;
+- "RANSAC primitives": the true clusters and roof shapes, primitives from fit_roof_primitives, on the
+  raw points and on the points smoothed as the pipeline does (stage 2) before fitting and modelling;
 - lidar (../shared/data): class-6 points clustered on a 1 m grid, RANSAC primitives, DTM from
   class 2; footprints scored against the BD TOPO / BAG outlines.
 RANSAC runs with the thresholds "Fit roof primitives" uses by default: tightened for clouds whose
@@ -30,6 +31,7 @@ if not os.path.exists(os.path.join(REPO, ".build", "plugins", "roofrecon")):
 
 from roofrecon.core.building_model import build_building_models, solid_is_closed  # noqa: E402
 from roofrecon.core.building_solid import solid_problems  # noqa: E402
+from roofrecon.core.preprocessing import median_filter_heights, moving_least_squares  # noqa: E402
 from roofrecon.core.primitives import RoofPrimitive, plane_slope_azimuth  # noqa: E402
 from roofrecon.core.ransac_parameters import RansacParameters  # noqa: E402
 from roofrecon.core.roof_noise import parameters_for_cloud  # noqa: E402
@@ -138,19 +140,25 @@ def synthetic(args) -> list:
     row.update(dsm_error(models, scene.truth_dsm, scene.truth_mask))
     rows.append(("synthetic, truth primitives", row))
     shape = cloud.extra[TRUTH_ROOF_SHAPE].astype(np.uint8)
-    t = time.perf_counter()
-    params, noise = parameters_for_cloud(RansacParameters(), cloud.xyz, cid, shape, args.seed)
-    pid, prims = fit_roof_primitives(cloud.xyz, cid, shape, cloud.rgb, params=params, seed=args.seed)
-    t_fit = time.perf_counter() - t
-    t, cpu = time.perf_counter(), time.process_time()
-    faces, models = build_building_models(cloud.xyz, cid, pid, prims, scene.truth_dtm)
-    seconds, cpu = time.perf_counter() - t, time.process_time() - cpu
-    row = score(faces, models, prims, truth_fp, seconds, (cloud.xyz, cid, pid))
-    row["cpu_seconds"] = cpu
-    row["ransac_seconds"] = t_fit
-    row["roof_noise_m"], row["inlier_threshold_m"] = noise, params.distance_threshold_m
-    row.update(dsm_error(models, scene.truth_dsm, scene.truth_mask))
-    rows.append(("synthetic, RANSAC primitives", row))
+    smoothed = cloud.xyz.copy()  # stage 2 as the pipeline runs it: moving least squares, then the median
+    roof = cid >= 0
+    smoothed[roof] = median_filter_heights(moving_least_squares(cloud.xyz[roof], cluster_id=cid[roof]),
+                                           cluster_id=cid[roof])
+    for name, xyz in (("synthetic, RANSAC primitives (raw points)", cloud.xyz),
+                      ("synthetic, RANSAC primitives (smoothed points, as the pipeline)", smoothed)):
+        t = time.perf_counter()
+        params, noise = parameters_for_cloud(RansacParameters(), xyz, cid, shape, args.seed)
+        pid, prims = fit_roof_primitives(xyz, cid, shape, cloud.rgb, params=params, seed=args.seed)
+        t_fit = time.perf_counter() - t
+        t, cpu = time.perf_counter(), time.process_time()
+        faces, models = build_building_models(xyz, cid, pid, prims, scene.truth_dtm)
+        seconds, cpu = time.perf_counter() - t, time.process_time() - cpu
+        row = score(faces, models, prims, truth_fp, seconds, (xyz, cid, pid))
+        row["cpu_seconds"] = cpu
+        row["ransac_seconds"] = t_fit
+        row["roof_noise_m"], row["inlier_threshold_m"] = noise, params.distance_threshold_m
+        row.update(dsm_error(models, scene.truth_dsm, scene.truth_mask))
+        rows.append((name, row))
     return rows
 
 

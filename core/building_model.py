@@ -15,7 +15,7 @@ from shapely.ops import unary_union
 
 from .building_solid import ROOF, Surface, partition_solid, solid_is_closed, surface_triangles, surfaces_area_m2
 from .errors import Canceled, RoofReconError
-from .plan_partition import PlanPartition, partition_from_polygons
+from .plan_partition import PlanPartition, partition_from_polygons, split_at
 from .polygon_triangulation import points_in_rings
 from .primitives import CYLINDER, PLANE, SPHERE, RoofPrimitive
 from .progress import NO_PROGRESS, Progress
@@ -295,22 +295,48 @@ def outlines_by_building(xy: np.ndarray, cluster_id: np.ndarray, outlines: Seque
     return {b: _largest_polygon(unary_union(p)) for b, p in parts.items()}
 
 
-def points_of_no_building(xyz: np.ndarray, cluster_id: np.ndarray):
+def points_of_no_building(xyz: np.ndarray, cluster_id: np.ndarray, max_cells: int = 65536, cell_m: float = 8.0):
     """A function giving, for a building's points (M, 2), the plan positions of the cloud's points of
     no building (cluster_id < 0) in their box, or None when the input holds building points only.
-    A courtyard shows them (ground, a tree), a void of the matching shows nothing."""
+    A courtyard shows them (ground, a tree), a void of the matching shows nothing. The points are
+    bucketed in cells of cell_m, grown so that at most max_cells cells cover the cloud."""
     other = np.flatnonzero(cluster_id < 0)
     if len(other) == 0:
         return lambda xy: None
-    seen = xyz[other, :2][np.argsort(xyz[other, 0], kind="stable")]
+    # Bucketed by grid cell (row-major) rather than sorted by x: keys below 2^16 are radix-sorted, and
+    # a building's box is then a few runs of cells, one per cell row, instead of a whole x-slab.
+    x, y = xyz[other, 0], xyz[other, 1]   # columns apart: reductions along a contiguous array are quick
+    lo = np.array([x.min(), y.min()])
+    extent = np.array([x.max(), y.max()]) - lo
+    cell_m = max(cell_m, float(extent.max()) / (np.sqrt(max_cells) - 1))
+    cols, rows = (extent // cell_m).astype(np.int64) + 1
+    # (clipped: the scaling may round a point on the far edge one cell out)
+    key = np.minimum(((y - lo[1]) * (1.0 / cell_m)).astype(np.int64), rows - 1) * cols + \
+        np.minimum(((x - lo[0]) * (1.0 / cell_m)).astype(np.int64), cols - 1)
+    order = other[np.argsort(key.astype(np.uint16) if rows * cols <= 65536 else key, kind="stable")]
+    start = np.concatenate([[0], np.cumsum(np.bincount(key, minlength=rows * cols))])
 
-    def near(xy: np.ndarray) -> np.ndarray:
-        if len(xy) == 0:
-            return seen[:0]
-        lo, hi = xy.min(axis=0), xy.max(axis=0)  # the building's box: points sorted by x, cut by y
-        sel = seen[np.searchsorted(seen[:, 0], lo[0]):np.searchsorted(seen[:, 0], hi[0], side="right")]
-        return sel[(sel[:, 1] >= lo[1]) & (sel[:, 1] <= hi[1])]
+    def near(box_xy: np.ndarray) -> np.ndarray:
+        if len(box_xy) == 0:
+            return xyz[:0, :2]
+        blo, bhi = box_xy.min(axis=0), box_xy.max(axis=0)
+        c0, r0 = np.clip(((blo - lo) * (1.0 / cell_m)).astype(np.int64), 0, [cols - 1, rows - 1])
+        c1, r1 = np.clip(((bhi - lo) * (1.0 / cell_m)).astype(np.int64), 0, [cols - 1, rows - 1])
+        first = np.arange(r0, r1 + 1) * cols
+        sel = xyz[np.concatenate([order[i:j] for i, j in zip(start[first + c0], start[first + c1 + 1])]), :2]
+        return sel[(sel[:, 0] >= blo[0]) & (sel[:, 0] <= bhi[0]) & (sel[:, 1] >= blo[1]) & (sel[:, 1] <= bhi[1])]
     return near
+
+
+def points_by_building(cluster_id: np.ndarray) -> Dict[int, np.ndarray]:
+    """{cluster id >= 0: indices of its points, ascending}. Only the building points are sorted (the
+    cloud's others can be most of it), as 16-bit keys when the ids allow (a radix sort)."""
+    inside = np.flatnonzero(cluster_id >= 0)
+    cid = cluster_id[inside]
+    small = len(cid) > 0 and int(cid.max()) < 65536
+    order = inside[np.argsort(cid.astype(np.uint16) if small else cid, kind="stable")]
+    cuts = np.flatnonzero(np.diff(cluster_id[order])) + 1
+    return {int(cluster_id[g[0]]): g for g in split_at(order, cuts) if len(g)}
 
 
 def build_building_models(xyz, cluster_id, primitive_id, primitives: Sequence[RoofPrimitive], dtm: Raster,
@@ -332,9 +358,7 @@ def build_building_models(xyz, cluster_id, primitive_id, primitives: Sequence[Ro
     if alpha_m is not None and not alpha_m > 0:
         raise RoofReconError(f"Alpha must be positive, got {alpha_m}")
     footprints = footprints or {}
-    order = np.argsort(cluster_id, kind="stable")
-    ids, starts = np.unique(cluster_id[order], return_index=True)
-    groups = {int(b): order[s:e] for b, s, e in zip(ids, starts, list(starts[1:]) + [len(order)]) if b >= 0}
+    groups = points_by_building(cluster_id)
     by_building = defaultdict(list)
     for p in primitives:
         by_building[int(p.building_id)].append(p)

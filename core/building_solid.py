@@ -14,7 +14,7 @@ from typing import Callable, Dict, List, Sequence, Tuple
 import numpy as np
 
 from .errors import RoofReconError
-from .plan_partition import PlanPartition, add_vertices_on_edges, densify_edges, next_in_ring, unique_rows
+from .plan_partition import PlanPartition, add_vertices_on_edges, densify_edges, next_in_ring, split_at, unique_rows
 from .polygon_triangulation import points_in_rings, signed_area, triangulate_polygon
 
 ROOF, WALL, GROUND = "RoofSurface", "WallSurface", "GroundSurface"
@@ -109,7 +109,7 @@ def _vertex_levels(part: PlanPartition, heights: Sequence[HeightFunction], groun
     cut = np.flatnonzero(np.diff(gv)) + 1
     levels = level_z[group[starts]]
     levels = levels[np.lexsort((levels, gv))]        # each vertex's levels sorted, all at once
-    stacks: Dict[int, np.ndarray] = dict(zip(gv[np.r_[0, cut]].tolist(), np.split(levels, cut)))
+    stacks: Dict[int, np.ndarray] = dict(zip(gv[np.r_[0, cut]].tolist(), split_at(levels, cut)))
     return face_z, stacks
 
 
@@ -128,7 +128,7 @@ def _wall_rings(xy, i, j, a_i, a_j, b_i, b_j, stacks) -> List[np.ndarray]:
     used = np.column_stack([np.ones((n, 2), bool), (up_j > b_j[:, None]) & (up_j < a_j[:, None]), a_j > b_j,
                             a_i > b_i, (down_i > b_i[:, None]) & (down_i < a_i[:, None])])
     pts = np.column_stack([xy[vertex[used]], z[used]])
-    return np.split(pts, np.cumsum(used.sum(axis=1))[:-1])
+    return split_at(pts, np.cumsum(used.sum(axis=1))[:-1])
 
 
 def _boundary_loops(edges: np.ndarray, outside: np.ndarray) -> List[List[int]]:
@@ -180,7 +180,7 @@ def _curved_roof(part, f, face_z, height: HeightFunction, spacing_m: float) -> L
             pts, tris = triangulate_polygon(xyz[0], xyz[1:], interior, conforming=False)
         except RoofReconError:
             continue
-        return [Surface(ROOF, pts[t]) for t in tris]
+        return [Surface(ROOF, ring) for ring in pts[tris]]  # views of one array: one gather, not one per triangle
     raise RoofReconError("Cannot mesh a curved roof face")
 
 
@@ -221,7 +221,7 @@ def partition_solid(part: PlanPartition, heights: Sequence[HeightFunction], grou
             if _planarity_m(xyz) > planarity_m:
                 # Clamped or merged vertex heights bent the face: planar triangles on the same edges.
                 pts, tris = triangulate_polygon(xyz[0], xyz[1:], conforming=False)
-                roof = [Surface(ROOF, pts[t]) for t in tris]
+                roof = [Surface(ROOF, ring) for ring in pts[tris]]
         surfaces += roof
         owner += [f] * len(roof)
     surfaces += walls

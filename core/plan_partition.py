@@ -64,6 +64,13 @@ def next_in_ring(lengths: np.ndarray) -> np.ndarray:
     return nxt
 
 
+def split_at(a: np.ndarray, cuts: np.ndarray) -> List[np.ndarray]:
+    """np.split(a, cuts): views of a between the cut indices, without np.split's overhead per piece
+    (a solid splits a few dozen stacks and wall rings)."""
+    bounds = [0] + np.asarray(cuts, dtype=np.int64).tolist() + [len(a)]
+    return [a[s:e] for s, e in zip(bounds[:-1], bounds[1:])]
+
+
 def unique_rows(rows: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
     """Index of the first occurrence of each distinct row, rows in lexicographic order, and each row's
     rank: np.unique(axis=0, return_index=True, return_inverse=True) without its slow structured sort."""

@@ -222,3 +222,28 @@ def test_a_courtyard_needs_the_ground_seen_in_it():
     assert holes["yard"] == pytest.approx(36.0, rel=0.25)
     assert holes["buildings only"] == holes["tree"] == holes["yard"]
     assert holes["street"] == 0.0
+
+
+def test_points_of_no_building_in_a_box_are_those_a_plain_mask_finds():
+    """The grid-bucketed look-up gives exactly the points of no building inside a building's box,
+    edges included, also at the far edge of the cloud and when the cloud spans more cells than fit."""
+    from roofrecon.core.building_model import points_by_building, points_of_no_building
+
+    rng = np.random.default_rng(5)
+    xy = np.round(rng.uniform(0.0, 3000.0, (20000, 2)), 1) + [478000.0, 3638000.0]   # rounded: points on box edges
+    xy[:4] = [[478000.0, 3638000.0], [481000.0, 3641000.0], [481000.0, 3638000.0], [478000.0, 3641000.0]]
+    xyz = np.column_stack([xy, rng.uniform(0.0, 10.0, len(xy))])
+    cid = np.where(rng.random(len(xy)) < 0.3, rng.integers(0, 50, len(xy)), -1)
+    near = points_of_no_building(xyz, cid)
+    boxes = [xy[cid == b] for b in range(50)] + [xy[:1], xy[1:2], xy[:2], xy[[2, 3]] + [[-0.05, 0.0], [0.0, -7.3]]]
+    for pts in boxes:
+        lo, hi = pts.min(axis=0), pts.max(axis=0)
+        mask = (cid < 0) & np.all((xy >= lo) & (xy <= hi), axis=1)
+        got = near(pts)
+        assert len(got) == mask.sum()
+        np.testing.assert_array_equal(np.unique(got, axis=0), np.unique(xy[mask], axis=0))
+    assert points_of_no_building(xyz, np.zeros(len(xy), int))(xy) is None
+    groups = points_by_building(cid)
+    assert sorted(groups) == sorted(set(cid[cid >= 0].tolist()))
+    for b, idx in groups.items():
+        np.testing.assert_array_equal(idx, np.flatnonzero(cid == b))

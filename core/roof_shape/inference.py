@@ -23,10 +23,7 @@ from . import features as F
 
 MIN_CLUSTER_POINTS = 10
 MIN_WIDTH_M = 0.5          # a cluster thinner than this in plan is a line or a wall, not a roof
-# Each point lies in about this many tiles. A tile's global feature can sway all of its points to
-# one shape (a house split along a tile edge); votes from more contexts outweigh one tile's view:
-# 2.5 against 1.4 lifts real lidar made satellite-like from 71.0 to 73.5 % for 16 % more CPU.
-TILE_OVERLAP = 2.5
+TILE_OVERLAP = 1.4         # each point lies in about this many tiles
 TILES_PER_BATCH = 16
 SMOOTHING_PASSES = 2       # of vote averaging over the K_LARGE nearest neighbours
 

@@ -9,7 +9,7 @@ pytest.importorskip("torch")
 from roofrecon.core.evaluation import roof_shape_accuracy  # noqa: E402
 from roofrecon.core.progress import Progress  # noqa: E402
 from roofrecon.core.roof_shape import load_roof_shape_model, segment_roof_shapes  # noqa: E402
-from roofrecon.core.roof_shape.inference import TILE_OVERLAP, cluster_tiles  # noqa: E402
+from roofrecon.core.roof_shape.inference import cluster_tiles  # noqa: E402
 
 
 @pytest.fixture(scope="module")
@@ -73,7 +73,7 @@ def test_large_clusters_are_covered_by_overlapping_tiles_of_the_budget():
     tiles = cluster_tiles(xy, 1024)
     counts = np.bincount(np.concatenate(tiles), minlength=len(xy))
     assert counts.min() >= 1                      # every point labelled
-    assert 0.8 * TILE_OVERLAP < counts.mean() < 1.2 * TILE_OVERLAP  # overlapping as set, not more
+    assert 1.2 < counts.mean() < 1.8              # overlapping, but not wastefully
     assert all(len(t) == 1024 for t in tiles)
     assert cluster_tiles(xy[:900], 1024)[0].tolist() == list(range(900))  # small: one sample
 

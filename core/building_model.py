@@ -300,9 +300,12 @@ def points_of_no_building(xyz: np.ndarray, cluster_id: np.ndarray, max_cells: in
     no building (cluster_id < 0) in their box, or None when the input holds building points only.
     A courtyard shows them (ground, a tree), a void of the matching shows nothing. The points are
     bucketed in cells of cell_m, grown so that at most max_cells cells cover the cloud."""
-    other = np.flatnonzero(cluster_id < 0)
-    if len(other) == 0:
+    if not np.any(cluster_id < 0):
         return lambda xy: None
+    # (a point without coordinates lies in no box)
+    other = np.flatnonzero((cluster_id < 0) & np.isfinite(xyz[:, 0]) & np.isfinite(xyz[:, 1]))
+    if len(other) == 0:
+        return lambda xy: xyz[:0, :2]
     # Bucketed by grid cell (row-major) rather than sorted by x: keys below 2^16 are radix-sorted, and
     # a building's box is then a few runs of cells, one per cell row, instead of a whole x-slab.
     x, y = xyz[other, 0], xyz[other, 1]   # columns apart: reductions along a contiguous array are quick

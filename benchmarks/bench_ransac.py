@@ -9,8 +9,8 @@ Prints Markdown tables and writes bench_output/bench_ransac.json.
   104-119 with benchmarks/ransac_diagnostics.py) of the scene
   generator (0.4 m RMS correlated noise, voids, smeared edges). cluster_id = truth building id and
   roof_shape = truth roof shape stand in for the earlier stages; the points are smoothed first as in
-  the paper (median filter + moving least squares of core/preprocessing; --raw skips that and uses
-  the thresholds for unsmoothed clouds, RAW_PARAMS).
+  the paper and the pipeline (moving least squares, then the median filter, of core/preprocessing;
+  --raw skips that and uses the thresholds for unsmoothed clouds, RAW_PARAMS).
   Per true plane (ISPRS style, one-to-one): a true plane and a fitted primitive match when each covers
   >= 50 % of the other's points; completeness = matched / true planes, correctness = matched / fitted
   primitives (primitives lying >= 50 % on roof clutter the truth does not model are not counted);
@@ -60,11 +60,12 @@ RAW_PARAMS = dict(distance_threshold_m=0.8, sigma_dis_m=0.5, max_plane_mse_m2=0.
 
 
 def smoothed(xyz, cluster_id, roof):
-    """The paper's pre-processing of roof points: median filter, then moving least squares."""
+    """The paper's pre-processing of roof points as the pipeline runs it (stage 2, *Smooth roofs*):
+    moving least squares, then the median filter."""
     out = xyz.copy()
     if roof.any():
-        z = median_filter_heights(xyz[roof], cluster_id=cluster_id[roof])
-        out[roof] = moving_least_squares(z, cluster_id=cluster_id[roof])
+        z = moving_least_squares(xyz[roof], cluster_id=cluster_id[roof])
+        out[roof] = median_filter_heights(z, cluster_id=cluster_id[roof])
     return out
 
 

@@ -178,24 +178,38 @@ def _quiet_stdout():
 
 
 def ground_outside_buildings(xyz: np.ndarray, ground: np.ndarray, mask: Raster,
-                             progress: Progress = NO_PROGRESS) -> np.ndarray:
-    """The ground flag with the points inside the building mask (cells > 0) cleared.
+                             progress: Progress = NO_PROGRESS, margin_m: float = 2.0) -> np.ndarray:
+    """The ground flag with the points inside the building mask (cells > 0), or within margin_m of
+    it, cleared.
 
     The cloth takes low roofs for ground where a house is built into a slope (its uphill side stands
     at ground level); the DTM under it would then carry the roof and push the house below the height
     threshold of the building points. With a footprint mask, the terrain under a building is
-    interpolated from the ground around it instead, as DTM production does with footprints. When the
-    mask covers every ground point, the flag is returned unchanged, with a warning."""
+    interpolated from the ground around it instead, as DTM production does with footprints. The
+    margin keeps out the roof edges that stereo matching smears into the ground beside a building:
+    they lift the interpolated terrain under it (real tiles made satellite-like: median 0.3-0.7 m too
+    high under buildings, 0.0-0.3 m with the 2 m margin). When the mask and its margin cover every
+    ground point, the mask alone is used, and when it covers them all too, the flag is returned
+    unchanged, with a warning."""
     xyz = np.asarray(xyz, dtype=np.float64).reshape(-1, 3)
     in_building, inside = mask.set_at(xyz[:, :2])
     if not inside.any():
         raise RoofReconError("The building mask does not overlap the point cloud")
-    kept = ground & ~in_building
+    near = in_building
+    if margin_m > 0:
+        with np.errstate(invalid="ignore"):
+            cells = mask.valid() & (mask.array > 0)
+        grown = ndimage.distance_transform_edt(~cells) * mask.cell_size <= margin_m
+        row, col, on_grid = mask.cell_index(xyz[:, :2])
+        near = in_building | (on_grid & grown[row, col])
+    kept = ground & ~near
+    if not kept.any():
+        kept = ground & ~in_building
     if not kept.any():
         progress.info("Every ground point lies inside the building mask: the mask is not used for the DTM")
         return ground
-    progress.info(f"{int(np.count_nonzero(ground & in_building))} ground points inside the building mask "
-                  f"left out of the DTM")
+    progress.info(f"{int(np.count_nonzero(ground & ~kept))} ground points inside the building mask or "
+                  f"within {margin_m:g} m of it left out of the DTM")
     return kept
 
 

@@ -73,11 +73,14 @@ class GroundFilterAlgorithm(common.RoofReconAlgorithm):
                 iterations=self.parameterAsInt(parameters, ITERATIONS, context),
                 progress=progress.part(0.0, 0.8))
             mask = common.read_raster_parameter(self, parameters, context, common.MASK)
+            terrain = ground
             if mask is not None:
                 common.check_same_crs(self, cloud, mask, self.tr("building mask"))
-                ground = ground_outside_buildings(cloud.xyz, ground, mask, progress)
+                ground = ground_outside_buildings(cloud.xyz, ground, mask, margin_m=0.0)  # roofs are no ground
+                # ... and the roof edges smeared beside them stay out of the DTM, not out of the class
+                terrain = ground_outside_buildings(cloud.xyz, ground, mask, progress)
             bounds = (*cloud.xyz[:, :2].min(axis=0), *cloud.xyz[:, :2].max(axis=0))
-            dtm = dtm_from_ground(cloud.xyz[ground], bounds,
+            dtm = dtm_from_ground(cloud.xyz[terrain], bounds,
                                   self.parameterAsDouble(parameters, CELL_SIZE, context), cloud.crs_wkt)
         progress.update(0.9)
         classes = cloud.classification.copy()

@@ -148,3 +148,31 @@ def test_ground_inside_the_building_mask_stays_out_of_the_dtm():
     far = Raster(mask.array, transform * transform.translation(1e6, 0))
     with pytest.raises(RoofReconError, match="does not overlap"):
         ground_outside_buildings(xyz, ground, far)
+
+
+def test_roof_edges_smeared_into_the_ground_do_not_lift_the_terrain_under_a_building():
+    from roofrecon.core.ground_filter import ground_outside_buildings
+    from roofrecon.core.raster import Raster, grid_for_bounds
+
+    # Stereo matching drags a roof's edge down into the ground beside it: the "ground" within 1.5 m
+    # of the 30 x 20 m footprint stands 1.5 m high, and interpolated under the house it would lift
+    # the terrain there; the 2 m margin leaves that rim out.
+    xyz, building = scene(buildings=((100, 100, 30, 20, 8.0),), noise=0.1)
+    local = xyz[:, :2] - ORIGIN
+    outside = np.maximum(np.abs(local[:, 0] - 100) - 15, np.abs(local[:, 1] - 100) - 10)
+    rim = ~building & (outside < 1.5)
+    xyz[rim, 2] += 1.5
+    ground = ~building
+    bounds = (*xyz[:, :2].min(axis=0), *xyz[:, :2].max(axis=0))
+    transform, shape = grid_for_bounds(*bounds, 0.5)
+    mask = Raster(np.zeros(shape, np.uint8), transform)
+    x, y = mask.cell_centers()
+    mask.array[(np.abs(x - ORIGIN[0] - 100) < 15) & (np.abs(y - ORIGIN[1] - 100) < 10)] = 1
+    centre = ORIGIN[None, :] + [[100.0, 100.0]]
+    truth = terrain(centre - ORIGIN)[0]
+    errors = {}
+    for margin in (0.0, 2.0):
+        kept = ground_outside_buildings(xyz, ground, mask, margin_m=margin)
+        errors[margin] = dtm_from_ground(xyz[kept], bounds, 0.5).sample(centre)[0] - truth
+        assert kept[rim].mean() < 0.05 if margin else kept[rim].mean() > 0.6  # (the rim's corners lie farther)
+    assert errors[0.0] > 0.6 and abs(errors[2.0]) < 0.3, errors

@@ -34,7 +34,8 @@ class GroundFilterAlgorithm(common.RoofReconAlgorithm):
             "DTM GeoTIFF (mean ground height per cell, voids under buildings filled by interpolation, same CRS "
             "as the points). Rigidness: 1 steep terrain, 2 relief, 3 flat city. With a building mask, ground points "
             "inside it (low roofs on a slope that the cloth took for ground) stay out of the DTM, which is "
-            "interpolated under the buildings from the ground around them.")
+            "interpolated under the buildings from the ground around them; so do the ground points within "
+            "2 m of it, where stereo matching smears roof edges into the ground.")
 
     def initAlgorithm(self, config=None):
         common.add_points_parameter(self)

@@ -197,11 +197,17 @@ def ground_outside_buildings(xyz: np.ndarray, ground: np.ndarray, mask: Raster,
         raise RoofReconError("The building mask does not overlap the point cloud")
     near = in_building
     if margin_m > 0:
-        with np.errstate(invalid="ignore"):
-            cells = mask.valid() & (mask.array > 0)
-        grown = ndimage.distance_transform_edt(~cells) * mask.cell_size <= margin_m
         row, col, on_grid = mask.cell_index(xyz[:, :2])
-        near = in_building | (on_grid & grown[row, col])
+        # only the mask's window under the ground points (a city-wide mask may be far larger than a tile)
+        pad = int(np.ceil(margin_m / mask.cell_size)) + 1
+        r0, c0 = max(int(row[on_grid].min()) - pad, 0), max(int(col[on_grid].min()) - pad, 0)
+        r1, c1 = int(row[on_grid].max()) + pad + 1, int(col[on_grid].max()) + pad + 1
+        window = mask.array[r0:r1, c0:c1]
+        with np.errstate(invalid="ignore"):
+            cells = mask.holds_data(window) & (window > 0)
+        grown = ndimage.distance_transform_edt(~cells) * mask.cell_size <= margin_m
+        rr, cc = np.clip(row - r0, 0, grown.shape[0] - 1), np.clip(col - c0, 0, grown.shape[1] - 1)
+        near = in_building | (on_grid & grown[rr, cc])
     kept = ground & ~near
     if not kept.any():
         kept = ground & ~in_building

@@ -176,3 +176,27 @@ def test_roof_edges_smeared_into_the_ground_do_not_lift_the_terrain_under_a_buil
         errors[margin] = dtm_from_ground(xyz[kept], bounds, 0.5).sample(centre)[0] - truth
         assert kept[rim].mean() < 0.05 if margin else kept[rim].mean() > 0.6  # (the rim's corners lie farther)
     assert errors[0.0] > 0.6 and abs(errors[2.0]) < 0.3, errors
+
+
+def test_a_mask_far_larger_than_the_cloud_gives_the_same_ground():
+    from affine import Affine
+
+    from roofrecon.core.ground_filter import ground_outside_buildings
+    from roofrecon.core.raster import Raster, grid_for_bounds
+
+    # A city-wide mask around a small tile: only its window under the points is worked on, and the
+    # ground left for the DTM is the same as with a mask cut to the tile.
+    xyz, building = scene(size=60.0, buildings=((30, 30, 12, 8, 6.0),), noise=0.1)
+    bounds = (*xyz[:, :2].min(axis=0), *xyz[:, :2].max(axis=0))
+    transform, shape = grid_for_bounds(*bounds, 0.5)
+    small = Raster(np.zeros(shape, np.uint8), transform)
+    x, y = small.cell_centers()
+    small.array[(np.abs(x - ORIGIN[0] - 30) < 6) & (np.abs(y - ORIGIN[1] - 30) < 4)] = 1
+    big = np.zeros((shape[0] + 3000, shape[1] + 3000), np.uint8)
+    big[1000:1000 + shape[0], 2000:2000 + shape[1]] = small.array
+    big[1000 + shape[0] + 10:, :] = 1   # other buildings far from the tile
+    wide = Raster(big, transform * Affine.translation(-2000, -1000))
+    a = ground_outside_buildings(xyz, ~building, small)
+    b = ground_outside_buildings(xyz, ~building, wide)
+    np.testing.assert_array_equal(a, b)
+    assert a.sum() < (~building).sum()  # the margin took some ground

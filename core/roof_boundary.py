@@ -47,8 +47,6 @@ def default_alpha_m(spacing_m: float) -> float:
 def alpha_shape(xy: np.ndarray, alpha_m: float) -> Polygon | MultiPolygon:
     """Union of the Delaunay triangles whose circumradius is at most alpha_m (holes kept)."""
     xy = _unique_points(xy)
-    if not alpha_m > 0:
-        raise RoofReconError(f"Alpha must be positive, got {alpha_m}")
     return _alpha_shape(xy, _triangulation(xy), alpha_m)
 
 
@@ -80,6 +78,8 @@ def _spacing_from_triangulation(xy: np.ndarray, tri: Optional[Delaunay]) -> Opti
 
 def _alpha_shape(xy: np.ndarray, tri: Optional[Delaunay], alpha_m: float) -> Polygon | MultiPolygon:
     """alpha_shape of distinct points xy given their _triangulation."""
+    if not alpha_m > 0:
+        raise RoofReconError(f"Alpha must be positive, got {alpha_m}")
     if tri is None:
         return Polygon()
     origin = xy.mean(axis=0)
@@ -256,11 +256,8 @@ def courtyard_holes(holes, seen_xy: np.ndarray, roof_density_per_m2: float) -> l
     sparse patch), and the roof goes on across it."""
     kept = []
     for ring in holes:  # loop over holes (a few per building)
-        hole = Polygon(ring)
-        lo, hi = np.asarray(hole.bounds[:2]), np.asarray(hole.bounds[2:])
-        near = seen_xy[np.all((seen_xy >= lo) & (seen_xy <= hi), axis=1)]
-        seen = int(points_in_rings(near, [np.asarray(ring.coords)[:-1]]).sum()) if len(near) else 0
-        if seen >= max(3.0, COURTYARD_MIN_SEEN_SHARE * roof_density_per_m2 * hole.area):
+        seen = int(points_in_rings(seen_xy, [np.asarray(ring.coords)[:-1]]).sum())  # (it boxes them first)
+        if seen >= max(3.0, COURTYARD_MIN_SEEN_SHARE * roof_density_per_m2 * Polygon(ring).area):
             kept.append(ring)
     return kept
 
@@ -287,8 +284,6 @@ def roof_outline(xy: np.ndarray, alpha_m: Optional[float] = None, tolerance_m: O
         alpha_m = default_alpha_m(spacing)
     if tolerance_m is None:
         tolerance_m = max(spacing, 0.3)
-    if not alpha_m > 0:
-        raise RoofReconError(f"Alpha must be positive, got {alpha_m}")
     shape = _alpha_shape(distinct, tri, alpha_m)
     parts = [g for g in getattr(shape, "geoms", [shape]) if not g.is_empty and g.area >= min_part_area_m2]
     out = []

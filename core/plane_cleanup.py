@@ -115,10 +115,20 @@ def unique_pairs(a, b, k, weights=None):
     return np.stack([keys // k, keys % k], axis=1), counts.astype(np.int64)
 
 
+def same_fall(na, nb, min_slope_deg: float, max_azimuth_deg: float = 30.0) -> np.ndarray:
+    """Pairs of sloped planes whose downhill directions differ by less than max_azimuth_deg."""
+    ha, hb = na[:, :2], nb[:, :2]
+    la, lb = np.linalg.norm(ha, axis=1), np.linalg.norm(hb, axis=1)
+    sloped = np.minimum(la, lb) > np.sin(np.radians(min_slope_deg))
+    cos_az = np.einsum("pi,pi->p", ha, hb) / np.maximum(la * lb, 1e-12)
+    return sloped & (cos_az > np.cos(np.radians(max_azimuth_deg)))
+
+
 def merge_coplanar_planes(xyz, labels, levels, params: RansacParameters, nb, merge_angle_deg: float = 15.0,
                           mse_ratio: float = 1.5, min_contacts: int = 3):
     """Merge adjacent planes within merge_angle_deg whose joint MSE is within mse_ratio of the parts'
-    or below sigma_dis^2, and small noise patches into the plane they sit on (joint MSE within
+    or below sigma_dis^2 (for sloped pieces falling the same way: within twice the angle and below
+    sigma_dis^2), and small noise patches into the plane they sit on (joint MSE within
     max_plane_mse_m2; twice that for a patch within merge_angle_deg, such as a smeared eave strip).
 
     Merges go best first; moments and contacts of a merged pair are summed, so no point is revisited.
@@ -141,6 +151,10 @@ def merge_coplanar_planes(xyz, labels, levels, params: RansacParameters, nb, mer
         # (correlated satellite noise warps one face into planes a few degrees apart)
         coplanar = (angle < merge_angle_deg) & ((joint_mse <= mse_ratio * parts_mse + 1e-6)
                                                 | (joint_mse <= params.sigma_dis_m ** 2))
+        # the smoothing bends a small face (flatter at the ridge, steeper at the eave): pieces falling
+        # the same way that one plane fits within the noise are one face
+        coplanar |= (same_fall(normal[a], normal[b], params.flat_max_slope_deg)
+                     & (angle < 2.0 * merge_angle_deg) & (joint_mse <= params.sigma_dis_m ** 2))
         bump = _noise_bump(count, s1, s2, normal, a, b, params)
         # a drooping eave strip (smeared edge) of a face is a bump some degrees off: more MSE allowed
         strip = bump & (angle < merge_angle_deg) & (joint_mse <= 2.0 * params.max_plane_mse_m2)

@@ -282,3 +282,23 @@ def test_connected_component_check_of_all_planes_at_once_matches_plane_by_plane(
     xyz = np.concatenate([rng.uniform(0, 5, (100, 3)), rng.uniform(0, 5, (100, 3)) + [15.0, 0.0, 0.0]])
     out, source = split_disconnected(xyz, np.zeros(200, int), 1.0, 30)
     assert len(source) == 2 and (source == 0).all() and len(np.unique(out[:100])) == 1 and out[0] != out[150]
+
+
+def test_a_face_the_smoothing_bent_is_merged_back_but_not_with_its_hip_neighbour():
+    from roofrecon.core.plane_cleanup import merge_coplanar_planes, plan_neighbours
+
+    # smoothing flattens a small face at its ridge and steepens it at its eave: RANSAC takes it for
+    # two planes 18 deg apart falling the same way; the hip face beside it falls another way
+    rng = np.random.default_rng(11)
+    xy = rng.uniform([0.0, 0.0], [8.0, 6.0], (900, 2))
+    hip = xy[:, 0] > 6.0
+    upper = ~hip & (xy[:, 1] < 3.0)
+    z = np.where(xy[:, 1] < 3.0, -np.tan(np.radians(14.0)) * xy[:, 1],
+                 -np.tan(np.radians(14.0)) * 3.0 - np.tan(np.radians(32.0)) * (xy[:, 1] - 3.0))
+    z = np.where(hip, z.min() + 1.0 - np.tan(np.radians(30.0)) * (xy[:, 0] - 6.0), z)
+    xyz = np.column_stack([xy, z + rng.normal(0.0, 0.1, len(xy))])
+    labels = np.where(hip, 2, np.where(upper, 0, 1))
+    merged, levels = merge_coplanar_planes(xyz, labels, np.zeros(3, np.int64), RansacParameters(),
+                                           plan_neighbours(xyz))
+    assert len(levels) == 2
+    assert len(np.unique(merged[~hip])) == 1 and not np.isin(merged[hip], merged[~hip]).any()

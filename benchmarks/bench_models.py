@@ -9,7 +9,9 @@ Prints Markdown tables and writes bench_output/bench_models.json. Modes:
 - "RANSAC primitives": the true clusters and roof shapes, primitives from fit_roof_primitives, on the
   raw points and on the points smoothed as the pipeline does (stage 2) before fitting and modelling;
 - lidar (../shared/data): class-6 points clustered on a 1 m grid, RANSAC primitives, DTM from
-  class 2; footprints scored against the BD TOPO / BAG outlines.
+  class 2; footprints scored against the BD TOPO / BAG outlines, and the class-6 points' own footprint
+  too (class6_points_footprint_iou: the classification and the outlines disagree, so no model of these
+  points can get much closer to the outlines than that).
 RANSAC runs with the thresholds "Fit roof primitives" uses by default: tightened for clouds whose
 measured roof noise is below the satellite level (core/roof_noise.py; roof_noise_m in the table).
 """
@@ -196,6 +198,24 @@ def _lidar_inputs(cloud):
     return dtm, cid
 
 
+def points_footprint(xy: np.ndarray, cell_m: float = 0.5):
+    """The plan area the points themselves cover: occupied cells, closed over two cells, holes filled."""
+    from rasterio import features
+    from rasterio.transform import from_origin
+    from scipy import ndimage
+    from shapely.geometry import shape
+    from shapely.ops import unary_union
+
+    lo = xy.min(axis=0) - 3 * cell_m  # a margin, so that the closing does not touch the grid edge
+    ij = np.floor((xy - lo) / cell_m).astype(np.int64)
+    occupied = np.zeros(ij.max(axis=0) + 4, bool)
+    occupied[ij[:, 0], ij[:, 1]] = True
+    occupied = ndimage.binary_fill_holes(ndimage.binary_closing(occupied, np.ones((3, 3), bool), iterations=2))
+    transform = from_origin(lo[0], lo[1] + occupied.shape[1] * cell_m, cell_m, cell_m)
+    return unary_union([shape(g) for g, v in features.shapes(occupied.T[::-1].astype(np.uint8), transform=transform)
+                        if v == 1])
+
+
 def lidar(args) -> list:
     from shapely.geometry import box
     from shapely.ops import unary_union
@@ -238,6 +258,8 @@ def lidar(args) -> list:
             # map leaves out): coverage of the outlines and model area beyond them tell the two apart.
             row["outline_covered_share"] = float(outlined.intersection(modelled).area / outlined.area)
             row["model_beyond_outline_share"] = float(modelled.difference(outlined).area / max(modelled.area, 1e-9))
+            # what the input allows: the class-6 points' own footprint against the same outlines
+            row["class6_points_footprint_iou"] = _iou(points_footprint(cloud.xyz[cid >= 0, :2]), outlined)
         rows.append((name + ", RANSAC primitives", row))
     return rows
 
@@ -252,7 +274,7 @@ def main():
     keys = ["buildings", "ok", "fallback", "failed", "closed_share", "closed_share_all_lods", "valid_share", "faces",
             "face_within_primitive_rmse_share", "median_face_rmse_m", "median_model_rmse_m",
             "median_footprint_iou", "footprint_iou_ge_085_share", "scene_footprint_iou", "outline_covered_share",
-            "model_beyond_outline_share", "dsm_rmse_m",
+            "model_beyond_outline_share", "class6_points_footprint_iou", "dsm_rmse_m",
             "roof_noise_m", "inlier_threshold_m",
             "dsm_le68_m", "seconds", "cpu_seconds"]
     print("| scene | " + " | ".join(keys) + " |")

@@ -5,7 +5,7 @@ names. Everything version-dependent the plugin needs is looked up here.
 """
 from __future__ import annotations
 
-from qgis.core import Qgis, QgsProcessing, QgsProcessingParameterFile, QgsWkbTypes
+from qgis.core import Qgis, QgsProcessing, QgsProcessingParameterDefinition, QgsProcessingParameterFile, QgsWkbTypes
 
 QGIS_VERSION_INT = Qgis.QGIS_VERSION_INT if hasattr(Qgis, "QGIS_VERSION_INT") else Qgis.versionInt()
 
@@ -22,6 +22,8 @@ FILE_BEHAVIOR_FILE = _enum(Qgis, "ProcessingFileParameterBehavior", "File",
                            QgsProcessingParameterFile, "File")
 FILE_BEHAVIOR_FOLDER = _enum(Qgis, "ProcessingFileParameterBehavior", "Folder",
                              QgsProcessingParameterFile, "Folder")
+PARAMETER_ADVANCED = _enum(Qgis, "ProcessingParameterFlag", "Advanced",
+                           QgsProcessingParameterDefinition, "FlagAdvanced")
 SOURCE_VECTOR_ANY = _enum(Qgis, "ProcessingSourceType", "VectorAnyGeometry",
                           QgsProcessing, "TypeVectorAnyGeometry")
 SOURCE_VECTOR_POLYGON = _enum(Qgis, "ProcessingSourceType", "VectorPolygon",

@@ -1,9 +1,10 @@
 """Roof shape segmentation accuracy (the paper's Table "Roof shape segmentation accuracy") and speed.
 
-    .venv/bin/python benchmarks/bench_roof_shape.py [--scenes 6] [--size 200] [--threads 2]
+    .venv/bin/python benchmarks/bench_roof_shape.py [--scenes 6] [--size 200] [--threads 2] [--views 1 4]
 
 Models: the shipped models/roof_shape.pt (synthesized realistic roofs) and models/roof_shape_standard.pt
-(standard shapes + Gaussian noise; both made by scripts/train_roof_shape.py, same settings but --source).
+(standard shapes + Gaussian noise; both made by scripts/train_roof_shape.py, same settings but --source);
+the synthesized model also with more views per cluster (--views: the votes of the cluster turned about z).
 Test data never seen in training: generated scenes of seeds 0.. (training used none of them), clusters from
 truth_building_id; and the real lidar of ../shared/data made satellite-like (class 6, Euclidean clusters,
 labels from the lidar's own geometry, benchmarks/lidar_reference.lidar_roof_shapes: flat under 5 degrees of
@@ -85,9 +86,9 @@ def run(models, datasets, torch):
                                "seconds": 0.0} for name in models}
     for label, xyz, rgb, cid, truth in datasets:
         row = {"data": label, "points": int((cid >= 0).sum())}
-        for name, model in models.items():
+        for name, (model, views) in models.items():
             t = time.perf_counter()
-            pred, _ = segment_roof_shapes(xyz, cid, rgb, model=model, seed=0)
+            pred, _ = segment_roof_shapes(xyz, cid, rgb, model=model, seed=0, views=views)
             dt = time.perf_counter() - t
             scored = (cid >= 0) & (truth < 4)   # lidar walls have no roof shape truth
             acc, _, conf = roof_shape_accuracy(truth[scored], pred[scored])
@@ -131,6 +132,7 @@ def main(argv=None) -> int:
     ap.add_argument("--scenes", type=int, default=6)
     ap.add_argument("--size", type=float, default=200.0)
     ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--views", type=int, nargs="+", default=[1, 4], help="views per cluster, synthesized model")
     ap.add_argument("--model", default=os.path.join(REPO, "models", "roof_shape.pt"))
     ap.add_argument("--standard-model", default=os.path.join(REPO, "models", "roof_shape_standard.pt"))
     args = ap.parse_args(argv)
@@ -140,9 +142,10 @@ def main(argv=None) -> int:
     from roofrecon.core.roof_shape import load_roof_shape_model
 
     torch.set_num_threads(args.threads)
-    models = {"synthesized": load_roof_shape_model(args.model)}
+    synthesized = load_roof_shape_model(args.model)
+    models = {("synthesized" if v == 1 else f"synthesized, {v} views"): (synthesized, v) for v in args.views}
     if os.path.isfile(args.standard_model):
-        models["standard"] = load_roof_shape_model(args.standard_model)
+        models["standard"] = (load_roof_shape_model(args.standard_model), 1)
     else:
         print(f"(no {args.standard_model}: standard-shape column skipped)")
     print("held-out generated scenes:", flush=True)
@@ -163,18 +166,24 @@ def main(argv=None) -> int:
     # Throughput: the synthesized model over the largest scene's clusters, torch threads as set.
     label, xyz, rgb, cid, _ = next(iter(held_out_scenes(1, max(args.size, 300.0))))
     from roofrecon.core.roof_shape import segment_roof_shapes
-    t, cpu = time.perf_counter(), time.process_time()
-    segment_roof_shapes(xyz, cid, rgb, model=models["synthesized"], seed=0)
-    dt, dcpu = time.perf_counter() - t, time.process_time() - cpu
     n = int((cid >= 0).sum())
-    load = os.getloadavg()[0]
-    # On a shared machine wall time mostly measures the other jobs; CPU time says what the work costs.
-    print(f"\nThroughput: {n} cluster points in {dt:.2f} s wall = {n / dt:,.0f} points/s "
-          f"({args.threads} torch threads, load average {load:.1f} on {os.cpu_count()} cores); "
-          f"{dcpu:.2f} CPU-s = {n / dcpu:,.0f} points per CPU-second")
+    throughput = {}
+    for views in args.views:
+        t, cpu = time.perf_counter(), time.process_time()
+        segment_roof_shapes(xyz, cid, rgb, model=synthesized, seed=0, views=views)
+        dt, dcpu = time.perf_counter() - t, time.process_time() - cpu
+        load = os.getloadavg()[0]
+        throughput[views] = (n / dt, n / dcpu)
+        # On a shared machine wall time mostly measures the other jobs; CPU time says what the work costs.
+        print(f"\nThroughput, {views} view(s): {n} cluster points in {dt:.2f} s wall = {n / dt:,.0f} points/s "
+              f"({args.threads} torch threads, load average {load:.1f} on {os.cpu_count()} cores); "
+              f"{dcpu:.2f} CPU-s = {n / dcpu:,.0f} points per CPU-second")
+    first = throughput[args.views[0]]
 
-    out = {"scenes": scene_rows, "real": real_rows, "throughput_points_per_s": n / dt,
-           "points_per_cpu_second": n / dcpu, "threads": args.threads,
+    out = {"scenes": scene_rows, "real": real_rows, "throughput_points_per_s": first[0],
+           "points_per_cpu_second": first[1], "threads": args.threads,
+           "throughput_by_views": {str(v): {"points_per_s": a, "points_per_cpu_second": b}
+                                   for v, (a, b) in throughput.items()},
            "load_average": load,
            "totals": {k: {n_: {"confusion": v["confusion"].tolist(), "curved": v["curved"],
                                "points_per_s": v["points"] / max(v["seconds"], 1e-9)}

@@ -29,102 +29,107 @@
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/build_models.py" line="94" />
+      <location filename="../processing/build_models.py" line="97" />
       <source>DTM</source>
       <translation>MNT</translation>
     </message>
     <message>
-      <location filename="../processing/build_models.py" line="66" />
+      <location filename="../processing/build_models.py" line="69" />
       <source>Roof primitives</source>
       <translation>Primitives de toit</translation>
     </message>
     <message>
-      <location filename="../processing/build_models.py" line="69" />
+      <location filename="../processing/build_models.py" line="72" />
       <source>Building outlines (optional: cadastre or mask polygons used as footprints)</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/build_models.py" line="72" />
+      <location filename="../processing/build_models.py" line="75" />
       <source>Alpha-shape radius (m, 0 = from the point spacing)</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/build_models.py" line="74" />
+      <location filename="../processing/build_models.py" line="77" />
       <source>Roof faces</source>
       <translation>Pans de toit</translation>
     </message>
     <message>
-      <location filename="../processing/build_models.py" line="75" />
+      <location filename="../processing/build_models.py" line="78" />
       <source>Buildings (3D solids)</source>
       <translation>Bâtiments (solides 3D)</translation>
     </message>
     <message>
-      <location filename="../processing/build_models.py" line="76" />
+      <location filename="../processing/build_models.py" line="79" />
       <source>Footprints</source>
       <translation>Emprises</translation>
     </message>
     <message>
-      <location filename="../processing/build_models.py" line="78" />
+      <location filename="../processing/build_models.py" line="81" />
       <source>CityJSON file</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/build_models.py" line="80" />
+      <location filename="../processing/build_models.py" line="83" />
       <source>OBJ file</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/build_models.py" line="90" />
+      <location filename="../processing/build_models.py" line="93" />
       <source>The points have no cluster_id and primitive_id: run 'Extract building points' and 'Fit roof primitives' first</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/build_models.py" line="131" />
+      <location filename="../processing/build_models.py" line="134" />
       <source>{} buildings: {} LoD2.2, {} fallback, {} failed; {} roof faces</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/build_models.py" line="184" />
+      <location filename="../processing/build_models.py" line="187" />
       <source>{} primitives not in the layer were re-fitted to their points</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/build_models.py" line="135" />
+      <location filename="../processing/build_models.py" line="138" />
       <source>building {}: {} ({})</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/common.py" line="113" />
+      <location filename="../processing/common.py" line="116" />
+      <source>Roof shape views per cluster (each turned about z; 4: more accurate, about 3x slower)</source>
+      <translation>Vues par groupe pour la forme des toits (chacune tournée autour de z ; 4 : plus précis, environ 3 fois plus lent)</translation>
+    </message>
+    <message>
+      <location filename="../processing/common.py" line="123" />
       <source>Random seed</source>
       <translation>Graine aléatoire</translation>
     </message>
     <message>
-      <location filename="../processing/common.py" line="132" />
+      <location filename="../processing/common.py" line="142" />
       <source>No point cloud given</source>
       <translation>Aucun nuage de points fourni</translation>
     </message>
     <message>
-      <location filename="../processing/common.py" line="103" />
+      <location filename="../processing/common.py" line="104" />
       <source>CRS of the points (only used when the file has none)</source>
       <translation>SCR des points (utilisé seulement si le fichier n'en a pas)</translation>
     </message>
     <message>
-      <location filename="../processing/common.py" line="133" />
+      <location filename="../processing/common.py" line="143" />
       <source>Point cloud file not found: {}</source>
       <translation>Fichier de nuage de points introuvable : {}</translation>
     </message>
     <message>
-      <location filename="../processing/common.py" line="211" />
+      <location filename="../processing/common.py" line="221" />
       <source>Canceled: no output was written</source>
       <translation>Annulé : aucune sortie n'a été écrite</translation>
     </message>
     <message>
-      <location filename="../processing/common.py" line="215" />
+      <location filename="../processing/common.py" line="225" />
       <source>Out of memory; process a smaller tile</source>
       <translation>Mémoire insuffisante ; traitez une dalle plus petite</translation>
     </message>
     <message>
-      <location filename="../processing/common.py" line="171" />
+      <location filename="../processing/common.py" line="181" />
       <source>The {} is in {} but the points are in {}; reproject it first (Raster &gt; Projections &gt; Warp)</source>
       <translation type="unfinished" />
     </message>
@@ -324,33 +329,43 @@
       <translation>{} points de houppiers sur des bâtiments du masque retirés</translation>
     </message>
     <message>
-      <location filename="../processing/fit_primitives.py" line="57" />
+      <location filename="../processing/fit_primitives.py" line="60" />
       <source>Fit roof primitives</source>
       <translation>Ajuster les primitives de toit</translation>
     </message>
     <message>
-      <location filename="../processing/fit_primitives.py" line="60" />
-      <source>Fits roof primitives per building to points labelled with cluster_id and roof_shape (the paper's section 4): flat and sloped points get planes by multi-cue hierarchical RANSAC (score weighted by point-plane distance, normal and colour agreement, fitted coarse to fine on a median-height point pyramid, each plane checked for connectedness); cylindrical and spherical points get cylinders and spheres by RANSAC, and what those reject is fitted with planes. Outputs the points with primitive_id and one row per primitive (parameters, slope, azimuth, RMSE, inlier count, pyramid level; geometry: convex hull of its points). METHOD also offers the baselines the paper compares with. The defaults suit satellite clouds after 'Smooth and fill roofs'; for unsmoothed clouds use a threshold of about 0.8 m (distance sigma 0.5 m, MSE 0.25 m²), for airborne lidar about 0.15 m (sigma 0.1 m, MSE 0.01 m²). Same seed, same result.</source>
+      <location filename="../processing/fit_primitives.py" line="63" />
+      <source>Fits roof primitives per building to points labelled with cluster_id and roof_shape (the paper's section 4): flat and sloped points get planes by multi-cue hierarchical RANSAC (score weighted by point-plane distance, normal and colour agreement, fitted coarse to fine on a median-height point pyramid, each plane checked for connectedness); cylindrical and spherical points get cylinders and spheres by RANSAC, and what those reject is fitted with planes. Outputs the points with primitive_id and one row per primitive (parameters, slope, azimuth, RMSE, inlier count, pyramid level; geometry: convex hull of its points). METHOD also offers the baselines the paper compares with. The defaults suit satellite clouds after 'Smooth and fill roofs'; for unsmoothed clouds use a threshold of about 0.8 m (distance sigma 0.5 m, MSE 0.25 m²). With 'Tighten thresholds for clean clouds' (on by default) the roofs' noise is measured (spread about the dominant plane of 12 m roof patches) and, below 0.06 m, the threshold, distance sigma and MSE are scaled down with it, to 0.3 times at most: airborne lidar gets about 0.15 m, so dormers and chimneys become primitives of their own. Same seed, same result.</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/fit_primitives.py" line="73" />
+      <location filename="../processing/fit_primitives.py" line="79" />
       <source>Method</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/fit_primitives.py" line="95" />
+      <location filename="../processing/fit_primitives.py" line="87" />
+      <source>Tighten thresholds for clean clouds (measured roof noise)</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/fit_primitives.py" line="103" />
       <source>The minimum radius is larger than the maximum radius</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/fit_primitives.py" line="102" />
+      <location filename="../processing/fit_primitives.py" line="119" />
       <source>{} primitives; {:.1f} % of the labelled points fitted</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/fit_primitives.py" line="88" />
+      <location filename="../processing/fit_primitives.py" line="96" />
       <source>The points have no {} dimension: run '{}' first</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/fit_primitives.py" line="110" />
+      <source>Roof noise {:.3f} m: inlier threshold {:.2f} m, distance sigma {:.2f} m, plane MSE {:.4f} m²</source>
       <translation type="unfinished" />
     </message>
     <message>
@@ -434,62 +449,62 @@
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/ground_filter.py" line="42" />
+      <location filename="../processing/ground_filter.py" line="43" />
       <source>Cloth resolution (m)</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/ground_filter.py" line="45" />
+      <location filename="../processing/ground_filter.py" line="46" />
       <source>Cloth rigidness</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/ground_filter.py" line="48" />
+      <location filename="../processing/ground_filter.py" line="49" />
       <source>Class threshold: largest height of a ground point above the cloth (m)</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/ground_filter.py" line="51" />
+      <location filename="../processing/ground_filter.py" line="52" />
       <source>Slope smoothing (post-processing on steep slopes)</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/ground_filter.py" line="53" />
+      <location filename="../processing/ground_filter.py" line="54" />
       <source>Maximum cloth iterations</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/ground_filter.py" line="56" />
+      <location filename="../processing/ground_filter.py" line="57" />
       <source>DTM cell size (m)</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/ground_filter.py" line="60" />
+      <location filename="../processing/ground_filter.py" line="61" />
       <source>Building mask (optional: no ground inside it for the DTM)</source>
       <translation>Masque du bâti (facultatif : aucun sol à l'intérieur pour le MNT)</translation>
     </message>
     <message>
-      <location filename="../processing/ground_filter.py" line="46" />
+      <location filename="../processing/ground_filter.py" line="47" />
       <source>1: steep slopes</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/ground_filter.py" line="46" />
+      <location filename="../processing/ground_filter.py" line="47" />
       <source>2: relief</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/ground_filter.py" line="46" />
+      <location filename="../processing/ground_filter.py" line="47" />
       <source>3: flat terrain</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/ground_filter.py" line="77" />
+      <location filename="../processing/ground_filter.py" line="79" />
       <source>building mask</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/ground_filter.py" line="87" />
+      <location filename="../processing/ground_filter.py" line="91" />
       <source>{} of {} points are ground</source>
       <translation type="unfinished" />
     </message>
@@ -499,87 +514,87 @@
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/rasterize_models.py" line="80" />
+      <location filename="../processing/rasterize_models.py" line="79" />
       <source>Rasterize building models</source>
       <translation>Rastériser les modèles de bâtiments</translation>
     </message>
     <message>
-      <location filename="../processing/rasterize_models.py" line="83" />
+      <location filename="../processing/rasterize_models.py" line="82" />
       <source>Renders 3D building solids (the BUILDINGS layer of 'Build building models', or any PolygonZ/MultiPolygonZ faces) to a DSM and a building mask on the grid of a reference raster, the way the paper renders its models for evaluation: each cell takes the highest roof above its centre. Cells without a model take the DTM when one is given, else nodata.</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/rasterize_models.py" line="73" />
+      <location filename="../processing/rasterize_models.py" line="72" />
       <source>The building layer holds no polygons: empty DSM and mask</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/rasterize_models.py" line="90" />
+      <location filename="../processing/rasterize_models.py" line="89" />
       <source>Building models (3D polygons)</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/rasterize_models.py" line="93" />
+      <location filename="../processing/rasterize_models.py" line="92" />
       <source>Grid of this raster</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/rasterize_models.py" line="95" />
+      <location filename="../processing/rasterize_models.py" line="94" />
       <source>DTM for cells without a model</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/rasterize_models.py" line="96" />
+      <location filename="../processing/rasterize_models.py" line="95" />
       <source>Model DSM</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/rasterize_models.py" line="97" />
+      <location filename="../processing/rasterize_models.py" line="96" />
       <source>Model building mask</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/rasterize_models.py" line="99" />
+      <location filename="../processing/rasterize_models.py" line="98" />
       <source>Model building ids</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/rasterize_models.py" line="58" />
+      <location filename="../processing/rasterize_models.py" line="57" />
       <source>Some buildings have no Z: they render at height 0</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/rasterize_models.py" line="111" />
+      <location filename="../processing/rasterize_models.py" line="110" />
       <source>{} buildings over {} cells</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/reconstruct.py" line="30" />
+      <location filename="../processing/reconstruct.py" line="28" />
       <source>Reconstruct buildings</source>
       <translation>Reconstruire les bâtiments</translation>
     </message>
     <message>
-      <location filename="../processing/reconstruct.py" line="31" />
+      <location filename="../processing/reconstruct.py" line="29" />
       <source>Pipeline</source>
       <translation>Chaîne complète</translation>
     </message>
     <message>
-      <location filename="../processing/reconstruct.py" line="33" />
+      <location filename="../processing/reconstruct.py" line="31" />
       <source>The whole RoofRecon pipeline in one run: ground filter and DTM (cloth simulation), building points and clusters (from the building mask, or a mask derived from the points when none is given), smoothing and hole filling, per-point roof shape segmentation by the shipped (or given) network, multi-cue hierarchical RANSAC for planar roofs and RANSAC for curved ones, and closed 3D building models. Each stage runs with its defaults; run the stage algorithms one by one (or edit the shipped Graphical Modeler model) to tune them.</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/reconstruct.py" line="44" />
+      <location filename="../processing/reconstruct.py" line="42" />
       <source>Smooth and fill roofs</source>
       <translation>Lisser et combler les toits</translation>
     </message>
     <message>
-      <location filename="../processing/reconstruct.py" line="46" />
+      <location filename="../processing/reconstruct.py" line="44" />
       <source>Roof shape model (.pt; empty: the shipped model)</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/reconstruct.py" line="74" />
+      <location filename="../processing/reconstruct.py" line="73" />
       <source>Step {}/6: {}</source>
       <translation type="unfinished" />
     </message>
@@ -595,7 +610,7 @@
     </message>
     <message>
       <location filename="../processing/segment_roof_shapes.py" line="52" />
-      <source>Labels every point of every building cluster (cluster_id &gt;= 0) with its roof shape: 0 flat, 1 sloped, 2 cylindrical, 3 spherical (extra dimensions roof_shape and roof_shape_prob; 255 for points outside clusters and for clusters too small or degenerate to carry a roof). A PointNet-style network trained on synthesized roofs (the paper's section 3) runs on overlapping tiles of each cluster and averages their votes, so large buildings are covered whole. MODEL: weights made by 'Train roof shape model' (default: the shipped model). FOOTPRINTS: optional cluster footprints; the output footprints get each building's majority shape.</source>
+      <source>Labels every point of every building cluster (cluster_id &gt;= 0) with its roof shape: 0 flat, 1 sloped, 2 cylindrical, 3 spherical (extra dimensions roof_shape and roof_shape_prob; 255 for points outside clusters and for clusters too small or degenerate to carry a roof). A PointNet-style network trained on synthesized roofs (the paper's section 3) runs on overlapping tiles of each cluster and averages their votes, so large buildings are covered whole. VIEWS (advanced): the votes of more views of each cluster, turned about z, thinned and tiled anew, are averaged too (4 views: about 1.5 points more accurate on synthetic scenes, about 3 times slower). MODEL: weights made by 'Train roof shape model' (default: the shipped model). FOOTPRINTS: optional cluster footprints; the output footprints get each building's majority shape.</source>
       <translation type="unfinished" />
     </message>
     <message>
@@ -604,27 +619,27 @@
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/segment_roof_shapes.py" line="68" />
+      <location filename="../processing/segment_roof_shapes.py" line="70" />
       <source>Cluster id field of the footprints</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/segment_roof_shapes.py" line="73" />
+      <location filename="../processing/segment_roof_shapes.py" line="76" />
       <source>Footprints with roof shapes</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/segment_roof_shapes.py" line="80" />
+      <location filename="../processing/segment_roof_shapes.py" line="83" />
       <source>The points have no cluster_id dimension: run 'Extract building points' first</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/segment_roof_shapes.py" line="92" />
+      <location filename="../processing/segment_roof_shapes.py" line="96" />
       <source>Labelled points: </source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/segment_roof_shapes.py" line="106" />
+      <location filename="../processing/segment_roof_shapes.py" line="110" />
       <source>The footprints have no field '{}'</source>
       <translation type="unfinished" />
     </message>

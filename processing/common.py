@@ -31,7 +31,7 @@ from ..core.point_cloud import PointCloud
 from ..core.point_cloud_io import read_point_cloud, write_point_cloud
 from ..core.progress import Progress
 from ..core.raster import Raster, read_raster, write_raster
-from ..qgis_compat import FIELD_DOUBLE, FIELD_INT, FIELD_STRING, FILE_BEHAVIOR_FILE
+from ..qgis_compat import FIELD_DOUBLE, FIELD_INT, FIELD_STRING, FILE_BEHAVIOR_FILE, PARAMETER_ADVANCED
 
 PLUGIN_DIR = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -41,6 +41,7 @@ CRS = "CRS"
 MASK = "MASK"
 DTM = "DTM"
 SEED = "SEED"
+VIEWS = "VIEWS"
 OUTPUT_POINTS = "OUTPUT_POINTS"
 OUTPUT_DTM = "OUTPUT_DTM"
 OUTPUT_MASK = "OUTPUT_MASK"
@@ -107,6 +108,15 @@ def add_points_destination(alg, description: str = "Output point cloud", name: s
                            optional: bool = False):
     alg.addParameter(QgsProcessingParameterFileDestination(name, alg.tr(description), LAS_FILTER,
                                                            optional=optional))
+
+
+def add_views_parameter(alg):
+    """Advanced: views per cluster of the roof shape network (core.roof_shape.segment_roof_shapes)."""
+    param = QgsProcessingParameterNumber(
+        VIEWS, alg.tr("Roof shape views per cluster (each turned about z; 4: more accurate, about 3x slower)"),
+        QgsProcessingParameterNumber.Integer, 1, minValue=1, maxValue=8)
+    param.setFlags(param.flags() | PARAMETER_ADVANCED)
+    alg.addParameter(param)
 
 
 def add_seed_parameter(alg, default: int = 0):

@@ -44,6 +44,7 @@ class ReconstructBuildingsAlgorithm(common.RoofReconAlgorithm):
             MODEL, self.tr("Roof shape model (.pt; empty: the shipped model)"), behavior=FILE_BEHAVIOR_FILE,
             fileFilter="PyTorch weights (*.pt)", optional=True))
         common.add_seed_parameter(self)
+        common.add_views_parameter(self)
         self.addParameter(QgsProcessingParameterRasterDestination(common.OUTPUT_DTM, self.tr("DTM")))
         common.add_points_destination(self, "Labelled points")
         self.addParameter(QgsProcessingParameterFeatureSink(common.ROOFS, self.tr("Roof faces")))
@@ -87,6 +88,7 @@ class ReconstructBuildingsAlgorithm(common.RoofReconAlgorithm):
                 common.OUTPUT_POINTS: temp("smoothed.laz")})[common.OUTPUT_POINTS]
         shapes = run(3, "roofrecon:segmentroofshapes", {
             common.POINTS: labelled, common.CRS: crs, MODEL: parameters.get(MODEL), common.SEED: seed,
+            common.VIEWS: self.parameterAsInt(parameters, common.VIEWS, context),
             common.OUTPUT_POINTS: temp("shapes.laz")})
         fitted = run(4, "roofrecon:fitprimitives", {
             common.POINTS: shapes[common.OUTPUT_POINTS], common.CRS: crs, common.SEED: seed,

@@ -53,9 +53,11 @@ class SegmentRoofShapesAlgorithm(common.RoofReconAlgorithm):
             "1 sloped, 2 cylindrical, 3 spherical (extra dimensions roof_shape and roof_shape_prob; 255 for "
             "points outside clusters and for clusters too small or degenerate to carry a roof). A PointNet-"
             "style network trained on synthesized roofs (the paper's section 3) runs on overlapping tiles of "
-            "each cluster and averages their votes, so large buildings are covered whole. MODEL: weights made "
-            "by 'Train roof shape model' (default: the shipped model). FOOTPRINTS: optional cluster "
-            "footprints; the output footprints get each building's majority shape.")
+            "each cluster and averages their votes, so large buildings are covered whole. VIEWS (advanced): "
+            "the votes of more views of each cluster, turned about z, thinned and tiled anew, are averaged "
+            "too (4 views: about 1.5 points more accurate on synthetic scenes, about 3 times slower). "
+            "MODEL: weights made by 'Train roof shape model' (default: the shipped model). FOOTPRINTS: "
+            "optional cluster footprints; the output footprints get each building's majority shape.")
 
     def initAlgorithm(self, config=None):
         common.add_points_parameter(self, "Building points with cluster_id (LAS/LAZ)")
@@ -68,6 +70,7 @@ class SegmentRoofShapesAlgorithm(common.RoofReconAlgorithm):
             FOOTPRINT_ID, self.tr("Cluster id field of the footprints"), "cluster_id", common.FOOTPRINTS,
             optional=True))
         common.add_seed_parameter(self)
+        common.add_views_parameter(self)
         common.add_points_destination(self, "Points with roof shapes")
         self.addParameter(QgsProcessingParameterFeatureSink(
             OUTPUT_FOOTPRINTS, self.tr("Footprints with roof shapes"), optional=True,
@@ -85,6 +88,7 @@ class SegmentRoofShapesAlgorithm(common.RoofReconAlgorithm):
             shape, prob = roof_shape.segment_roof_shapes(
                 cloud.xyz, cloud.extra[CLUSTER_ID], cloud.rgb, model=model,
                 seed=self.parameterAsInt(parameters, common.SEED, context), threads=common.cpu_threads(),
+                views=self.parameterAsInt(parameters, common.VIEWS, context),
                 progress=common.core_progress(feedback).part(0.0, 0.9))
         cloud = cloud.with_dimension(ROOF_SHAPE, shape).with_dimension(ROOF_SHAPE_PROB, prob)
         labelled = shape != SHAPE_NONE

@@ -88,15 +88,15 @@ def _tile_weight(xy: np.ndarray) -> np.ndarray:
     return np.maximum(1.0 - d2 / max(float(d2.max()), 1e-9), 0.05)
 
 
-def _segment_cluster(torch, net, xyz, rgb, budget, thinning_cell_m) -> np.ndarray:
-    """Averaged softmax votes (n, 4) of the tiles covering one cluster, classified at the training
-    density: the points thinning drops take the votes of the kept point of their cell."""
-    keep, owner = F.thinning_cells(xyz, thinning_cell_m)
-    if len(keep) < len(xyz) and len(keep) >= MIN_CLUSTER_POINTS:
-        votes = _segment_cluster(torch, net, xyz[keep], None if rgb is None else rgb[keep], budget, 0.0)
-        return votes[owner]
+def _turned(xyz: np.ndarray, angle_rad: float) -> np.ndarray:
+    """The cluster turned about z by angle_rad (about its own origin)."""
+    c, s = np.cos(angle_rad), np.sin(angle_rad)
+    return xyz @ np.array([[c, s, 0.0], [-s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def _tile_votes(torch, net, xyz, rgb, nbhd, budget) -> np.ndarray:
+    """Softmax votes (n, 4) of the overlapping tiles covering the cluster, weighted towards tile centres."""
     n = len(xyz)
-    nbhd = F.cluster_neighbourhoods(xyz)
     tiles = cluster_tiles(xyz[:, :2], budget)
     members, weighted, weights = [], [], []
     for start in range(0, len(tiles), TILES_PER_BATCH):  # loop over batches of tiles
@@ -116,7 +116,25 @@ def _segment_cluster(torch, net, xyz, rgb, budget, thinning_cell_m) -> np.ndarra
     weighted = np.concatenate(weighted)
     total = np.bincount(members, weights=np.concatenate(weights), minlength=n)
     votes = np.column_stack([np.bincount(members, weights=weighted[:, k], minlength=n) for k in range(4)])
-    votes = votes / np.maximum(total, 1e-12)[:, None]
+    return votes / np.maximum(total, 1e-12)[:, None]
+
+
+def _segment_cluster(torch, net, xyz, rgb, budget, thinning_cell_m, views: int = 1) -> np.ndarray:
+    """Averaged softmax votes (n, 4) of the tiles covering one cluster, classified at the training
+    density: the points thinning drops take the votes of the kept point of their cell. With views > 1,
+    also of the cluster turned by 360 / views deg steps about z: the network is not rotation
+    invariant, and each turn thins and tiles the cluster anew, so each view sees other points in
+    other contexts."""
+    if views > 1:
+        return sum(_segment_cluster(torch, net, _turned(xyz, 2.0 * np.pi * v / views), rgb, budget,
+                                    thinning_cell_m) for v in range(views)) / views  # loop over views
+    keep, owner = F.thinning_cells(xyz, thinning_cell_m)
+    if len(keep) < len(xyz) and len(keep) >= MIN_CLUSTER_POINTS:
+        votes = _segment_cluster(torch, net, xyz[keep], None if rgb is None else rgb[keep], budget, 0.0)
+        return votes[owner]
+    n = len(xyz)
+    nbhd = F.cluster_neighbourhoods(xyz)
+    votes = _tile_votes(torch, net, xyz, rgb, nbhd, budget)
     # Roofs are piecewise one shape: average votes over neighbours (a sparse product: no (n, k, 4) gather).
     k = nbhd.knn.shape[1]
     mean = csr_matrix((np.full(n * k, 1.0 / k), nbhd.knn.reshape(-1), np.arange(0, n * k + 1, k)), shape=(n, n))
@@ -151,12 +169,13 @@ def _map_clusters(torch, classify, members, threads):
 
 def segment_roof_shapes(xyz: np.ndarray, cluster_id: np.ndarray, rgb: Optional[np.ndarray] = None,
                         model=None, seed: int = 0, progress: Progress = NO_PROGRESS,
-                        threads: Optional[int] = None) -> Tuple[np.ndarray, np.ndarray]:
+                        threads: Optional[int] = None, views: int = 1) -> Tuple[np.ndarray, np.ndarray]:
     """roof_shape (uint8, 0 flat, 1 sloped, 2 cylindrical, 3 spherical, 255 none) and roof_shape_prob
     (float32) per point. Points with cluster_id < 0, and clusters too small or degenerate, get 255.
     `seed` is part of the stage contract; tiling and the network in eval mode are deterministic, so
     the labels do not depend on it. `threads`: CPU threads (None: torch's setting); the labels do not
-    depend on them either."""
+    depend on them either. `views`: the votes of the cluster turned about z this many times (in equal
+    steps) are averaged, each view thinned and tiled anew (4: more accurate, 3 to 4 times the work)."""
     torch = _import_torch()
     xyz = np.asarray(xyz, dtype=np.float64).reshape(-1, 3)
     cluster_id = np.asarray(cluster_id).reshape(-1)
@@ -190,7 +209,7 @@ def segment_roof_shapes(xyz: np.ndarray, cluster_id: np.ndarray, rgb: Optional[n
         if reason is not None:
             return reason
         pts = xyz[idx] - xyz[idx].mean(axis=0)  # local frame: UTM offsets cost float32 precision
-        votes = _segment_cluster(torch, net, pts, None if rgb is None else rgb[idx], budget, thinning)
+        votes = _segment_cluster(torch, net, pts, None if rgb is None else rgb[idx], budget, thinning, views)
         return votes.argmax(axis=1).astype(np.uint8), votes.max(axis=1).astype(np.float32)
 
     total = max(len(order), 1)

@@ -99,3 +99,17 @@ def test_same_seed_same_labels_and_bad_lengths_refused(model):
     assert np.mean(a[0] == 1) > 0.8   # a 22-degree gable is sloped
     with pytest.raises(RoofReconError):
         segment_roof_shapes(xyz, cid[:10], model=model)
+
+
+def test_four_views_make_the_labels_invariant_to_quarter_turns(model):
+    synthetic_scene = pytest.importorskip("roofrecon.core.synthetic_scene")
+    cloud = synthetic_scene.generate_scene(seed=3, size_m=150.0).cloud
+    xyz, rgb, bid = cloud.xyz, cloud.rgb, cloud.extra["truth_building_id"]
+    quarter = xyz[:, [1, 0, 2]] * [-1.0, 1.0, 1.0]   # turned by 90 deg about z
+    inside = bid >= 0
+    one = [segment_roof_shapes(p, bid, rgb, model=model)[0][inside] for p in (xyz, quarter)]
+    four = [segment_roof_shapes(p, bid, rgb, model=model, views=4)[0][inside] for p in (xyz, quarter)]
+    # one view: the network is not rotation invariant (0.82 of the labels agree on this scene); the
+    # turned cloud's four views are the original's, so the labels are the same
+    assert np.mean(one[0] == one[1]) < 0.95
+    assert np.mean(four[0] == four[1]) > 0.999

@@ -98,3 +98,22 @@ def test_points_without_clusters_are_refused(roofrecon_provider, tmp_path):
     write_point_cloud(path, PointCloud(np.random.default_rng(0).uniform(0, 10, (50, 3))))
     with pytest.raises(QgsProcessingException, match="cluster_id"):
         processing.run("roofrecon:segmentroofshapes", {"POINTS": path, "OUTPUT_POINTS": str(tmp_path / "o.laz")})
+
+
+def test_views_are_an_advanced_parameter_passed_to_the_network(roofrecon_provider, tmp_path):
+    import processing
+    from qgis.core import QgsApplication
+
+    from roofrecon.core.point_cloud_io import read_point_cloud
+    from roofrecon.core.roof_shape import segment_roof_shapes
+    from roofrecon.qgis_compat import PARAMETER_ADVANCED
+
+    for name in ("roofrecon:segmentroofshapes", "roofrecon:reconstruct"):
+        views = QgsApplication.processingRegistry().algorithmById(name).parameterDefinition("VIEWS")
+        assert views is not None and views.defaultValue() == 1 and views.flags() & PARAMETER_ADVANCED
+    points, scene = _scene_points(tmp_path)
+    result = processing.run("roofrecon:segmentroofshapes", {"POINTS": points, "VIEWS": 4, "SEED": 0,
+                                                            "OUTPUT_POINTS": str(tmp_path / "views.laz")})
+    out = read_point_cloud(result["OUTPUT_POINTS"])
+    expected, _ = segment_roof_shapes(scene.xyz, scene.extra["truth_building_id"], scene.rgb, views=4)
+    np.testing.assert_array_equal(out.extra["roof_shape"], expected)

@@ -128,16 +128,17 @@ def _adjacent_pairs(labels: np.ndarray) -> Dict[Tuple[int, int], int]:
 
 
 def label_roof_grid(grid: _Grid, xy: np.ndarray, point_label: np.ndarray, n_labels: int,
-                    min_face_area_m2: float, k_nearest: int = 1) -> np.ndarray:
+                    min_face_area_m2: float, k_nearest: int = 1, tree=None) -> np.ndarray:
     """Each cell gets the primitive most of its k nearest inliers belong to (k = 1: the Voronoi
     partition of the inliers, which keeps step edges sharpest; stray inliers only make islands,
-    and islands smaller than min_face_area_m2 are given to their surroundings)."""
+    and islands smaller than min_face_area_m2 are given to their surroundings). tree: a cKDTree of
+    xy[point_label >= 0] when the caller has one."""
     from scipy.spatial import cKDTree
 
     ok = point_label >= 0
     k = int(min(k_nearest, ok.sum()))
     if k == 1:
-        labels = nearest_inlier_labels(grid, xy[ok], point_label[ok])
+        labels = nearest_inlier_labels(grid, xy[ok], point_label[ok], tree=tree)
     else:
         cx, cy = grid.centers()
         cells = np.column_stack([cx.ravel(), cy.ravel()])
@@ -149,7 +150,8 @@ def label_roof_grid(grid: _Grid, xy: np.ndarray, point_label: np.ndarray, n_labe
     return _drop_small_regions(labels, n_labels, min_cells)
 
 
-def nearest_inlier_labels(grid: _Grid, xy: np.ndarray, label: np.ndarray, block_cells: int = 4) -> np.ndarray:
+def nearest_inlier_labels(grid: _Grid, xy: np.ndarray, label: np.ndarray, block_cells: int = 4,
+                          tree=None) -> np.ndarray:
     """(rows, cols) label of the inlier nearest to each cell centre, mostly found a block of cells at a time.
 
     Let a block's centre c have its nearest inlier p at distance d and h be the block's half-diagonal:
@@ -159,7 +161,7 @@ def nearest_inlier_labels(grid: _Grid, xy: np.ndarray, label: np.ndarray, block_
     """
     from scipy.spatial import cKDTree
 
-    tree = cKDTree(xy)
+    tree = cKDTree(xy) if tree is None else tree
     rows, cols = -(-grid.rows // block_cells), -(-grid.cols // block_cells)
     c, r = np.meshgrid((np.arange(cols) + 0.5) * block_cells, (np.arange(rows) + 0.5) * block_cells)
     centres = np.column_stack([(grid.x0 + c * grid.cell).ravel(), (grid.y1 - r * grid.cell).ravel()])
@@ -192,10 +194,12 @@ def _other_label_distance(xy: np.ndarray, label: np.ndarray, which: np.ndarray, 
 
 
 def best_fitting_labels(xyz: np.ndarray, point_label: np.ndarray, primitives: Sequence[RoofPrimitive],
-                        k_nearest: int = 8, margin_m: float = 0.05) -> np.ndarray:
+                        k_nearest: int = 8, margin_m: float = 0.05,
+                        neighbours: Optional[np.ndarray] = None) -> np.ndarray:
     """Give each labelled point the primitive, among those of its k nearest labelled neighbours, whose
     height fits it best: RANSAC inlier sets overlap where a large plane's distance band takes in
-    points of a small roof part beside it, and those points must not extend the large plane's face."""
+    points of a small roof part beside it, and those points must not extend the large plane's face.
+    neighbours: the (labelled points, k) indices of their k nearest labelled points, when already found."""
     from scipy.spatial import cKDTree
 
     ok = np.flatnonzero(point_label >= 0)
@@ -203,7 +207,7 @@ def best_fitting_labels(xyz: np.ndarray, point_label: np.ndarray, primitives: Se
     if k < 2:
         return point_label
     lab = point_label[ok]
-    _, nn = cKDTree(xyz[ok, :2]).query(xyz[ok, :2], k=k)
+    nn = cKDTree(xyz[ok, :2]).query(xyz[ok, :2], k=k)[1] if neighbours is None else neighbours
     cand = np.column_stack([lab, lab[nn]])                                # own label, then neighbours'
     residual = np.full(cand.shape, np.inf)
     for j, prim in enumerate(primitives):  # each primitive evaluated only where it is a candidate
@@ -399,6 +403,22 @@ def _merge_slivers(faces: List[Tuple[int, Polygon]], min_area_m2: float) -> List
     return faces
 
 
+def _inlier_neighbours(inliers: np.ndarray, k_nearest: int):
+    """One kd-tree of a building's inliers (local plan coordinates, exact shifts of the map ones, so
+    the same neighbours) for the best-fitting labels, the point spacing and the grid labels: the tree,
+    point_spacing_m of the inliers and each one's k nearest (itself first; None for < 2 inliers)."""
+    from scipy.spatial import cKDTree
+
+    if len(inliers) < 2:
+        return None, point_spacing_m(inliers), None
+    tree = cKDTree(inliers)
+    d, nn = tree.query(inliers, k=int(min(k_nearest, len(inliers))))
+    # The nearest other point is the nearest distinct one unless points coincide (then spacing is
+    # taken over the distinct points, as point_spacing_m does).
+    spacing = float(np.median(d[:, 1])) if np.all(d[:, 1] > 0) else point_spacing_m(inliers)
+    return tree, spacing, nn
+
+
 def roof_topology(xy: np.ndarray, point_label: np.ndarray, primitives: Sequence[RoofPrimitive],
                   footprint: Polygon, cell_m: Optional[float] = None, step_m: float = 0.5,
                   min_face_area_m2: float = 1.0, max_cells: int = 400_000,
@@ -412,12 +432,15 @@ def roof_topology(xy: np.ndarray, point_label: np.ndarray, primitives: Sequence[
     """
     xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
     point_label = np.asarray(point_label, dtype=np.int64)
-    if z is not None and len(primitives) > 1:
-        point_label = best_fitting_labels(np.column_stack([xy, z]), point_label, primitives)
     origin = np.round(np.asarray(footprint.centroid.coords[0]))
     local = xy - origin
     fp = translate(footprint, -origin[0], -origin[1])
-    spacing = point_spacing_m(local[point_label >= 0]) or 0.5
+    refit = z is not None and len(primitives) > 1
+    tree, spacing, neighbours = _inlier_neighbours(local[point_label >= 0], 8 if refit else 2)
+    if refit:
+        # (best fitting only moves labelled points between primitives: the inliers stay the same)
+        point_label = best_fitting_labels(np.column_stack([xy, z]), point_label, primitives, neighbours=neighbours)
+    spacing = spacing or 0.5
     if cell_m is None:
         cell_m = float(np.clip(spacing / 2.0, 0.1, 0.5))
     xmin, ymin, xmax, ymax = fp.bounds
@@ -425,7 +448,7 @@ def roof_topology(xy: np.ndarray, point_label: np.ndarray, primitives: Sequence[
     margin = 4 * cell_m
     grid = _Grid((xmin - margin, ymin - margin, xmax + margin, ymax + margin), cell_m)
     n = len(primitives)
-    labels = label_roof_grid(grid, local, point_label, n, min_face_area_m2)
+    labels = label_roof_grid(grid, local, point_label, n, min_face_area_m2, tree=tree)
     coefs = [plane_height_coefficients(p, origin) for p in primitives]
     reach = max(2.0, 4.0 * spacing)
     labels, ridges = snap_ridges(grid, labels, local, point_label, coefs, step_m, reach)

@@ -155,9 +155,10 @@ def nearest_inlier_labels(grid: _Grid, xy: np.ndarray, label: np.ndarray, block_
     """(rows, cols) label of the inlier nearest to each cell centre, mostly found a block of cells at a time.
 
     Let a block's centre c have its nearest inlier p at distance d and h be the block's half-diagonal:
-    every cell's nearest inlier lies within d + 2h of c. So when no inlier of another label lies within
-    2d + 2h of p, the whole block takes p's label; only the other cells are queried one by one (the same
-    tree answers them, so the labels are those of a query per cell, ties included).
+    a cell x of the block is within d + h of p, and an inlier of another label at more than d + 2h from c
+    is farther than d + h from x. So when no inlier of another label lies within d + 2h of c, the whole
+    block takes p's label; only the other cells are queried one by one (the same tree answers them, so
+    the labels are those of a query per cell, ties included).
     """
     from scipy.spatial import cKDTree
 
@@ -166,9 +167,8 @@ def nearest_inlier_labels(grid: _Grid, xy: np.ndarray, label: np.ndarray, block_
     c, r = np.meshgrid((np.arange(cols) + 0.5) * block_cells, (np.arange(rows) + 0.5) * block_cells)
     centres = np.column_stack([(grid.x0 + c * grid.cell).ravel(), (grid.y1 - r * grid.cell).ravel()])
     d, nearest = tree.query(centres, k=1)
-    clear_m = 2.0 * d + 2.0 * np.sqrt(0.5) * block_cells * grid.cell + 1e-6   # the margin covers rounding
-    seen, back = np.unique(nearest, return_inverse=True)
-    uniform = _other_label_distance(xy, label, seen, float(clear_m.max()))[back] > clear_m
+    clear_m = d + 2.0 * np.sqrt(0.5) * block_cells * grid.cell + 1e-6   # the margin covers rounding
+    uniform = _other_label_distance(xy, label, centres, label[nearest], float(clear_m.max())) > clear_m
     block = np.where(uniform, label[nearest], -1).reshape(rows, cols)
     out = np.repeat(np.repeat(block, block_cells, axis=0), block_cells, axis=1)[:grid.rows, :grid.cols].ravel()
     todo = np.flatnonzero(out < 0)
@@ -178,18 +178,18 @@ def nearest_inlier_labels(grid: _Grid, xy: np.ndarray, label: np.ndarray, block_
     return out.reshape(grid.rows, grid.cols).astype(np.int64)
 
 
-def _other_label_distance(xy: np.ndarray, label: np.ndarray, which: np.ndarray, upto_m: float) -> np.ndarray:
-    """Distance from points xy[which] to the nearest point of another label; inf beyond upto_m."""
+def _other_label_distance(xy: np.ndarray, label: np.ndarray, at: np.ndarray, own: np.ndarray,
+                          upto_m: float) -> np.ndarray:
+    """Distance from points `at` to the nearest point xy of a label other than their own; inf beyond upto_m."""
     from scipy.spatial import cKDTree
 
-    out = np.full(len(which), np.inf)
+    out = np.full(len(at), np.inf)
     if len(np.unique(label)) < 2:
         return out
-    own = label[which]
     for k in np.unique(own):  # loop over labels
         sel = own == k
         tree = cKDTree(xy[label != k], balanced_tree=False, compact_nodes=False)  # distances only: quick to build
-        out[sel] = tree.query(xy[which[sel]], k=1, distance_upper_bound=upto_m)[0]
+        out[sel] = tree.query(at[sel], k=1, distance_upper_bound=upto_m)[0]
     return out
 
 

@@ -9,7 +9,7 @@ oriented by construction (outer rings counter-clockwise seen from outside).
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Callable, Dict, List, Sequence, Tuple
+from typing import Callable, Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
@@ -200,6 +200,10 @@ def partition_solid(part: PlanPartition, heights: Sequence[HeightFunction], grou
     heights[f] gives face f's roof height at (n, 2) plan points; curved faces are meshed at
     mesh_spacing_m. Returns the surfaces and, per surface, the face it roofs (-1 for walls/floor).
     """
+    if len(part.rings) == 1 and not curved:
+        prism = _prism(part, heights[0], ground_z, min_wall_m, z_merge_m)
+        if prism is not None:
+            return prism
     if curved:
         part = densify_edges(part, mesh_spacing_m, curved)
     part = _split_crossings(part, heights, z_merge_m)
@@ -224,19 +228,44 @@ def partition_solid(part: PlanPartition, heights: Sequence[HeightFunction], grou
                 roof = [Surface(ROOF, ring) for ring in pts[tris]]
         surfaces += roof
         owner += [f] * len(roof)
-    surfaces += walls
-    owner += [-1] * len(walls)
+    floors = _floors(part, ground_z)
+    return surfaces + walls + floors, owner + [-1] * (len(walls) + len(floors))
+
+
+def _floors(part: PlanPartition, ground_z: float) -> List[Surface]:
+    """The ground surfaces: the partition's outer boundary loops, with the loops inside them as holes."""
+    xy = part.xy
     edges, _, twin = part.directed_edges()
     loops = _boundary_loops(edges, twin < 0)
     outer = [lp for lp in loops if signed_area(xy[lp]) > 0]
     inner = [lp for lp in loops if signed_area(xy[lp]) <= 0]
+    floors = []
     for lp in outer:
         ring = xy[lp]
         holes = [h for h in inner if points_in_rings(xy[h[:1]], [ring])[0]]
-        surfaces.append(Surface(GROUND, np.column_stack([ring[::-1], np.full(len(lp), ground_z)]),
-                                [np.column_stack([xy[h][::-1], np.full(len(h), ground_z)]) for h in holes]))
-        owner.append(-1)
-    return surfaces, owner
+        floors.append(Surface(GROUND, np.column_stack([ring[::-1], np.full(len(lp), ground_z)]),
+                              [np.column_stack([xy[h][::-1], np.full(len(h), ground_z)]) for h in holes]))
+    return floors
+
+
+def _prism(part: PlanPartition, height: HeightFunction, ground_z: float, min_wall_m: float,
+           z_merge_m: float) -> Optional[Tuple[List[Surface], List[int]]]:
+    """partition_solid of a one-face partition at one height (a footprint extruded, LoD1): no stack
+    levels to merge or walls to pinch, so one rectangle per outer edge; None when the face is not level."""
+    rings = part.rings[0]
+    xy = part.xy
+    z = np.maximum(height(xy[np.concatenate(rings)]), ground_z + min_wall_m)
+    top = float(z[0])
+    if not (np.all(z == top) and np.isfinite(top) and top - ground_z > z_merge_m):
+        return None
+    roof = [np.column_stack([xy[r], np.full(len(r), top)]) for r in rings]
+    edges, _, twin = part.directed_edges()
+    outer = edges[twin < 0]  # (an edge run both ways is inside the face: no wall)
+    corners = outer[:, [0, 1, 1, 0]].ravel()
+    pts = np.column_stack([xy[corners], np.tile([ground_z, ground_z, top, top], len(outer))])
+    walls = [Surface(WALL, r) for r in split_at(pts, np.arange(4, len(pts), 4))]
+    floors = _floors(part, ground_z)
+    return [Surface(ROOF, roof[0], roof[1:])] + walls + floors, [0] + [-1] * (len(walls) + len(floors))
 
 
 def _walls(part: PlanPartition, face_z, stacks, ground_z: float) -> Tuple[List[Surface], List[int]]:

@@ -247,3 +247,24 @@ def test_points_of_no_building_in_a_box_are_those_a_plain_mask_finds():
     assert sorted(groups) == sorted(set(cid[cid >= 0].tolist()))
     for b, idx in groups.items():
         np.testing.assert_array_equal(idx, np.flatnonzero(cid == b))
+
+
+@pytest.mark.parametrize("footprint", [box(0, 0, 12, 8), Polygon([(0, 0), (12, 0), (12, 8), (0, 8)],
+                                                                  [[(3, 3), (5, 3), (5, 5), (3, 5)]])])
+def test_level_footprint_is_extruded_as_the_general_solid_would_build_it(footprint, monkeypatch):
+    from roofrecon.core import building_solid
+    from roofrecon.core.plan_partition import partition_from_polygons
+
+    part = partition_from_polygons([footprint], [0])
+    heights = [lambda xy: np.full(len(xy), 7.5)]
+    fast, fast_owner = building_solid.partition_solid(part, heights, 1.0)
+    monkeypatch.setattr(building_solid, "_prism", lambda *a: None)
+    slow, slow_owner = building_solid.partition_solid(part, heights, 1.0)
+    assert fast_owner == slow_owner
+    assert [s.semantic for s in fast] == [s.semantic for s in slow]
+    for a, b in zip(fast, slow):
+        np.testing.assert_array_equal(a.ring, b.ring)
+        assert len(a.holes) == len(b.holes)
+        for h, g in zip(a.holes, b.holes):
+            np.testing.assert_array_equal(h, g)
+    assert solid_is_closed(fast) and solid_volume_m3(fast) > 0

@@ -259,20 +259,22 @@ def snap_ridges(grid: _Grid, labels: np.ndarray, xy: np.ndarray, point_label: np
         for k in (a, b):
             if k not in dist:
                 dist[k] = _distance_to_label(labels, k, boxes[k], grid.cell, reach_m)
-        contested = ((labels == a) & (dist[b] < reach_m)) | ((labels == b) & (dist[a] < reach_m))
-        out[contested] = np.where(np.sign(f[0] + f[1] * cx[contested] + f[2] * cy[contested]) == side, a, b)
+        # The cells of each near the other one, found in the other's window (where its distances are).
+        for k, near in ((a, b), (b, a)):
+            window, d = dist[near]
+            contested = (labels[window] == k) & (d < reach_m)
+            x, y = cx[window][contested], cy[window][contested]
+            out[window][contested] = np.where(np.sign(f[0] + f[1] * x + f[2] * y) == side, a, b)
         # Side a holds where a is the lower plane: the roof is the lower envelope, a ridge.
         ridges[(a, b)] = ("ridge" if side < 0 else "valley", line[0], line[1])
     return out, ridges
 
 
-def _distance_to_label(labels: np.ndarray, k: int, box, cell_m: float, reach_m: float) -> np.ndarray:
-    """Distance (m) of every cell to the nearest cell of label k, computed in k's bounding box grown by
-    the reach (all of k's cells lie inside it, so distances there are exact); inf beyond."""
+def _distance_to_label(labels: np.ndarray, k: int, box, cell_m: float, reach_m: float):
+    """Distance (m) to the nearest cell of label k in k's bounding box grown by the reach (all of k's
+    cells lie inside it, so distances there are exact; cells beyond are farther): (window, distances)."""
     window = _grown(box, int(np.ceil(reach_m / cell_m)) + 1, labels.shape)
-    dist = np.full(labels.shape, np.inf)
-    dist[window] = ndimage.distance_transform_edt(labels[window] != k) * cell_m
-    return dist
+    return window, ndimage.distance_transform_edt(labels[window] != k) * cell_m
 
 
 def _pair_boundary(labels: np.ndarray, a: int, b: int, boxes) -> np.ndarray:

@@ -97,6 +97,8 @@ def _fill_nearest(labels: np.ndarray) -> np.ndarray:
 
 
 def _drop_small_regions(labels: np.ndarray, n_labels: int, min_cells: int) -> np.ndarray:
+    if labels.size >= min_cells and labels.min() == labels.max():
+        return labels.copy()  # one label over the whole grid: one region, and not a small one
     out = labels.copy()
     # Each label's regions are found within its bounding box (one pass over the grid for all boxes).
     for k, box in enumerate(ndimage.find_objects(labels + 1, max_label=n_labels + 1)[:n_labels]):
@@ -162,6 +164,8 @@ def nearest_inlier_labels(grid: _Grid, xy: np.ndarray, label: np.ndarray, block_
     """
     from scipy.spatial import cKDTree
 
+    if len(label) and label.min() == label.max():
+        return np.full((grid.rows, grid.cols), label[0], np.int64)  # every inlier has the one label
     tree = cKDTree(xy) if tree is None else tree
     rows, cols = -(-grid.rows // block_cells), -(-grid.cols // block_cells)
     c, r = np.meshgrid((np.arange(cols) + 0.5) * block_cells, (np.arange(rows) + 0.5) * block_cells)

@@ -459,7 +459,8 @@ def roof_topology(xy: np.ndarray, point_label: np.ndarray, primitives: Sequence[
     reach = max(2.0, 4.0 * spacing)
     labels, ridges = snap_ridges(grid, labels, local, point_label, coefs, step_m, reach)
     labels = _drop_small_regions(labels, n, max(4, int(min_face_area_m2 / cell_m ** 2)))
-    arcs = _snapped_arcs(grid, labels, ridges, 1.0 * cell_m, reach)
+    # One label over the grid: its only arc is the grid's edge, outside the footprint, which cuts no face.
+    arcs = _snapped_arcs(grid, labels, ridges, 1.0 * cell_m, reach) if labels.min() < labels.max() else []
     faces = _faces_from_arcs(arcs, fp, grid, labels, min_face_area_m2)
     # Back in map coordinates, vertices a few ulps apart can coincide: repair such faces there.
     faces = [(k, g) for k, p in faces if k >= 0 for g in _valid_parts(translate(p, origin[0], origin[1]))]

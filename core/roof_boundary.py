@@ -83,12 +83,14 @@ def _alpha_shape(xy: np.ndarray, tri: Optional[Delaunay], alpha_m: float) -> Pol
     if tri is None:
         return Polygon()
     origin = xy.mean(axis=0)
-    local = tri.points
-    a, b, c = (local[tri.simplices[:, k]] for k in range(3))
-    la = np.linalg.norm(b - c, axis=1)
-    lb = np.linalg.norm(c - a, axis=1)
-    lc = np.linalg.norm(a - b, axis=1)
-    area2 = np.abs((b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (b[:, 1] - a[:, 1]) * (c[:, 0] - a[:, 0]))
+    # Corner coordinates as contiguous columns (x and y of corners a, b, c): the same arithmetic as
+    # on (T, 2) rows, without strided passes.
+    (xa, xb, xc), (ya, yb, yc) = ([v[tri.simplices[:, k]] for k in range(3)]
+                                  for v in (tri.points[:, 0].copy(), tri.points[:, 1].copy()))
+    la = np.sqrt((xb - xc) ** 2 + (yb - yc) ** 2)
+    lb = np.sqrt((xc - xa) ** 2 + (yc - ya) ** 2)
+    lc = np.sqrt((xa - xb) ** 2 + (ya - yb) ** 2)
+    area2 = np.abs((xb - xa) * (yc - ya) - (yb - ya) * (xc - xa))
     with np.errstate(divide="ignore", invalid="ignore"):
         radius = la * lb * lc / (2.0 * area2)
     keep = (area2 > 1e-12) & (radius <= alpha_m)
@@ -109,7 +111,8 @@ def _alpha_shape(xy: np.ndarray, tri: Optional[Delaunay], alpha_m: float) -> Pol
         return Polygon()
     # polygonize also returns the holes as faces: keep the faces covered by kept triangles.
     reps = np.array([f.representative_point().coords[0] for f in faces]) - origin
-    inside = [f for f, ok in zip(faces, _in_any_triangle(reps, a[keep], b[keep], c[keep])) if ok]
+    a, b, c = (np.column_stack([x[keep], y[keep]]) for x, y in ((xa, ya), (xb, yb), (xc, yc)))
+    inside = [f for f, ok in zip(faces, _in_any_triangle(reps, a, b, c)) if ok]
     shape = unary_union(inside) if inside else Polygon()
     return shape.buffer(0) if not shape.is_valid else shape
 

@@ -342,7 +342,9 @@ def solid_is_closed(surfaces: Sequence[Surface]) -> bool:
     if np.any(counts != 1):
         return False
     back = (fwd % n) * n + fwd // n
-    return bool(np.all(np.isin(back, fwd)))
+    # (fwd is sorted: each reversed edge is looked up by bisection, not by np.isin's sorting)
+    at = np.minimum(np.searchsorted(fwd, back), len(fwd) - 1)
+    return bool(np.all(fwd[at] == back))
 
 
 def newell_normal(ring: np.ndarray) -> np.ndarray:

@@ -114,10 +114,12 @@ def ground_height_m(dtm: Raster, footprint: Polygon, spacing_m: float = 1.0) -> 
     return float(np.percentile(z, 5)) if len(z) else None
 
 
-def _roof_height_at(part: PlanPartition, heights, xy: np.ndarray) -> np.ndarray:
+def _roof_height_at(part: PlanPartition, heights, xy: np.ndarray, face_inside=None) -> np.ndarray:
+    """Height of the partition's faces at xy (nan outside them); face_inside: each face's mask of xy,
+    when known."""
     z = np.full(len(xy), np.nan)
     for f, rings in enumerate(part.rings):
-        inside = points_in_rings(xy, [part.xy[r] for r in rings])
+        inside = points_in_rings(xy, [part.xy[r] for r in rings]) if face_inside is None else face_inside[f]
         if inside.any():
             z[inside] = heights[f](xy[inside])
     return z
@@ -136,7 +138,8 @@ def _constant(z: float):
 
 
 def _lod2(bid, xyz, point_label, prims, footprint, ground_z, z_cap):
-    """LoD2.2 solid and its roof faces; raises RoofReconError when it cannot be closed."""
+    """LoD2.2 solid, its roof faces and each face's mask of the points in it; raises RoofReconError
+    when it cannot be closed."""
     topo = roof_topology(xyz[:, :2], point_label, prims, footprint, z=xyz[:, 2])
     if not topo.faces:
         raise RoofReconError("roof topology gave no faces")
@@ -150,7 +153,7 @@ def _lod2(bid, xyz, point_label, prims, footprint, ground_z, z_cap):
     part, heights, surfaces, owner = _solid(polys, [height(k) for k in labels], ground_z, curved)
     if not solid_is_closed(surfaces):
         raise RoofReconError("LoD2.2 solid is not closed")
-    faces = []
+    faces, face_inside = [], []
     roofs_of = defaultdict(list)
     for s, o in zip(surfaces, owner):
         roofs_of[o].append(s)
@@ -159,15 +162,16 @@ def _lod2(bid, xyz, point_label, prims, footprint, ground_z, z_cap):
         prim = prims[k]
         roofs = roofs_of[f]
         ring_z = [np.column_stack([part.xy[r], heights[f](part.xy[r])]) for r in rings]
-        sel = point_label == k
-        inside = points_in_rings(xyz[sel, :2], [part.xy[r] for r in rings])
-        pts = xyz[sel][inside]
+        # (all the points are tested, not only the face's inliers: the fit quality needs the others)
+        inside = points_in_rings(xyz[:, :2], [part.xy[r] for r in rings])
+        face_inside.append(inside)
+        pts = xyz[(point_label == k) & inside]
         rmse = float(np.sqrt(np.mean(prim.distance(pts) ** 2))) if len(pts) else float("nan")
         area = surfaces_area_m2(roofs)
         faces.append(RoofFace(bid, prim.primitive_id, prim.roof_shape, prim.kind,
                               Polygon(ring_z[0], ring_z[1:]), float(prim.slope_deg), float(prim.azimuth_deg),
                               rmse, area, int(len(pts))))
-    return part, heights, surfaces, faces
+    return part, heights, surfaces, faces, face_inside
 
 
 def _lod13(part: PlanPartition, face_prims: List[int], xyz, point_label, ground_z):
@@ -224,7 +228,7 @@ def _model_building(bid: int, xyz: np.ndarray, pids: np.ndarray, prims: List[Roo
     z_cap = float(np.percentile(z_in, 99.5)) + 2.0
     part12, h12, s12, _ = _solid([fp], [_constant(z_med)], ground)
     model.surfaces["1.2"] = s12
-    best = (part12, h12, "1.2")
+    best = (part12, h12, "1.2", None)
     index = {p.primitive_id: k for k, p in enumerate(prims)}
     uniq, inverse = np.unique(pids, return_inverse=True)
     point_label = np.array([index.get(int(u), -1) for u in uniq], np.int64)[inverse.reshape(-1)]
@@ -238,9 +242,9 @@ def _model_building(bid: int, xyz: np.ndarray, pids: np.ndarray, prims: List[Roo
         label = remap[point_label]
         rprims = [prims[k] for k in roof]
         try:
-            part22, h22, s22, faces = _lod2(bid, xyz, label, rprims, fp, ground, z_cap)
+            part22, h22, s22, faces, inside22 = _lod2(bid, xyz, label, rprims, fp, ground, z_cap)
             model.surfaces["2.2"] = s22
-            best = (part22, h22, "2.2")
+            best = (part22, h22, "2.2", inside22)
             face_prims = [index[faces[f].primitive_id] for f in range(len(faces))]
             face_prims = [int(remap[k]) for k in face_prims]
             part13, h13, s13, _ = _lod13(part22, face_prims, xyz, label, ground)
@@ -263,7 +267,8 @@ def _model_building(bid: int, xyz: np.ndarray, pids: np.ndarray, prims: List[Roo
     # Fit quality on the roof points (primitive inliers) when there are any: trees and clutter
     # over a roof are not the model's error.
     scored = inside & (point_label >= 0) if np.any(inside & (point_label >= 0)) else inside
-    zm = _roof_height_at(best[0], best[1], xyz[scored, :2]) if scored.any() else np.zeros(0)
+    face_inside = None if best[3] is None else [m[scored] for m in best[3]]
+    zm = _roof_height_at(best[0], best[1], xyz[scored, :2], face_inside) if scored.any() else np.zeros(0)
     dz = (xyz[scored, 2] - zm)[np.isfinite(zm)] if len(zm) else zm
     model.rmse_m = float(np.sqrt(np.mean(dz ** 2))) if len(dz) else float("nan")
     return faces, model

@@ -192,8 +192,9 @@ def _lod13(part: PlanPartition, face_prims: List[int], xyz, point_label, ground_
         groups[level[k]].append(part.face_polygon(f))
     polys, heights = [], []
     for lv, ps in groups.items():
-        sel = np.isin(point_label, [k for k in level if level[k] == lv])
-        z = float(np.median(xyz[sel, 2]))
+        members = [k for k in level if level[k] == lv]
+        # (a level of one primitive: the median of its points is already known)
+        z = zmed[members[0]] if len(members) == 1 else float(np.median(xyz[np.isin(point_label, members), 2]))
         u = unary_union(ps)
         for g in getattr(u, "geoms", [u]):
             polys.append(g)

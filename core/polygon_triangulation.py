@@ -43,18 +43,22 @@ def points_in_rings(points: np.ndarray, rings: Sequence[np.ndarray]) -> np.ndarr
     # An edge straddles the points with lo <= y < hi (the test (a_y > y) != (b_y > y)): among points sorted
     # by y a run of them, found by bisection instead of testing every point against every edge.
     lo, hi = np.minimum(a[:, 1], b[:, 1]), np.maximum(a[:, 1], b[:, 1])
-    by_y = near[np.argsort(points[near, 1], kind="stable")]
+    # (coordinates as contiguous columns, gathered once in y order: the same arithmetic, fewer passes)
+    ax, ay, bx, by = a[:, 0].copy(), a[:, 1].copy(), b[:, 0].copy(), b[:, 1].copy()
+    y_near = y[near]
+    order = np.argsort(y_near, kind="stable")
+    by_y = near[order]
+    ys, xs = y_near[order], x[by_y]
     for start in range(0, len(by_y), 4096):
-        rows = by_y[start:start + 4096]
-        p = points[rows]
-        first = np.searchsorted(p[:, 1], lo, side="left")
-        count = np.searchsorted(p[:, 1], hi, side="left") - first
+        py, px = ys[start:start + 4096], xs[start:start + 4096]
+        first = np.searchsorted(py, lo, side="left")
+        count = np.searchsorted(py, hi, side="left") - first
         ei = np.repeat(np.arange(len(a)), count)
         pi = np.arange(count.sum()) - np.repeat(np.cumsum(count) - count - first, count)
         # Where the straddling edges cross each point's y (only there: few per point).
-        x_cross = a[ei, 0] + (p[pi, 1] - a[ei, 1]) * (b[ei, 0] - a[ei, 0]) / (b[ei, 1] - a[ei, 1])
-        crossings = np.bincount(pi[p[pi, 0] < x_cross], minlength=len(rows))
-        inside[rows] = (crossings % 2) == 1
+        x_cross = ax[ei] + (py[pi] - ay[ei]) * (bx[ei] - ax[ei]) / (by[ei] - ay[ei])
+        crossings = np.bincount(pi[px[pi] < x_cross], minlength=len(py))
+        inside[by_y[start:start + 4096]] = (crossings % 2) == 1
     return inside
 
 

@@ -115,8 +115,9 @@ def unique_pairs(a, b, k, weights=None):
     return np.stack([keys // k, keys % k], axis=1), counts.astype(np.int64)
 
 
-def same_fall(na, nb, min_slope_deg: float, max_azimuth_deg: float = 30.0) -> np.ndarray:
-    """Pairs of sloped planes whose downhill directions differ by less than max_azimuth_deg."""
+def same_fall(na, nb, min_slope_deg: float, max_azimuth_deg: float = 45.0) -> np.ndarray:
+    """Pairs of sloped planes whose downhill directions differ by less than max_azimuth_deg (the
+    pieces of one bent face differ by up to about 45 degrees; a hip's faces by 90, a gable's by 180)."""
     ha, hb = na[:, :2], nb[:, :2]
     la, lb = np.linalg.norm(ha, axis=1), np.linalg.norm(hb, axis=1)
     sloped = np.minimum(la, lb) > np.sin(np.radians(min_slope_deg))

@@ -302,3 +302,16 @@ def test_a_face_the_smoothing_bent_is_merged_back_but_not_with_its_hip_neighbour
                                            plan_neighbours(xyz))
     assert len(levels) == 2
     assert len(np.unique(merged[~hip])) == 1 and not np.isin(merged[hip], merged[~hip]).any()
+
+
+def test_pieces_of_one_face_fall_the_same_way_within_45_degrees_hip_faces_do_not():
+    from roofrecon.core.plane_cleanup import same_fall
+
+    def normal(slope_deg, azimuth_deg):
+        s, a = np.radians(slope_deg), np.radians(azimuth_deg)
+        return np.array([[np.sin(s) * np.sin(a), np.sin(s) * np.cos(a), np.cos(s)]])
+
+    assert same_fall(normal(20, 0), normal(30, 40), 6.0)[0]       # a bent face's pieces (dev seeds: 34-45 deg)
+    assert not same_fall(normal(20, 0), normal(30, 90), 6.0)[0]   # hip neighbours
+    assert not same_fall(normal(20, 0), normal(20, 180), 6.0)[0]  # the two faces of a gable
+    assert not same_fall(normal(3, 0), normal(30, 10), 6.0)[0]    # a flat roof has no fall

@@ -724,87 +724,92 @@
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/train_roof_shape.py" line="29" />
+      <location filename="../processing/train_roof_shape.py" line="30" />
       <source>Train roof shape model</source>
       <translation>Entraîner le modèle de forme de toit</translation>
     </message>
     <message>
-      <location filename="../processing/train_roof_shape.py" line="32" />
-      <source>Trains the per-point roof shape network as the paper did (Adam, learning rate 0.001 times 0.7 every 20,000 steps, batch 32, cross-entropy, rotation/scaling/translation augmentation) and writes a .pt weights file with a .json description beside it, for 'Segment roof shapes'. Training roofs: POINTS with cluster_id and a label dimension (0 flat, 1 sloped, 2 cylindrical, 3 spherical; e.g. the output of 'Synthesize training roofs' or your own labelled roofs), or, without POINTS, roofs synthesized here. INITIAL_MODEL fine-tunes existing weights.</source>
+      <location filename="../processing/train_roof_shape.py" line="33" />
+      <source>Trains the per-point roof shape network as the paper did (Adam, learning rate 0.001 times 0.7 every 20,000 steps, batch 32, cross-entropy, rotation/scaling/translation augmentation) and writes a .pt weights file with a .json description beside it, for 'Segment roof shapes'. Training roofs: POINTS with cluster_id and a label dimension (0 flat, 1 sloped, 2 cylindrical, 3 spherical; e.g. the output of 'Synthesize training roofs' or your own labelled roofs), or, without POINTS, roofs synthesized here. INITIAL_MODEL fine-tunes existing weights. AVERAGE_LAST (advanced) writes the average of the weights of the last N epochs instead of the best epoch's: steadier on data unlike the training roofs (the shipped model averages 10 of 20).</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/train_roof_shape.py" line="42" />
+      <location filename="../processing/train_roof_shape.py" line="70" />
+      <source>Average the weights of the last N epochs (0: keep the best epoch)</source>
+      <translation>Moyenne des poids des N dernières époques (0 : garder la meilleure époque)</translation>
+    </message>
+    <message>
+      <location filename="../processing/train_roof_shape.py" line="45" />
       <source>Label dimension</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/train_roof_shape.py" line="44" />
+      <location filename="../processing/train_roof_shape.py" line="47" />
       <source>Roofs to synthesize (without POINTS)</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/train_roof_shape.py" line="46" />
+      <location filename="../processing/train_roof_shape.py" line="49" />
       <source>Synthesized roof source</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/train_roof_shape.py" line="49" />
+      <location filename="../processing/train_roof_shape.py" line="52" />
       <source>Epochs</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/train_roof_shape.py" line="51" />
+      <location filename="../processing/train_roof_shape.py" line="54" />
       <source>Batch size</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/train_roof_shape.py" line="53" />
+      <location filename="../processing/train_roof_shape.py" line="56" />
       <source>Learning rate</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/train_roof_shape.py" line="56" />
+      <location filename="../processing/train_roof_shape.py" line="59" />
       <source>Learning rate decay factor</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/train_roof_shape.py" line="59" />
+      <location filename="../processing/train_roof_shape.py" line="62" />
       <source>Decay every (steps)</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/train_roof_shape.py" line="61" />
+      <location filename="../processing/train_roof_shape.py" line="64" />
       <source>Share of roofs kept for validation</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/train_roof_shape.py" line="64" />
+      <location filename="../processing/train_roof_shape.py" line="67" />
       <source>Model to fine-tune (optional)</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/train_roof_shape.py" line="68" />
+      <location filename="../processing/train_roof_shape.py" line="76" />
       <source>Roof shape model</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/train_roof_shape.py" line="69" />
+      <location filename="../processing/train_roof_shape.py" line="77" />
       <source>Validation accuracy</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/train_roof_shape.py" line="103" />
+      <location filename="../processing/train_roof_shape.py" line="111" />
       <source>{} training and {} validation roofs</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/train_roof_shape.py" line="98" />
+      <location filename="../processing/train_roof_shape.py" line="106" />
       <source>Need at least 2 training roofs, found {}</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/train_roof_shape.py" line="86" />
+      <location filename="../processing/train_roof_shape.py" line="94" />
       <source>The training points have no '{}' dimension</source>
       <translation type="unfinished" />
     </message>

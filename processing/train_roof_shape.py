@@ -17,11 +17,12 @@ from .segment_roof_shapes import import_roof_shape
 from .synthesize_roofs import LABEL_DIMENSION, SOURCES
 from ..core.point_cloud import CLUSTER_ID
 from ..core.roof_shape.training import POINTS_PER_SAMPLE
-from ..qgis_compat import FILE_BEHAVIOR_FILE
+from ..qgis_compat import FILE_BEHAVIOR_FILE, PARAMETER_ADVANCED
 
 LABEL_FIELD, N_ROOFS, SOURCE, EPOCHS = "LABEL_FIELD", "N_ROOFS", "SOURCE", "EPOCHS"
 BATCH_SIZE, LEARNING_RATE, LR_DECAY, LR_STEP = "BATCH_SIZE", "LEARNING_RATE", "LR_DECAY", "LR_STEP"
 VALIDATION_SHARE, INITIAL_MODEL, OUTPUT_MODEL = "VALIDATION_SHARE", "INITIAL_MODEL", "OUTPUT_MODEL"
+AVERAGE_LAST = "AVERAGE_LAST"
 
 
 class TrainRoofShapeAlgorithm(common.RoofReconAlgorithm):
@@ -34,7 +35,9 @@ class TrainRoofShapeAlgorithm(common.RoofReconAlgorithm):
             "writes a .pt weights file with a .json description beside it, for 'Segment roof shapes'. "
             "Training roofs: POINTS with cluster_id and a label dimension (0 flat, 1 sloped, 2 cylindrical, "
             "3 spherical; e.g. the output of 'Synthesize training roofs' or your own labelled roofs), or, "
-            "without POINTS, roofs synthesized here. INITIAL_MODEL fine-tunes existing weights.")
+            "without POINTS, roofs synthesized here. INITIAL_MODEL fine-tunes existing weights. "
+            "AVERAGE_LAST (advanced) writes the average of the weights of the last N epochs instead of the "
+            "best epoch's: steadier on data unlike the training roofs (the shipped model averages 10 of 20).")
 
     def initAlgorithm(self, config=None):
         common.add_points_parameter(self, "Labelled training roofs (optional)", optional=True, with_crs=False)
@@ -63,6 +66,11 @@ class TrainRoofShapeAlgorithm(common.RoofReconAlgorithm):
         self.addParameter(QgsProcessingParameterFile(
             INITIAL_MODEL, self.tr("Model to fine-tune (optional)"), behavior=FILE_BEHAVIOR_FILE,
             fileFilter="PyTorch weights (*.pt)", optional=True))
+        average = QgsProcessingParameterNumber(
+            AVERAGE_LAST, self.tr("Average the weights of the last N epochs (0: keep the best epoch)"),
+            QgsProcessingParameterNumber.Integer, 0, minValue=0, maxValue=1000)
+        average.setFlags(average.flags() | PARAMETER_ADVANCED)
+        self.addParameter(average)
         common.add_seed_parameter(self)
         self.addParameter(QgsProcessingParameterFileDestination(
             OUTPUT_MODEL, self.tr("Roof shape model"), "PyTorch weights (*.pt)"))
@@ -108,7 +116,9 @@ class TrainRoofShapeAlgorithm(common.RoofReconAlgorithm):
                 lr=self.parameterAsDouble(parameters, LEARNING_RATE, context),
                 lr_decay=self.parameterAsDouble(parameters, LR_DECAY, context),
                 lr_step=self.parameterAsInt(parameters, LR_STEP, context), seed=seed, progress=progress,
-                points_per_sample=points, initial=initial)
+                points_per_sample=points, initial=initial,
+                average_last=min(self.parameterAsInt(parameters, AVERAGE_LAST, context),
+                                 self.parameterAsInt(parameters, EPOCHS, context)))
             path = self.parameterAsFileOutput(parameters, OUTPUT_MODEL, context)
             roof_shape.save_roof_shape_model(model, path, {"training_data": {"description": described},
                                                            "history": history})

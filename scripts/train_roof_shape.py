@@ -1,7 +1,7 @@
 """Train the roof shape model on synthesized roofs; makes the shipped models/roof_shape.pt.
 
-    .venv/bin/python scripts/train_roof_shape.py --out models/roof_shape.pt --seed 0 --epochs 8
-    .venv/bin/python scripts/train_roof_shape.py --out models/roof_shape_standard.pt --seed 0 --epochs 8 --source standard --threads 1
+    .venv/bin/python scripts/train_roof_shape.py --out models/roof_shape.pt --seed 0 --epochs 20 --threads 1 --average-last 10
+    .venv/bin/python scripts/train_roof_shape.py --out models/roof_shape_standard.pt --seed 0 --epochs 20 --source standard --threads 1 --average-last 10
 
 The real lidar in ../shared/data is deliberately not used: it is held out for the benchmark.
 """
@@ -50,6 +50,8 @@ def main(argv=None) -> int:
     ap.add_argument("--width", type=int, default=32)
     ap.add_argument("--batch-size", type=int, default=32)
     ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--average-last", type=int, default=0,
+                    help="ship the average of the weights of the last N epochs (0: the best epoch)")
     ap.add_argument("--scene-patches", type=int, default=6,
                     help="generated scenes (seeds 1000..) whose flat buildings are bent too; 0: none")
     args = ap.parse_args(argv)
@@ -87,7 +89,7 @@ def main(argv=None) -> int:
     model, history = train_roof_shape_model(
         train, val, epochs=args.epochs, batch_size=args.batch_size, seed=args.seed, width=args.width,
         points_per_sample=args.points, progress=Progress(log=lambda m: print(m, flush=True)),
-        checkpoint=checkpoint)
+        checkpoint=checkpoint, average_last=args.average_last)
     save_roof_shape_model(model, args.out, describe(history))
     print(f"wrote {args.out} in {time.time() - t0:.0f} s; best validation accuracy "
           f"{model.metadata['training']['best_val_accuracy']:.4f}", flush=True)

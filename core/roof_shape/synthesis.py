@@ -30,6 +30,8 @@ FLAT, SLOPED, CYLINDRICAL, SPHERICAL = 0, 1, 2, 3
 # Sloped pitches: low-pitch roofs (sheds, industrial halls) are common and, under satellite noise, the
 # ones most easily taken for flat, so they get a share of their own; flat roofs stay within 2 degrees.
 LOW_PITCH_DEG, STEEP_PITCH_DEG, LOW_PITCH_SHARE = (6.0, 15.0), (15.0, 50.0), 0.4
+# Half spans: a vault's half width, a dome's base radius, and the other shapes' half width.
+VAULT_HALF_SPAN_M, DOME_HALF_SPAN_M, PLANE_HALF_SPAN_M = (5.0, 14.0), (5.0, 16.0), (3.0, 12.0)
 Roof = Tuple[np.ndarray, Optional[np.ndarray], np.ndarray]  # xyz, rgb or None, labels uint8
 FlatPatch = Tuple[np.ndarray, Optional[np.ndarray]]        # xyz, rgb or None
 
@@ -175,9 +177,9 @@ def synthesize_simple_roof(label: int, rng, source: str = "realistic",
     # Curved roofs span at least 10 m: vaults and domes cover halls, stations and shrines, and a house-
     # sized one is indistinguishable from a low gable or hip under satellite noise (the prior decides).
     if label == SPHERICAL:
-        half_w = half_l = rng.uniform(5.0, 16.0)
+        half_w = half_l = rng.uniform(*DOME_HALF_SPAN_M)
     else:
-        half_w = rng.uniform(5.0, 14.0) if label == CYLINDRICAL else rng.uniform(3.0, 12.0)
+        half_w = rng.uniform(*(VAULT_HALF_SPAN_M if label == CYLINDRICAL else PLANE_HALF_SPAN_M))
         half_l = half_w * rng.uniform(1.0, 3.0)
     make = realistic_flat_patch if source == "realistic" else standard_flat_patch
     patch = None

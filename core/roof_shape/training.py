@@ -87,10 +87,12 @@ def train_roof_shape_model(train_set: Sequence, val_set: Sequence, epochs: int, 
                            progress: Progress = NO_PROGRESS, width: int = 32, points_per_sample: int = POINTS_PER_SAMPLE,
                            initial: Optional[RoofShapeModel] = None,
                            checkpoint: Optional[Callable[[RoofShapeModel, List[Dict]], None]] = None,
-                           ) -> Tuple[RoofShapeModel, List[Dict]]:
+                           average_last: int = 0) -> Tuple[RoofShapeModel, List[Dict]]:
     """Train on labelled roofs [(xyz, rgb|None, labels)]; returns the model with the best validation
     accuracy and the per-epoch history. `initial` fine-tunes an existing model (e.g. on own roofs);
-    `checkpoint(best model so far, history)` is called after every epoch (a long run can be stopped)."""
+    `checkpoint(best model so far, history)` is called after every epoch (a long run can be stopped).
+    average_last > 0: the model returned is instead the average of the weights at the end of the last
+    `average_last` epochs (stochastic weight averaging), its BatchNorm statistics recomputed."""
     import torch
 
     from .network import RoofShapeNet
@@ -118,6 +120,7 @@ def train_roof_shape_model(train_set: Sequence, val_set: Sequence, epochs: int, 
     work = progress.part(0.1, 1.0)
     history: List[Dict] = []
     best_state, best_acc = copy.deepcopy(net.state_dict()), -1.0
+    averaged, n_averaged = None, 0
     for epoch in range(epochs):
         net.train()
         order = rng.permutation(len(train.labels))
@@ -152,14 +155,61 @@ def train_roof_shape_model(train_set: Sequence, val_set: Sequence, epochs: int, 
         score = entry.get("val_accuracy", entry["train_accuracy"])
         if score >= best_acc:
             best_acc, best_state = score, copy.deepcopy(net.state_dict())
+        if average_last > 0 and epoch >= epochs - average_last:
+            averaged, n_averaged = average_weights(averaged, n_averaged, net), n_averaged + 1
         history.append(entry)
         progress.info("epoch {epoch}: loss {loss:.4f}, train accuracy {train_accuracy:.3f}".format(**entry)
                       + (f", validation accuracy {entry['val_accuracy']:.3f}" if "val_accuracy" in entry else ""))
         if checkpoint is not None:
             checkpoint(_best_model(best_state, width, points_per_sample, epoch + 1, batch_size, lr, lr_decay,
                                    lr_step, seed, train_set, val_set, best_acc), history)
-    return _best_model(best_state, width, points_per_sample, epochs, batch_size, lr, lr_decay, lr_step, seed,
-                       train_set, val_set, best_acc), history
+    if averaged is not None:
+        net.load_state_dict(averaged)
+        recompute_batchnorm(net, train, batch_size, rng)
+        best_state = copy.deepcopy(net.state_dict())
+        best_acc = evaluate_prepared(net, val, batch_size)[0] if val is not None else float("nan")
+        history.append({"averaged_epochs": n_averaged, "val_accuracy": best_acc})
+        progress.info(f"weights averaged over the last {n_averaged} epochs: validation accuracy {best_acc:.3f}")
+    model = _best_model(best_state, width, points_per_sample, epochs, batch_size, lr, lr_decay, lr_step, seed,
+                        train_set, val_set, best_acc)
+    model.metadata["training"]["averaged_epochs"] = n_averaged
+    return model, history
+
+
+def average_weights(averaged: Optional[Dict], n: int, net) -> Dict:
+    """The running mean of the network's parameters over the snapshots seen (BatchNorm statistics
+    are not averaged: they are recomputed for the averaged weights)."""
+    state = net.state_dict()
+    if averaged is None:
+        return {k: v.detach().clone() for k, v in state.items()}
+    for k, v in state.items():
+        if v.is_floating_point() and "running_" not in k:
+            averaged[k] += (v.detach() - averaged[k]) / (n + 1)
+    return averaged
+
+
+def recompute_batchnorm(net, data: PreparedRoofs, batch_size: int, rng) -> None:
+    """BatchNorm running statistics as the cumulative mean over one augmented pass of the training
+    roofs: an average of weights is a new network whose activations none of the snapshots' statistics fit."""
+    import torch
+
+    norms = [m for m in net.modules() if isinstance(m, torch.nn.BatchNorm1d)]
+    momenta = [m.momentum for m in norms]
+    for m in norms:
+        m.reset_running_stats()
+        m.momentum = None  # cumulative average
+    net.train()
+    with torch.no_grad():
+        order = rng.permutation(len(data.labels))
+        for s in range(0, len(order) - 1, batch_size):
+            idx = order[s:s + batch_size]
+            if len(idx) < 2:
+                continue
+            net(torch.from_numpy(_augment(data.features[idx], rng)), torch.from_numpy(data.knn[idx]),
+                torch.from_numpy(data.knn_dilated[idx]))
+    for m, momentum in zip(norms, momenta):
+        m.momentum = momentum
+    net.eval()
 
 
 def _best_model(state, width, points_per_sample, epochs, batch_size, lr, lr_decay, lr_step, seed,

@@ -154,6 +154,32 @@ def test_tiny_training_reduces_the_loss_and_round_trips_through_its_file(tmp_pat
         np.testing.assert_allclose(model.net(*args).numpy(), again.net(*args).numpy(), atol=1e-6)
 
 
+def test_weight_averaging_is_the_mean_of_the_last_epochs_with_batchnorm_statistics_recomputed():
+    from roofrecon.core.roof_shape.training import average_weights
+
+    torch.manual_seed(0)
+    nets = [RoofShapeNet(width=16) for _ in range(3)]
+    avg = None
+    for n, net in enumerate(nets):
+        avg = average_weights(avg, n, net)
+    for k, v in nets[0].state_dict().items():
+        if v.is_floating_point() and "running_" not in k:
+            mean = sum(net.state_dict()[k] for net in nets) / 3
+            torch.testing.assert_close(avg[k], mean)
+
+    train = synthesize_training_roofs(24, seed=3, points_per_roof=128)
+    val = synthesize_training_roofs(6, seed=4, points_per_roof=128)
+    model, history = train_roof_shape_model(train, val, epochs=3, batch_size=8, seed=0, width=16,
+                                            points_per_sample=128, average_last=2)
+    assert history[-1]["averaged_epochs"] == 2 and model.metadata["training"]["averaged_epochs"] == 2
+    norms = [m for m in model.net.modules() if isinstance(m, torch.nn.BatchNorm1d)]
+    assert norms and all(m.momentum == 0.1 for m in norms)  # the training momentum is back
+    # recomputed over the roofs: neither the reset values nor non-finite
+    assert all(torch.isfinite(m.running_var).all() for m in norms)
+    assert any(not torch.allclose(m.running_mean, torch.zeros_like(m.running_mean)) for m in norms)
+    assert 0.0 <= history[-1]["val_accuracy"] <= 1.0
+
+
 def test_bad_weight_files_give_clear_errors(tmp_path):
     with pytest.raises(RoofReconError, match="not found"):
         load_roof_shape_model(str(tmp_path / "missing.pt"))

@@ -1,6 +1,7 @@
 """Roof shape algorithms through processing.run: synthesize -> train -> segment, batch-style reruns."""
 from __future__ import annotations
 
+import json
 import os
 
 import numpy as np
@@ -53,10 +54,12 @@ def test_synthesize_train_and_segment_chain(roofrecon_provider, tmp_path):
 
     model_path = str(tmp_path / "tuned.pt")
     trained = processing.run("roofrecon:trainroofshape", {
-        "POINTS": roofs["OUTPUT_POINTS"], "EPOCHS": 1, "BATCH_SIZE": 4, "VALIDATION_SHARE": 0.25,
-        "INITIAL_MODEL": "", "SEED": 0, "OUTPUT_MODEL": model_path})
+        "POINTS": roofs["OUTPUT_POINTS"], "EPOCHS": 2, "BATCH_SIZE": 4, "VALIDATION_SHARE": 0.25,
+        "INITIAL_MODEL": "", "AVERAGE_LAST": 2, "SEED": 0, "OUTPUT_MODEL": model_path})
     assert os.path.exists(model_path) and os.path.exists(str(tmp_path / "tuned.json"))
     assert 0.0 <= trained["VAL_ACCURACY"] <= 1.0
+    meta = json.load(open(str(tmp_path / "tuned.json")))
+    assert meta["training"]["averaged_epochs"] == 2 and meta["history"][-1]["averaged_epochs"] == 2
 
     points, scene = _scene_points(tmp_path)
     result = processing.run("roofrecon:segmentroofshapes", {

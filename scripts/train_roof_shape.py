@@ -50,6 +50,7 @@ def main(argv=None) -> int:
     ap.add_argument("--width", type=int, default=32)
     ap.add_argument("--batch-size", type=int, default=32)
     ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--lr-step", type=int, default=20000, help="the learning rate x0.7 every this many steps")
     ap.add_argument("--average-last", type=int, default=0,
                     help="ship the average of the weights of the last N epochs (0: the best epoch)")
     ap.add_argument("--scene-patches", type=int, default=6,
@@ -88,7 +89,7 @@ def main(argv=None) -> int:
 
     model, history = train_roof_shape_model(
         train, val, epochs=args.epochs, batch_size=args.batch_size, seed=args.seed, width=args.width,
-        points_per_sample=args.points, progress=Progress(log=lambda m: print(m, flush=True)),
+        lr_step=args.lr_step, points_per_sample=args.points, progress=Progress(log=lambda m: print(m, flush=True)),
         checkpoint=checkpoint, average_last=args.average_last)
     save_roof_shape_model(model, args.out, describe(history))
     print(f"wrote {args.out} in {time.time() - t0:.0f} s; best validation accuracy "

@@ -167,7 +167,7 @@ def train_roof_shape_model(train_set: Sequence, val_set: Sequence, epochs: int, 
         net.load_state_dict(averaged)
         recompute_batchnorm(net, train, batch_size, rng)
         best_state = copy.deepcopy(net.state_dict())
-        best_acc = evaluate_prepared(net, val, batch_size)[0] if val is not None else float("nan")
+        best_acc = evaluate_prepared(net, val if val is not None else train, batch_size)[0]  # as epochs score
         history.append({"averaged_epochs": n_averaged, "val_accuracy": best_acc})
         progress.info(f"weights averaged over the last {n_averaged} epochs: validation accuracy {best_acc:.3f}")
     model = _best_model(best_state, width, points_per_sample, epochs, batch_size, lr, lr_decay, lr_step, seed,

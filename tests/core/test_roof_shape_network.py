@@ -178,6 +178,10 @@ def test_weight_averaging_is_the_mean_of_the_last_epochs_with_batchnorm_statisti
     assert all(torch.isfinite(m.running_var).all() for m in norms)
     assert any(not torch.allclose(m.running_mean, torch.zeros_like(m.running_mean)) for m in norms)
     assert 0.0 <= history[-1]["val_accuracy"] <= 1.0
+    # without validation roofs the average is scored on the training roofs, as the epochs are
+    model, _ = train_roof_shape_model(train, [], epochs=2, batch_size=8, seed=0, width=16, points_per_sample=128,
+                                      average_last=2)
+    assert 0.0 <= model.metadata["training"]["best_val_accuracy"] <= 1.0
 
 
 def test_bad_weight_files_give_clear_errors(tmp_path):

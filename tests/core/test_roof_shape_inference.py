@@ -48,7 +48,7 @@ def test_labels_hardly_change_when_the_scene_is_rotated(model, scene):
     rot = np.array([[np.cos(angle), -np.sin(angle), 0], [np.sin(angle), np.cos(angle), 0], [0, 0, 1]])
     b, _ = segment_roof_shapes(xyz @ rot.T, bid, rgb, model=model)
     inside = bid >= 0
-    # Trained with rotation augmentation, not invariant by construction: 0.87 with the shipped weights.
+    # Trained with rotation augmentation, not invariant by construction: 0.997 with the shipped weights.
     assert np.mean(a[inside] == b[inside]) > 0.8
 
 
@@ -109,7 +109,7 @@ def test_four_views_make_the_labels_invariant_to_quarter_turns(model):
     inside = bid >= 0
     one = [segment_roof_shapes(p, bid, rgb, model=model)[0][inside] for p in (xyz, quarter)]
     four = [segment_roof_shapes(p, bid, rgb, model=model, views=4)[0][inside] for p in (xyz, quarter)]
-    # one view: the network is not rotation invariant (0.82 of the labels agree on this scene); the
+    # one view: the network is not rotation invariant (0.86 of the labels agree on this scene); the
     # turned cloud's four views are the original's, so the labels are the same
     assert np.mean(one[0] == one[1]) < 0.95
     assert np.mean(four[0] == four[1]) > 0.999

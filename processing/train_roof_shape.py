@@ -117,8 +117,7 @@ class TrainRoofShapeAlgorithm(common.RoofReconAlgorithm):
                 lr_decay=self.parameterAsDouble(parameters, LR_DECAY, context),
                 lr_step=self.parameterAsInt(parameters, LR_STEP, context), seed=seed, progress=progress,
                 points_per_sample=points, initial=initial,
-                average_last=min(self.parameterAsInt(parameters, AVERAGE_LAST, context),
-                                 self.parameterAsInt(parameters, EPOCHS, context)))
+                average_last=self.parameterAsInt(parameters, AVERAGE_LAST, context))
             path = self.parameterAsFileOutput(parameters, OUTPUT_MODEL, context)
             roof_shape.save_roof_shape_model(model, path, {"training_data": {"description": described},
                                                            "history": history})

@@ -201,7 +201,7 @@ def recompute_batchnorm(net, data: PreparedRoofs, batch_size: int, rng) -> None:
     net.train()
     with torch.no_grad():
         order = rng.permutation(len(data.labels))
-        for s in range(0, len(order) - 1, batch_size):
+        for s in range(0, len(order), batch_size):
             idx = order[s:s + batch_size]
             if len(idx) < 2:
                 continue

@@ -7,7 +7,7 @@ lies within the distance threshold of that model is taken as fitted, so only the
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import List, Optional
 
 import numpy as np
@@ -16,6 +16,12 @@ from scipy.spatial import cKDTree
 from .multicue_ransac import extract_planes, fit_plane_svd
 from .plane_cleanup import assign_to_best_plane, finish_planes, plan_neighbours
 from .ransac_parameters import RansacParameters
+
+
+# candidates rejected in a row before a level stops: the top level searches all points and allows
+# a few; a level below only searches what the levels above left (roof edges, clutter, small
+# faces) and gives up at the first
+TOP_FAILURES, BELOW_FAILURES = 3, 1
 
 
 @dataclass
@@ -136,10 +142,13 @@ def hierarchical_ransac(xyz: np.ndarray, rgb: Optional[np.ndarray], normals: Opt
         floor = 3 if level == 0 else params.min_coarse_points
         min_pts = max(floor, int(round(params.min_points * ratio / strict)))
         spacing = point_spacing(pts[:, :2])
-        found = extract_planes(pts, nrm, col, labels < 0, params, rng, weighted, min_pts,
+        # a coarse level's points lie 2^l times farther apart: fewer neighbours span a minimal set
+        level_params = replace(params, sample_neighbours=max(8, params.sample_neighbours // 2 ** level))
+        found = extract_planes(pts, nrm, col, labels < 0, level_params, rng, weighted, min_pts,
                                params.max_plane_mse_m2 * strict, params.segmented_ratio,
                                params.component_gap_factor * spacing, deadline,
-                               params.max_primitives_per_building - len(plane_n), slope_range_deg, bridge_xy)
+                               params.max_primitives_per_building - len(plane_n), slope_range_deg, bridge_xy,
+                               TOP_FAILURES if level == len(pyramid) - 1 else BELOW_FAILURES)
         for n, d, members in found:
             labels[members] = len(plane_n)
             plane_n.append(n)

@@ -150,10 +150,14 @@ def like_rejected(hn, hd, rejected, threshold_m: float, max_angle_deg: float = 1
 
 def best_plane_hypothesis(xyz, normals, rgb, rng: np.random.Generator, params: RansacParameters,
                           weighted: bool, threshold_m: float, deadline: float, slope_range_deg=(0.0, 90.0),
-                          rejected=()):
+                          rejected=(), min_inliers: int = 0):
     """The highest-scoring plane with a slope in range over batches of hypotheses, stopping
     adaptively (or None). Hypotheses like an already rejected plane are skipped, so that a failed
-    candidate (a plane across the faces of a small roof) does not win again and again."""
+    candidate (a plane across the faces of a small roof) does not win again and again.
+
+    The adaptive stop assumes a plane of at least min_inliers points: a smaller one would be
+    rejected anyway, so a search that finds nothing ends once such a plane would have been hit.
+    """
     m = len(xyz)
     tree = cKDTree(xyz)
     score_idx = np.arange(m)
@@ -177,7 +181,7 @@ def best_plane_hypothesis(xyz, normals, rgb, rng: np.random.Generator, params: R
             if s[j] > best_score:
                 best, best_score, best_count = (hn[j], float(hd[j])), float(s[j]), float(c[j])
         # local sampling succeeds when the seed lands on the plane and its neighbours follow
-        w = min(max(best_count / len(score_idx), 1e-6), 0.999) ** 2
+        w = min(max(best_count / len(score_idx), min_inliers / m, 1e-6), 0.999) ** 2
         needed = int(np.ceil(np.log(1.0 - params.confidence) / np.log(1.0 - w)))
         if time.monotonic() > deadline:
             break
@@ -283,12 +287,13 @@ def connected_parts(xy: np.ndarray, gap_m: float, bridge_xy: Optional[np.ndarray
 def extract_planes(xyz, normals, rgb, active, params: RansacParameters, rng: np.random.Generator,
                    weighted: bool, min_points: int, max_mse_m2: float, segmented_ratio: float,
                    gap_m: float, deadline: float, max_planes: int, slope_range_deg=(0.0, 90.0),
-                   bridge_xy: Optional[np.ndarray] = None) -> List[Tuple[np.ndarray, float, np.ndarray]]:
+                   bridge_xy: Optional[np.ndarray] = None,
+                   max_failures: int = 3) -> List[Tuple[np.ndarray, float, np.ndarray]]:
     """Iterative RANSAC on the active points: find the best plane, keep its connected inliers, repeat.
 
     Stops when the segmented ratio (of all points given, fitted before or now) is reached, when the
     best plane has fewer than min_points connected inliers, or its MSE exceeds max_mse_m2, or after
-    3 candidates in a row were rejected. Hypotheses
+    max_failures candidates in a row were rejected. Hypotheses
     have a slope within slope_range_deg (the roof shape label tells flat from sloped roofs); a refitted
     plane may leave the range but never exceed its maximum.
     Returns (normal, d, indices) per plane; a plane spanning separate roofs becomes one per part.
@@ -300,11 +305,11 @@ def extract_planes(xyz, normals, rgb, active, params: RansacParameters, rng: np.
     rejected: List[Tuple[np.ndarray, float]] = []
     failures = 0
     while (len(remaining) >= max(min_points, 3) and fitted < segmented_ratio * len(xyz)
-           and len(planes) < max_planes and failures < 3 and time.monotonic() < deadline):
+           and len(planes) < max_planes and failures < max_failures and time.monotonic() < deadline):
         pts = xyz[remaining]
         nrm = None if normals is None else normals[remaining]
         plane = best_plane_hypothesis(pts, nrm, None if rgb is None else rgb[remaining], rng, params,
-                                      weighted, thr, deadline, slope_range_deg, rejected)
+                                      weighted, thr, deadline, slope_range_deg, rejected, min_points)
         if plane is None:
             failures += 1
             continue

@@ -315,3 +315,47 @@ def test_pieces_of_one_face_fall_the_same_way_within_45_degrees_hip_faces_do_not
     assert not same_fall(normal(20, 0), normal(30, 90), 6.0)[0]   # hip neighbours
     assert not same_fall(normal(20, 0), normal(20, 180), 6.0)[0]  # the two faces of a gable
     assert not same_fall(normal(3, 0), normal(30, 10), 6.0)[0]    # a flat roof has no fall
+
+
+def _counting(monkeypatch, name):
+    """Wrap a function of multicue_ransac so that its calls (and the hypotheses it draws) are counted."""
+    from roofrecon.core import multicue_ransac
+
+    calls = []
+    inner = getattr(multicue_ransac, name)
+
+    def counted(*args, **kwargs):
+        calls.append(args[3] if name == "plane_hypotheses" else 1)
+        return inner(*args, **kwargs)
+
+    monkeypatch.setattr(multicue_ransac, name, counted)
+    return calls
+
+
+def test_a_search_without_a_large_enough_plane_stops_once_one_would_have_been_drawn(monkeypatch):
+    from roofrecon.core.multicue_ransac import best_plane_hypothesis
+
+    # scattered points hold no plane: the search runs to its cap unless it knows the smallest
+    # plane it could accept (a third of the points), which it would have drawn within one batch
+    xyz = np.random.default_rng(0).uniform([0, 0, 0], [20, 20, 40], (400, 3))
+    params = RansacParameters()
+    drawn = _counting(monkeypatch, "plane_hypotheses")
+    best_plane_hypothesis(xyz, None, None, np.random.default_rng(1), params, False, 0.5, np.inf)
+    capped = sum(drawn)
+    drawn.clear()
+    best_plane_hypothesis(xyz, None, None, np.random.default_rng(1), params, False, 0.5, np.inf,
+                          min_inliers=len(xyz) // 3)
+    assert capped == params.iterations and sum(drawn) == params.batch_size
+
+
+def test_levels_below_the_top_give_up_at_their_first_rejected_candidate(monkeypatch):
+    from roofrecon.core.multicue_ransac import extract_planes
+
+    # every candidate on scattered points is rejected (its inliers are no 40-point roof)
+    xyz = np.random.default_rng(0).uniform([0, 0, 0], [20, 20, 8], (300, 3))
+    searches = _counting(monkeypatch, "best_plane_hypothesis")
+    args = (xyz, None, None, np.ones(len(xyz), bool), RansacParameters(), np.random.default_rng(1), False,
+            40, 0.12, 0.95, 1.5, np.inf, 60)
+    assert extract_planes(*args) == [] and len(searches) == 3
+    searches.clear()
+    assert extract_planes(*args, max_failures=1) == [] and len(searches) == 1

@@ -18,10 +18,10 @@ from .plane_cleanup import assign_to_best_plane, finish_planes, plan_neighbours
 from .ransac_parameters import RansacParameters
 
 
-# candidates rejected in a row before a level stops: the top level searches all points and allows
-# a few; a level below only searches what the levels above left (roof edges, clutter, small
-# faces) and gives up at the first
-TOP_FAILURES, BELOW_FAILURES = 3, 1
+# candidates rejected in a row before a level stops: the top level (all points) and level 0 (the
+# last chance for small faces) allow a few; a coarse level in between only searches what the
+# levels above left and gives up at the first, as level 0 searches it again
+MAX_FAILURES, BETWEEN_FAILURES = 3, 1
 
 
 @dataclass
@@ -148,7 +148,7 @@ def hierarchical_ransac(xyz: np.ndarray, rgb: Optional[np.ndarray], normals: Opt
                                params.max_plane_mse_m2 * strict, params.segmented_ratio,
                                params.component_gap_factor * spacing, deadline,
                                params.max_primitives_per_building - len(plane_n), slope_range_deg, bridge_xy,
-                               TOP_FAILURES if level == len(pyramid) - 1 else BELOW_FAILURES)
+                               MAX_FAILURES if level in (0, len(pyramid) - 1) else BETWEEN_FAILURES)
         for n, d, members in found:
             labels[members] = len(plane_n)
             plane_n.append(n)

@@ -11,7 +11,9 @@ Prints Markdown tables and writes bench_output/bench_models.json. Modes:
 - lidar (../shared/data): class-6 points clustered on a 1 m grid, RANSAC primitives, DTM from
   class 2; footprints scored against the BD TOPO / BAG outlines, and the class-6 points' own footprint
   too (class6_points_footprint_iou: the classification and the outlines disagree, so no model of these
-  points can get much closer to the outlines than that).
+  points can get much closer to the outlines than that), and the model-to-point RMSE without the
+  points under higher ones (median_model_rmse_top_surface_m: lidar sees roofs under eaves and at the
+  foot of walls, which no 2.5D roof can fit together with the roof above).
 RANSAC runs with the thresholds "Fit roof primitives" uses by default: tightened for clouds whose
 measured roof noise is below the satellite level (core/roof_noise.py; roof_noise_m in the table).
 """
@@ -22,6 +24,8 @@ import json
 import os
 import sys
 import time
+from collections import defaultdict
+from typing import Optional
 
 import numpy as np
 
@@ -83,6 +87,43 @@ def face_fit(faces, prims, xyz, cid, pid):
         if len(dz_in) and len(dz_own):
             out.append((float(np.sqrt(np.mean(dz_in ** 2))), float(np.sqrt(np.mean(dz_own ** 2)))))
     return out
+
+
+def under_higher_points(xyz, cid, pid, radius_m: float = 0.3, rise_m: float = 1.0, k: int = 16) -> np.ndarray:
+    """Labelled points with a labelled point of their building more than rise_m higher within radius_m
+    in plan: lidar sees roofs under eaves and at the foot of walls, where no 2.5D roof (one height per
+    plan position, as LoD2.2 and any satellite DSM) can meet both."""
+    from scipy.spatial import cKDTree
+
+    sel = np.flatnonzero(pid >= 0)
+    out = np.zeros(len(xyz), bool)
+    if len(sel) < 2:
+        return out
+    d, nb = cKDTree(xyz[sel, :2]).query(xyz[sel, :2], k=min(k, len(sel)), distance_upper_bound=radius_m)
+    found = np.isfinite(d)
+    nb = np.where(found, nb, 0)
+    higher = found & (cid[sel][nb] == cid[sel][:, None]) & (xyz[sel][nb, 2] > xyz[sel, 2][:, None] + rise_m)
+    out[sel] = higher.any(axis=1)
+    return out
+
+
+def top_surface_rmse(faces, prims, xyz, cid, pid) -> Optional[float]:
+    """Median over buildings of the model-to-point height RMSE without the points under higher ones
+    (under_higher_points): what a 2.5D model can be measured against."""
+    from roofrecon.core.polygon_triangulation import points_in_rings
+
+    by_id = {p.primitive_id: p for p in prims}
+    hidden = under_higher_points(xyz, cid, pid)
+    dz = defaultdict(list)
+    for f in faces:  # loop over faces
+        idx = np.flatnonzero((cid == f.building_id) & (pid >= 0) & ~hidden)
+        rings = [np.asarray(f.polygon.exterior.coords)[:-1, :2]] + \
+            [np.asarray(r.coords)[:-1, :2] for r in f.polygon.interiors]
+        inside = idx[points_in_rings(xyz[idx, :2], rings)]
+        d = xyz[inside, 2] - by_id[f.primitive_id].height_at(xyz[inside, :2])
+        dz[f.building_id].append(d[np.isfinite(d)])
+    rmse = [float(np.sqrt(np.mean(np.concatenate(v) ** 2))) for v in dz.values() if sum(map(len, v))]
+    return float(np.median(rmse)) if rmse else None
 
 
 def score(faces, models, prims, truth_footprints, seconds, points=None) -> dict:
@@ -248,6 +289,7 @@ def lidar(args) -> list:
             if hits:
                 matched[m.building_id] = unary_union(hits)
         row = score(faces, models, prims, matched, seconds, (cloud.xyz, cid, pid))
+        row["median_model_rmse_top_surface_m"] = top_surface_rmse(faces, prims, cloud.xyz, cid, pid)
         row["ransac_seconds"] = t_fit
         row["cpu_seconds"] = cpu
         row["roof_noise_m"], row["inlier_threshold_m"] = noise, params.distance_threshold_m
@@ -272,7 +314,7 @@ def main():
     args = ap.parse_args()
     rows = (synthetic(args) if args.only != "lidar" else []) + (lidar(args) if args.only != "synthetic" else [])
     keys = ["buildings", "ok", "fallback", "failed", "closed_share", "closed_share_all_lods", "valid_share", "faces",
-            "face_within_primitive_rmse_share", "median_face_rmse_m", "median_model_rmse_m",
+            "face_within_primitive_rmse_share", "median_face_rmse_m", "median_model_rmse_m", "median_model_rmse_top_surface_m",
             "median_footprint_iou", "footprint_iou_ge_085_share", "scene_footprint_iou", "outline_covered_share",
             "model_beyond_outline_share", "class6_points_footprint_iou", "dsm_rmse_m",
             "roof_noise_m", "inlier_threshold_m",

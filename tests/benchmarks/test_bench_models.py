@@ -23,3 +23,21 @@ def test_points_footprint_covers_the_roofs_bridges_their_voids_and_keeps_them_ap
     assert len(getattr(fp, "geoms", [fp])) == 2               # two roofs 18 m apart stay two
     assert 0.9 * (120 + 48) < fp.area < 1.15 * (120 + 48)
     assert all(len(g.interiors) == 0 for g in fp.geoms)
+
+
+def test_points_under_a_higher_roof_of_their_building_are_told_apart():
+    # a lower roof at 3 m running 0.5 m under the eave of an upper one at 6 m, and a neighbour's
+    # higher roof beside it (another building: its height hides nothing)
+    x, y = np.meshgrid(np.arange(0.0, 10.0, 0.2), np.arange(0.0, 4.0, 0.2))
+    lower = np.column_stack([x.ravel(), y.ravel(), np.full(x.size, 3.0)])
+    upper = lower[lower[:, 0] >= 5.5] + [0.05, 0.05, 3.0]
+    neighbour = lower[lower[:, 0] < 2.0] + [-2.1, 0.0, 5.0]
+    xyz = np.concatenate([lower, upper, neighbour])
+    cid = np.repeat([0, 0, 1], [len(lower), len(upper), len(neighbour)])
+    pid = np.repeat([0, 1, 2], [len(lower), len(upper), len(neighbour)])
+    pid[0] = -1                                                # unlabelled points are never counted
+    hidden = bench_models.under_higher_points(xyz, cid, pid)
+    low = xyz[:, 2] == 3.0
+    assert hidden[low & (xyz[:, 0] >= 5.5)].all()              # under the eave
+    assert not hidden[low & (xyz[:, 0] < 5.2)].any()           # farther than 0.3 m from it, or by the neighbour
+    assert not hidden[~low].any()

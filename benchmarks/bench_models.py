@@ -89,21 +89,15 @@ def face_fit(faces, prims, xyz, cid, pid):
     return out
 
 
-def under_higher_points(xyz, cid, pid, radius_m: float = 0.3, rise_m: float = 1.0, k: int = 16) -> np.ndarray:
+def under_higher_points(xyz, cid, pid, radius_m: float = 0.3, rise_m: float = 1.0) -> np.ndarray:
     """Labelled points with a labelled point of their building more than rise_m higher within radius_m
-    in plan: lidar sees roofs under eaves and at the foot of walls, where no 2.5D roof (one height per
-    plan position, as LoD2.2 and any satellite DSM) can meet both."""
-    from scipy.spatial import cKDTree
+    in plan (core's under_higher_points): lidar sees roofs under eaves and at the foot of walls, where
+    no 2.5D roof (one height per plan position, as LoD2.2 and any satellite DSM) can meet both."""
+    from roofrecon.core.roof_topology import under_higher_points as under
 
-    sel = np.flatnonzero(pid >= 0)
     out = np.zeros(len(xyz), bool)
-    if len(sel) < 2:
-        return out
-    d, nb = cKDTree(xyz[sel, :2]).query(xyz[sel, :2], k=min(k, len(sel)), distance_upper_bound=radius_m)
-    found = np.isfinite(d)
-    nb = np.where(found, nb, 0)
-    higher = found & (cid[sel][nb] == cid[sel][:, None]) & (xyz[sel][nb, 2] > xyz[sel, 2][:, None] + rise_m)
-    out[sel] = higher.any(axis=1)
+    sel = np.flatnonzero(pid >= 0)
+    out[sel] = under(xyz[sel], radius_m, rise_m, group=cid[sel])
     return out
 
 

@@ -409,6 +409,30 @@ def _merge_slivers(faces: List[Tuple[int, Polygon]], min_area_m2: float) -> List
     return faces
 
 
+def under_higher_points(xyz: np.ndarray, radius_m: float, rise_m: float = 1.0,
+                        group: Optional[np.ndarray] = None, k_nearest: int = 16,
+                        min_share: float = 0.0) -> np.ndarray:
+    """Points of which more than min_share of their k nearest within radius_m in plan (of their group,
+    e.g. building) are more than rise_m higher; min_share 0: any one is.
+
+    Lidar sees roofs under eaves and at the foot of walls; a roof seen from above (one height per
+    plan position, as LoD2.2 and a satellite DSM) passes over them.
+    """
+    from scipy.spatial import cKDTree
+
+    xyz = np.asarray(xyz, dtype=np.float64).reshape(-1, 3)
+    if len(xyz) < 2:
+        return np.zeros(len(xyz), bool)
+    d, nb = cKDTree(xyz[:, :2]).query(xyz[:, :2], k=int(min(k_nearest, len(xyz))), distance_upper_bound=radius_m)
+    found = np.isfinite(d)
+    nb = np.where(found, nb, 0)
+    if group is not None:
+        found &= group[nb] == group[:, None]
+    found[:, 0] = False  # the point itself (or one at its very position)
+    higher = found & (xyz[nb, 2] > xyz[:, 2:3] + rise_m)
+    return higher.sum(axis=1) > min_share * np.maximum(found.sum(axis=1), 1)
+
+
 def _inlier_neighbours(inliers: np.ndarray, k_nearest: int):
     """One kd-tree of a building's inliers (local plan coordinates, exact shifts of the map ones, so
     the same neighbours) for the best-fitting labels, the point spacing and the grid labels: the tree,
@@ -443,10 +467,18 @@ def roof_topology(xy: np.ndarray, point_label: np.ndarray, primitives: Sequence[
     fp = translate(footprint, -origin[0], -origin[1])
     refit = z is not None and len(primitives) > 1
     tree, spacing, neighbours = _inlier_neighbours(local[point_label >= 0], 8 if refit else 2)
+    spacing = spacing or 0.5
     if refit:
         # (best fitting only moves labelled points between primitives: the inliers stay the same)
         point_label = best_fitting_labels(np.column_stack([xy, z]), point_label, primitives, neighbours=neighbours)
-    spacing = spacing or 0.5
+        inliers = np.flatnonzero(point_label >= 0)
+        # well above the roofs' noise: a raw satellite cloud's neighbours differ by a metre too
+        rise = max(1.0, 5.0 * float(np.median([p.rmse_m for p in primitives])))
+        hidden = inliers[under_higher_points(np.column_stack([local[inliers], z[inliers]]), spacing, rise)]
+        if len(hidden) and len(hidden) < len(inliers):
+            point_label = point_label.copy()
+            point_label[hidden] = -1  # the faces follow the roof seen from above
+            tree = None
     if cell_m is None:
         cell_m = float(np.clip(spacing / 2.0, 0.1, 0.5))
     xmin, ymin, xmax, ymax = fp.bounds
@@ -471,4 +503,4 @@ def roof_topology(xy: np.ndarray, point_label: np.ndarray, primitives: Sequence[
 
 
 __all__ = ["RoofEdge", "RoofTopology", "roof_topology", "intersection_line", "plane_height_coefficients",
-           "label_roof_grid", "nearest_inlier_labels", "snap_ridges", "best_fitting_labels"]
+           "label_roof_grid", "nearest_inlier_labels", "snap_ridges", "best_fitting_labels", "under_higher_points"]

@@ -9,6 +9,7 @@ import pytest
 from shapely.geometry import box
 from shapely.ops import unary_union
 
+from roofrecon.core.polygon_triangulation import points_in_rings
 from roofrecon.core.roof_boundary import roof_outline
 from roofrecon.core.roof_topology import (_Grid, intersection_line, nearest_inlier_labels, plane_height_coefficients,
                                           roof_topology)
@@ -149,3 +150,22 @@ def test_block_labels_are_those_of_one_query_per_cell(kind, block_cells):
     expected = label[cKDTree(xy).query(np.column_stack([cx.ravel(), cy.ravel()]), k=1)[1]]
     got = nearest_inlier_labels(grid, xy, label, block_cells=block_cells)
     np.testing.assert_array_equal(got, expected.reshape(grid.rows, grid.cols))
+
+
+def test_faces_follow_the_roof_seen_from_above_where_lidar_sees_under_an_eave():
+    # the upper roof overhangs the lower one by 0.6 m, and lidar saw the lower roof under the eave
+    faces = mr.stepped_flat()
+    xyz, label = mr.sample_points(faces, noise_m=0.02, seed=5)
+    under = np.random.default_rng(6).uniform([10.0, 0.0], [10.6, 10.0], (40, 2))
+    xyz = np.vstack([xyz, np.column_stack([under, np.full(len(under), 15.0)])])
+    label = np.concatenate([label, np.zeros(len(under), label.dtype)])
+    prims = [p for p, _ in faces]
+    fp = box(0.0, 0.0, 16.0, 10.0)
+    topo = roof_topology(xyz[:, :2], label, prims, fp, z=xyz[:, 2])
+    _assert_tiles(topo, fp)
+    high = unary_union([p for k, p in topo.faces if k == 1])
+    low = unary_union([p for k, p in topo.faces if k == 0])
+    assert high.area == pytest.approx(60.0, abs=3.0)                # the eave covers the overhang
+    upper = points_in_rings(xyz[label == 1, :2], [np.asarray(g.exterior.coords)[:-1]
+                                                  for g in getattr(low, "geoms", [low])])
+    assert not upper.any()                                          # no point of the upper roof in the lower face

@@ -63,20 +63,22 @@ def dsm_error(models, truth_dsm, truth_mask) -> dict:
             "dsm_le68_m": float(np.percentile(err, 68)) if len(err) else None}
 
 
-def face_fit(faces, prims, xyz, cid, pid):
-    """Per roof face: vertical RMSE of the labelled points inside it to the face, and the same RMSE
-    of its primitive's own inliers (the face is good when the first is within the second)."""
+def face_fit(faces, prims, xyz, cid, pid, exclude=None):
+    """Per roof face: vertical RMSE of the labelled points inside it (but `exclude`) to the face, the
+    same RMSE of its primitive's own inliers (the face is good when the first is within the second),
+    its building and the height differences of the points inside."""
     from roofrecon.core.polygon_triangulation import points_in_rings
 
     by_id = {p.primitive_id: p for p in prims}
+    scored = (pid >= 0) if exclude is None else (pid >= 0) & ~exclude
     order = np.argsort(cid, kind="stable")
     ids, starts = np.unique(cid[order], return_index=True)
     groups = dict(zip(ids.tolist(), np.split(order, starts[1:])))
     out = []
-    for f in faces:
+    for f in faces:  # loop over faces
         prim = by_id[f.primitive_id]
         idx = groups.get(f.building_id, np.zeros(0, np.int64))
-        idx = idx[pid[idx] >= 0]
+        idx = idx[scored[idx]]
         rings = [np.asarray(f.polygon.exterior.coords)[:-1, :2]] + \
             [np.asarray(r.coords)[:-1, :2] for r in f.polygon.interiors]
         inside = idx[points_in_rings(xyz[idx, :2], rings)]
@@ -85,8 +87,14 @@ def face_fit(faces, prims, xyz, cid, pid):
         dz_own = xyz[own, 2] - prim.height_at(xyz[own, :2])
         dz_in, dz_own = dz_in[np.isfinite(dz_in)], dz_own[np.isfinite(dz_own)]
         if len(dz_in) and len(dz_own):
-            out.append((float(np.sqrt(np.mean(dz_in ** 2))), float(np.sqrt(np.mean(dz_own ** 2)))))
+            out.append((float(np.sqrt(np.mean(dz_in ** 2))), float(np.sqrt(np.mean(dz_own ** 2))),
+                        f.building_id, dz_in))
     return out
+
+
+def faces_within_share(fit) -> Optional[float]:
+    """Share of faces whose points fit them within their primitive's own RMSE (+10 %, +2 cm)."""
+    return float(np.mean([a <= 1.1 * b + 0.02 for a, b, _, _ in fit])) if fit else None
 
 
 def under_higher_points(xyz, cid, pid, radius_m: float = 0.3, rise_m: float = 1.0) -> np.ndarray:
@@ -101,23 +109,17 @@ def under_higher_points(xyz, cid, pid, radius_m: float = 0.3, rise_m: float = 1.
     return out
 
 
-def top_surface_rmse(faces, prims, xyz, cid, pid) -> Optional[float]:
-    """Median over buildings of the model-to-point height RMSE without the points under higher ones
-    (under_higher_points): what a 2.5D model can be measured against."""
-    from roofrecon.core.polygon_triangulation import points_in_rings
-
-    by_id = {p.primitive_id: p for p in prims}
-    hidden = under_higher_points(xyz, cid, pid)
+def top_surface_fit(faces, prims, xyz, cid, pid) -> dict:
+    """Faces within their primitive's RMSE, and the median over buildings of the model-to-point
+    height RMSE, without the points under higher ones (under_higher_points): what a 2.5D model can
+    be measured against."""
+    fit = face_fit(faces, prims, xyz, cid, pid, exclude=under_higher_points(xyz, cid, pid))
     dz = defaultdict(list)
-    for f in faces:  # loop over faces
-        idx = np.flatnonzero((cid == f.building_id) & (pid >= 0) & ~hidden)
-        rings = [np.asarray(f.polygon.exterior.coords)[:-1, :2]] + \
-            [np.asarray(r.coords)[:-1, :2] for r in f.polygon.interiors]
-        inside = idx[points_in_rings(xyz[idx, :2], rings)]
-        d = xyz[inside, 2] - by_id[f.primitive_id].height_at(xyz[inside, :2])
-        dz[f.building_id].append(d[np.isfinite(d)])
-    rmse = [float(np.sqrt(np.mean(np.concatenate(v) ** 2))) for v in dz.values() if sum(map(len, v))]
-    return float(np.median(rmse)) if rmse else None
+    for _, _, building, d in fit:
+        dz[building].append(d)
+    rmse = [float(np.sqrt(np.mean(np.concatenate(v) ** 2))) for v in dz.values()]
+    return {"face_within_primitive_rmse_share_top_surface": faces_within_share(fit),
+            "median_model_rmse_top_surface_m": float(np.median(rmse)) if rmse else None}
 
 
 def score(faces, models, prims, truth_footprints, seconds, points=None) -> dict:
@@ -125,7 +127,6 @@ def score(faces, models, prims, truth_footprints, seconds, points=None) -> dict:
     closed = [solid_is_closed(m.surfaces[m.lod]) for m in models if m.lod]
     closed_all = [solid_is_closed(s) for m in models for s in m.surfaces.values()]
     valid = [not solid_problems(m.surfaces[m.lod]) for m in models if m.lod]
-    within = [a <= 1.1 * b + 0.02 for a, b in fit]
     ious = [_iou(m.footprint, truth_footprints[m.building_id]) for m in models if m.building_id in truth_footprints]
     rmse = [m.rmse_m for m in models if np.isfinite(m.rmse_m)]
     return {"buildings": len(models), "ok": sum(m.status == "ok" for m in models),
@@ -134,8 +135,8 @@ def score(faces, models, prims, truth_footprints, seconds, points=None) -> dict:
             "closed_share": float(np.mean(closed)) if closed else 0.0,
             "closed_share_all_lods": float(np.mean(closed_all)) if closed_all else 0.0,
             "valid_share": float(np.mean(valid)) if valid else 0.0,
-            "faces": len(faces), "face_within_primitive_rmse_share": float(np.mean(within)) if within else None,
-            "median_face_rmse_m": float(np.median([a for a, _ in fit])) if fit else None,
+            "faces": len(faces), "face_within_primitive_rmse_share": faces_within_share(fit),
+            "median_face_rmse_m": float(np.median([a for a, _, _, _ in fit])) if fit else None,
             "median_model_rmse_m": float(np.median(rmse)) if rmse else None,
             "median_footprint_iou": float(np.median(ious)) if ious else None,
             "footprint_iou_ge_085_share": float(np.mean(np.array(ious) >= 0.85)) if ious else None,
@@ -283,7 +284,7 @@ def lidar(args) -> list:
             if hits:
                 matched[m.building_id] = unary_union(hits)
         row = score(faces, models, prims, matched, seconds, (cloud.xyz, cid, pid))
-        row["median_model_rmse_top_surface_m"] = top_surface_rmse(faces, prims, cloud.xyz, cid, pid)
+        row.update(top_surface_fit(faces, prims, cloud.xyz, cid, pid))
         row["ransac_seconds"] = t_fit
         row["cpu_seconds"] = cpu
         row["roof_noise_m"], row["inlier_threshold_m"] = noise, params.distance_threshold_m
@@ -308,7 +309,7 @@ def main():
     args = ap.parse_args()
     rows = (synthetic(args) if args.only != "lidar" else []) + (lidar(args) if args.only != "synthetic" else [])
     keys = ["buildings", "ok", "fallback", "failed", "closed_share", "closed_share_all_lods", "valid_share", "faces",
-            "face_within_primitive_rmse_share", "median_face_rmse_m", "median_model_rmse_m", "median_model_rmse_top_surface_m",
+            "face_within_primitive_rmse_share", "face_within_primitive_rmse_share_top_surface", "median_face_rmse_m", "median_model_rmse_m", "median_model_rmse_top_surface_m",
             "median_footprint_iou", "footprint_iou_ge_085_share", "scene_footprint_iou", "outline_covered_share",
             "model_beyond_outline_share", "class6_points_footprint_iou", "dsm_rmse_m",
             "roof_noise_m", "inlier_threshold_m",

@@ -180,8 +180,9 @@ def best_plane_hypothesis(xyz, normals, rgb, rng: np.random.Generator, params: R
             j = int(np.argmax(s))
             if s[j] > best_score:
                 best, best_score, best_count = (hn[j], float(hd[j])), float(s[j]), float(c[j])
-        # local sampling succeeds when the seed lands on the plane and its neighbours follow
-        w = min(max(best_count / len(score_idx), min_inliers / m, 1e-6), 0.999) ** 2
+        # local sampling succeeds when the seed lands on the plane and its neighbours follow; the
+        # smallest plane accepted draws both neighbours from it at least a quarter of the time
+        w = min(max((best_count / len(score_idx)) ** 2, 0.25 * min_inliers / m, 1e-12), 0.999)
         needed = int(np.ceil(np.log(1.0 - params.confidence) / np.log(1.0 - w)))
         if time.monotonic() > deadline:
             break

@@ -410,10 +410,9 @@ def _merge_slivers(faces: List[Tuple[int, Polygon]], min_area_m2: float) -> List
 
 
 def under_higher_points(xyz: np.ndarray, radius_m: float, rise_m: float = 1.0,
-                        group: Optional[np.ndarray] = None, k_nearest: int = 16,
-                        min_share: float = 0.0) -> np.ndarray:
-    """Points of which more than min_share of their k nearest within radius_m in plan (of their group,
-    e.g. building) are more than rise_m higher; min_share 0: any one is.
+                        group: Optional[np.ndarray] = None, k_nearest: int = 16) -> np.ndarray:
+    """Points with one of their k nearest within radius_m in plan (of their group, e.g. building)
+    more than rise_m higher.
 
     Lidar sees roofs under eaves and at the foot of walls; a roof seen from above (one height per
     plan position, as LoD2.2 and a satellite DSM) passes over them.
@@ -428,9 +427,7 @@ def under_higher_points(xyz: np.ndarray, radius_m: float, rise_m: float = 1.0,
     nb = np.where(found, nb, 0)
     if group is not None:
         found &= group[nb] == group[:, None]
-    found[:, 0] = False  # the point itself (or one at its very position)
-    higher = found & (xyz[nb, 2] > xyz[:, 2:3] + rise_m)
-    return higher.sum(axis=1) > min_share * np.maximum(found.sum(axis=1), 1)
+    return np.any(found & (xyz[nb, 2] > xyz[:, 2:3] + rise_m), axis=1)
 
 
 def _inlier_neighbours(inliers: np.ndarray, k_nearest: int):

@@ -65,6 +65,14 @@ def _augment(feats: np.ndarray, rng) -> np.ndarray:
     return out
 
 
+def _batch_logits(net, data: PreparedRoofs, idx, rng=None):
+    """The network's logits for the roofs idx of data; with rng, of their augmented features."""
+    import torch
+
+    feats = data.features[idx] if rng is None else _augment(data.features[idx], rng)
+    return net(torch.from_numpy(feats), torch.from_numpy(data.knn[idx]), torch.from_numpy(data.knn_dilated[idx]))
+
+
 def evaluate_prepared(net, data: PreparedRoofs, batch_size: int = 32) -> Tuple[float, np.ndarray]:
     """Per-point accuracy and confusion matrix (rows truth, columns prediction) without augmentation."""
     import torch
@@ -74,8 +82,7 @@ def evaluate_prepared(net, data: PreparedRoofs, batch_size: int = 32) -> Tuple[f
     with torch.no_grad():
         for s in range(0, len(data.labels), batch_size):
             sl = slice(s, s + batch_size)
-            logits = net(torch.from_numpy(data.features[sl]), torch.from_numpy(data.knn[sl]),
-                         torch.from_numpy(data.knn_dilated[sl]))
+            logits = _batch_logits(net, data, sl)
             pred = logits.argmax(-1).numpy()
             w = data.weight[sl] > 0
             np.add.at(confusion, (data.labels[sl][w], pred[w]), 1)
@@ -129,10 +136,9 @@ def train_roof_shape_model(train_set: Sequence, val_set: Sequence, epochs: int, 
             idx = order[step * batch_size:(step + 1) * batch_size]
             if len(idx) < 2:  # BatchNorm needs more than one sample
                 continue
-            feats = torch.from_numpy(_augment(train.features[idx], rng))
+            logits = _batch_logits(net, train, idx, rng)
             labels = torch.from_numpy(train.labels[idx])
             weight = torch.from_numpy(train.weight[idx])
-            logits = net(feats, torch.from_numpy(train.knn[idx]), torch.from_numpy(train.knn_dilated[idx]))
             loss = (loss_fn(logits.reshape(-1, 4), labels.reshape(-1)) * weight.reshape(-1)).sum() / weight.sum()
             if not torch.isfinite(loss):  # never let one bad batch poison the weights
                 skipped += 1
@@ -205,8 +211,7 @@ def recompute_batchnorm(net, data: PreparedRoofs, batch_size: int, rng) -> None:
             idx = order[s:s + batch_size]
             if len(idx) < 2:
                 continue
-            net(torch.from_numpy(_augment(data.features[idx], rng)), torch.from_numpy(data.knn[idx]),
-                torch.from_numpy(data.knn_dilated[idx]))
+            _batch_logits(net, data, idx, rng)
     for m, momentum in zip(norms, momenta):
         m.momentum = momentum
     net.eval()

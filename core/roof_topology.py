@@ -229,19 +229,24 @@ def best_fitting_labels(xyz: np.ndarray, point_label: np.ndarray, primitives: Se
 
 
 def snap_ridges(grid: _Grid, labels: np.ndarray, xy: np.ndarray, point_label: np.ndarray,
-                coefs: Sequence[Optional[np.ndarray]], step_m: float,
-                reach_m: float) -> Tuple[np.ndarray, Dict[Tuple[int, int], Tuple[str, np.ndarray, float]]]:
+                coefs: Sequence[Optional[np.ndarray]], step_m: float, reach_m: float,
+                z: Optional[np.ndarray] = None,
+                misfit_m: float = np.inf) -> Tuple[np.ndarray, Dict[Tuple[int, int], Tuple[str, np.ndarray, float]]]:
     """Move the boundary of intersecting adjacent planes onto their intersection line.
 
     A pair qualifies when the two inlier sets lie on opposite sides of the line and the planes'
-    heights differ by less than step_m along their current boundary. Returns the new labels and
-    {pair: (kind "ridge"/"valley", line normal, line offset)}.
+    heights differ by less than step_m along their current boundary. With the points' heights z, a
+    cell whose nearest point (within reach) fits its own plane better by more than misfit_m than
+    the plane across the line keeps its label: there the faces meet at a step, not on the line.
+    Returns the new labels and {pair: (kind "ridge"/"valley", line normal, line offset)}.
     """
     cx, cy = grid.centers()
     dist = {}
     ridges = {}
     out = labels.copy()
     boxes = ndimage.find_objects(labels + 1)
+    labelled = point_label >= 0
+    nearest_point = _nearest_point_finder(xy[labelled], reach_m) if z is not None else None
     for (a, b), _ in _adjacent_pairs(labels).items():
         if coefs[a] is None or coefs[b] is None:
             continue
@@ -268,10 +273,33 @@ def snap_ridges(grid: _Grid, labels: np.ndarray, xy: np.ndarray, point_label: np
             window, d = dist[near]
             contested = (labels[window] == k) & (d < reach_m)
             x, y = cx[window][contested], cy[window][contested]
-            out[window][contested] = np.where(np.sign(f[0] + f[1] * x + f[2] * y) == side, a, b)
+            to = np.where(np.sign(f[0] + f[1] * x + f[2] * y) == side, a, b)
+            if nearest_point is not None:
+                flip = np.flatnonzero(to != k)
+                p = nearest_point(np.column_stack([x[flip], y[flip]]))
+                flip, p = flip[p >= 0], np.flatnonzero(labelled)[p[p >= 0]]
+                own = np.abs(z[p] - coefs[k][0] - xy[p] @ coefs[k][1:])
+                other = np.abs(z[p] - coefs[near][0] - xy[p] @ coefs[near][1:])
+                to[flip[(point_label[p] == k) & (other - own > misfit_m)]] = k
+            out[window][contested] = to
         # Side a holds where a is the lower plane: the roof is the lower envelope, a ridge.
         ridges[(a, b)] = ("ridge" if side < 0 else "valley", line[0], line[1])
     return out, ridges
+
+
+def _nearest_point_finder(xy: np.ndarray, reach_m: float):
+    """A function giving, for plan positions, the index of the nearest of the points xy within
+    reach_m (-1: none)."""
+    from scipy.spatial import cKDTree
+
+    tree = cKDTree(xy) if len(xy) else None
+
+    def nearest(at: np.ndarray) -> np.ndarray:
+        if tree is None or len(at) == 0:
+            return np.full(len(at), -1, np.int64)
+        d, i = tree.query(at, k=1, distance_upper_bound=reach_m)
+        return np.where(np.isfinite(d), i, -1).astype(np.int64)
+    return nearest
 
 
 def _distance_to_label(labels: np.ndarray, k: int, box, cell_m: float, reach_m: float):
@@ -318,6 +346,30 @@ def _region_rings(grid: _Grid, labels: np.ndarray) -> MultiLineString:
                      b"".join(struct.pack("<BII", 1, 2, len(r)) + r.tobytes() for r in rings))
 
 
+def on_line(coords: np.ndarray, normal: np.ndarray, offset: float, tolerance_m: float) -> np.ndarray:
+    """Which vertices lie within tolerance_m of the plan line normal . u = offset."""
+    return np.abs(coords @ normal - offset) <= tolerance_m
+
+
+def ridge_arc(coords: np.ndarray, normal: np.ndarray, offset: float, tolerance_m: float,
+              simplify_m: float) -> np.ndarray:
+    """The boundary of two intersecting planes: a straight piece of their intersection line where it
+    runs along the line, the grid boundary (simplified) where it leaves it (beyond a hip's foot the
+    two faces can meet at a step). A chord from end to end would cut across one face there. The ends
+    stay for the caller to move onto the lines of their node."""
+    on = on_line(coords, normal, offset, tolerance_m)
+    if on.all():
+        return coords[[0, -1]]
+    c = coords.copy()
+    inner = on.copy()
+    inner[[0, -1]] = False
+    c[inner] -= (c[inner] @ normal - offset)[:, None] * normal
+    keep = ~on | np.r_[True, ~on[:-1]] | np.r_[~on[1:], True]  # off the line, and each run's ends
+    c = c[keep]
+    s = np.asarray(LineString(c).simplify(simplify_m, preserve_topology=False).coords)
+    return s if len(s) >= 2 else c
+
+
 def _snapped_arcs(grid: _Grid, labels: np.ndarray, ridges: Dict, tolerance_m: float,
                   reach_m: float) -> List[LineString]:
     """Region boundaries as arcs: ridge arcs on their intersection lines, others simplified."""
@@ -333,8 +385,10 @@ def _snapped_arcs(grid: _Grid, labels: np.ndarray, ridges: Dict, tolerance_m: fl
         ridge = ridges.get(pair)
         kinds.append(ridge)
         if ridge is not None and not arc.is_ring:
-            for end in (c[0], c[-1]):
-                node_lines[_node_key(end)].append((ridge[1], ridge[2], end))
+            on = on_line(c, ridge[1], ridge[2], 2.5 * tolerance_m)
+            for end, end_on in ((c[0], on[0]), (c[-1], on[-1])):
+                if end_on:  # an end where the boundary has left the line (a step beyond the ridge) stays
+                    node_lines[_node_key(end)].append((ridge[1], ridge[2], end))
     moved = {}
     for key, lines in node_lines.items():
         p = lines[0][2]
@@ -349,7 +403,7 @@ def _snapped_arcs(grid: _Grid, labels: np.ndarray, ridges: Dict, tolerance_m: fl
     out = []
     for arc, c, ridge in zip(arcs, coords, kinds):
         if ridge is not None and not arc.is_ring:
-            c = np.array([c[0], c[-1]])
+            c = ridge_arc(c, ridge[1], ridge[2], 2.5 * tolerance_m, tolerance_m)
         else:
             s = np.asarray(arc.simplify(tolerance_m, preserve_topology=False).coords)
             c = s if len(s) >= (4 if arc.is_ring else 2) else c
@@ -486,7 +540,11 @@ def roof_topology(xy: np.ndarray, point_label: np.ndarray, primitives: Sequence[
     labels = label_roof_grid(grid, local, point_label, n, min_face_area_m2, tree=tree)
     coefs = [plane_height_coefficients(p, origin) for p in primitives]
     reach = max(2.0, 4.0 * spacing)
-    labels, ridges = snap_ridges(grid, labels, local, point_label, coefs, step_m, reach)
+    # the points' own fit decides where it clearly disagrees with the line (lidar); within the noise
+    # (satellite clouds) the line does
+    misfit = 3.0 * float(np.median([p.rmse_m for p in primitives])) if refit else np.inf
+    labels, ridges = snap_ridges(grid, labels, local, point_label, coefs, step_m, reach,
+                                 z if refit else None, misfit)
     labels = _drop_small_regions(labels, n, max(4, int(min_face_area_m2 / cell_m ** 2)))
     # One label over the grid: its only arc is the grid's edge, outside the footprint, which cuts no face.
     arcs = _snapped_arcs(grid, labels, ridges, 1.0 * cell_m, reach) if labels.min() < labels.max() else []

@@ -169,3 +169,22 @@ def test_faces_follow_the_roof_seen_from_above_where_lidar_sees_under_an_eave():
     upper = points_in_rings(xyz[label == 1, :2], [np.asarray(g.exterior.coords)[:-1]
                                                   for g in getattr(low, "geoms", [low])])
     assert not upper.any()                                          # no point of the upper roof in the lower face
+
+
+def test_ridge_that_turns_into_a_step_is_followed_not_cut_across():
+    # a gable whose north plane runs on past the ridge line at one end (a higher wing): the two
+    # planes meet on their intersection line for x < 8 and at a step beyond it
+    (a, pa), (b, pb) = mr.gable()
+    pa = pa.difference(box(8.0, 2.0, 12.0, 4.0))
+    pb = pb.union(box(8.0, 2.0, 12.0, 4.0))
+    faces = [(a, pa), (b, pb)]
+    xyz, label = mr.sample_points(faces, noise_m=0.02, seed=3)
+    fp = box(0.0, 0.0, 12.0, 8.0)
+    topo = roof_topology(xyz[:, :2], label, [a, b], fp, z=xyz[:, 2])
+    _assert_tiles(topo, fp)
+    south = unary_union([p for k, p in topo.faces if k == 0])
+    assert south.area == pytest.approx(pa.area, abs=1.5)
+    inside = points_in_rings(xyz[label == 1, :2], [np.asarray(g.exterior.coords)[:-1]
+                                                   for g in getattr(south, "geoms", [south])])
+    assert inside.sum() <= 2                     # the wing's points stay out of the south face
+    assert {e.kind for e in topo.edges} == {"ridge"}

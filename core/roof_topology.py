@@ -456,7 +456,7 @@ def _merge_slivers(faces: List[Tuple[int, Polygon]], min_area_m2: float) -> List
                         best, best_len = j, shared
             if best is not None:
                 merged = unary_union([faces[best][1], poly])
-                if isinstance(merged, Polygon):
+                if isinstance(merged, Polygon) and merged.is_valid:
                     faces[best] = (faces[best][0], merged)
                     del faces[i]
         i -= 1
@@ -551,6 +551,8 @@ def roof_topology(xy: np.ndarray, point_label: np.ndarray, primitives: Sequence[
     faces = _faces_from_arcs(arcs, fp, grid, labels, min_face_area_m2)
     # Back in map coordinates, vertices a few ulps apart can coincide: repair such faces there.
     faces = [(k, g) for k, p in faces if k >= 0 for g in _valid_parts(translate(p, origin[0], origin[1]))]
+    if any(p.area < min_face_area_m2 for _, p in faces):  # a repair can split off a sliver
+        faces = _merge_slivers(faces, min_face_area_m2)
     edges = [RoofEdge(primitives[a].primitive_id, primitives[b].primitive_id,
                       ridges[(a, b)][0] if (a, b) in ridges else "step", count * cell_m)
              for (a, b), count in _adjacent_pairs(labels).items()]

@@ -41,3 +41,22 @@ def test_points_under_a_higher_roof_of_their_building_are_told_apart():
     assert hidden[low & (xyz[:, 0] >= 5.5)].all()              # under the eave
     assert not hidden[low & (xyz[:, 0] < 5.2)].any()           # farther than 0.3 m from it, or by the neighbour
     assert not hidden[~low].any()
+
+
+def test_st_barth_lidar_faces_fit_the_roof_seen_from_above(shared_data):
+    # hip roofs whose ridge lines end in steps at their feet, and roofs stepping into each other
+    from roofrecon.core.point_cloud_io import read_point_cloud
+    from roofrecon.core.roof_primitives import fit_roof_primitives
+
+    laz = bench_models.LIDAR[1][1]
+    cloud = read_point_cloud(str(shared_data / laz), require_crs=False)
+    dtm, cid = bench_models._lidar_inputs(cloud)
+    shape = np.ones(len(cloud), np.uint8)
+    params, _ = bench_models.parameters_for_cloud(bench_models.RansacParameters(), cloud.xyz, cid, shape, 101)
+    pid, prims = fit_roof_primitives(cloud.xyz, cid, shape, cloud.rgb, params=params, seed=101)
+    faces, models = bench_models.build_building_models(cloud.xyz, cid, pid, prims, dtm)
+    assert all(m.status == "ok" for m in models)
+    assert min(f.polygon.area for f in faces) >= 1.0             # no sliver split off by a repair
+    fit = bench_models.top_surface_fit(faces, prims, cloud.xyz, cid, pid)
+    assert fit["face_within_primitive_rmse_share_top_surface"] >= 0.92   # 0.88 with ridges cut across
+    assert fit["median_model_rmse_top_surface_m"] < 0.06

@@ -81,6 +81,7 @@ def fit_building(xyz, roof_shape, rgb, normals, params: RansacParameters, seed: 
     centre = xyz.mean(axis=0)
     local = xyz - centre  # float32 scoring stays precise at UTM offsets
     found = []
+    replaced = []  # planes of the points a curved fit claimed but planes explain better
     free = np.zeros(len(xyz), bool)  # points rejected by an earlier fit
     curved_normals = normals
     if curved_normals is None and np.any((roof_shape == CYLINDRICAL) | (roof_shape == SPHERICAL)):
@@ -95,7 +96,15 @@ def fit_building(xyz, roof_shape, rgb, normals, params: RansacParameters, seed: 
         free[idx[labels < 0]] = True  # rejected by the curved fit: back to the planar path
         for k, p in enumerate(fitted):
             members = idx[labels == k]
-            found.append((members, _curved_primitive(kind, shape, p, centre, len(members))))
+            seg = planes_explain_better(local[members], p["rmse_m"], params, seed + shape + k, method)
+            if seg is None:
+                found.append((members, _curved_primitive(kind, shape, p, centre, len(members))))
+                continue
+            free[members[seg.labels < 0]] = True
+            for j in range(len(seg.normals)):
+                part = members[seg.labels == j]
+                flat = plane_slope_azimuth(seg.normals[j])[0] < params.flat_max_slope_deg
+                replaced.append((part, _plane_primitive(seg, j, local[part], centre, FLAT if flat else SLOPED)))
     curved_rejects = free.copy()
     # planes on what the curved fit rejected need the share a second vault or dome needs: a real
     # planar part taken for curved is large, the smeared eaves of a vault are slivers
@@ -128,7 +137,25 @@ def fit_building(xyz, roof_shape, rgb, normals, params: RansacParameters, seed: 
             slope = plane_slope_azimuth(seg.normals[k])[0]
             kind = shape if shape is not None else (FLAT if slope < params.flat_max_slope_deg else SLOPED)
             found.append((members, _plane_primitive(seg, k, local[members], centre, kind)))
-    return found
+    return found + replaced
+
+
+def planes_explain_better(xyz, curved_rmse_m: float, params: RansacParameters, seed: int, method: str,
+                          min_share: float = 0.8, rmse_ratio: float = 0.5) -> Optional[PlaneSegmentation]:
+    """The plane segmentation of a curved primitive's points when planes explain them clearly better
+    (min_share of them fitted, at an RMSE under rmse_ratio x the curved fit's), else None.
+
+    Under satellite noise a sphere fits a hip roof about as well as its planes do, and a dome is
+    faceted by planes no better than the sphere fits it; lidar sees a hip's faces to a few
+    centimetres, which no sphere matches.
+    """
+    seg = segment_planes(xyz, None, None, params, seed, method, (0.0, params.max_slope_deg))
+    fitted = seg.labels >= 0
+    if len(seg.normals) == 0 or fitted.mean() < min_share:
+        return None
+    lab = seg.labels[fitted]
+    d = np.einsum("ij,ij->i", xyz[fitted], np.asarray(seg.normals)[lab]) + np.asarray(seg.offsets)[lab]
+    return seg if np.sqrt(np.mean(d * d)) < rmse_ratio * curved_rmse_m else None
 
 
 def segment_planes(xyz, rgb, normals, params: RansacParameters, seed: int, method: str,

@@ -136,3 +136,44 @@ def test_a_domes_smeared_base_is_part_of_the_dome_and_two_vaults_stay_two():
     b = a + [0.0, 8.5, 0.0]
     pid, prims = fit_roof_primitives(np.concatenate([a, b]) + OFFSET, np.zeros(2 * len(a)), np.full(2 * len(a), 2))
     assert sum(p.kind == "cylinder" for p in prims) == 2
+
+
+
+LIDAR = dict(distance_threshold_m=0.15, sigma_dis_m=0.1, max_plane_mse_m2=0.01, min_points=50)
+
+
+def pyramid_roof(seed):
+    """A 16 m square hip roof at 25 degrees seen by lidar (2 cm noise): the curved fit takes part of
+    it for a sphere (rmse ~6 cm)."""
+    xyz, _, _, _ = KR.gable_wings([(0.0, 0.0, 16.0, 16.0, 6.0, 25.0, True, False)], 10.0, 0.02, seed, False)
+    return xyz
+
+
+def test_a_clean_hip_roof_taken_for_a_dome_is_fitted_with_planes():
+    xyz = pyramid_roof(2)
+    params = RansacParameters(**LIDAR)
+    pid, prims = fit_roof_primitives(xyz + OFFSET, np.zeros(len(xyz)), np.full(len(xyz), 3), params=params)
+    assert [p.kind for p in prims] == ["plane"] * 4 and (pid >= 0).mean() > 0.9
+    assert {p.roof_shape for p in prims} == {1}      # sloped planes, though the points stay labelled spherical
+
+
+@pytest.mark.parametrize("noise", [0.02, 0.3])
+def test_planes_explain_a_hip_better_than_a_sphere_but_not_a_dome(noise):
+    from roofrecon.core.roof_primitives import planes_explain_better
+
+    params = RansacParameters(**LIDAR) if noise < 0.1 else RansacParameters()
+    roof = dome(4, noise=noise)
+    _, fitted = curved_ransac(roof, estimate_normals(roof, params.normal_neighbours), "sphere", params)
+    assert len(fitted) == 1
+    assert planes_explain_better(roof, fitted[0]["rmse_m"], params, 0, "hierarchical") is None
+    if noise < 0.1:  # the hip under the same sphere-sized RMSE: four planes at ~1 cm
+        seg = planes_explain_better(pyramid_roof(2), 0.064, params, 0, "hierarchical")
+        assert seg is not None and len(seg.normals) == 4
+
+
+@pytest.mark.parametrize("noise", [0.02, 0.3])
+def test_a_dome_stays_a_sphere_however_clean(noise):
+    xyz = dome(4, noise=noise)
+    params = RansacParameters(**LIDAR) if noise < 0.1 else RansacParameters()
+    pid, prims = fit_roof_primitives(xyz + OFFSET, np.zeros(len(xyz)), np.full(len(xyz), 3), params=params)
+    assert [p.kind for p in prims] == ["sphere"] and (pid == 0).mean() > 0.9

@@ -77,6 +77,7 @@ def fit_building(xyz, roof_shape, rgb, normals, params: RansacParameters, seed: 
     As the paper, each roof shape is fitted on its own points: curved first, then flat points with
     near-horizontal planes and sloped points with tilted ones (with the flat points too when the flat
     pass could not explain most of them); last, what the curved fit rejected, with planes of any slope.
+    A curved primitive whose points planes explain clearly better becomes those planes.
     """
     centre = xyz.mean(axis=0)
     local = xyz - centre  # float32 scoring stays precise at UTM offsets

@@ -13,7 +13,7 @@ import numpy as np
 from scipy.optimize import least_squares
 from scipy.spatial import cKDTree
 
-from .multicue_ransac import connected_parts, multicue_weights, normal_agrees
+from .multicue_ransac import connected_parts, multicue_exponent, normal_agrees
 from .ransac_parameters import RansacParameters
 
 _CHUNK_ELEMENTS = 2_000_000
@@ -129,7 +129,9 @@ def _scores(xyz, normals, distance, params: RansacParameters, weighted: bool, n_
         if weighted:
             if cos is not None:
                 inlier &= normal_agrees(cos, params.max_normal_angle_deg)
-            scores += np.where(inlier, multicue_weights(dist, cos, None, params), 0.0).sum(axis=0)
+            expo = multicue_exponent(dist, cos, None, params)
+            expo[~inlier] = np.inf  # I(p, a) = 0: a weight of exp(-inf)
+            scores += np.exp(-expo).sum(axis=0)
         else:
             scores += inlier.sum(axis=0)
     return scores

@@ -60,13 +60,18 @@ def multicue_weights(dist_m, cos_nv, colour_dist2, params: RansacParameters) -> 
     (None: no colour). Normals are unit, so ||n(p) - n(a, p)||^2 = 2 - 2 |cos| with the model normal
     signed like the point's (a roof surface has no inside); a NaN normal or no colour gives weight 1.
     """
-    w = np.exp(-(dist_m * dist_m) / np.float32(params.sigma_dis_m ** 2))
+    return np.exp(-multicue_exponent(dist_m, cos_nv, colour_dist2, params))
+
+
+def multicue_exponent(dist_m, cos_nv, colour_dist2, params: RansacParameters) -> np.ndarray:
+    """-log W of multicue_weights: the sum of the three exponents (one exp for all of them)."""
+    e = (dist_m * dist_m) / np.float32(params.sigma_dis_m ** 2)
     if cos_nv is not None:
         diff2 = np.where(np.isnan(cos_nv), 0.0, 2.0 - 2.0 * np.minimum(np.abs(cos_nv), 1.0))
-        w *= np.exp(-diff2 / np.float32(params.sigma_nv ** 2)).astype(w.dtype)
+        e = e + (diff2 / np.float32(params.sigma_nv ** 2)).astype(e.dtype)
     if colour_dist2 is not None:
-        w *= np.exp(-np.maximum(colour_dist2, 0.0) / np.float32(params.sigma_rgb ** 2)).astype(w.dtype)
-    return w
+        e = e + (np.maximum(colour_dist2, 0.0) / np.float32(params.sigma_rgb ** 2)).astype(e.dtype)
+    return e
 
 
 def normal_agrees(cos_nv, max_angle_deg: float):

@@ -104,8 +104,8 @@ def fit_building(xyz, roof_shape, rgb, normals, params: RansacParameters, seed: 
             free[members[seg.labels < 0]] = True
             for j in range(len(seg.normals)):
                 part = members[seg.labels == j]
-                flat = plane_slope_azimuth(seg.normals[j])[0] < params.flat_max_slope_deg
-                replaced.append((part, _plane_primitive(seg, j, local[part], centre, FLAT if flat else SLOPED)))
+                replaced.append((part, _plane_primitive(seg, j, local[part], centre,
+                                                        planar_shape(seg.normals[j], params))))
     curved_rejects = free.copy()
     # planes on what the curved fit rejected need the share a second vault or dome needs: a real
     # planar part taken for curved is large, the smeared eaves of a vault are slivers
@@ -135,10 +135,14 @@ def fit_building(xyz, roof_shape, rgb, normals, params: RansacParameters, seed: 
         for k in range(len(seg.normals)):
             members = idx[seg.labels == k]
             free[members] = False
-            slope = plane_slope_azimuth(seg.normals[k])[0]
-            kind = shape if shape is not None else (FLAT if slope < params.flat_max_slope_deg else SLOPED)
+            kind = shape if shape is not None else planar_shape(seg.normals[k], params)
             found.append((members, _plane_primitive(seg, k, local[members], centre, kind)))
     return found + replaced
+
+
+def planar_shape(normal, params: RansacParameters) -> int:
+    """FLAT or SLOPED by a plane's slope."""
+    return FLAT if plane_slope_azimuth(normal)[0] < params.flat_max_slope_deg else SLOPED
 
 
 def planes_explain_better(xyz, curved_rmse_m: float, params: RansacParameters, seed: int, method: str,

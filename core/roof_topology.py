@@ -240,13 +240,15 @@ def snap_ridges(grid: _Grid, labels: np.ndarray, xy: np.ndarray, point_label: np
     the plane across the line keeps its label: there the faces meet at a step, not on the line.
     Returns the new labels and {pair: (kind "ridge"/"valley", line normal, line offset)}.
     """
+    from scipy.spatial import cKDTree
+
     cx, cy = grid.centers()
     dist = {}
     ridges = {}
     out = labels.copy()
     boxes = ndimage.find_objects(labels + 1)
-    labelled = point_label >= 0
-    nearest_point = _nearest_point_finder(xy[labelled], reach_m) if z is not None else None
+    labelled = np.flatnonzero(point_label >= 0)
+    tree = cKDTree(xy[labelled]) if z is not None and len(labelled) else None
     for (a, b), _ in _adjacent_pairs(labels).items():
         if coefs[a] is None or coefs[b] is None:
             continue
@@ -274,10 +276,10 @@ def snap_ridges(grid: _Grid, labels: np.ndarray, xy: np.ndarray, point_label: np
             contested = (labels[window] == k) & (d < reach_m)
             x, y = cx[window][contested], cy[window][contested]
             to = np.where(np.sign(f[0] + f[1] * x + f[2] * y) == side, a, b)
-            if nearest_point is not None:
+            if tree is not None:
                 flip = np.flatnonzero(to != k)
-                p = nearest_point(np.column_stack([x[flip], y[flip]]))
-                flip, p = flip[p >= 0], np.flatnonzero(labelled)[p[p >= 0]]
+                d_near, p = tree.query(np.column_stack([x[flip], y[flip]]), k=1, distance_upper_bound=reach_m)
+                flip, p = flip[np.isfinite(d_near)], labelled[p[np.isfinite(d_near)]]
                 own = np.abs(z[p] - coefs[k][0] - xy[p] @ coefs[k][1:])
                 other = np.abs(z[p] - coefs[near][0] - xy[p] @ coefs[near][1:])
                 to[flip[(point_label[p] == k) & (other - own > misfit_m)]] = k
@@ -285,21 +287,6 @@ def snap_ridges(grid: _Grid, labels: np.ndarray, xy: np.ndarray, point_label: np
         # Side a holds where a is the lower plane: the roof is the lower envelope, a ridge.
         ridges[(a, b)] = ("ridge" if side < 0 else "valley", line[0], line[1])
     return out, ridges
-
-
-def _nearest_point_finder(xy: np.ndarray, reach_m: float):
-    """A function giving, for plan positions, the index of the nearest of the points xy within
-    reach_m (-1: none)."""
-    from scipy.spatial import cKDTree
-
-    tree = cKDTree(xy) if len(xy) else None
-
-    def nearest(at: np.ndarray) -> np.ndarray:
-        if tree is None or len(at) == 0:
-            return np.full(len(at), -1, np.int64)
-        d, i = tree.query(at, k=1, distance_upper_bound=reach_m)
-        return np.where(np.isfinite(d), i, -1).astype(np.int64)
-    return nearest
 
 
 def _distance_to_label(labels: np.ndarray, k: int, box, cell_m: float, reach_m: float):

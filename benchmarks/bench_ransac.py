@@ -105,34 +105,44 @@ def plane_errors(xyz, truth, prims, q, faces):
 
 class PlanarClock:
     """CPU seconds spent in plane segmentation (the part the methods differ in; the curved fit and the
-    primitive records are the same for all) by wrapping roof_primitives.segment_planes."""
+    primitive records are the same for all) by wrapping roof_primitives.segment_planes, and within it
+    the work whose cost does not depend on how many points a level holds: drawing minimal sets (one
+    k-NN query per hypothesis) and the clean-up on level 0 (finish_planes), which a pyramid cannot shrink."""
 
     def __init__(self):
-        self.seconds = 0.0
-        self._inner = roof_primitives.segment_planes
-        roof_primitives.segment_planes = self._timed
+        from roofrecon.core import hierarchical_ransac, multicue_ransac
 
-    def _timed(self, *args, **kwargs):
-        t0 = time.process_time()
-        try:
-            return self._inner(*args, **kwargs)
-        finally:
-            self.seconds += time.process_time() - t0
+        self.seconds = 0.0
+        self.size_free_seconds = 0.0
+        roof_primitives.segment_planes = self._timed(roof_primitives.segment_planes, "seconds")
+        multicue_ransac.plane_hypotheses = self._timed(multicue_ransac.plane_hypotheses, "size_free_seconds")
+        hierarchical_ransac.finish_planes = self._timed(hierarchical_ransac.finish_planes, "size_free_seconds")
+
+    def _timed(self, inner, total):
+        def timed(*args, **kwargs):
+            t0 = time.process_time()
+            try:
+                return inner(*args, **kwargs)
+            finally:
+                setattr(self, total, getattr(self, total) + time.process_time() - t0)
+        return timed
 
 
 def synthetic(seeds, size_m, raw):
     rows = {m: dict(found=0, correct=0, n_true=0, n_fitted=0, over=0, under=0, angles=[], offsets=[],
-                    radius=[], seconds=0.0, planar_seconds=0.0, buildings=0, points=0) for m, _ in METHODS}
+                    radius=[], seconds=0.0, planar_seconds=0.0, size_free_seconds=0.0, buildings=0, points=0)
+            for m, _ in METHODS}
     clock = PlanarClock()
     params = RansacParameters(**RAW_PARAMS) if raw else RansacParameters()
     for seed in seeds:
         xyz, rgb, bid, shape, truth, faces = scene_input(seed, size_m, raw)
         n_buildings = len(np.unique(bid[(bid >= 0) & (shape <= 3)]))
         for method, _ in METHODS:
-            t0, planar0 = time.process_time(), clock.seconds
+            t0, planar0, free0 = time.process_time(), clock.seconds, clock.size_free_seconds
             pid, prims = fit_roof_primitives(xyz, bid, shape, rgb, params=params, seed=seed, method=method)
             dt = time.process_time() - t0
             rows[method]["planar_seconds"] += clock.seconds - planar0
+            rows[method]["size_free_seconds"] += clock.size_free_seconds - free0
             q = segmentation_quality(truth, pid, min_true_points=30, ignore_unlabelled=True)
             a, o, r = plane_errors(xyz, truth, prims, q, faces)
             row = rows[method]
@@ -245,15 +255,20 @@ def markdown(syn, grow, tile_row, lidar_rows, args):
     lines = [f"### Roof primitive fitting on synthetic scenes (seeds {args.seeds}, {args.size:g} m, "
              f"{'raw points, thresholds ' + str(RAW_PARAMS) if args.raw else 'smoothed points, default thresholds'})", "",
              "| method | completeness | correctness | true planes | fitted | over-seg. | under-seg. | "
-             "angle err. median (deg) | offset err. median (m) | curved radius err. median (%) | CPU s per building | of which planes |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+             "angle err. median (deg) | offset err. median (m) | curved radius err. median (%) | CPU s per building | of which planes "
+             "| of which size-free |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for method, label in METHODS:
         r = syn[method]
         med = lambda v: float(np.median(v)) if v else float("nan")  # noqa: E731
         lines.append(f"| {label} | {fmt(r['found'] / max(r['n_true'], 1))} | {fmt(r['correct'] / max(r['n_fitted'], 1))} "
                      f"| {r['n_true']} | {r['n_fitted']} | {r['over']} | {r['under']} | {fmt(med(r['angles']), 1)} "
                      f"| {fmt(med(r['offsets']))} | {fmt(med(r['radius']), 1)} | {fmt(r['seconds'] / max(r['buildings'], 1), 3)} "
-                     f"| {fmt(r.get('planar_seconds', 0.0) / max(r['buildings'], 1), 3)} |")
+                     f"| {fmt(r.get('planar_seconds', 0.0) / max(r['buildings'], 1), 3)} "
+                     f"| {fmt(r.get('size_free_seconds', 0.0) / max(r['buildings'], 1), 3)} |")
+    lines.append("(size-free: the part of the plane time that does not depend on how many points a pyramid level "
+                 "holds, drawing minimal sets and the level-0 clean-up; no pyramid can make the planes faster than "
+                 "level 0 only's plane time over that)")
     if grow:
         names = [(m, label) for m, label in METHODS] + [("hierarchical_full", "hierarchical, all points scored"),
                                                         ("multicue_full", "level 0 only, all points scored")]

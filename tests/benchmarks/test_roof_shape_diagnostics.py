@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import importlib.util
+import os
 import sys
 from pathlib import Path
 
@@ -13,7 +14,10 @@ _BENCH = Path(__file__).resolve().parents[2] / "benchmarks"
 sys.path.insert(0, str(_BENCH))  # it imports bench_ransac beside it
 _SPEC = importlib.util.spec_from_file_location("roof_shape_diagnostics", _BENCH / "roof_shape_diagnostics.py")
 diagnostics = importlib.util.module_from_spec(_SPEC)
+_ENVIRON = dict(os.environ)
 _SPEC.loader.exec_module(diagnostics)
+os.environ.clear()  # bench_ransac pins BLAS/OpenMP threads for its timings: not for the rest of the suite
+os.environ.update(_ENVIRON)
 
 
 def _roof(kind, rng, noise_m=0.05):

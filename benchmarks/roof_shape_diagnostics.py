@@ -4,7 +4,7 @@
         [--size 200] [--model models/roof_shape.pt]
 
 Per curved building of the generated scenes (the network sees their raw satellite-like points, as in
-bench_roof_shape.py): its size, relief, the share of its points the network calls curved, and how
+bench_roof_shape.py): its size (plan_extent), relief, the share of its points the network calls curved, and how
 well a cylinder, a sphere and planes fit those points (RMSE in m / share of points fitted, with the
 raw-cloud thresholds). The same figures over the true sloped roofs (5th-95th percentile) follow: where
 a missed vault fits no better than the sloped roofs do, its geometry under this noise does not tell
@@ -21,9 +21,10 @@ import numpy as np
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from bench_ransac import RAW_PARAMS, parse_seeds  # noqa: E402  (also puts roofrecon on the path)
 from roofrecon.core.curved_ransac import curved_ransac  # noqa: E402
+from roofrecon.core.multicue_ransac import plan_extent  # noqa: E402
 from roofrecon.core.neighbourhood import estimate_normals  # noqa: E402
 from roofrecon.core.ransac_parameters import RansacParameters  # noqa: E402
-from roofrecon.core.roof_primitives import segment_planes  # noqa: E402
+from roofrecon.core.roof_primitives import segment_planes, segmentation_rmse  # noqa: E402
 
 CURVED = (2, 3)
 
@@ -38,21 +39,15 @@ def curved_fit(xyz, normals, kind, params):
 def planes_fit(xyz, params):
     """(RMSE, share of points fitted, planes) of the hierarchical plane segmentation."""
     seg = segment_planes(xyz, None, None, params, 0, "hierarchical", (0.0, params.max_slope_deg))
-    fitted = seg.labels >= 0
-    if not fitted.any():
-        return float("nan"), 0.0, 0
-    lab = seg.labels[fitted]
-    d = np.einsum("ij,ij->i", xyz[fitted], np.asarray(seg.normals)[lab]) + np.asarray(seg.offsets)[lab]
-    return float(np.sqrt(np.mean(d * d))), float(fitted.mean()), len(seg.normals)
+    return segmentation_rmse(xyz, seg), float(np.mean(seg.labels >= 0)), len(seg.normals)
 
 
 def roof_row(xyz, predicted, params):
     """Size, relief, network verdict and geometric fits of one roof's points."""
     local = xyz - xyz.mean(axis=0)
-    ev, vec = np.linalg.eigh(np.cov(local[:, :2].T))
-    along = local[:, :2] @ vec
+    width, length = plan_extent(local[:, :2])
     normals = estimate_normals(local, k=12)
-    return dict(points=len(xyz), width_m=float(np.ptp(along[:, 0])), length_m=float(np.ptp(along[:, 1])),
+    return dict(points=len(xyz), width_m=width, length_m=length,
                 relief_m=float(np.subtract(*np.percentile(local[:, 2], [95, 5]))),
                 called_curved=float(np.isin(predicted, CURVED).mean()),
                 cylinder=curved_fit(local, normals, "cylinder", params),

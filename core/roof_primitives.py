@@ -155,12 +155,19 @@ def planes_explain_better(xyz, curved_rmse_m: float, params: RansacParameters, s
     centimetres, which no sphere matches.
     """
     seg = segment_planes(xyz, None, None, params, seed, method, (0.0, params.max_slope_deg))
-    fitted = seg.labels >= 0
-    if len(seg.normals) == 0 or fitted.mean() < min_share:
+    if len(seg.normals) == 0 or np.mean(seg.labels >= 0) < min_share:
         return None
+    return seg if segmentation_rmse(xyz, seg) < rmse_ratio * curved_rmse_m else None
+
+
+def segmentation_rmse(xyz, seg: PlaneSegmentation) -> float:
+    """RMS distance of the fitted points to their planes (NaN when none is fitted)."""
+    fitted = seg.labels >= 0
+    if not fitted.any():
+        return float("nan")
     lab = seg.labels[fitted]
     d = np.einsum("ij,ij->i", xyz[fitted], np.asarray(seg.normals)[lab]) + np.asarray(seg.offsets)[lab]
-    return seg if np.sqrt(np.mean(d * d)) < rmse_ratio * curved_rmse_m else None
+    return float(np.sqrt(np.mean(d * d)))
 
 
 def segment_planes(xyz, rgb, normals, params: RansacParameters, seed: int, method: str,

@@ -106,8 +106,9 @@ def plane_errors(xyz, truth, prims, q, faces):
 class PlanarClock:
     """CPU seconds spent in plane segmentation (the part the methods differ in; the curved fit and the
     primitive records are the same for all) by wrapping roof_primitives.segment_planes, and within it
-    the work whose cost does not depend on how many points a level holds: drawing minimal sets (one
-    k-NN query per hypothesis) and the clean-up on level 0 (finish_planes), which a pyramid cannot shrink."""
+    the work whose cost does not depend on how many points a level holds: drawing minimal sets (per
+    hypothesis, from the level's neighbour table) and the clean-up on level 0 (finish_planes), which a
+    pyramid cannot shrink."""
 
     def __init__(self):
         from roofrecon.core import hierarchical_ransac, multicue_ransac

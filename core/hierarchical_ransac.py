@@ -13,15 +13,22 @@ from typing import List, Optional
 import numpy as np
 from scipy.spatial import cKDTree
 
-from .multicue_ransac import extract_planes, fit_plane_svd
+from .multicue_ransac import extract_planes, fit_plane_svd, neighbour_table
 from .plane_cleanup import assign_to_best_plane, finish_planes, plan_neighbours
 from .ransac_parameters import RansacParameters
 
 
-# candidates rejected in a row before a level stops: the top level (all points) and level 0 (the
-# last chance for small faces) allow a few; a coarse level in between only searches what the
-# levels above left and gives up at the first, as level 0 searches it again
 MAX_FAILURES, BETWEEN_FAILURES = 3, 1
+
+
+def failure_budget(level: int, levels: int) -> int:
+    """Candidates rejected in a row before a level stops: BETWEEN_FAILURES below the top, as a lower
+    level only searches what the levels above left (mostly bands along the planes' borders, which the
+    clean-up gives to their planes), and the rest of MAX_FAILURES on top (at least one), so a pyramid
+    gives up after as many rejections as a single level does."""
+    if level < levels - 1:
+        return BETWEEN_FAILURES
+    return max(MAX_FAILURES - (levels - 1) * BETWEEN_FAILURES, 1)
 
 
 @dataclass
@@ -80,18 +87,17 @@ def point_spacing(xy: np.ndarray, cell_m: float = 1.0) -> float:
     return float(max(np.sqrt(cells * cell_m * cell_m / len(xy)), 1e-3))
 
 
-def normals_of(xyz: np.ndarray, which: np.ndarray, k: int) -> np.ndarray:
-    """Upward k-NN normals of the points `which` (from all points' neighbourhoods); NaN elsewhere.
+def normals_of(xyz: np.ndarray, neighbours: np.ndarray, k: int) -> np.ndarray:
+    """Upward normals from the k nearest points (of all points: neighbour_table) of the points that
+    have table rows; NaN elsewhere.
 
     Only the points still to be segmented need normals, which is where the pyramid saves time.
     """
     normals = np.full((len(xyz), 3), np.nan)
-    which = np.flatnonzero(which)
-    k = int(min(max(k, 3), len(xyz)))
+    which = np.flatnonzero(neighbours[:, 0] >= 0)
     if len(which) == 0 or len(xyz) < 3:
         return normals
-    _, nb = cKDTree(xyz).query(xyz[which], k=k)
-    local = xyz[np.asarray(nb).reshape(len(which), k)]
+    local = xyz[neighbours[which, :max(k, 3)]]
     local = local - local.mean(axis=1, keepdims=True)
     _, vec = np.linalg.eigh(np.einsum("nki,nkj->nij", local, local))
     n = vec[:, :, 0]
@@ -130,8 +136,14 @@ def hierarchical_ransac(xyz: np.ndarray, rgb: Optional[np.ndarray], normals: Opt
             labels = propagate_labels(pts, labels_above[lvl.parent], plane_n, plane_d, params.distance_threshold_m)
             refit_planes(pts, labels, plane_n, plane_d)
         tree = cKDTree(pts[:, :2])  # one plan tree per level for the neighbours of the clean-up
+        # a coarse level's points lie 2^l times farther apart: fewer neighbours span a minimal set
+        level_params = replace(params, sample_neighbours=max(8, params.sample_neighbours // 2 ** level))
+        k_normals = max(6, params.normal_neighbours // 2 ** level)
+        estimate = weighted and normals is None  # one k-NN query per point for its normal and minimal sets
+        neighbours = neighbour_table(pts, labels < 0,
+                                     max(level_params.sample_neighbours, k_normals if estimate else 0))
         nrm = normals[lvl.index] if normals is not None else (
-            normals_of(pts, labels < 0, max(6, params.normal_neighbours // 2 ** level)) if weighted else None)
+            normals_of(pts, neighbours, k_normals) if weighted else None)
         if plane_n and params.assign_leftovers:  # points next to a plane they fit are not new roofs
             labels = assign_to_best_plane(pts, nrm, labels, np.array(plane_n), np.array(plane_d),
                                           params, weighted, plan_neighbours(pts, which=labels < 0, tree=tree))
@@ -142,13 +154,11 @@ def hierarchical_ransac(xyz: np.ndarray, rgb: Optional[np.ndarray], normals: Opt
         floor = 3 if level == 0 else params.min_coarse_points
         min_pts = max(floor, int(round(params.min_points * ratio / strict)))
         spacing = point_spacing(pts[:, :2])
-        # a coarse level's points lie 2^l times farther apart: fewer neighbours span a minimal set
-        level_params = replace(params, sample_neighbours=max(8, params.sample_neighbours // 2 ** level))
         found = extract_planes(pts, nrm, col, labels < 0, level_params, rng, weighted, min_pts,
                                params.max_plane_mse_m2 * strict, params.segmented_ratio,
                                params.component_gap_factor * spacing, deadline,
                                params.max_primitives_per_building - len(plane_n), slope_range_deg, bridge_xy,
-                               MAX_FAILURES if level in (0, len(pyramid) - 1) else BETWEEN_FAILURES)
+                               failure_budget(level, len(pyramid)), neighbours)
         for n, d, members in found:
             labels[members] = len(plane_n)
             plane_n.append(n)

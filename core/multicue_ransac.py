@@ -27,26 +27,37 @@ def fit_plane_svd(xyz: np.ndarray) -> Tuple[np.ndarray, float]:
     return normal, float(-normal @ centre)
 
 
-def plane_hypotheses(xyz: np.ndarray, tree: cKDTree, rng: np.random.Generator, count: int,
-                     sample_neighbours: int):
+def neighbour_table(xyz: np.ndarray, which: Optional[np.ndarray], k: int) -> np.ndarray:
+    """(N, k) indices of the k nearest points (the point itself first) of the points `which`
+    (default: all), -1 in the other rows: one query per point for all searches of a pyramid level
+    (its normals and every minimal set), instead of one per hypothesis."""
+    k = int(min(max(k, 3), len(xyz)))
+    table = np.full((len(xyz), k), -1, np.int64)
+    rows = np.arange(len(xyz)) if which is None else np.flatnonzero(which)
+    if len(rows) and len(xyz) >= 3:
+        table[rows] = np.asarray(cKDTree(xyz).query(xyz[rows], k=k)[1]).reshape(len(rows), k)
+    return table
+
+
+def plane_hypotheses(xyz: np.ndarray, neighbours: np.ndarray, rng: np.random.Generator, count: int):
     """Planes through minimal sets: a random seed point and two of its nearest neighbours.
 
     Local minimal sets make most draws fall on one roof face, so few hypotheses are needed.
+    neighbours: (M, k) each point's nearest points among xyz (-1: none, e.g. already fitted).
     Returns normals (H, 3), offsets (H,), the seed indices (H, 3) and a validity mask.
     """
-    m = len(xyz)
-    k = int(min(max(sample_neighbours, 3), m))
-    seeds = rng.integers(0, m, size=count)
-    _, nb = tree.query(xyz[seeds], k=k)
-    nb = np.asarray(nb).reshape(count, k)
-    pick = np.argsort(rng.random((count, k - 1)), axis=1)[:, :2] + 1
+    seeds = rng.integers(0, len(xyz), size=count)
+    cand = neighbours[seeds]
+    keys = rng.random(cand.shape)
+    keys[(cand < 0) | (cand == seeds[:, None])] = 2.0  # never picked while a neighbour is left
+    pick = np.argpartition(keys, 1, axis=1)[:, :2] if cand.shape[1] > 2 else np.argsort(keys, axis=1)[:, :2]
     rows = np.arange(count)[:, None]
-    sample = np.concatenate([seeds[:, None], nb[rows, pick]], axis=1)
+    sample = np.concatenate([seeds[:, None], cand[rows, pick]], axis=1)
     p = xyz[sample]
     normals = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
     norm = np.linalg.norm(normals, axis=1)
     scale = np.maximum(np.linalg.norm(p[:, 1:] - p[:, :1], axis=2).max(axis=1), 1e-9)
-    valid = norm > 1e-3 * scale ** 2  # collinear minimal sets give no plane
+    valid = (norm > 1e-3 * scale ** 2) & (keys[rows, pick] < 2.0).all(axis=1)  # collinear sets give no plane
     normals = normals / np.maximum(norm, 1e-12)[:, None]
     normals *= np.where(normals[:, 2:3] < 0, -1.0, 1.0)
     d = -np.einsum("hi,hi->h", normals, p[:, 0])
@@ -155,16 +166,18 @@ def like_rejected(hn, hd, rejected, threshold_m: float, max_angle_deg: float = 1
 
 def best_plane_hypothesis(xyz, normals, rgb, rng: np.random.Generator, params: RansacParameters,
                           weighted: bool, threshold_m: float, deadline: float, slope_range_deg=(0.0, 90.0),
-                          rejected=(), min_inliers: int = 0):
+                          rejected=(), min_inliers: int = 0, neighbours: Optional[np.ndarray] = None):
     """The highest-scoring plane with a slope in range over batches of hypotheses, stopping
     adaptively (or None). Hypotheses like an already rejected plane are skipped, so that a failed
     candidate (a plane across the faces of a small roof) does not win again and again.
 
     The adaptive stop assumes a plane of at least min_inliers points: a smaller one would be
     rejected anyway, so a search that finds nothing ends once such a plane would have been hit.
+    neighbours: neighbour_table rows of xyz (default: params.sample_neighbours of every point).
     """
     m = len(xyz)
-    tree = cKDTree(xyz)
+    if neighbours is None:
+        neighbours = neighbour_table(xyz, None, params.sample_neighbours)
     score_idx = np.arange(m)
     if m > params.score_sample_points:  # score on a fixed random subset: same ranking, bounded cost
         score_idx = np.sort(rng.choice(m, params.score_sample_points, replace=False))
@@ -175,7 +188,7 @@ def best_plane_hypothesis(xyz, normals, rgb, rng: np.random.Generator, params: R
     needed = params.iterations
     while drawn < min(needed, params.iterations):
         count = int(min(params.batch_size, params.iterations - drawn))
-        hn, hd, sample, valid = plane_hypotheses(xyz, tree, rng, count, params.sample_neighbours)
+        hn, hd, sample, valid = plane_hypotheses(xyz, neighbours, rng, count)
         valid &= slope_ok(hn[:, 2], slope_range_deg) & ~like_rejected(hn, hd, rejected, threshold_m)
         drawn += count
         if valid.any():
@@ -293,8 +306,8 @@ def connected_parts(xy: np.ndarray, gap_m: float, bridge_xy: Optional[np.ndarray
 def extract_planes(xyz, normals, rgb, active, params: RansacParameters, rng: np.random.Generator,
                    weighted: bool, min_points: int, max_mse_m2: float, segmented_ratio: float,
                    gap_m: float, deadline: float, max_planes: int, slope_range_deg=(0.0, 90.0),
-                   bridge_xy: Optional[np.ndarray] = None,
-                   max_failures: int = 3) -> List[Tuple[np.ndarray, float, np.ndarray]]:
+                   bridge_xy: Optional[np.ndarray] = None, max_failures: int = 3,
+                   neighbours: Optional[np.ndarray] = None) -> List[Tuple[np.ndarray, float, np.ndarray]]:
     """Iterative RANSAC on the active points: find the best plane, keep its connected inliers, repeat.
 
     Stops when the segmented ratio (of all points given, fitted before or now) is reached, when the
@@ -303,9 +316,15 @@ def extract_planes(xyz, normals, rgb, active, params: RansacParameters, rng: np.
     have a slope within slope_range_deg (the roof shape label tells flat from sloped roofs); a refitted
     plane may leave the range but never exceed its maximum.
     Returns (normal, d, indices) per plane; a plane spanning separate roofs becomes one per part.
+    neighbours: neighbour_table of xyz with rows for the active points (default: computed here);
+    minimal sets are drawn among each seed's neighbours still unfitted.
     """
     thr = params.distance_threshold_m
     remaining = np.flatnonzero(active)
+    if neighbours is None:
+        neighbours = neighbour_table(xyz, active, params.sample_neighbours)
+    neighbours = neighbours[:, :max(params.sample_neighbours, 3)]
+    position = np.full(len(xyz) + 1, -1)  # of each point among the remaining ones; the last slot: none
     fitted = len(xyz) - len(remaining)
     planes: List[Tuple[np.ndarray, float, np.ndarray]] = []
     rejected: List[Tuple[np.ndarray, float]] = []
@@ -314,8 +333,11 @@ def extract_planes(xyz, normals, rgb, active, params: RansacParameters, rng: np.
            and len(planes) < max_planes and failures < max_failures and time.monotonic() < deadline):
         pts = xyz[remaining]
         nrm = None if normals is None else normals[remaining]
+        position[remaining] = np.arange(len(remaining))
         plane = best_plane_hypothesis(pts, nrm, None if rgb is None else rgb[remaining], rng, params,
-                                      weighted, thr, deadline, slope_range_deg, rejected, min_points)
+                                      weighted, thr, deadline, slope_range_deg, rejected, min_points,
+                                      position[neighbours[remaining]])
+        position[remaining] = -1
         if plane is None:
             failures += 1
             continue

@@ -359,3 +359,32 @@ def test_levels_below_the_top_give_up_at_their_first_rejected_candidate(monkeypa
     assert extract_planes(*args) == [] and len(searches) == 3
     searches.clear()
     assert extract_planes(*args, max_failures=1) == [] and len(searches) == 1
+
+
+def test_a_pyramid_gives_up_after_as_many_rejected_candidates_as_one_level(monkeypatch):
+    # scattered points hold no roof: every level's candidates are rejected
+    xyz = np.random.default_rng(0).uniform([0, 0, 0], [40, 40, 200], (2000, 3))
+    params = RansacParameters()
+    searches = _counting(monkeypatch, "best_plane_hypothesis")
+    for levels in (1, 2, 3):
+        searches.clear()
+        seg = hierarchical_ransac(xyz, None, None, params, seed=1, levels=levels)
+        assert len(point_pyramid(xyz, levels, params.cell_size_m, params.min_level_points)) == levels
+        assert len(seg.normals) == 0 and len(searches) == 3
+
+
+def test_minimal_sets_are_a_seed_and_two_of_its_unfitted_neighbours():
+    from roofrecon.core.multicue_ransac import neighbour_table, plane_hypotheses
+
+    rng = np.random.default_rng(3)
+    xyz = np.column_stack([rng.uniform(0, 10, (500, 2)), rng.normal(0, 0.1, 500)])
+    table = neighbour_table(xyz, None, 8)
+    fitted = rng.random(500) < 0.5
+    table = np.where(fitted[np.maximum(table, 0)], -1, table)  # as extract_planes passes it
+    _, _, sample, valid = plane_hypotheses(xyz, table, np.random.default_rng(4), 2000)
+    assert valid.mean() > 0.5
+    s = sample[valid]
+    assert not fitted[s[:, 1:]].any() and (s[:, 1] != s[:, 0]).all() and (s[:, 2] != s[:, 1]).all()
+    assert all(set(row[1:]) <= set(table[row[0]]) for row in s)
+    lonely = (table[:, 1:] >= 0).sum(axis=1) < 2  # seeds left with fewer than two neighbours draw none
+    assert not lonely[s[:, 0]].any() and lonely[sample[~valid, 0]].any()

@@ -135,7 +135,8 @@ def hierarchical_ransac(xyz: np.ndarray, rgb: Optional[np.ndarray], normals: Opt
         if labels_above is not None:
             labels = propagate_labels(pts, labels_above[lvl.parent], plane_n, plane_d, params.distance_threshold_m)
             refit_planes(pts, labels, plane_n, plane_d)
-        tree = cKDTree(pts[:, :2])  # one plan tree per level for the neighbours of the clean-up
+        # one plan tree per level for the neighbours of the clean-up (none needed on top)
+        tree = cKDTree(pts[:, :2]) if plane_n or level == 0 else None
         # a coarse level's points lie 2^l times farther apart: fewer neighbours span a minimal set
         level_params = replace(params, sample_neighbours=max(8, params.sample_neighbours // 2 ** level))
         k_normals = max(6, params.normal_neighbours // 2 ** level)

@@ -108,16 +108,23 @@ class PlanarClock:
     primitive records are the same for all) by wrapping roof_primitives.segment_planes, and within it
     the work whose cost does not depend on how many points a level holds: drawing minimal sets (per
     hypothesis, from the level's neighbour table) and the clean-up on level 0 (finish_planes), which a
-    pyramid cannot shrink."""
+    pyramid cannot shrink; and the work proportional to the points (scoring, k-NN queries, normals),
+    which it does shrink."""
 
     def __init__(self):
         from roofrecon.core import hierarchical_ransac, multicue_ransac
 
         self.seconds = 0.0
         self.size_free_seconds = 0.0
+        self.per_point_seconds = 0.0
         roof_primitives.segment_planes = self._timed(roof_primitives.segment_planes, "seconds")
         multicue_ransac.plane_hypotheses = self._timed(multicue_ransac.plane_hypotheses, "size_free_seconds")
         hierarchical_ransac.finish_planes = self._timed(hierarchical_ransac.finish_planes, "size_free_seconds")
+        # the work proportional to a level's points, which a pyramid shrinks: scoring hypotheses, the
+        # k-NN queries and the normals
+        multicue_ransac.score_hypotheses = self._timed(multicue_ransac.score_hypotheses, "per_point_seconds")
+        hierarchical_ransac.neighbour_table = self._timed(hierarchical_ransac.neighbour_table, "per_point_seconds")
+        hierarchical_ransac.normals_of = self._timed(hierarchical_ransac.normals_of, "per_point_seconds")
 
     def _timed(self, inner, total):
         def timed(*args, **kwargs):
@@ -131,7 +138,8 @@ class PlanarClock:
 
 def synthetic(seeds, size_m, raw):
     rows = {m: dict(found=0, correct=0, n_true=0, n_fitted=0, over=0, under=0, angles=[], offsets=[],
-                    radius=[], seconds=0.0, planar_seconds=0.0, size_free_seconds=0.0, buildings=0, points=0)
+                    radius=[], seconds=0.0, planar_seconds=0.0, size_free_seconds=0.0, per_point_seconds=0.0,
+                    buildings=0, points=0)
             for m, _ in METHODS}
     clock = PlanarClock()
     params = RansacParameters(**RAW_PARAMS) if raw else RansacParameters()
@@ -139,11 +147,13 @@ def synthetic(seeds, size_m, raw):
         xyz, rgb, bid, shape, truth, faces = scene_input(seed, size_m, raw)
         n_buildings = len(np.unique(bid[(bid >= 0) & (shape <= 3)]))
         for method, _ in METHODS:
-            t0, planar0, free0 = time.process_time(), clock.seconds, clock.size_free_seconds
+            t0, planar0, free0, point0 = (time.process_time(), clock.seconds, clock.size_free_seconds,
+                                          clock.per_point_seconds)
             pid, prims = fit_roof_primitives(xyz, bid, shape, rgb, params=params, seed=seed, method=method)
             dt = time.process_time() - t0
             rows[method]["planar_seconds"] += clock.seconds - planar0
             rows[method]["size_free_seconds"] += clock.size_free_seconds - free0
+            rows[method]["per_point_seconds"] += clock.per_point_seconds - point0
             q = segmentation_quality(truth, pid, min_true_points=30, ignore_unlabelled=True)
             a, o, r = plane_errors(xyz, truth, prims, q, faces)
             row = rows[method]
@@ -257,8 +267,8 @@ def markdown(syn, grow, tile_row, lidar_rows, args):
              f"{'raw points, thresholds ' + str(RAW_PARAMS) if args.raw else 'smoothed points, default thresholds'})", "",
              "| method | completeness | correctness | true planes | fitted | over-seg. | under-seg. | "
              "angle err. median (deg) | offset err. median (m) | curved radius err. median (%) | CPU s per building | of which planes "
-             "| of which size-free |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+             "| of which size-free | of which per point |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for method, label in METHODS:
         r = syn[method]
         med = lambda v: float(np.median(v)) if v else float("nan")  # noqa: E731
@@ -266,10 +276,14 @@ def markdown(syn, grow, tile_row, lidar_rows, args):
                      f"| {r['n_true']} | {r['n_fitted']} | {r['over']} | {r['under']} | {fmt(med(r['angles']), 1)} "
                      f"| {fmt(med(r['offsets']))} | {fmt(med(r['radius']), 1)} | {fmt(r['seconds'] / max(r['buildings'], 1), 3)} "
                      f"| {fmt(r.get('planar_seconds', 0.0) / max(r['buildings'], 1), 3)} "
-                     f"| {fmt(r.get('size_free_seconds', 0.0) / max(r['buildings'], 1), 3)} |")
+                     f"| {fmt(r.get('size_free_seconds', 0.0) / max(r['buildings'], 1), 3)} "
+                     f"| {fmt(r.get('per_point_seconds', 0.0) / max(r['buildings'], 1), 3)} |")
+    base = syn["multicue"]
+    bound = base["planar_seconds"] / max(base["planar_seconds"] - base["per_point_seconds"], 1e-9)
     lines.append("(size-free: the part of the plane time that does not depend on how many points a pyramid level "
-                 "holds, drawing minimal sets and the level-0 clean-up; no pyramid can make the planes faster than "
-                 "level 0 only's plane time over that)")
+                 "holds, drawing minimal sets and the level-0 clean-up; per point: scoring hypotheses, k-NN queries "
+                 "and normals, the work a pyramid shrinks. A pyramid that made the per-point work free, and added "
+                 f"none of its own, would make the planes at most {bound:.2f}x faster than level 0 only here)")
     if grow:
         names = [(m, label) for m, label in METHODS] + [("hierarchical_full", "hierarchical, all points scored"),
                                                         ("multicue_full", "level 0 only, all points scored")]

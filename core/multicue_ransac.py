@@ -32,7 +32,7 @@ def neighbour_table(xyz: np.ndarray, which: Optional[np.ndarray], k: int) -> np.
     (default: all), -1 in the other rows: one query per point for all searches of a pyramid level
     (its normals and every minimal set), instead of one per hypothesis."""
     k = int(min(max(k, 3), len(xyz)))
-    table = np.full((len(xyz), k), -1, np.int64)
+    table = np.full((len(xyz), k), -1, np.int32)  # half the memory of intp on a stadium's million points
     rows = np.arange(len(xyz)) if which is None else np.flatnonzero(which)
     if len(rows) and len(xyz) >= 3:
         table[rows] = np.asarray(cKDTree(xyz).query(xyz[rows], k=k)[1]).reshape(len(rows), k)
@@ -324,7 +324,7 @@ def extract_planes(xyz, normals, rgb, active, params: RansacParameters, rng: np.
     if neighbours is None:
         neighbours = neighbour_table(xyz, active, params.sample_neighbours)
     neighbours = neighbours[:, :max(params.sample_neighbours, 3)]
-    position = np.full(len(xyz) + 1, -1)  # of each point among the remaining ones; the last slot: none
+    position = np.full(len(xyz) + 1, -1, np.int32)  # of each point among the remaining ones; the last: none
     fitted = len(xyz) - len(remaining)
     planes: List[Tuple[np.ndarray, float, np.ndarray]] = []
     rejected: List[Tuple[np.ndarray, float]] = []

@@ -361,16 +361,16 @@ def test_levels_below_the_top_give_up_at_their_first_rejected_candidate(monkeypa
     assert extract_planes(*args, max_failures=1) == [] and len(searches) == 1
 
 
-def test_a_pyramid_gives_up_after_as_many_rejected_candidates_as_one_level(monkeypatch):
+def test_the_top_level_and_level_0_allow_three_rejected_candidates_a_level_between_one(monkeypatch):
     # scattered points hold no roof: every level's candidates are rejected
     xyz = np.random.default_rng(0).uniform([0, 0, 0], [40, 40, 200], (2000, 3))
     params = RansacParameters()
     searches = _counting(monkeypatch, "best_plane_hypothesis")
-    for levels in (1, 2, 3):
+    for levels, expected in ((1, 3), (2, 6), (3, 7)):
         searches.clear()
         seg = hierarchical_ransac(xyz, None, None, params, seed=1, levels=levels)
         assert len(point_pyramid(xyz, levels, params.cell_size_m, params.min_level_points)) == levels
-        assert len(seg.normals) == 0 and len(searches) == 3
+        assert len(seg.normals) == 0 and len(searches) == expected
 
 
 def test_minimal_sets_are_a_seed_and_two_of_its_unfitted_neighbours():

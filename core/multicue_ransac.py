@@ -50,7 +50,7 @@ def plane_hypotheses(xyz: np.ndarray, neighbours: np.ndarray, rng: np.random.Gen
     cand = neighbours[seeds]
     keys = rng.random(cand.shape)
     keys[(cand < 0) | (cand == seeds[:, None])] = 2.0  # never picked while a neighbour is left
-    pick = np.argpartition(keys, 1, axis=1)[:, :2] if cand.shape[1] > 2 else np.argsort(keys, axis=1)[:, :2]
+    pick = np.argpartition(keys, 1, axis=1)[:, :2]  # the two smallest keys
     rows = np.arange(count)[:, None]
     sample = np.concatenate([seeds[:, None], cand[rows, pick]], axis=1)
     p = xyz[sample]

@@ -6,12 +6,13 @@ inserted into that edge (no T-junctions).
 """
 from __future__ import annotations
 
+from collections import Counter
 from dataclasses import dataclass, field
 from typing import Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 from scipy.spatial import cKDTree
-from shapely.geometry import Polygon
+from shapely.geometry import Point, Polygon
 
 from .errors import RoofReconError
 from .polygon_triangulation import signed_area
@@ -122,7 +123,114 @@ def partition_from_polygons(polygons: Sequence[Polygon], labels: Sequence[int],
         if out:
             rings.append(out)
             labels_out.append(label)
-    return conform_edges(PlanPartition(xy, rings, labels_out), tolerance_m=max(weld_m * 10, 1e-5))
+    part = conform_edges(PlanPartition(xy, rings, labels_out), tolerance_m=max(weld_m * 10, 1e-5))
+    return untangle_faces(part)
+
+
+def welded_faces(faces: Sequence[Tuple[int, Polygon]]) -> List[Tuple[int, Polygon]]:
+    """(label, polygon) faces as the faces of their partition: shared vertices, simple rings."""
+    if not faces:
+        return []
+    part = partition_from_polygons([p for _, p in faces], [k for k, _ in faces])
+    return [(label, part.face_polygon(f)) for f, label in enumerate(part.labels)]
+
+
+def untangle_faces(part: PlanPartition) -> PlanPartition:
+    """Simple rings for faces that welding made touch themselves.
+
+    Features closer than the weld tolerance collapse: a vertex a hair off its own face's edge lands on
+    it (the ring passes twice through the vertex), and a strip of a face a hair wide between a hole and
+    its outline becomes an edge run both ways. Such a face's directed edges are chained anew: an edge
+    run both ways cancels, the rest are chained into loops, and loops are cut where they pass a vertex
+    twice. Counter-clockwise loops become faces of the same label, clockwise ones their holes.
+    """
+    rings, labels, changed = [], [], False
+    for face, label in zip(part.rings, part.labels):
+        if all(len(np.unique(r)) == len(r) for r in face) and not _runs_both_ways(face):
+            rings.append(face)
+            labels.append(label)
+            continue
+        loops = _face_loops(part.xy, face)
+        if loops is None:                 # not a boundary that can be chained: left as it was
+            rings.append(face)
+            labels.append(label)
+            continue
+        changed = True
+        rings += loops
+        labels += [label] * len(loops)
+    return PlanPartition(part.xy, rings, labels) if changed else part
+
+
+def _runs_both_ways(face: List[np.ndarray]) -> bool:
+    lengths = np.array([len(r) for r in face])
+    start = np.concatenate(face)
+    edges = np.stack([start, start[next_in_ring(lengths)]], axis=1)
+    fwd = set(map(tuple, edges.tolist()))
+    return any((b, a) in fwd for a, b in fwd)
+
+
+def _face_loops(xy: np.ndarray, face: List[np.ndarray]) -> Optional[List[List[np.ndarray]]]:
+    """A face's boundary re-chained into simple loops: [exterior, holes...] per loop that encloses area;
+    None when the edges do not chain into loops (edges of another face's shape: nothing to untangle)."""
+    lengths = np.array([len(r) for r in face])
+    start = np.concatenate(face)
+    pairs = Counter(map(tuple, np.stack([start, start[next_in_ring(lengths)]], axis=1).tolist()))
+    for a, b in list(pairs):
+        if a < b and (b, a) in pairs:
+            both = min(pairs[(a, b)], pairs[(b, a)])
+            pairs[(a, b)] -= both
+            pairs[(b, a)] -= both
+    edges = [e for e, n in pairs.items() for _ in range(n)]
+    leaving: Dict[int, List[int]] = {}
+    for k, (a, _) in enumerate(edges):
+        leaving.setdefault(a, []).append(k)
+    nxt = np.full(len(edges), -1)
+    for k, (a, b) in enumerate(edges):   # loop over the face's edges (a few dozen)
+        out = leaving.get(b, [])
+        if not out:
+            return None
+        back = xy[a] - xy[b]
+        d = xy[[edges[m][1] for m in out]] - xy[b]
+        turn = np.mod(np.arctan2(back[1], back[0]) - np.arctan2(d[:, 1], d[:, 0]), 2 * np.pi)
+        nxt[k] = out[int(np.argmin(np.where(turn <= 0.0, 2 * np.pi, turn)))]
+    if len(np.unique(nxt)) != len(nxt):
+        return None
+    loops, seen = [], np.zeros(len(edges), bool)
+    for k in range(len(edges)):
+        loop = []
+        while not seen[k]:
+            seen[k] = True
+            loop.append(edges[k][0])
+            k = nxt[k]
+        loops += [np.asarray(lp, dtype=np.int64) for lp in _simple_loops(loop) if len(lp) >= 3]
+    area = np.array([signed_area(xy[lp]) for lp in loops])
+    outer = [lp for lp, a in zip(loops, area) if a > 1e-9]
+    holes = [lp for lp, a in zip(loops, area) if a < -1e-9]
+    faces: List[List[np.ndarray]] = [[lp] for lp in sorted(outer, key=lambda lp: signed_area(xy[lp]))]
+    for h in holes:
+        inside = Polygon(xy[h]).representative_point().coords[0]
+        host = next((f for f in faces if Polygon(xy[f[0]]).contains(Point(inside))), None)
+        if host is None:
+            return None
+        host.append(h)
+    return faces or None
+
+
+def _simple_loops(loop: List[int]) -> List[List[int]]:
+    """A closed vertex sequence cut at every vertex it passes twice (a hole touching its outline is
+    chained into the outline's loop there)."""
+    out, stack, at = [], [], {}
+    for v in loop:
+        if v in at:
+            k = at[v]
+            out.append(stack[k:])
+            for w in stack[k + 1:]:
+                del at[w]
+            del stack[k + 1:]
+        else:
+            at[v] = len(stack)
+            stack.append(v)
+    return out + [stack]
 
 
 def split_edges(part: PlanPartition, inserts: Dict[Tuple[int, int], List[int]]) -> PlanPartition:
@@ -136,12 +244,9 @@ def split_edges(part: PlanPartition, inserts: Dict[Tuple[int, int], List[int]]) 
         for r in rings:
             seq = []
             ids = r.tolist()
-            present = set(ids)
             for a, b in zip(ids, ids[1:] + ids[:1]):
                 seq.append(a)
                 extra = inserts.get((min(a, b), max(a, b)))
-                # A ring never passes twice through a vertex (that would be a self-touching ring).
-                extra = [v for v in extra if v not in present] if extra else extra
                 if extra:
                     d = xy[b] - xy[a]
                     t = (xy[extra] - xy[a]) @ d / max(float(d @ d), 1e-300)

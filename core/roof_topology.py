@@ -23,6 +23,7 @@ from shapely.geometry import LineString, MultiLineString, Polygon
 from shapely.ops import linemerge, polygonize, unary_union
 from shapely.prepared import prep
 
+from .plan_partition import welded_faces
 from .primitives import PLANE, RoofPrimitive
 from .roof_boundary import point_spacing_m
 
@@ -538,6 +539,8 @@ def roof_topology(xy: np.ndarray, point_label: np.ndarray, primitives: Sequence[
     faces = _faces_from_arcs(arcs, fp, grid, labels, min_face_area_m2)
     # Back in map coordinates, vertices a few ulps apart can coincide: repair such faces there.
     faces = [(k, g) for k, p in faces if k >= 0 for g in _valid_parts(translate(p, origin[0], origin[1]))]
+    # Welded as the solid will be: a face touching itself there falls apart into parts (merged below).
+    faces = welded_faces(faces)
     if any(p.area < min_face_area_m2 for _, p in faces):  # a repair can split off a sliver
         faces = _merge_slivers(faces, min_face_area_m2)
     edges = [RoofEdge(primitives[a].primitive_id, primitives[b].primitive_id,

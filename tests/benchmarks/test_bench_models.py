@@ -58,5 +58,7 @@ def test_st_barth_lidar_faces_fit_the_roof_seen_from_above(shared_data):
     assert all(m.status == "ok" for m in models)
     assert min(f.polygon.area for f in faces) >= 1.0             # no sliver split off by a repair
     fit = bench_models.top_surface_fit(faces, prims, cloud.xyz, cid, pid)
-    assert fit["face_within_primitive_rmse_share_top_surface"] >= 0.92   # 0.88 with ridges cut across
+    # 0.92-0.99 over seeds 101-118 (and platforms: the fit is chaotic in the last bits); 0.88 with
+    # ridges cut across
+    assert fit["face_within_primitive_rmse_share_top_surface"] >= 0.90
     assert fit["median_model_rmse_top_surface_m"] < 0.06

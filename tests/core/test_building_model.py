@@ -140,6 +140,46 @@ def test_alternating_heights_around_a_vertex_still_give_a_manifold_solid():
     assert solid_problems(surfaces) == []
 
 
+
+def _closed_solid_of(polygons, zs):
+    from roofrecon.core.building_solid import partition_solid
+    from roofrecon.core.plan_partition import partition_from_polygons
+
+    part = partition_from_polygons(polygons, list(range(len(polygons))))
+    heights = [lambda xy, z=z: np.full(len(xy), z) for z in zs]
+    surfaces, _ = partition_solid(part, [heights[k] for k in part.labels], 0.0)
+    return part, solid_problems(surfaces)
+
+
+def test_a_vertex_a_hair_off_its_own_faces_edge_splits_that_face_and_the_solid_closes():
+    from shapely.geometry import Polygon, box
+
+    # A notch from the top whose tip is 1e-7 m above the bottom edge: welding puts the tip on it,
+    # on the neighbour below too, so the notched face touches itself there (St Barth lidar, seed 103).
+    notched = Polygon([(0, 0), (10, 0), (10, 4), (6, 4), (5, 1e-7), (4, 4), (0, 4)])
+    notch = Polygon([(6, 4), (4, 4), (5, 1e-7)])
+    below = box(0, -3, 10, 0)
+    assert notched.is_valid
+    part, problems = _closed_solid_of([notched, notch, below], [5.0, 6.0, 4.0])
+    assert problems == []
+    halves = sorted(part.face_polygon(f).area for f in range(len(part.labels)) if part.labels[f] == 0)
+    assert np.allclose(halves, [18.0, 18.0], atol=1e-5)     # two simple halves, touching at the tip
+
+
+def test_a_strip_a_hair_wide_between_a_hole_and_its_outline_vanishes_and_the_solid_closes():
+    from shapely.geometry import Polygon, box
+
+    # The hole's top edge is 1e-7 m under the outline's: welded, that edge is run both ways by one face.
+    ring = Polygon([(0, 0), (10, 0), (10, 6), (0, 6)], [[(3, 2), (3, 6 - 1e-7), (7, 6 - 1e-7), (7, 2)]])
+    filler = Polygon([(3, 2), (7, 2), (7, 6 - 1e-7), (3, 6 - 1e-7)])
+    above = box(0, 6, 10, 9)
+    assert ring.is_valid
+    part, problems = _closed_solid_of([ring, filler, above], [5.0, 6.0, 4.0])
+    assert problems == []
+    outline = [part.face_polygon(f) for f in range(len(part.labels)) if part.labels[f] == 0]
+    assert len(outline) == 1 and not outline[0].interiors and abs(outline[0].area - 44.0) < 1e-5
+
+
 def test_cancel_stops_the_run():
     from roofrecon.core.errors import Canceled
     from roofrecon.core.progress import Progress

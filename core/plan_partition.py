@@ -11,6 +11,8 @@ from dataclasses import dataclass, field
 from typing import Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 from shapely.geometry import Point, Polygon
 
@@ -83,14 +85,33 @@ def unique_rows(rows: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
     return order[new], inverse
 
 
+def _weld_points(xy: np.ndarray, tolerance_m: float) -> Tuple[np.ndarray, np.ndarray]:
+    """Points within tolerance_m of each other (transitively) as one: the first of each group, and
+    each point's group."""
+    close = cKDTree(xy).query_pairs(tolerance_m, output_type="ndarray")
+    graph = coo_matrix((np.ones(len(close)), (close[:, 0], close[:, 1])), shape=(len(xy), len(xy)))
+    _, group = connected_components(graph, directed=False)
+    first = np.full(group.max() + 1, len(xy))
+    np.minimum.at(first, group, np.arange(len(xy)))
+    order = np.argsort(first)                       # groups numbered in the order of their first point
+    rank = np.empty_like(order)
+    rank[order] = np.arange(len(order))
+    return xy[first[order]], rank[group]
+
+
 def _clean_ring(ids: np.ndarray) -> np.ndarray:
     ids = ids[ids != np.roll(ids, 1)] if len(ids) > 1 else ids
     return ids
 
 
 def partition_from_polygons(polygons: Sequence[Polygon], labels: Sequence[int],
-                            weld_m: float = 1e-6) -> PlanPartition:
-    """Weld polygons that tile a footprint into one partition (shared vertices, no T-junctions)."""
+                            weld_m: float = 2e-5) -> PlanPartition:
+    """Weld polygons that tile a footprint into one partition (shared vertices, no T-junctions).
+
+    Vertices closer than weld_m become one (by distance: rounding to a grid would keep a pair a hair
+    apart across a cell border). Distinct vertices stay over weld_m apart, so the solid's welding of
+    its 3D rings (to 1e-5 m) never merges two of them into a degenerate triangle.
+    """
     coords, pieces = [], []
     for poly in polygons:
         rings = [poly.exterior] + list(poly.interiors)
@@ -106,9 +127,7 @@ def partition_from_polygons(polygons: Sequence[Polygon], labels: Sequence[int],
     if not coords:
         raise RoofReconError("No faces to build a partition from")
     allc = np.concatenate(coords)
-    keys = np.round(allc / weld_m).astype(np.int64)
-    first, inverse = unique_rows(keys)
-    xy = allc[first]
+    xy, inverse = _weld_points(allc, weld_m)
     rings, labels_out, start = [], [], 0
     for face, label in zip(pieces, labels):
         out = []

@@ -180,6 +180,19 @@ def test_a_strip_a_hair_wide_between_a_hole_and_its_outline_vanishes_and_the_sol
     assert len(outline) == 1 and not outline[0].interiors and abs(outline[0].area - 44.0) < 1e-5
 
 
+
+def test_vertices_a_few_micrometres_apart_are_one_vertex_of_the_partition():
+    from shapely.geometry import Polygon, box
+
+    # Arcs intersected in local coordinates leave copies of a corner 2-5 um apart (St Barth lidar);
+    # kept apart they made slivers that the solid's own welding folded into degenerate triangles.
+    left = box(0, 0, 5, 4)
+    right = Polygon([(5 + 3e-6, -2e-6), (10, 0), (10, 4), (5 - 1e-6, 4 + 3e-6)])
+    part, problems = _closed_solid_of([left, right], [5.0, 6.0])
+    assert len(part.xy) == 6
+    assert problems == []
+
+
 def test_cancel_stops_the_run():
     from roofrecon.core.errors import Canceled
     from roofrecon.core.progress import Progress

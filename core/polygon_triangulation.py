@@ -89,11 +89,32 @@ def ear_clip(ring: np.ndarray) -> np.ndarray:
         m = len(idx)
         tris.append((int(idx[chosen - 1]), int(idx[chosen]), int(idx[(chosen + 1) % m])))
         idx, cross, quality = (np.concatenate([a[:chosen], a[chosen + 1:]]) for a in (idx, cross, quality))
+        idx, cross, quality, at = _close_pinch(pts, idx, cross, quality, chosen % (m - 1))
         # Only the two corners beside the clipped one changed.
-        near = np.array([(chosen - 1) % (m - 1), chosen % (m - 1)])
+        near = np.array([(at - 1) % len(idx), at % len(idx)])
         cross[near], quality[near] = _corners(pts, idx, near)
     tris.append(tuple(int(i) for i in idx))
     return _flip_slivers(pts, np.asarray(tris, dtype=np.int64).reshape(-1, 3))
+
+
+def _close_pinch(pts, idx, cross, quality, at):
+    """Where a hole touching another ring was spliced in, the ring passes a point twice: once the loop
+    between the two copies is clipped away, the copies meet (keep one), or a spike between them is left
+    (a zero-area triangle would use its edge a third time: drop it). at: position after the clip."""
+    while len(idx) > 3:
+        m = len(idx)
+        a, b = (at - 1) % m, at % m
+        if np.array_equal(pts[idx[a]], pts[idx[b]]):
+            drop = b
+        elif np.array_equal(pts[idx[a - 1]], pts[idx[b]]):
+            drop = a                                     # a is a spike tip
+        elif np.array_equal(pts[idx[a]], pts[idx[(b + 1) % m]]):
+            drop = b
+        else:
+            break
+        idx, cross, quality = (np.concatenate([v[:drop], v[drop + 1:]]) for v in (idx, cross, quality))
+        at = drop % (m - 1)
+    return idx, cross, quality, at
 
 
 def _first_empty_ear(ring: np.ndarray, candidates: np.ndarray, batch: int = 8) -> Optional[int]:
@@ -228,22 +249,39 @@ def _bridge_holes(rings: List[np.ndarray]) -> np.ndarray:
             ids.reverse()  # holes run opposite to the exterior
         gap = np.linalg.norm(pts[ids][:, None, :] - pts[ring][None, :, :], axis=2)
         if gap.min() == 0.0:
-            # The hole touches the exterior at a vertex: splice it in there, no bridge needed.
+            # The hole touches the exterior (or a hole spliced in before) at a vertex: splice it in
+            # there, no bridge needed, at the copy of that vertex whose corner the hole lies in.
             m, c = np.unravel_index(int(np.argmin(gap)), gap.shape)
             ids = ids[m:] + ids[:m]
+            copies = np.flatnonzero(gap[m] == 0.0)
+            c = next((k for k in copies if _locally_inside(pts, ring, k, pts[ids[1]])
+                      and _locally_inside(pts, ring, k, pts[ids[-1]])), c)
             ring = ring[:c + 1] + ids[1:] + [ids[0]] + ring[c + 1:]
             continue
         m = int(np.argmax(pts[ids, 0]))
         ids = ids[m:] + ids[:m]
-        for c in np.argsort(np.linalg.norm(pts[ring] - pts[ids[0]], axis=1)):
-            bridge = LineString([pts[ids[0]], pts[ring[c]]])
-            mid = (pts[ids[0]] + pts[ring[c]]) / 2.0
-            if bridge.length > 0 and not edges.crosses(bridge) and points_in_rings(mid[None], plan)[0]:
+        for c in np.argsort(np.linalg.norm(pts[ring] - pts[ids[0]], axis=1), kind="stable"):
+            a, b = pts[ids[0]], pts[ring[c]]
+            mid = (a + b) / 2.0
+            # The bridge without its ends meets no ring: not even along an edge or at a vertex.
+            # (A vertex that ends a bridge already is in the ring twice: only one copy's corner
+            # holds the new bridge.)
+            inner = LineString([a + 1e-9 * (b - a), b - 1e-9 * (b - a)])
+            if np.any(a != b) and not edges.intersects(inner) and points_in_rings(mid[None], plan)[0] \
+                    and _locally_inside(pts, ring, c, a):
                 break
         else:
             raise RoofReconError("Cannot triangulate polygon: no bridge to a hole")
         ring = ring[:c + 1] + ids + [ids[0], ring[c]] + ring[c + 1:]
     return np.asarray(ring, dtype=np.int64)
+
+
+def _locally_inside(pts: np.ndarray, ring: List[int], c: int, q: np.ndarray) -> bool:
+    """Whether the direction from ring vertex c to q lies in the polygon's corner there (the ring runs
+    counter-clockwise: the corner turns from the next vertex counter-clockwise to the previous)."""
+    p = pts[ring[c]]
+    ang = [np.arctan2(v[1] - p[1], v[0] - p[0]) for v in (pts[ring[(c + 1) % len(ring)]], pts[ring[c - 1]], q)]
+    return bool(np.mod(ang[2] - ang[0], 2 * np.pi) <= np.mod(ang[1] - ang[0], 2 * np.pi))
 
 
 def _triangle_areas(pts: np.ndarray, tris: np.ndarray) -> np.ndarray:

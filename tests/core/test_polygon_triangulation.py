@@ -62,3 +62,40 @@ def test_holes_bridged_for_ear_clipping_even_when_touching_the_exterior():
     assert _areas(pts, tris).sum() == pytest.approx(expected)
     assert np.all(_areas(pts, tris) > 0)
     assert points_in_rings(pts[tris].mean(axis=1), rings).all()
+
+
+def _square(x0, y0, x1, y1):
+    return np.array([(x0, y1), (x1, y1), (x1, y0), (x0, y0)], float)     # clockwise, as a hole
+
+
+def test_holes_touching_each_other_and_the_outline_triangulate_into_a_closed_surface():
+    from collections import Counter
+
+    from shapely.geometry import Polygon
+
+    # Roof faces around several neighbours: holes on a 1 m lattice touch at corners, share bridge
+    # ends and lie in line with each other's edges (a face of a synthetic scene, raw points, seed 1).
+    # Before: about one in 17 such configurations failed or gave a surface with an edge used twice.
+    rng = np.random.default_rng(0)
+    tested = 0
+    for _ in range(600):
+        holes, taken = [], set()
+        for _ in range(rng.integers(2, 5)):
+            x, y, w, h = rng.integers(1, 8), rng.integers(1, 8), rng.integers(1, 3), rng.integers(1, 3)
+            cells = {(i, j) for i in range(x, x + w) for j in range(y, y + h)}
+            if not cells & taken and x + w <= 9 and y + h <= 9:
+                taken |= cells
+                holes.append(_square(x, y, x + w, y + h))
+        ext = np.array([(0, 0), (10, 0), (10, 4), (rng.integers(6, 9), 5), (10, 6), (10, 10), (0, 10)], float)
+        if not holes or not Polygon(ext, holes).is_valid:
+            continue
+        tested += 1
+        pts, tris = triangulate_polygon(ext, holes, conforming=False)
+        assert _areas(pts, tris).sum() == pytest.approx(Polygon(ext, holes).area)
+        assert np.all(_areas(pts, tris) > -1e-12)
+        # corners welded by position: every edge used at most once each way (a closed surface)
+        _, at = np.unique(pts[:, :2], axis=0, return_inverse=True)
+        t = at.reshape(-1)[tris]
+        directed = Counter(map(tuple, np.concatenate([t[:, [0, 1]], t[:, [1, 2]], t[:, [2, 0]]]).tolist()))
+        assert max(directed.values()) == 1
+    assert tested > 300

@@ -154,6 +154,14 @@ def truth_primitives(scene):
     return prims
 
 
+def smoothed_as_the_pipeline(xyz: np.ndarray, cid: np.ndarray) -> np.ndarray:
+    """Stage 2 as the pipeline runs it on the building points: moving least squares, then the median."""
+    smoothed = xyz.copy()
+    roof = cid >= 0
+    smoothed[roof] = median_filter_heights(moving_least_squares(xyz[roof], cluster_id=cid[roof]), cluster_id=cid[roof])
+    return smoothed
+
+
 def synthetic(args) -> list:
     from roofrecon.core.roof_primitives import fit_roof_primitives
     from roofrecon.core.synthetic_scene import TRUTH_BUILDING_ID, TRUTH_PLANE_ID, TRUTH_ROOF_SHAPE, generate_scene
@@ -178,10 +186,7 @@ def synthetic(args) -> list:
     row.update(dsm_error(models, scene.truth_dsm, scene.truth_mask))
     rows.append(("synthetic, truth primitives", row))
     shape = cloud.extra[TRUTH_ROOF_SHAPE].astype(np.uint8)
-    smoothed = cloud.xyz.copy()  # stage 2 as the pipeline runs it: moving least squares, then the median
-    roof = cid >= 0
-    smoothed[roof] = median_filter_heights(moving_least_squares(cloud.xyz[roof], cluster_id=cid[roof]),
-                                           cluster_id=cid[roof])
+    smoothed = smoothed_as_the_pipeline(cloud.xyz, cid)
     for name, xyz in (("synthetic, RANSAC primitives (raw points)", cloud.xyz),
                       ("synthetic, RANSAC primitives (smoothed points, as the pipeline)", smoothed)):
         t = time.perf_counter()

@@ -62,26 +62,26 @@ class BuildingModel:
 
 
 def primitive_height(primitive: RoofPrimitive, xy: np.ndarray) -> np.ndarray:
-    """Roof height of a primitive, extended past a curved primitive's rim by its rim height."""
+    """Roof height of a primitive, extended past a curved primitive's rim by its height at 0.999 of
+    its radius (from there on, not only where it is undefined: the height stays continuous, so walls
+    beside it find where it crosses a neighbour's, not a jump)."""
     xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
-    z = primitive.height_at(xy)
-    bad = ~np.isfinite(z)
-    if bad.any() and primitive.kind == SPHERE:
+    if primitive.kind == SPHERE:
         c = np.asarray(primitive.params["center"], dtype=np.float64)[:2]
-        v = xy[bad] - c
+        v = xy - c
         r = np.maximum(np.linalg.norm(v, axis=1), 1e-12)
-        z[bad] = primitive.height_at(c + v * np.minimum(1.0, 0.999 * float(primitive.params["radius"]) / r)[:, None])
-    elif bad.any() and primitive.kind == CYLINDER:
+        return primitive.height_at(c + v * np.minimum(1.0, 0.999 * float(primitive.params["radius"]) / r)[:, None])
+    if primitive.kind == CYLINDER:
         a = np.asarray(primitive.params["axis_dir"], dtype=np.float64)[:2]
         a = a / max(np.linalg.norm(a), 1e-12)
         q = np.asarray(primitive.params["axis_point"], dtype=np.float64)[:2]
-        v = xy[bad] - q
+        v = xy - q
         along = np.outer(v @ a, a)
         across = v - along
         r = np.maximum(np.linalg.norm(across, axis=1), 1e-12)
         scale = np.minimum(1.0, 0.999 * float(primitive.params["radius"]) / r)[:, None]
-        z[bad] = primitive.height_at(q + along + across * scale)
-    return z
+        return primitive.height_at(q + along + across * scale)
+    return primitive.height_at(xy)
 
 
 def _is_roof(primitive: RoofPrimitive) -> bool:

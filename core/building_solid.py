@@ -28,23 +28,52 @@ class Surface:
     holes: List[np.ndarray] = field(default_factory=list)
 
 
-def _split_crossings(part: PlanPartition, heights: Sequence[HeightFunction], tol_m: float) -> PlanPartition:
-    """Insert a vertex where two faces' heights cross along their shared edge (a wall changes side)."""
+def _split_crossings(part: PlanPartition, heights: Sequence[HeightFunction], tol_m: float):
+    """Insert a vertex where two faces' heights cross along their shared edge (a wall changes side).
+
+    Returns the partition and the crossings found at an end of their edge, as (face, other face, point):
+    beside a curved roof's rim, where its height rises steeply, the crossing can be a hair from a
+    vertex; a second vertex there would be an edge of no length, so the steeper face takes the other's
+    height at that vertex instead (_snap_heights)."""
     edges, faces, twin = part.directed_edges()
     inner = np.flatnonzero((twin >= 0) & (edges[:, 0] < edges[:, 1]))
     f, g = faces[inner], faces[twin[inner]]
     ends = part.xy[edges[inner]]                                          # (E, 2 ends, 2)
-    d = _face_heights(heights, f, ends) - _face_heights(heights, g, ends)
+    zf, zg = _face_heights(heights, f, ends), _face_heights(heights, g, ends)
+    d = zf - zg
     cross = (d[:, 0] * d[:, 1] < 0) & (np.minimum(np.abs(d[:, 0]), np.abs(d[:, 1])) > tol_m)
     if not cross.any():
-        return part
+        return part, []
     at = np.zeros((len(inner), 2))
     pairs = np.stack([f, g], axis=1)[cross]
     for fg in pairs[unique_rows(pairs)[0]]:  # loop over pairs of neighbouring faces
         rows = np.flatnonzero(cross)[np.all(pairs == fg, axis=1)]
         at[rows] = _crossings(ends[rows], heights[fg[0]], heights[fg[1]], d[rows])
-    points = {(int(edges[inner[k], 0]), int(edges[inner[k], 1])): at[k] for k in np.flatnonzero(cross)}
-    return add_vertices_on_edges(part, points)
+    gap = np.linalg.norm(at[:, None, :] - ends, axis=2)                  # (E, 2 ends)
+    clear = gap.min(axis=1) > 1e-4
+    points = {(int(edges[inner[k], 0]), int(edges[inner[k], 1])): at[k] for k in np.flatnonzero(cross & clear)}
+    steep_f = np.abs(zf[:, 1] - zf[:, 0]) >= np.abs(zg[:, 1] - zg[:, 0])
+    snaps = [(int(f[k]), int(g[k]), ends[k, int(np.argmin(gap[k]))]) if steep_f[k] else
+             (int(g[k]), int(f[k]), ends[k, int(np.argmin(gap[k]))]) for k in np.flatnonzero(cross & ~clear)]
+    return (add_vertices_on_edges(part, points) if points else part), snaps
+
+
+def _snap_heights(heights: Sequence[HeightFunction], snaps) -> List[HeightFunction]:
+    """Height functions where face f, at each snapped point exactly, gives its other face's height."""
+    out = list(heights)
+    for f in {s[0] for s in snaps}:
+        at = [(np.asarray(p, dtype=np.float64), g) for face, g, p in snaps if face == f]
+
+        def snapped(xy, own=heights[f], at=at):
+            xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+            z = np.array(own(xy), dtype=np.float64)
+            for p, g in at:
+                hit = np.all(xy == p, axis=1)
+                if hit.any():
+                    z[hit] = heights[g](xy[hit])
+            return z
+        out[f] = snapped
+    return out
 
 
 def _face_heights(heights: Sequence[HeightFunction], face: np.ndarray, ends: np.ndarray) -> np.ndarray:
@@ -206,7 +235,13 @@ def partition_solid(part: PlanPartition, heights: Sequence[HeightFunction], grou
             return prism
     if curved:
         part = densify_edges(part, mesh_spacing_m, curved)
-    part = _split_crossings(part, heights, z_merge_m)
+    # Beside a curved roof the pieces of a split edge may cross again: split until none does.
+    for _ in range(4):
+        split, snaps = _split_crossings(part, heights, z_merge_m)
+        heights = _snap_heights(heights, snaps) if snaps else heights
+        if split is part:
+            break
+        part = split
     face_z, stacks = _vertex_levels(part, heights, ground_z, min_wall_m, z_merge_m)
     xy = part.xy
     walls, pinched = _walls(part, face_z, stacks, ground_z)

@@ -17,7 +17,7 @@ from scipy.spatial import cKDTree
 from shapely.geometry import Point, Polygon
 
 from .errors import RoofReconError
-from .polygon_triangulation import signed_area
+from .polygon_triangulation import chain_loops, signed_area
 
 
 @dataclass
@@ -200,28 +200,10 @@ def _face_loops(xy: np.ndarray, face: List[np.ndarray]) -> Optional[List[List[np
             pairs[(a, b)] -= both
             pairs[(b, a)] -= both
     edges = [e for e, n in pairs.items() for _ in range(n)]
-    leaving: Dict[int, List[int]] = {}
-    for k, (a, _) in enumerate(edges):
-        leaving.setdefault(a, []).append(k)
-    nxt = np.full(len(edges), -1)
-    for k, (a, b) in enumerate(edges):   # loop over the face's edges (a few dozen)
-        out = leaving.get(b, [])
-        if not out:
-            return None
-        back = xy[a] - xy[b]
-        d = xy[[edges[m][1] for m in out]] - xy[b]
-        turn = np.mod(np.arctan2(back[1], back[0]) - np.arctan2(d[:, 1], d[:, 0]), 2 * np.pi)
-        nxt[k] = out[int(np.argmin(np.where(turn <= 0.0, 2 * np.pi, turn)))]
-    if len(np.unique(nxt)) != len(nxt):
+    chained = chain_loops(xy, edges)
+    if chained is None:
         return None
-    loops, seen = [], np.zeros(len(edges), bool)
-    for k in range(len(edges)):
-        loop = []
-        while not seen[k]:
-            seen[k] = True
-            loop.append(edges[k][0])
-            k = nxt[k]
-        loops += [np.asarray(lp, dtype=np.int64) for lp in _simple_loops(loop) if len(lp) >= 3]
+    loops = [np.asarray(lp, dtype=np.int64) for loop in chained for lp in _simple_loops(loop) if len(lp) >= 3]
     area = np.array([signed_area(xy[lp]) for lp in loops])
     outer = [lp for lp, a in zip(loops, area) if a > 1e-9]
     holes = [lp for lp, a in zip(loops, area) if a < -1e-9]

@@ -7,7 +7,7 @@ the caller allows extra boundary vertices; a simple polygon without holes falls 
 """
 from __future__ import annotations
 
-from typing import List, Optional, Sequence, Tuple
+from typing import Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 from scipy.spatial import Delaunay
@@ -90,10 +90,13 @@ def ear_clip(ring: np.ndarray) -> np.ndarray:
         tris.append((int(idx[chosen - 1]), int(idx[chosen]), int(idx[(chosen + 1) % m])))
         idx, cross, quality = (np.concatenate([a[:chosen], a[chosen + 1:]]) for a in (idx, cross, quality))
         idx, cross, quality, at = _close_pinch(pts, idx, cross, quality, chosen % (m - 1))
+        if len(idx) < 3:
+            break
         # Only the two corners beside the clipped one changed.
         near = np.array([(at - 1) % len(idx), at % len(idx)])
         cross[near], quality[near] = _corners(pts, idx, near)
-    tris.append(tuple(int(i) for i in idx))
+    if len(idx) == 3 and len(np.unique(pts[idx], axis=0)) == 3:
+        tris.append(tuple(int(i) for i in idx))
     return _flip_slivers(pts, np.asarray(tris, dtype=np.int64).reshape(-1, 3))
 
 
@@ -101,7 +104,7 @@ def _close_pinch(pts, idx, cross, quality, at):
     """Where a hole touching another ring was spliced in, the ring passes a point twice: once the loop
     between the two copies is clipped away, the copies meet (keep one), or a spike between them is left
     (a zero-area triangle would use its edge a third time: drop it). at: position after the clip."""
-    while len(idx) > 3:
+    while len(idx) >= 3:
         m = len(idx)
         a, b = (at - 1) % m, at % m
         if np.array_equal(pts[idx[a]], pts[idx[b]]):
@@ -180,7 +183,7 @@ def _flip_slivers(pts: np.ndarray, tris: np.ndarray, ratio: float = 1e-3) -> np.
             if u != t and row[(k + 1) % 3] == c:
                 d = row[(k + 2) % 3]
                 new = np.array([[a, b, d], [b, c, d]])
-                if np.all(_triangle_areas(pts, new) > area[t]):
+                if np.all(_triangle_areas(pts, new) > max(area[t], 0.0)):  # (never fatter than nothing)
                     tris[t], tris[u] = new
                     flipped = True
                 break
@@ -224,64 +227,106 @@ def triangulate_polygon(exterior: np.ndarray, holes: Sequence[np.ndarray] = (),
         rings = _insert_midpoints(rings, edges, missing)
     if interior_points is None:
         pts = np.concatenate(rings)
-        order = _bridge_holes(rings)
-        return pts, order[ear_clip(pts[order])]
+        loops = _boundary_loops(rings)
+        return pts, np.concatenate([lp[ear_clip(pts[lp])] for lp in loops] + [np.zeros((0, 3), np.int64)])
     raise RoofReconError("Cannot triangulate polygon")
 
 
-def _bridge_holes(rings: List[np.ndarray]) -> np.ndarray:
-    """One ring (indices into the concatenated rings) that visits every hole through a bridge edge
-    from the hole's rightmost vertex to a visible exterior vertex, so ear clipping can handle it."""
+def chain_loops(xy: np.ndarray, edges: Sequence[Tuple[int, int]]) -> Optional[List[List[int]]]:
+    """Directed edges (region on their left) chained into closed vertex loops: at a vertex left by
+    several edges, the loop turns into the first one clockwise from where it came, so it goes round
+    the region's corner there and loops touching at a vertex never cross. None when an edge has no
+    successor or two edges the same one (not the boundary of a region)."""
+    leaving: Dict[int, List[int]] = {}
+    for k, (a, _) in enumerate(edges):
+        leaving.setdefault(a, []).append(k)
+    nxt = np.full(len(edges), -1)
+    for k, (a, b) in enumerate(edges):   # loop over the edges of one face (tens to hundreds)
+        out = leaving.get(b, [])
+        if not out:
+            return None
+        back = xy[a] - xy[b]
+        d = xy[[edges[m][1] for m in out]] - xy[b]
+        turn = np.mod(np.arctan2(back[1], back[0]) - np.arctan2(d[:, 1], d[:, 0]), 2 * np.pi)
+        nxt[k] = out[int(np.argmin(np.where(turn <= 0.0, 2 * np.pi, turn)))]
+    if len(np.unique(nxt)) != len(nxt):
+        return None
+    loops, seen = [], np.zeros(len(edges), bool)
+    for k in range(len(edges)):
+        loop = []
+        while not seen[k]:
+            seen[k] = True
+            loop.append(edges[k][0])
+            k = nxt[k]
+        if loop:
+            loops.append(loop)
+    return loops
+
+
+def _boundary_loops(rings: List[np.ndarray]) -> List[np.ndarray]:
+    """The polygon's boundary as loops of indices into the concatenated rings, each a ring ear clipping
+    can handle: holes touching the outline or each other are joined where they touch, and each group
+    of holes touching nothing else is joined to the rest by a bridge edge from its rightmost vertex to
+    a visible vertex (run both ways). Copies of one point in several rings are one vertex."""
     from shapely.geometry import LineString, MultiLineString
     from shapely.prepared import prep
 
+    allc = np.concatenate(rings)
+    pts = allc[:, :2]
+    _, vid = np.unique(pts, axis=0, return_inverse=True)
+    vid = vid.reshape(-1)
+    first = np.full(vid.max() + 1, len(pts))
+    np.minimum.at(first, vid, np.arange(len(pts)))
     starts = np.cumsum([0] + [len(r) for r in rings])
-    pts = np.concatenate(rings)[:, :2]
+    edges: List[Tuple[int, int]] = []
+    ring_vids = []
+    for k in range(len(rings)):
+        ids = vid[starts[k]:starts[k + 1]]
+        if (signed_area(rings[k]) > 0) != (k == 0):
+            ids = ids[::-1]                  # outline counter-clockwise, holes clockwise
+        edges += list(zip(ids.tolist(), np.roll(ids, -1).tolist()))
+        ring_vids.append(ids)
+    # rings touching each other (sharing a vertex) form groups; group 0 holds the outline
+    group = list(range(len(rings)))
+
+    def root(k):
+        while group[k] != k:
+            k = group[k]
+        return k
+    owner = {}
+    for k, ids in enumerate(ring_vids):
+        for v in ids.tolist():
+            if v in owner and root(owner[v]) != root(k):
+                a, b = sorted((root(owner[v]), root(k)))
+                group[b] = a
+            owner.setdefault(v, k)
     plan = [r[:, :2] for r in rings]
-    closed = [np.vstack([r, r[:1]]) for r in plan]
-    edges = prep(MultiLineString(closed))
-    ring = list(range(starts[0], starts[1]))
-    if signed_area(rings[0]) < 0:
-        ring.reverse()
-    for h in sorted(range(1, len(rings)), key=lambda k: -rings[k][:, 0].max()):
-        ids = list(range(starts[h], starts[h + 1]))
-        if signed_area(rings[h]) > 0:
-            ids.reverse()  # holes run opposite to the exterior
-        gap = np.linalg.norm(pts[ids][:, None, :] - pts[ring][None, :, :], axis=2)
-        if gap.min() == 0.0:
-            # The hole touches the exterior (or a hole spliced in before) at a vertex: splice it in
-            # there, no bridge needed, at the copy of that vertex whose corner the hole lies in.
-            m, c = np.unravel_index(int(np.argmin(gap)), gap.shape)
-            ids = ids[m:] + ids[:m]
-            copies = np.flatnonzero(gap[m] == 0.0)
-            c = next((k for k in copies if _locally_inside(pts, ring, k, pts[ids[1]])
-                      and _locally_inside(pts, ring, k, pts[ids[-1]])), c)
-            ring = ring[:c + 1] + ids[1:] + [ids[0]] + ring[c + 1:]
-            continue
-        m = int(np.argmax(pts[ids, 0]))
-        ids = ids[m:] + ids[:m]
-        for c in np.argsort(np.linalg.norm(pts[ring] - pts[ids[0]], axis=1), kind="stable"):
-            a, b = pts[ids[0]], pts[ring[c]]
-            mid = (a + b) / 2.0
-            # The bridge without its ends meets no ring: not even along an edge or at a vertex.
-            # (A vertex that ends a bridge already is in the ring twice: only one copy's corner
-            # holds the new bridge.)
+    segments = [np.vstack([r, r[:1]]) for r in plan]
+    joined = {k for k in range(len(rings)) if root(k) == 0}
+    loose = sorted({root(k) for k in range(len(rings))} - {0},
+                   key=lambda g: -max(pts[starts[k]:starts[k + 1], 0].max() for k in range(len(rings)) if root(k) == g))
+    for g in loose:
+        members = [k for k in range(len(rings)) if root(k) == g]
+        hole_v = np.unique(np.concatenate([ring_vids[k] for k in members]))
+        h = int(hole_v[np.argmax(pts[first[hole_v], 0])])
+        target_v = np.unique(np.concatenate([ring_vids[k] for k in joined]))
+        blocking = prep(MultiLineString(segments))
+        a = pts[first[h]]
+        for v in target_v[np.argsort(np.linalg.norm(pts[first[target_v]] - a, axis=1), kind="stable")]:
+            b = pts[first[v]]
+            # The bridge without its ends meets no ring or earlier bridge, and runs inside.
             inner = LineString([a + 1e-9 * (b - a), b - 1e-9 * (b - a)])
-            if np.any(a != b) and not edges.intersects(inner) and points_in_rings(mid[None], plan)[0] \
-                    and _locally_inside(pts, ring, c, a):
+            if not blocking.intersects(inner) and points_in_rings(((a + b) / 2.0)[None], plan)[0]:
                 break
         else:
             raise RoofReconError("Cannot triangulate polygon: no bridge to a hole")
-        ring = ring[:c + 1] + ids + [ids[0], ring[c]] + ring[c + 1:]
-    return np.asarray(ring, dtype=np.int64)
-
-
-def _locally_inside(pts: np.ndarray, ring: List[int], c: int, q: np.ndarray) -> bool:
-    """Whether the direction from ring vertex c to q lies in the polygon's corner there (the ring runs
-    counter-clockwise: the corner turns from the next vertex counter-clockwise to the previous)."""
-    p = pts[ring[c]]
-    ang = [np.arctan2(v[1] - p[1], v[0] - p[0]) for v in (pts[ring[(c + 1) % len(ring)]], pts[ring[c - 1]], q)]
-    return bool(np.mod(ang[2] - ang[0], 2 * np.pi) <= np.mod(ang[1] - ang[0], 2 * np.pi))
+        edges += [(h, int(v)), (int(v), h)]
+        segments.append(np.array([a, b]))
+        joined |= set(members)
+    loops = chain_loops(pts[first], edges)
+    if loops is None:
+        raise RoofReconError("Cannot triangulate polygon: its rings do not bound a region")
+    return [first[np.asarray(lp)] for lp in loops if len(lp) >= 3]
 
 
 def _triangle_areas(pts: np.ndarray, tris: np.ndarray) -> np.ndarray:

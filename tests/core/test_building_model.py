@@ -193,6 +193,48 @@ def test_vertices_a_few_micrometres_apart_are_one_vertex_of_the_partition():
     assert problems == []
 
 
+
+def test_a_curved_roof_rising_steeply_at_a_shared_corner_still_gives_a_closed_solid():
+    from shapely.geometry import box
+
+    from roofrecon.core.building_solid import partition_solid
+    from roofrecon.core.plan_partition import partition_from_polygons
+
+    # Beside a flat roof at 5 m, a curved one under it along their shared edge that jumps above it
+    # 5 um before the corner (5, 4), as a sphere extended past its rim did (synthetic scene 6, raw
+    # points): bisection finds the jump, a hair from the corner, and the pieces either side still cross.
+    part = partition_from_polygons([box(0, 0, 5, 4), box(5, 0, 10, 4)], [0, 1])
+
+    def flat(xy):
+        return np.full(len(xy), 5.0)
+
+    def rim(xy):
+        xy = np.asarray(xy).reshape(-1, 2)
+        return np.where(xy[:, 1] < 4.0 - 5e-6, 4.97, 5.07) + 0.01 * (xy[:, 0] - 5.0)
+
+    heights = [flat if label == 0 else rim for label in part.labels]
+    curved = [f for f, label in enumerate(part.labels) if label == 1]
+    surfaces, _ = partition_solid(part, heights, 0.0, curved)
+    assert solid_problems(surfaces) == []
+
+
+
+def test_curved_roofs_are_extended_past_their_rim_without_a_jump():
+    from roofrecon.core.building_model import primitive_height
+    from roofrecon.core.primitives import CYLINDER, SPHERE, RoofPrimitive
+
+    sphere = RoofPrimitive(0, 0, SPHERE, 3, {"center": np.array([0.0, 0.0, 10.0]), "radius": 5.0}, 100, 0.05)
+    cylinder = RoofPrimitive(1, 0, CYLINDER, 2, {"axis_point": np.array([0.0, 0.0, 10.0]),
+                                                 "axis_dir": np.array([1.0, 0.0, 0.0]), "radius": 5.0,
+                                                 "t_min": -10.0, "t_max": 10.0}, 100, 0.05)
+    d = np.linspace(4.9, 5.2, 3001)                     # across the rim, 0.1 mm apart
+    for prim, xy in ((sphere, np.column_stack([d, np.zeros_like(d)])), (cylinder, np.column_stack([np.zeros_like(d), d]))):
+        z = primitive_height(prim, xy)
+        assert np.all(np.isfinite(z))
+        assert np.abs(np.diff(z)).max() < 0.01          # was a 0.22 m step at the rim
+        assert z[0] == pytest.approx(10.0 + np.sqrt(25.0 - 4.9 ** 2))
+
+
 def test_cancel_stops_the_run():
     from roofrecon.core.errors import Canceled
     from roofrecon.core.progress import Progress

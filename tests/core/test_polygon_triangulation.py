@@ -49,15 +49,14 @@ def test_ear_clipping_of_collinear_runs_makes_no_slivers():
 
 
 def test_holes_bridged_for_ear_clipping_even_when_touching_the_exterior():
-    from roofrecon.core.polygon_triangulation import _bridge_holes
+    from roofrecon.core.polygon_triangulation import _boundary_loops
 
     ext = np.array([[0, 0], [10, 0], [10, 6], [10, 10], [0, 10]], float)
     inner = np.array([[3, 3], [3, 5], [5, 5], [5, 3]], float)
     touching = np.array([[10, 6], [8, 7], [8, 5]], float)       # shares the exterior vertex (10, 6)
     rings = [ext, inner, touching]
     pts = np.concatenate(rings)
-    order = _bridge_holes(rings)
-    tris = order[ear_clip(pts[order])]
+    tris = np.concatenate([lp[ear_clip(pts[lp])] for lp in _boundary_loops(rings)])
     expected = 100.0 - 4.0 - 2.0
     assert _areas(pts, tris).sum() == pytest.approx(expected)
     assert np.all(_areas(pts, tris) > 0)

@@ -1,0 +1,45 @@
+"""The robustness benchmark counts every building of every run once, and names why a model fell back."""
+from __future__ import annotations
+
+import importlib.util
+import sys
+from pathlib import Path
+
+_BENCH = Path(__file__).resolve().parents[2] / "benchmarks"
+
+
+def _load(name):
+    if name not in sys.modules:
+        spec = importlib.util.spec_from_file_location(name, _BENCH / f"{name}.py")
+        module = importlib.util.module_from_spec(spec)
+        sys.modules[name] = module
+        spec.loader.exec_module(module)
+    return sys.modules[name]
+
+
+def test_reasons_are_tallied_without_their_numbers():
+    from roofrecon.core.building_model import BuildingModel
+
+    _load("bench_models")
+    robustness = _load("bench_model_robustness")
+    models = [BuildingModel(0, "ok", "", "2.2"), BuildingModel(1, "fallback", "LoD2.2 failed: 3 faces", "1.3"),
+              BuildingModel(2, "fallback", "LoD2.2 failed: 12 faces", "1.3"), BuildingModel(3, "failed", "", "")]
+    c = robustness.tally(models)
+    assert (c["ok"], c["fallback"], c["failed"]) == (1, 2, 1)
+    assert c["reason: LoD2.2 failed: # faces"] == 2 and c["reason: (none)"] == 1
+    assert robustness._ranges("101-103,7") == [101, 102, 103, 7]
+    assert robustness._ranges("0,0.002", float) == [0.0, 0.002]
+
+
+def test_every_building_of_a_small_scene_is_counted_once_per_run():
+    from roofrecon.core.synthetic_scene import generate_scene
+
+    _load("bench_models")
+    robustness = _load("bench_model_robustness")
+    runs = robustness.synthetic_runs([3], 60.0, 101)
+    buildings = len(generate_scene(seed=3, size_m=60.0, density_per_m2=6.0, noise_rms_m=0.4).buildings)
+    assert buildings >= 2
+    for c in runs.values():
+        assert c["runs"] == 1
+        assert c["ok"] + c["fallback"] + c["failed"] == buildings
+        assert c["ok"] >= buildings - 1

@@ -181,8 +181,7 @@ def curved_ransac(xyz: np.ndarray, normals, kind: str, params: RansacParameters,
     remaining = np.arange(len(xyz))
     failures = 0
     use_normals = normals if weighted else None
-    # a second vault or dome of one building is a real part of it, not a sliver of noise
-    min_points = max(params.min_points, 5, int(params.curved_min_share * len(xyz)))
+    min_points = curved_min_points(xyz[:, :2], params)
     while len(remaining) >= min_points and failures < 3 and time.monotonic() < deadline:
         pts = xyz[remaining]
         nrm = None if use_normals is None else use_normals[remaining]
@@ -216,6 +215,19 @@ def curved_ransac(xyz: np.ndarray, normals, kind: str, params: RansacParameters,
         close = dist[np.arange(len(remaining)), j] < 1.5 * params.distance_threshold_m
         labels[remaining[close]] = j[close]
     return labels, found
+
+
+def curved_min_points(xy: np.ndarray, params: RansacParameters) -> int:
+    """Fewest points of a curved primitive among a building's curved points xy (plan).
+
+    A second vault or dome of one building is a real part of it, not a sliver of noise, so it holds
+    curved_min_share of the points; but a part covering curved_min_area_m2 is real whatever its
+    share, or no bay of a shed of five vaults (a fifth of the points each) would ever be fitted.
+    """
+    cells = np.unique(np.floor(xy).astype(np.int64), axis=0) if len(xy) else np.zeros((0, 2))
+    density = len(xy) / max(len(cells), 1)  # points per occupied 1 m cell: voids do not dilute it
+    share = params.curved_min_share * len(xy)
+    return max(params.min_points, 5, int(min(share, params.curved_min_area_m2 * density)))
 
 
 def same_roof(kind, model, models, max_axis_angle_deg: float = 20.0) -> int:

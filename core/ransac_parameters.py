@@ -43,6 +43,7 @@ class RansacParameters:
     max_radius_m: float = 60.0
     curved_min_arc_deg: float = 45.0      # a curved primitive's points span at least this arc (rise >= span / 10)
     curved_min_share: float = 0.2         # a curved primitive holds at least this share of its shape's points
+    curved_min_area_m2: float = 50.0      # ... or covers this plan area (one bay of a shed of many vaults)
     max_primitives_per_building: int = 60
     max_seconds_per_building: float = 10.0
     score_sample_points: int = 6000       # hypotheses are scored on at most this many points

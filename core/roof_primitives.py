@@ -11,7 +11,7 @@ from typing import List, Optional, Tuple
 
 import numpy as np
 
-from .curved_ransac import curved_ransac
+from .curved_ransac import curved_min_points, curved_ransac
 from .errors import RoofReconError
 from .hierarchical_ransac import PlaneSegmentation, hierarchical_ransac
 from .multicue_ransac import fit_plane_svd
@@ -109,8 +109,8 @@ def fit_building(xyz, roof_shape, rgb, normals, params: RansacParameters, seed: 
     curved_rejects = free.copy()
     # planes on what the curved fit rejected need the share a second vault or dome needs: a real
     # planar part taken for curved is large, the smeared eaves of a vault are slivers
-    n_curved = int(np.sum((roof_shape == CYLINDRICAL) | (roof_shape == SPHERICAL)))
-    rejects_params = replace(params, min_points=max(params.min_points, int(params.curved_min_share * n_curved)))
+    curved = (roof_shape == CYLINDRICAL) | (roof_shape == SPHERICAL)
+    rejects_params = replace(params, min_points=curved_min_points(local[curved, :2], params))
     passes = ((FLAT, roof_shape == FLAT, (0.0, params.flat_max_slope_deg), params),
               (SLOPED, roof_shape == SLOPED, (params.sloped_min_slope_deg, params.max_slope_deg), params),
               (None, curved_rejects, (0.0, params.max_slope_deg), rejects_params))

@@ -139,6 +139,20 @@ def test_a_domes_smeared_base_is_part_of_the_dome_and_two_vaults_stay_two():
 
 
 
+
+def test_every_bay_of_a_shed_of_six_vaults_is_a_cylinder():
+    # each bay holds a sixth of the points, under the share a second vault needs, but 120 m2 of roof
+    bays = [vault(20 + i, radius=4.5, chord=8.0, length=15.0, azimuth_deg=0.0, noise=0.2)[0] + [0.0, 8.0 * i, 0.0]
+            for i in range(6)]
+    xyz = np.concatenate(bays) + OFFSET
+    bay = np.repeat(np.arange(6), [len(b) for b in bays])
+    pid, prims = fit_roof_primitives(xyz, np.zeros(len(xyz)), np.full(len(xyz), 2), seed=3)
+    cylinders = {p.primitive_id for p in prims if p.kind == "cylinder"}
+    assert len(cylinders) == 6
+    for i in range(6):  # one cylinder per bay, holding most of it
+        ids, counts = np.unique(pid[bay == i], return_counts=True)
+        assert ids[np.argmax(counts)] in cylinders and counts.max() > 0.8 * np.sum(bay == i)
+
 LIDAR = dict(distance_threshold_m=0.15, sigma_dis_m=0.1, max_plane_mse_m2=0.01, min_points=50)
 
 

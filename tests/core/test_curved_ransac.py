@@ -152,6 +152,15 @@ def test_every_bay_of_a_shed_of_six_vaults_is_a_cylinder():
     for i in range(6):  # one cylinder per bay, holding most of it
         ids, counts = np.unique(pid[bay == i], return_counts=True)
         assert ids[np.argmax(counts)] in cylinders and counts.max() > 0.8 * np.sum(bay == i)
+    # and the shed is a closed LoD2.2 solid under six vaults (it was an LoD1.2 block)
+    from affine import Affine
+    from roofrecon.core.building_model import build_building_models, solid_is_closed
+    from roofrecon.core.raster import Raster
+
+    dtm = Raster(np.full((80, 60), OFFSET[2], np.float32), Affine(1.0, 0, OFFSET[0] - 20, 0, -1.0, OFFSET[1] + 60))
+    faces, models = build_building_models(xyz, np.zeros(len(xyz)), pid, prims, dtm)
+    assert models[0].lod == "2.2" and solid_is_closed(models[0].surfaces["2.2"]), models[0].reason
+    assert sorted(f.primitive_id for f in faces) == sorted(cylinders)
 
 LIDAR = dict(distance_threshold_m=0.15, sigma_dis_m=0.1, max_plane_mse_m2=0.01, min_points=50)
 

@@ -154,11 +154,14 @@ def truth_primitives(scene):
     return prims
 
 
-def smoothed_as_the_pipeline(xyz: np.ndarray, cid: np.ndarray) -> np.ndarray:
-    """Stage 2 as the pipeline runs it on the building points: moving least squares, then the median."""
+def smoothed_as_the_pipeline(xyz: np.ndarray, cid: np.ndarray, roof: Optional[np.ndarray] = None) -> np.ndarray:
+    """Stage 2 as the pipeline runs it (*Smooth roofs*) on the roof points (default: the building
+    points, cid >= 0): moving least squares, then the median filter."""
     smoothed = xyz.copy()
-    roof = cid >= 0
-    smoothed[roof] = median_filter_heights(moving_least_squares(xyz[roof], cluster_id=cid[roof]), cluster_id=cid[roof])
+    roof = cid >= 0 if roof is None else roof
+    if roof.any():
+        smoothed[roof] = median_filter_heights(moving_least_squares(xyz[roof], cluster_id=cid[roof]),
+                                               cluster_id=cid[roof])
     return smoothed
 
 

@@ -45,11 +45,11 @@ if not os.path.exists(os.path.join(REPO, ".build", "plugins", "roofrecon")):
     os.makedirs(os.path.join(REPO, ".build", "plugins"), exist_ok=True)
     os.symlink(REPO, os.path.join(REPO, ".build", "plugins", "roofrecon"))
 
-from roofrecon.core.preprocessing import median_filter_heights, moving_least_squares  # noqa: E402
 from roofrecon.core.ransac_parameters import RansacParameters  # noqa: E402
 from roofrecon.core import roof_primitives  # noqa: E402
 from roofrecon.core.roof_primitives import fit_roof_primitives  # noqa: E402
 from roofrecon.core.segmentation_quality import segmentation_quality  # noqa: E402
+from bench_models import smoothed_as_the_pipeline as smoothed  # noqa: E402
 
 OUT = os.path.join(REPO, "bench_output")
 METHODS = (("hierarchical", "multi-cue hierarchical RANSAC"), ("multicue", "multi-cue RANSAC, level 0 only"),
@@ -57,16 +57,6 @@ METHODS = (("hierarchical", "multi-cue hierarchical RANSAC"), ("multicue", "mult
            ("region_growing_strict", "region growing, strict"))
 LIDAR_PARAMS = dict(distance_threshold_m=0.15, sigma_dis_m=0.1, max_plane_mse_m2=0.01, min_points=50)
 RAW_PARAMS = dict(distance_threshold_m=0.8, sigma_dis_m=0.5, max_plane_mse_m2=0.25)  # unsmoothed clouds
-
-
-def smoothed(xyz, cluster_id, roof):
-    """The paper's pre-processing of roof points as the pipeline runs it (stage 2, *Smooth roofs*):
-    moving least squares, then the median filter."""
-    out = xyz.copy()
-    if roof.any():
-        z = moving_least_squares(xyz[roof], cluster_id=cluster_id[roof])
-        out[roof] = median_filter_heights(z, cluster_id=cluster_id[roof])
-    return out
 
 
 def scene_input(seed, size_m, raw):

@@ -68,20 +68,20 @@ def primitive_height(primitive: RoofPrimitive, xy: np.ndarray) -> np.ndarray:
     xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
     if primitive.kind == SPHERE:
         c = np.asarray(primitive.params["center"], dtype=np.float64)[:2]
-        v = xy - c
-        r = np.maximum(np.linalg.norm(v, axis=1), 1e-12)
-        return primitive.height_at(c + v * np.minimum(1.0, 0.999 * float(primitive.params["radius"]) / r)[:, None])
+        return primitive.height_at(c + _within_rim(xy - c, primitive.params["radius"]))
     if primitive.kind == CYLINDER:
         a = np.asarray(primitive.params["axis_dir"], dtype=np.float64)[:2]
         a = a / max(np.linalg.norm(a), 1e-12)
         q = np.asarray(primitive.params["axis_point"], dtype=np.float64)[:2]
-        v = xy - q
-        along = np.outer(v @ a, a)
-        across = v - along
-        r = np.maximum(np.linalg.norm(across, axis=1), 1e-12)
-        scale = np.minimum(1.0, 0.999 * float(primitive.params["radius"]) / r)[:, None]
-        return primitive.height_at(q + along + across * scale)
+        along = np.outer((xy - q) @ a, a)
+        return primitive.height_at(q + along + _within_rim(xy - q - along, primitive.params["radius"]))
     return primitive.height_at(xy)
+
+
+def _within_rim(v: np.ndarray, radius) -> np.ndarray:
+    """Plan offsets from a curved primitive's centre or axis, shortened to at most 0.999 of its radius."""
+    r = np.maximum(np.linalg.norm(v, axis=1), 1e-12)
+    return v * np.minimum(1.0, 0.999 * float(radius) / r)[:, None]
 
 
 def _is_roof(primitive: RoofPrimitive) -> bool:

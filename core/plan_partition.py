@@ -180,20 +180,21 @@ def untangle_faces(part: PlanPartition) -> PlanPartition:
     return PlanPartition(part.xy, rings, labels) if changed else part
 
 
-def _runs_both_ways(face: List[np.ndarray]) -> bool:
-    lengths = np.array([len(r) for r in face])
+def _face_edges(face: List[np.ndarray]) -> List[Tuple[int, int]]:
+    """A face's directed edges (vertex pairs), ring by ring."""
     start = np.concatenate(face)
-    edges = np.stack([start, start[next_in_ring(lengths)]], axis=1)
-    fwd = set(map(tuple, edges.tolist()))
+    return list(map(tuple, np.stack([start, start[next_in_ring(np.array([len(r) for r in face]))]], axis=1).tolist()))
+
+
+def _runs_both_ways(face: List[np.ndarray]) -> bool:
+    fwd = set(_face_edges(face))
     return any((b, a) in fwd for a, b in fwd)
 
 
 def _face_loops(xy: np.ndarray, face: List[np.ndarray]) -> Optional[List[List[np.ndarray]]]:
     """A face's boundary re-chained into simple loops: [exterior, holes...] per loop that encloses area;
     None when the edges do not chain into loops (edges of another face's shape: nothing to untangle)."""
-    lengths = np.array([len(r) for r in face])
-    start = np.concatenate(face)
-    pairs = Counter(map(tuple, np.stack([start, start[next_in_ring(lengths)]], axis=1).tolist()))
+    pairs = Counter(_face_edges(face))
     for a, b in list(pairs):
         if a < b and (b, a) in pairs:
             both = min(pairs[(a, b)], pairs[(b, a)])

@@ -10,6 +10,8 @@ from __future__ import annotations
 from typing import Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
 from scipy.spatial import Delaunay
 
 from .errors import RoofReconError
@@ -275,7 +277,8 @@ def _boundary_loops(rings: List[np.ndarray]) -> List[np.ndarray]:
     pts = allc[:, :2]
     _, vid = np.unique(pts, axis=0, return_inverse=True)
     vid = vid.reshape(-1)
-    first = np.full(vid.max() + 1, len(pts))
+    n_v = int(vid.max()) + 1
+    first = np.full(n_v, len(pts))
     np.minimum.at(first, vid, np.arange(len(pts)))
     starts = np.cumsum([0] + [len(r) for r in rings])
     edges: List[Tuple[int, int]] = []
@@ -286,27 +289,18 @@ def _boundary_loops(rings: List[np.ndarray]) -> List[np.ndarray]:
             ids = ids[::-1]                  # outline counter-clockwise, holes clockwise
         edges += list(zip(ids.tolist(), np.roll(ids, -1).tolist()))
         ring_vids.append(ids)
-    # rings touching each other (sharing a vertex) form groups; group 0 holds the outline
-    group = list(range(len(rings)))
-
-    def root(k):
-        while group[k] != k:
-            k = group[k]
-        return k
-    owner = {}
-    for k, ids in enumerate(ring_vids):
-        for v in ids.tolist():
-            if v in owner and root(owner[v]) != root(k):
-                a, b = sorted((root(owner[v]), root(k)))
-                group[b] = a
-            owner.setdefault(v, k)
+    # rings touching each other (sharing a vertex) form groups: components of the ring-vertex graph
+    ring_of = np.repeat(np.arange(len(rings)), np.diff(starts))
+    graph = coo_matrix((np.ones(len(vid)), (ring_of, len(rings) + vid)), shape=(len(rings) + n_v,) * 2)
+    group = connected_components(graph, directed=False)[1][:len(rings)]
     plan = [r[:, :2] for r in rings]
     segments = [np.vstack([r, r[:1]]) for r in plan]
-    joined = {k for k in range(len(rings)) if root(k) == 0}
-    loose = sorted({root(k) for k in range(len(rings))} - {0},
-                   key=lambda g: -max(pts[starts[k]:starts[k + 1], 0].max() for k in range(len(rings)) if root(k) == g))
+    joined = set(np.flatnonzero(group == group[0]).tolist())
+    right = np.full(group.max() + 1, -np.inf)
+    np.maximum.at(right, group[ring_of], pts[:, 0])
+    loose = [g for g in np.argsort(-right, kind="stable") if g != group[0] and np.isfinite(right[g])]
     for g in loose:
-        members = [k for k in range(len(rings)) if root(k) == g]
+        members = np.flatnonzero(group == g).tolist()
         hole_v = np.unique(np.concatenate([ring_vids[k] for k in members]))
         h = int(hole_v[np.argmax(pts[first[hole_v], 0])])
         target_v = np.unique(np.concatenate([ring_vids[k] for k in joined]))

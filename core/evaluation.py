@@ -120,15 +120,15 @@ def group_percentile(values: np.ndarray, groups: np.ndarray, n_groups: int, q: f
 
 def building_labels(mask: np.ndarray, ids: Optional[np.ndarray], valid: np.ndarray,
                     min_cells: int) -> Tuple[np.ndarray, int]:
-    """Labels 1..n of the buildings in a mask (its connected components, or the ids given)."""
+    """Labels 1..n of the buildings in a mask (its connected components, or the ids given on the
+    mask's cells: any id, 0 included, names a building where the mask says there is one)."""
     if ids is None:
         labels, n = ndimage.label(mask & valid)
     else:
-        ids = np.where(mask & valid & (np.asarray(ids) > 0), ids, 0)
-        uniq, labels = np.unique(ids, return_inverse=True)
-        labels = labels.reshape(mask.shape)
-        if uniq[0] != 0:
-            labels = labels + 1
+        inside = mask & valid
+        labels = np.zeros(mask.shape, np.int64)
+        if inside.any():
+            labels[inside] = np.unique(np.asarray(ids)[inside], return_inverse=True)[1].reshape(-1) + 1
         n = int(labels.max())
     if min_cells > 1 and n:
         small = np.bincount(labels.ravel(), minlength=n + 1) < min_cells
@@ -255,7 +255,7 @@ def evaluate_reconstruction(ref_dsm: np.ndarray, ref_dtm: np.ndarray, ref_mask: 
     """All scores of a test DSM + mask against the reference, on one grid of `cell_size_m` cells.
 
     NaN marks nodata in the float rasters; `ref_valid`/`test_valid` add further nodata.
-    `ref_ids`/`test_ids` (0 = none) name buildings for per-building matching instead of
+    `ref_ids`/`test_ids` name the buildings of the masks' cells for per-building matching instead of
     the masks' connected components. With `align`, the test is first shifted by the
     whole-cell XY offset (up to max_shift_m) and the median Z offset that fit it best.
     """
@@ -318,7 +318,7 @@ def apply_alignment(test_dsm: np.ndarray, test_mask: np.ndarray, test_ids: Optio
     """The test rasters moved by a whole-cell XY shift and a vertical offset."""
     dsm = shift_grid(np.asarray(test_dsm, np.float64), d_row, d_col, np.nan) + dz
     mask = shift_grid(np.asarray(test_mask, bool), d_row, d_col, False)
-    ids = None if test_ids is None else shift_grid(np.asarray(test_ids), d_row, d_col, 0)
+    ids = None if test_ids is None else shift_grid(np.asarray(test_ids), d_row, d_col, -1)
     return dsm, mask, ids
 
 

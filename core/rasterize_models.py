@@ -16,6 +16,7 @@ from .errors import RoofReconError
 from .progress import NO_PROGRESS, Progress
 
 MAX_PAIRS_PER_CHUNK = 2_000_000   # (triangle, cell) tests held in memory at once
+NO_BUILDING = -1                  # id raster value of a cell no model covers (building ids start at 0)
 _EPS = 1e-9
 
 
@@ -66,36 +67,44 @@ def rasterize_building_ids(triangles: np.ndarray, transform: Affine, shape: Tupl
                            triangle_ids: Optional[np.ndarray] = None,
                            fill: Union[float, np.ndarray] = np.nan,
                            progress: Progress = NO_PROGRESS) -> Tuple[np.ndarray, np.ndarray]:
-    """DSM (float32, `fill` where no model) and, per cell, the id of the highest triangle (0 = none)."""
+    """DSM (float32, `fill` where no model) and, per cell, the id of the highest triangle
+    (NO_BUILDING where none; any id >= 0 is a building, 0 included)."""
     rows, cols = shape
     triangles = np.asarray(triangles, np.float64).reshape(-1, 3, 3)
-    ids = np.ones(len(triangles), np.int64) if triangle_ids is None else np.asarray(triangle_ids, np.int64)
+    ids = np.zeros(len(triangles), np.int64) if triangle_ids is None else np.asarray(triangle_ids, np.int64)
     if ids.shape != (len(triangles),):
         raise RoofReconError(f"{ids.size} triangle ids given for {len(triangles)} triangles")
+    if ids.size and ids.min() < 0:
+        raise RoofReconError(f"Building ids must be 0 or more, got {int(ids.min())}")
+    # Rasterize dense labels 1..K (0 = none) and map them back, so that id 0 is a building like any other.
+    building_ids, labels = np.unique(ids, return_inverse=True)
+    labels = labels.reshape(-1) + 1
     ok = np.isfinite(triangles).all(axis=(1, 2))
     pix = _to_pixels(triangles[ok], transform)
-    z, ids = triangles[ok][:, :, 2], ids[ok]
+    z, labels = triangles[ok][:, :, 2], labels[ok]
     e1, e2 = pix[:, 1] - pix[:, 0], pix[:, 2] - pix[:, 0]
     flat = np.abs(e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]) > 1e-12  # walls project to a line
-    pix, z, ids = pix[flat], z[flat], ids[flat]
+    pix, z, labels = pix[flat], z[flat], labels[flat]
     top = np.full(rows * cols, -np.inf)
-    top_id = np.zeros(rows * cols, np.int64)
+    top_label = np.zeros(rows * cols, np.int64)
     span = np.maximum(np.ptp(pix[:, :, 0], 1), 0) + 2
     n_cells = (span * (np.maximum(np.ptp(pix[:, :, 1], 1), 0) + 2)).astype(np.int64) if len(pix) else []
     for chunk in _chunks(np.asarray(n_cells, np.int64), MAX_PAIRS_PER_CHUNK):
-        cell, height, cid = _cover(pix[chunk], z[chunk], ids[chunk], shape)
+        cell, height, cid = _cover(pix[chunk], z[chunk], labels[chunk], shape)
         order = np.lexsort((height, cell))            # highest last within each cell
         cell, height, cid = cell[order], height[order], cid[order]
         last = np.flatnonzero(np.r_[cell[1:] != cell[:-1], True]) if cell.size else cell
         cell, height, cid = cell[last], height[last], cid[last]
         higher = height > top[cell]
         top[cell[higher]] = height[higher]
-        top_id[cell[higher]] = cid[higher]
+        top_label[cell[higher]] = cid[higher]
         progress.update(chunk.stop / max(len(pix), 1))
-    covered = top_id > 0 if triangle_ids is not None else np.isfinite(top)
+    covered = top_label > 0
     dsm = np.broadcast_to(np.asarray(fill, np.float64), shape).ravel().copy()
     dsm[covered] = top[covered]
-    return dsm.reshape(shape).astype(np.float32), np.where(covered, top_id, 0).reshape(shape)
+    top_id = np.full(rows * cols, NO_BUILDING, np.int64)
+    top_id[covered] = building_ids[top_label[covered] - 1]
+    return dsm.reshape(shape).astype(np.float32), top_id.reshape(shape)
 
 
 def rasterize_triangles(triangles: np.ndarray, transform: Affine, shape: Tuple[int, int],
@@ -107,22 +116,22 @@ def rasterize_triangles(triangles: np.ndarray, transform: Affine, shape: Tuple[i
     get `fill` (a number, or a (rows, cols) array such as the reference DTM).
     """
     dsm, top_id = rasterize_building_ids(triangles, transform, shape, None, fill, progress)
-    return dsm, top_id > 0
+    return dsm, top_id != NO_BUILDING
 
 
 def rasterize_models(triangles_by_building: Dict[int, np.ndarray], transform: Affine,
                      shape: Tuple[int, int], fill: Union[float, np.ndarray] = np.nan,
                      progress: Progress = NO_PROGRESS) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(DSM, mask, building id raster int32 0 = none) of several buildings' triangle soups."""
-    parts = [(int(b), np.asarray(t, np.float64).reshape(-1, 3, 3))
-             for b, t in triangles_by_building.items() if int(b) > 0]
+    """(DSM, mask, building id raster int32, NO_BUILDING where none) of several buildings' triangle
+    soups, keyed by building id (0 or more: `buildmodels` numbers from 0)."""
+    parts = [(int(b), np.asarray(t, np.float64).reshape(-1, 3, 3)) for b, t in triangles_by_building.items()]
     if not parts:
         dsm = np.broadcast_to(np.asarray(fill, np.float64), shape).astype(np.float32)
-        return dsm, np.zeros(shape, bool), np.zeros(shape, np.int32)
+        return dsm, np.zeros(shape, bool), np.full(shape, NO_BUILDING, np.int32)
     tris = np.concatenate([t for _, t in parts])
     ids = np.concatenate([np.full(len(t), b, np.int64) for b, t in parts])
     dsm, top_id = rasterize_building_ids(tris, transform, shape, ids, fill, progress)
-    return dsm, top_id > 0, top_id.astype(np.int32)
+    return dsm, top_id != NO_BUILDING, top_id.astype(np.int32)
 
 
 def triangulate_ring(ring: np.ndarray) -> np.ndarray:

@@ -17,7 +17,7 @@ from qgis.core import (
 
 from . import common
 from ..core.raster import Raster
-from ..core.rasterize_models import rasterize_models, triangulate_faces
+from ..core.rasterize_models import NO_BUILDING, rasterize_models, triangulate_faces
 from ..qgis_compat import SOURCE_VECTOR_POLYGON, solid_patches
 
 ID_FIELD = "ID_FIELD"
@@ -107,7 +107,7 @@ class RasterizeModelsAlgorithm(common.RoofReconAlgorithm):
         if dtm is not None:
             fill = resample_to_grid(dtm, grid)
         dsm, mask, ids = rasterize_layer(self, parameters, context, feedback, source, grid, fill)
-        feedback.pushInfo(self.tr("{} buildings over {} cells").format(len(np.unique(ids)) - 1, int(mask.sum())))
+        feedback.pushInfo(self.tr("{} buildings over {} cells").format(len(np.unique(ids[mask])), int(mask.sum())))
         outputs = {
             OUTPUT_DSM: common.write_raster_output(
                 Raster(np.where(np.isfinite(dsm), dsm, NODATA).astype(np.float32), grid.transform,
@@ -120,7 +120,7 @@ class RasterizeModelsAlgorithm(common.RoofReconAlgorithm):
         ids_path = self.parameterAsOutputLayer(parameters, OUTPUT_IDS, context)
         if ids_path:
             outputs[OUTPUT_IDS] = common.write_raster_output(
-                Raster(ids, grid.transform, grid.crs_wkt, None), ids_path)
+                Raster(ids, grid.transform, grid.crs_wkt, NO_BUILDING), ids_path)
         return outputs
 
 

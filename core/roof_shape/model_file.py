@@ -70,8 +70,6 @@ def save_roof_shape_model(model: RoofShapeModel, path: str, metadata: Optional[D
 
 def load_roof_shape_model(path: Optional[str] = None) -> RoofShapeModel:
     """The model in `path` (None: the shipped models/roof_shape.pt), checked against its JSON."""
-    import torch
-
     from .network import RoofShapeNet
 
     path = path or SHIPPED_MODEL
@@ -92,10 +90,31 @@ def load_roof_shape_model(path: Optional[str] = None) -> RoofShapeModel:
     if list(meta.get("input_features", [])) != list(F.FEATURE_NAMES):
         raise RoofReconError(f"Roof shape model {path} expects other input features: {meta.get('input_features')}")
     net = RoofShapeNet(width=int(meta.get("network", {}).get("width", 32)))
+    state = read_weights(path)
     try:
-        state = torch.load(path, map_location="cpu")
         net.load_state_dict(state)
-    except Exception as exc:  # torch raises many types for truncated or foreign files
-        raise RoofReconError(f"Roof shape weights {path} are corrupt or do not match the network: {exc}") from exc
+    except (RuntimeError, KeyError) as exc:
+        raise RoofReconError(f"Roof shape weights {path} do not match the network: {exc}") from exc
     net.eval()
     return RoofShapeModel(net, meta)
+
+
+def read_weights(path: str) -> Dict[str, Any]:
+    """The state dict in `path`, read as data only: a weights file is a pickle, and an ordinary
+    unpickler runs whatever code the file names. torch's weights-only unpickler (1.13 and later)
+    builds tensors and plain containers and refuses everything else."""
+    import pickle
+
+    import torch
+
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=True)
+    except pickle.UnpicklingError as exc:
+        raise RoofReconError(f"Roof shape weights {path} hold more than tensors (objects or code), so they "
+                             f"were refused unread; use a file written by 'Train roof shape model': {exc}") from exc
+    except Exception as exc:  # torch raises many types for truncated or foreign files
+        raise RoofReconError(f"Roof shape weights {path} are corrupt or not a weights file: {exc}") from exc
+    if not isinstance(state, dict) or not all(isinstance(v, torch.Tensor) for v in state.values()):
+        raise RoofReconError(f"Roof shape weights {path} are not a state dict of tensors")
+    return state
+

@@ -54,13 +54,15 @@ def test_highest_surface_wins_and_fill_array_is_kept():
     assert mask.sum() == 16 * 16
 
 
-def test_models_get_their_building_ids_and_chunks_change_nothing(monkeypatch):
-    models = {7: box_building(101.0, 211.0, 104.0, 219.0, 3.0, 6.0),
-              9: box_building(105.0, 211.0, 109.0, 215.0, 4.0, 4.0)}
+@pytest.mark.parametrize("first, second", [(0, 1), (7, 9), (0, 1_000_003)])
+def test_models_get_their_building_ids_and_chunks_change_nothing(monkeypatch, first, second):
+    # Ids from 0 (as 'Build building models' numbers them) and sparse ids are buildings like any other.
+    models = {first: box_building(101.0, 211.0, 104.0, 219.0, 3.0, 6.0),
+              second: box_building(105.0, 211.0, 109.0, 215.0, 4.0, 4.0)}
     dsm, mask, ids = rm.rasterize_models(models, GRID, SHAPE)
-    assert set(np.unique(ids)) == {0, 7, 9}
-    assert ((ids > 0) == mask).all() and np.isnan(dsm[~mask]).all()
-    assert (ids == 7).sum() == 6 * 16 and (ids == 9).sum() == 8 * 8
+    assert set(np.unique(ids)) == {rm.NO_BUILDING, first, second}
+    assert ((ids != rm.NO_BUILDING) == mask).all() and np.isnan(dsm[~mask]).all()
+    assert (ids == first).sum() == 6 * 16 and (ids == second).sum() == 8 * 8
     monkeypatch.setattr(rm, "MAX_PAIRS_PER_CHUNK", 50)
     dsm2, _, ids2 = rm.rasterize_models(models, GRID, SHAPE)
     assert np.array_equal(ids, ids2) and np.allclose(dsm, dsm2, equal_nan=True)
@@ -71,7 +73,7 @@ def test_models_off_the_grid_or_empty_give_only_fill():
     dsm, mask = rm.rasterize_triangles(far, GRID, SHAPE, fill=1.5)
     assert not mask.any() and (dsm == 1.5).all()
     dsm, mask, ids = rm.rasterize_models({}, GRID, SHAPE, fill=0.0)
-    assert not mask.any() and not ids.any()
+    assert not mask.any() and (ids == rm.NO_BUILDING).all()
     with pytest.raises(RoofReconError):
         rm.rasterize_building_ids(far, GRID, SHAPE, triangle_ids=np.array([1, 2]))
 
@@ -92,9 +94,10 @@ def test_concave_face_and_face_with_a_hole_cover_exactly_their_area():
     assert np.allclose(dsm[mask], 4.0)
 
 
-def test_rendered_truth_scores_one_against_itself():
-    models = {1: box_building(101.0, 211.0, 104.0, 219.0, 3.0, 6.0),
-              2: box_building(105.0, 211.0, 109.0, 215.0, 4.0, 4.0)}
+@pytest.mark.parametrize("first, second", [(0, 1), (1, 2), (0, 40)])
+def test_rendered_truth_scores_one_against_itself(first, second):
+    models = {first: box_building(101.0, 211.0, 104.0, 219.0, 3.0, 6.0),
+              second: box_building(105.0, 211.0, 109.0, 215.0, 4.0, 4.0)}
     dtm = np.zeros(SHAPE)
     dsm, mask, ids = rm.rasterize_models(models, GRID, SHAPE, fill=dtm)
     s = evaluate_reconstruction(dsm, dtm, mask, dsm, mask, CELL, ref_ids=ids, test_ids=ids)

@@ -200,6 +200,30 @@ def test_bad_weight_files_give_clear_errors(tmp_path):
         load_roof_shape_model(str(old))
 
 
+class _FileMaker:
+    """A pickle payload: unpickling it opens (so creates) a file, as a hostile model file could run anything."""
+
+    def __init__(self, path):
+        self.path = path
+
+    def __reduce__(self):
+        return open, (self.path, "w")
+
+
+def test_a_weights_file_that_holds_code_is_refused_unrun(tmp_path):
+    marker = tmp_path / "payload_ran"
+    evil = tmp_path / "evil.pt"
+    state = dict(load_roof_shape_model().net.state_dict())
+    state["extra"] = _FileMaker(str(marker))
+    torch.save(state, str(evil))
+    json.dump(json.load(open(os.path.splitext(SHIPPED_MODEL)[0] + ".json")), open(str(tmp_path / "evil.json"), "w"))
+    with pytest.raises(RoofReconError, match="refused"):
+        load_roof_shape_model(str(evil))
+    assert not marker.exists()
+    torch.load(str(evil), map_location="cpu", weights_only=False)   # the payload is real: a plain load runs it
+    assert marker.exists()
+
+
 def test_shipped_weights_are_small_and_load():
     assert os.path.getsize(SHIPPED_MODEL) < 10 * 1024 * 1024
     model = load_roof_shape_model()

@@ -34,7 +34,9 @@ def solid_wkt(x0, y0, x1, y1, height, dx=0.0):
     return "MULTIPOLYGON Z (" + ",".join(faces) + ")"
 
 
-def buildings_layer(dx=0.0, only=None):
+def buildings_layer(dx=0.0, only=None, ids=None):
+    """The boxes as a memory layer; `ids` renames them ({box: building_id}), e.g. from 0 as
+    'Build building models' numbers them."""
     from qgis.core import QgsFeature, QgsGeometry, QgsVectorLayer
 
     layer = QgsVectorLayer("MultiPolygonZ?crs=EPSG:32611&field=building_id:integer", "buildings", "memory")
@@ -44,7 +46,7 @@ def buildings_layer(dx=0.0, only=None):
             continue
         f = QgsFeature(layer.fields())
         f.setGeometry(QgsGeometry.fromWkt(solid_wkt(*box, dx=dx)))
-        f.setAttributes([building])
+        f.setAttributes([building if ids is None else ids[building]])
         features.append(f)
     layer.dataProvider().addFeatures(features)
     return layer
@@ -124,6 +126,27 @@ def test_evaluate_models_perfect_shifted_and_aligned(roofrecon_provider, referen
                              OUTPUT_JSON=str(tmp_path / "a.json"), OUTPUT_HTML=str(tmp_path / "a.html")))
     assert aligned["IOU_2D"] == pytest.approx(1.0) and aligned["IOU_3D"] == pytest.approx(1.0)
     assert json.load(open(aligned["OUTPUT_JSON"]))["shift_m"][:2] == pytest.approx([-1.0, 0.0])
+
+
+@pytest.mark.parametrize("ids", [{1: 0, 2: 1}, {1: 0, 2: 57}, {1: 31, 2: 4}])
+def test_evaluate_matches_every_building_whatever_its_id(roofrecon_provider, reference, tmp_path, ids):
+    # Building 0 was dropped: the id raster used 0 for "no building".
+    import processing
+
+    result = processing.run("roofrecon:evaluate", {
+        "BUILDINGS": buildings_layer(ids=ids), "REFERENCE_DSM": reference["dsm"],
+        "REFERENCE_DTM": reference["dtm"], "REFERENCE_MASK": reference["mask"], "OUTPUT_TABLE": "memory:",
+        "OUTPUT_HTML": str(tmp_path / "r.html")})
+    assert result["N_MATCHED"] == 2 and result["IOU_2D"] == pytest.approx(1.0)
+    tested = {f["test_building"] for f in result["OUTPUT_TABLE"].getFeatures() if f["scope"] == "building"}
+    assert len(tested) == 2
+    rendered = processing.run("roofrecon:rasterizemodels", {
+        "BUILDINGS": buildings_layer(ids=ids), "REFERENCE": reference["dsm"],
+        "OUTPUT_DSM": str(tmp_path / "dsm.tif"), "OUTPUT_MASK": str(tmp_path / "mask.tif"),
+        "OUTPUT_IDS": str(tmp_path / "ids.tif")})
+    raster = read_raster(rendered["OUTPUT_IDS"])
+    assert (raster.array == ids[1]).sum() == 20 * 16 and (raster.array == ids[2]).sum() == 24 * 20
+    assert raster.nodata == -1 and (raster.array == -1).sum() == 80 * 80 - 20 * 16 - 24 * 20
 
 
 def test_evaluate_test_rasters_with_roof_shape_points(roofrecon_provider, reference, tmp_path):

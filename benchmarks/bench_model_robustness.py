@@ -48,8 +48,8 @@ def tally(models) -> Counter:
 
 
 def lidar_runs(seeds, jitters) -> dict:
-    from roofrecon.core.point_cloud_io import read_point_cloud
-    from roofrecon.core.roof_primitives import fit_roof_primitives
+    from roofrecon.core.io.point_cloud_io import read_point_cloud
+    from roofrecon.core.primitives.fitting import fit_roof_primitives
 
     data = os.path.join(os.path.dirname(REPO), "shared", "data")
     out = {}
@@ -73,8 +73,8 @@ def lidar_runs(seeds, jitters) -> dict:
 
 
 def synthetic_runs(scenes, size_m, seed) -> dict:
-    from roofrecon.core.roof_primitives import fit_roof_primitives
-    from roofrecon.core.synthetic_scene import TRUTH_BUILDING_ID, TRUTH_ROOF_SHAPE, generate_scene
+    from roofrecon.core.primitives.fitting import fit_roof_primitives
+    from roofrecon.core.synthetic.scene import TRUTH_BUILDING_ID, TRUTH_ROOF_SHAPE, generate_scene
 
     out = {"synthetic, raw points": Counter(), "synthetic, smoothed points (as the pipeline)": Counter()}
     for s in scenes:

@@ -15,7 +15,7 @@ Prints Markdown tables and writes bench_output/bench_models.json. Modes:
   points under higher ones (median_model_rmse_top_surface_m: lidar sees roofs under eaves and at the
   foot of walls, which no 2.5D roof can fit together with the roof above).
 RANSAC runs with the thresholds "Fit roof primitives" uses by default: tightened for clouds whose
-measured roof noise is below the satellite level (core/roof_noise.py; roof_noise_m in the table).
+measured roof noise is below the satellite level (core/primitives/noise_level.py; roof_noise_m in the table).
 """
 from __future__ import annotations
 
@@ -35,12 +35,12 @@ if not os.path.exists(os.path.join(REPO, ".build", "plugins", "roofrecon")):
     os.makedirs(os.path.join(REPO, ".build", "plugins"), exist_ok=True)
     os.symlink(REPO, os.path.join(REPO, ".build", "plugins", "roofrecon"))
 
-from roofrecon.core.building_model import build_building_models, solid_is_closed  # noqa: E402
-from roofrecon.core.building_solid import solid_problems  # noqa: E402
-from roofrecon.core.preprocessing import median_filter_heights, moving_least_squares  # noqa: E402
-from roofrecon.core.primitives import RoofPrimitive, plane_slope_azimuth  # noqa: E402
-from roofrecon.core.ransac_parameters import RansacParameters  # noqa: E402
-from roofrecon.core.roof_noise import parameters_for_cloud  # noqa: E402
+from roofrecon.core.models.building_model import build_building_models, solid_is_closed  # noqa: E402
+from roofrecon.core.models.building_solid import solid_problems  # noqa: E402
+from roofrecon.core.preparation.smoothing import median_filter_heights, moving_least_squares  # noqa: E402
+from roofrecon.core.primitives.types import RoofPrimitive, plane_slope_azimuth  # noqa: E402
+from roofrecon.core.primitives.parameters import RansacParameters  # noqa: E402
+from roofrecon.core.primitives.noise_level import parameters_for_cloud  # noqa: E402
 
 
 def _iou(a, b) -> float:
@@ -51,8 +51,8 @@ def _iou(a, b) -> float:
 
 def dsm_error(models, truth_dsm, truth_mask) -> dict:
     """Models rendered on the truth grid: |model DSM - truth DSM| over true building cells."""
-    from roofrecon.core.building_model import model_triangles
-    from roofrecon.core.rasterize_models import rasterize_building_ids
+    from roofrecon.core.models.building_model import model_triangles
+    from roofrecon.core.evaluation.rasterize import rasterize_building_ids
 
     tri = [model_triangles(m) for m in models if m.lod]
     tri = np.concatenate([t for t in tri if len(t)]) if tri else np.zeros((0, 3, 3))
@@ -67,7 +67,7 @@ def face_fit(faces, prims, xyz, cid, pid, exclude=None):
     """Per roof face: vertical RMSE of the labelled points inside it (but `exclude`) to the face, the
     same RMSE of its primitive's own inliers (the face is good when the first is within the second),
     its building and the height differences of the points inside."""
-    from roofrecon.core.polygon_triangulation import points_in_rings
+    from roofrecon.core.models.triangulation import points_in_rings
 
     by_id = {p.primitive_id: p for p in prims}
     scored = (pid >= 0) if exclude is None else (pid >= 0) & ~exclude
@@ -101,7 +101,7 @@ def under_higher_points(xyz, cid, pid, radius_m: float = 0.3, rise_m: float = 1.
     """Labelled points with a labelled point of their building more than rise_m higher within radius_m
     in plan (core's under_higher_points): lidar sees roofs under eaves and at the foot of walls, where
     no 2.5D roof (one height per plan position, as LoD2.2 and any satellite DSM) can meet both."""
-    from roofrecon.core.roof_topology import under_higher_points as under
+    from roofrecon.core.models.roof_topology import under_higher_points as under
 
     out = np.zeros(len(xyz), bool)
     sel = np.flatnonzero(pid >= 0)
@@ -166,8 +166,8 @@ def smoothed_as_the_pipeline(xyz: np.ndarray, cid: np.ndarray, roof: Optional[np
 
 
 def synthetic(args) -> list:
-    from roofrecon.core.roof_primitives import fit_roof_primitives
-    from roofrecon.core.synthetic_scene import TRUTH_BUILDING_ID, TRUTH_PLANE_ID, TRUTH_ROOF_SHAPE, generate_scene
+    from roofrecon.core.primitives.fitting import fit_roof_primitives
+    from roofrecon.core.synthetic.scene import TRUTH_BUILDING_ID, TRUTH_PLANE_ID, TRUTH_ROOF_SHAPE, generate_scene
 
     rows = []
     scene = generate_scene(seed=args.seed, size_m=args.size, density_per_m2=6.0, noise_rms_m=0.4)
@@ -265,8 +265,8 @@ def lidar(args) -> list:
     from shapely.ops import unary_union
 
     from lidar_reference import reference_outlines
-    from roofrecon.core.point_cloud_io import read_point_cloud
-    from roofrecon.core.roof_primitives import fit_roof_primitives
+    from roofrecon.core.io.point_cloud_io import read_point_cloud
+    from roofrecon.core.primitives.fitting import fit_roof_primitives
 
     data = os.path.join(os.path.dirname(REPO), "shared", "data")
     rows = []

@@ -35,12 +35,12 @@ if not os.path.exists(os.path.join(REPO, ".build", "plugins", "roofrecon")):
     os.makedirs(os.path.join(REPO, ".build", "plugins"), exist_ok=True)
     os.symlink(REPO, os.path.join(REPO, ".build", "plugins", "roofrecon"))
 
-from roofrecon.core.building_extraction import extract_building_points  # noqa: E402
-from roofrecon.core.building_points import (building_points, cluster_footprints, derive_building_mask,  # noqa: E402
+from roofrecon.core.preparation.extraction import extract_building_points  # noqa: E402
+from roofrecon.core.preparation.building_points import (building_points, cluster_footprints, derive_building_mask,  # noqa: E402
                                             euclidean_clusters, grow_beyond_mask, height_above_dtm)
-from roofrecon.core.ground_filter import dtm_from_ground, ground_filter  # noqa: E402
-from roofrecon.core.mask_refinement import shifted  # noqa: E402
-from roofrecon.core.preprocessing import fill_holes, median_filter_heights, moving_least_squares  # noqa: E402
+from roofrecon.core.preparation.ground_filter import dtm_from_ground, ground_filter  # noqa: E402
+from roofrecon.core.preparation.mask_refinement import shifted  # noqa: E402
+from roofrecon.core.preparation.smoothing import fill_holes, median_filter_heights, moving_least_squares  # noqa: E402
 from roofrecon.core.raster import Raster, grid_for_bounds  # noqa: E402
 
 OUT = os.path.join(REPO, "bench_output")
@@ -92,7 +92,7 @@ def cluster_counts(cluster_id, truth_id, share=0.1, min_points=50) -> dict:
 
 
 def synthetic_quality(seed: int, size_m: float) -> dict:
-    from roofrecon.core.synthetic_scene import generate_scene
+    from roofrecon.core.synthetic.scene import generate_scene
 
     scene = generate_scene(seed=seed, size_m=size_m)
     cloud = scene.cloud
@@ -155,8 +155,8 @@ def smoothing_quality(roof_xyz, roof_id, scene) -> dict:
 
 
 def lidar_quality(shared: str, seed: int) -> list:
-    from roofrecon.core.point_cloud_io import read_point_cloud
-    from roofrecon.core.satellite_noise import degrade_to_satellite
+    from roofrecon.core.io.point_cloud_io import read_point_cloud
+    from roofrecon.core.synthetic.satellite_noise import degrade_to_satellite
 
     rows = []
     for name, rel in LIDAR:
@@ -253,7 +253,7 @@ STAGES = ("ground filter + DTM", "building points + clusters", "derived mask", "
 
 
 def speed(millions: float, seed: int) -> dict:
-    from roofrecon.core.synthetic_scene import generate_scene
+    from roofrecon.core.synthetic.scene import generate_scene
 
     density = 6.0
     size = float(np.sqrt(millions * 1e6 / density))

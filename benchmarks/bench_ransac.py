@@ -45,10 +45,10 @@ if not os.path.exists(os.path.join(REPO, ".build", "plugins", "roofrecon")):
     os.makedirs(os.path.join(REPO, ".build", "plugins"), exist_ok=True)
     os.symlink(REPO, os.path.join(REPO, ".build", "plugins", "roofrecon"))
 
-from roofrecon.core.ransac_parameters import RansacParameters  # noqa: E402
-from roofrecon.core import roof_primitives  # noqa: E402
-from roofrecon.core.roof_primitives import fit_roof_primitives  # noqa: E402
-from roofrecon.core.segmentation_quality import segmentation_quality  # noqa: E402
+from roofrecon.core.primitives.parameters import RansacParameters  # noqa: E402
+from roofrecon.core.primitives import fitting as roof_primitives  # noqa: E402
+from roofrecon.core.primitives.fitting import fit_roof_primitives  # noqa: E402
+from roofrecon.core.evaluation.segmentation_quality import segmentation_quality  # noqa: E402
 from bench_models import smoothed_as_the_pipeline as smoothed  # noqa: E402
 
 OUT = os.path.join(REPO, "bench_output")
@@ -60,7 +60,7 @@ RAW_PARAMS = dict(distance_threshold_m=0.8, sigma_dis_m=0.5, max_plane_mse_m2=0.
 
 
 def scene_input(seed, size_m, raw):
-    from roofrecon.core.synthetic_scene import generate_scene
+    from roofrecon.core.synthetic.scene import generate_scene
 
     scene = generate_scene(seed=seed, size_m=size_m)
     c = scene.cloud
@@ -102,7 +102,7 @@ class PlanarClock:
     which it does shrink."""
 
     def __init__(self):
-        from roofrecon.core import hierarchical_ransac, multicue_ransac
+        from roofrecon.core.primitives import hierarchical_ransac, multicue_ransac
 
         self.seconds = 0.0
         self.size_free_seconds = 0.0
@@ -196,7 +196,7 @@ def growth(sizes=(1000, 5000, 20000, 100000), repeats=3):
 
 
 def tile(million, seed=50):
-    from roofrecon.core.synthetic_scene import generate_scene
+    from roofrecon.core.synthetic.scene import generate_scene
 
     size = float(np.sqrt(million * 1e6 / 6.0))
     t0 = time.perf_counter()
@@ -214,9 +214,9 @@ def tile(million, seed=50):
 
 
 def lidar():
-    from roofrecon.core.building_points import euclidean_clusters
+    from roofrecon.core.preparation.building_points import euclidean_clusters
     from roofrecon.core.point_cloud import CLASS_BUILDING
-    from roofrecon.core.point_cloud_io import read_point_cloud
+    from roofrecon.core.io.point_cloud_io import read_point_cloud
     sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
     from lidar_reference import SAMPLES, lidar_roof_shapes, shared_data_folder
 

@@ -39,7 +39,7 @@ def _import_plugin():
 
 
 def held_out_scenes(n, size_m):
-    from roofrecon.core.synthetic_scene import generate_scene
+    from roofrecon.core.synthetic.scene import generate_scene
 
     for seed in range(n):
         c = generate_scene(seed=seed, size_m=size_m).cloud
@@ -49,10 +49,10 @@ def held_out_scenes(n, size_m):
 def real_lidar_roofs():
     """../shared/data lidar made satellite-like, class 6, labels from the clean lidar's slope."""
     from lidar_reference import lidar_roof_shapes
-    from roofrecon.core.building_points import euclidean_clusters
+    from roofrecon.core.preparation.building_points import euclidean_clusters
     from roofrecon.core.point_cloud import CLASS_BUILDING
-    from roofrecon.core.point_cloud_io import read_point_cloud
-    from roofrecon.core.satellite_noise import degrade_to_satellite
+    from roofrecon.core.io.point_cloud_io import read_point_cloud
+    from roofrecon.core.synthetic.satellite_noise import degrade_to_satellite
 
     for path in sorted(glob.glob(os.path.join(SHARED, "*", "*.laz"))):
         cloud = read_point_cloud(path)
@@ -79,7 +79,7 @@ def curved_recognised(building_id, truth, pred):
 
 
 def run(models, datasets, torch):
-    from roofrecon.core.evaluation import roof_shape_accuracy
+    from roofrecon.core.evaluation.metrics import roof_shape_accuracy
     from roofrecon.core.roof_shape import segment_roof_shapes
 
     rows, totals = [], {name: {"confusion": np.zeros((4, 4), np.int64), "curved": [0, 0], "points": 0,

@@ -105,7 +105,7 @@ def reference_rasters(cloud, cell_size_m: float = 0.5, outlines=()):
     np.maximum.at(dsm, key, xyz[:, 2])
     dsm = _filled(np.where(np.isfinite(dsm), dsm, np.nan).reshape(shape))
     try:
-        from roofrecon.core.ground_filter import dtm_from_ground
+        from roofrecon.core.preparation.ground_filter import dtm_from_ground
         dtm = dtm_from_ground(xyz[cls == CLASS_GROUND], probe.bounds, cell_size_m, cloud.crs_wkt,
                               smoothing_cells=1).array.astype(np.float64)
         if dtm.shape != shape:
@@ -178,10 +178,10 @@ def lidar_roof_shapes(cloud) -> np.ndarray:
 
 def lidar_scenes(shared_data: str, seed: int, density_per_m2: float = 6.0) -> List[LidarScene]:
     """The real samples that exist, made satellite-like; empty without ../shared/data."""
-    from roofrecon.core.point_cloud_io import read_point_cloud
+    from roofrecon.core.io.point_cloud_io import read_point_cloud
 
     try:
-        from roofrecon.core.satellite_noise import degrade_to_satellite
+        from roofrecon.core.synthetic.satellite_noise import degrade_to_satellite
     except ImportError:
         return []
     scenes = []

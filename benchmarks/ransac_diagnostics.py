@@ -20,7 +20,7 @@ import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from bench_ransac import parse_seeds, scene_input  # noqa: E402  (also puts roofrecon on the path)
-from roofrecon.core.roof_primitives import fit_roof_primitives  # noqa: E402
+from roofrecon.core.primitives.fitting import fit_roof_primitives  # noqa: E402
 
 
 def true_plane_verdict(t_mask, fitted):

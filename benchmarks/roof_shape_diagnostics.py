@@ -20,11 +20,11 @@ import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from bench_ransac import RAW_PARAMS, parse_seeds  # noqa: E402  (also puts roofrecon on the path)
-from roofrecon.core.curved_ransac import curved_ransac  # noqa: E402
-from roofrecon.core.multicue_ransac import plan_extent  # noqa: E402
+from roofrecon.core.primitives.curved_ransac import curved_ransac  # noqa: E402
+from roofrecon.core.primitives.multicue_ransac import plan_extent  # noqa: E402
 from roofrecon.core.neighbourhood import estimate_normals  # noqa: E402
-from roofrecon.core.ransac_parameters import RansacParameters  # noqa: E402
-from roofrecon.core.roof_primitives import segment_planes, segmentation_rmse  # noqa: E402
+from roofrecon.core.primitives.parameters import RansacParameters  # noqa: E402
+from roofrecon.core.primitives.fitting import segment_planes, segmentation_rmse  # noqa: E402
 
 CURVED = (2, 3)
 
@@ -56,7 +56,7 @@ def roof_row(xyz, predicted, params):
 
 def scene_rows(seed, size_m, model, params):
     from roofrecon.core.roof_shape import segment_roof_shapes
-    from roofrecon.core.synthetic_scene import generate_scene
+    from roofrecon.core.synthetic.scene import generate_scene
 
     c = generate_scene(seed=seed, size_m=size_m).cloud
     cid, truth = c.extra["truth_building_id"], c.extra["truth_roof_shape"]

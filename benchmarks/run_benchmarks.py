@@ -40,9 +40,9 @@ _import_roofrecon()
 
 import numpy as np  # noqa: E402
 
-from roofrecon.core.evaluation import evaluate_reconstruction  # noqa: E402
-from roofrecon.core.evaluation_report import PAPER_SCORES, write_evaluation_report  # noqa: E402
-from roofrecon.core.rasterize_models import rasterize_models  # noqa: E402
+from roofrecon.core.evaluation.metrics import evaluate_reconstruction  # noqa: E402
+from roofrecon.core.evaluation.report import PAPER_SCORES, write_evaluation_report  # noqa: E402
+from roofrecon.core.evaluation.rasterize import rasterize_models  # noqa: E402
 from stage_runner import StageLog, core_function, run_pipeline  # noqa: E402
 
 SCORE_KEYS = ("comp_2d", "corr_2d", "iou_2d", "comp_3d", "corr_3d", "iou_3d")
@@ -66,9 +66,9 @@ def roof_models():
 
 
 def synthetic_scenes(seeds, sizes):
-    generate = core_function("synthetic_scene", "generate_scene")
+    generate = core_function("synthetic.scene", "generate_scene")
     if generate is None:
-        print("core/synthetic_scene.py is missing: no synthetic scenes")
+        print("core/synthetic/scene.py is missing: no synthetic scenes")
         return
     for seed, size in zip(seeds, sizes):
         scene = generate(seed=seed, size_m=float(size))
@@ -116,7 +116,7 @@ def run_scene(name, cloud, input_mask, truth, seed, models, out_dir, tile_size=N
                  shape_source=result.shape_source, buildings_modelled=result.n_buildings_modelled,
                  stages=[r.__dict__ for r in result.log.records])
     if result.truth_shape is not None:
-        from roofrecon.core.evaluation import building_shape_accuracy, roof_shape_accuracy
+        from roofrecon.core.evaluation.metrics import building_shape_accuracy, roof_shape_accuracy
         entry["shape_accuracy"], entry["shape_confusion"], entry["building_shape_accuracy"] = {}, {}, {}
         for training, predicted in result.shapes_by_model.items():
             acc, _, confusion = roof_shape_accuracy(result.truth_shape, predicted)
@@ -188,7 +188,7 @@ def markdown(entries, commit, models):
                          f"{fmt(b['matched_height_error_68_m'])} |")
     lines += ["", "Unmatched = no partner at IoU >= 0.5 (missed, invented, or split/merged with a neighbour). "
               "The synthetic scenes' input mask misses one building and adds one false polygon on purpose "
-              "(core/synthetic_scene.py); the real scenes get the reference mask itself as input."]
+              "(core/synthetic/scene.py); the real scenes get the reference mask itself as input."]
     sized = [e for e in entries if e.get("tile_size_m")]
     if sized:
         stage_names = list(dict.fromkeys(r["name"] for e in sized for r in e["stages"]))

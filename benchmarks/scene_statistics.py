@@ -27,8 +27,8 @@ if not (REPO / ".build" / "plugins" / "roofrecon").exists():
     (REPO / ".build" / "plugins").mkdir(parents=True, exist_ok=True)
     (REPO / ".build" / "plugins" / "roofrecon").symlink_to(REPO, target_is_directory=True)
 
-from roofrecon.core.satellite_noise import degrade_to_satellite  # noqa: E402
-from roofrecon.core.synthetic_scene import generate_scene  # noqa: E402
+from roofrecon.core.synthetic.satellite_noise import degrade_to_satellite  # noqa: E402
+from roofrecon.core.synthetic.scene import generate_scene  # noqa: E402
 
 REAL = {"density_per_m2": 3.8, "empty_1m": 0.03, "empty_05m": 0.19,
         "spread_median_m": 0.26, "spread_p90_m": 0.43}
@@ -87,7 +87,7 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true", help="150 m scenes instead of 300 m")
     args = ap.parse_args()
     size = 150.0 if args.quick else 300.0
-    from roofrecon.core.synthetic_scene import SCENE_ORIGIN
+    from roofrecon.core.synthetic.scene import SCENE_ORIGIN
 
     rows = {"real Pleiades (README)": dict(REAL)}
     timings = {}
@@ -99,7 +99,7 @@ def main() -> None:
             scene.cloud.xyz, size * size, tile_corners(size, SCENE_ORIGIN))
     ign = sorted((SHARED / "ign_lidarhd_rgb").glob("*.laz"))
     if ign:
-        from roofrecon.core.point_cloud_io import read_point_cloud
+        from roofrecon.core.io.point_cloud_io import read_point_cloud
 
         cloud = read_point_cloud(str(ign[0]))
         footprint = cloud.xyz[:, :2]

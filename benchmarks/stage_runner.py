@@ -132,12 +132,12 @@ class PipelineResult:
 
 def prepare_points(log: StageLog, cloud, mask, cell_size_m: float, seed: int):
     """Stages 1-3: DTM, building points and clusters, smoothing and hole filling."""
-    ground_filter = core_function("ground_filter", "ground_filter")
-    dtm_from_ground = core_function("ground_filter", "dtm_from_ground")
+    ground_filter = core_function("preparation.ground_filter", "ground_filter")
+    dtm_from_ground = core_function("preparation.ground_filter", "dtm_from_ground")
     xyz = cloud.xyz
     ground = log.run("1 ground filter (CSF)", ground_filter, xyz)
     if ground is not None and mask is not None:
-        ground = core_function("ground_filter", "ground_outside_buildings")(xyz, ground, mask)
+        ground = core_function("preparation.ground_filter", "ground_outside_buildings")(xyz, ground, mask)
     dtm = None
     if ground is not None:
         xy = xyz[:, :2]
@@ -145,16 +145,16 @@ def prepare_points(log: StageLog, cloud, mask, cell_size_m: float, seed: int):
         dtm = log.run("1 DTM from ground", dtm_from_ground, xyz[ground], bounds, cell_size_m, cloud.crs_wkt)
     else:
         log.run("1 DTM from ground", dtm_from_ground, needs_ok=False)
-    extract = core_function("building_extraction", "extract_building_points")
+    extract = core_function("preparation.extraction", "extract_building_points")
     found = log.run("3 building points + clusters", extract, cloud, dtm, mask, needs_ok=dtm is not None)
     if found is None:
         return dtm, None, None, None
     index = np.flatnonzero(found.cluster_id >= 0)
     cid = found.cluster_id[index]
     bxyz = xyz[index]
-    mls = core_function("preprocessing", "moving_least_squares")
-    median = core_function("preprocessing", "median_filter_heights")
-    fill = core_function("preprocessing", "fill_holes")
+    mls = core_function("preparation.smoothing", "moving_least_squares")
+    median = core_function("preparation.smoothing", "median_filter_heights")
+    fill = core_function("preparation.smoothing", "fill_holes")
     smoothed = log.run("2 moving least squares", mls, bxyz, cluster_id=cid)
     bxyz = smoothed if smoothed is not None else bxyz
     filtered = log.run("2 median filter", median, bxyz, cluster_id=cid)
@@ -205,16 +205,16 @@ def run_pipeline(cloud, mask, seed: int, roof_models: Optional[dict] = None,
         out.shape_source = "classifier"
         out.roof_shape = roof_shape[:n_orig]
 
-    fit = core_function("roof_primitives", "fit_roof_primitives")
-    adapt = core_function("roof_noise", "parameters_for_cloud")
+    fit = core_function("primitives.fitting", "fit_roof_primitives")
+    adapt = core_function("primitives.noise_level", "parameters_for_cloud")
     kwargs = {}
     if adapt is not None and fit is not None:  # as "Fit roof primitives" does by default
-        kwargs["params"], noise = adapt(core_function("ransac_parameters", "RansacParameters")(), pxyz, pcid,
+        kwargs["params"], noise = adapt(core_function("primitives.parameters", "RansacParameters")(), pxyz, pcid,
                                         roof_shape, seed)
         log.note(f"roof noise {noise:.3f} m: inlier threshold {kwargs['params'].distance_threshold_m:.2f} m")
     fitted = log.run("6 primitives (hierarchical RANSAC)", fit, pxyz, pcid, roof_shape, prgb, seed=seed, **kwargs)
-    build = core_function("building_model", "build_building_models")
-    triangles_of = core_function("building_model", "model_triangles")
+    build = core_function("models.building_model", "build_building_models")
+    triangles_of = core_function("models.building_model", "model_triangles")
     if fitted is None or dtm is None:
         log.run("7-8 boundaries, topology, models", build, needs_ok=False)
         return out

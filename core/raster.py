@@ -9,7 +9,7 @@ import numpy as np
 from affine import Affine
 
 from .errors import RoofReconError
-from .files import atomic_output
+from .io.files import atomic_output
 
 
 @dataclass

@@ -83,10 +83,10 @@ class BuildModelsAlgorithm(common.RoofReconAlgorithm):
             OBJ, self.tr("OBJ file"), "Wavefront OBJ (*.obj)", optional=True, createByDefault=False))
 
     def processAlgorithm(self, parameters, context, feedback):
-        from ..core.building_model import build_building_models
-        from ..core.model_export import model_attributes, solid_multipolygon, write_cityjson, write_obj
+        from ..core.models.building_model import build_building_models
+        from ..core.io.model_export import model_attributes, solid_multipolygon, write_cityjson, write_obj
         from ..core.point_cloud import CLUSTER_ID, PRIMITIVE_ID, ROOF_SHAPES
-        from ..core.primitive_records import primitive_record
+        from ..core.primitives.records import primitive_record
 
         cloud = common.read_points(self, parameters, context)
         if CLUSTER_ID not in cloud.extra or PRIMITIVE_ID not in cloud.extra:
@@ -145,7 +145,7 @@ class BuildModelsAlgorithm(common.RoofReconAlgorithm):
 
         from qgis.core import QgsCoordinateTransform
 
-        from ..core.building_model import outlines_by_building
+        from ..core.models.building_model import outlines_by_building
         from ..core.point_cloud import CLUSTER_ID
 
         source = self.parameterAsSource(parameters, OUTLINES, context) if parameters.get(OUTLINES) else None
@@ -169,7 +169,7 @@ class BuildModelsAlgorithm(common.RoofReconAlgorithm):
     def primitives(self, parameters, context, cloud, feedback):
         """Primitives from the PRIMITIVES layer, refitted to the points where none is given."""
         from ..core.point_cloud import CLUSTER_ID, PRIMITIVE_ID, ROOF_SHAPE
-        from ..core.primitive_records import primitive_from_record, refit_primitives
+        from ..core.primitives.records import primitive_from_record, refit_primitives
 
         found = {}
         source = self.parameterAsSource(parameters, common.PRIMITIVES, context) \

@@ -28,7 +28,7 @@ from qgis.PyQt.QtGui import QIcon
 
 from ..core.errors import Canceled, RoofReconError
 from ..core.point_cloud import PointCloud
-from ..core.point_cloud_io import read_point_cloud, write_point_cloud
+from ..core.io.point_cloud_io import read_point_cloud, write_point_cloud
 from ..core.progress import Progress
 from ..core.raster import Raster, read_raster, write_raster
 from ..qgis_compat import FIELD_DOUBLE, FIELD_INT, FIELD_STRING, FILE_BEHAVIOR_FILE, PARAMETER_ADVANCED

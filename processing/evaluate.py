@@ -19,9 +19,9 @@ from qgis.core import (
 
 from . import common
 from .rasterize_models import ID_FIELD, rasterize_layer, resample_to_grid
-from ..core.evaluation import evaluate_reconstruction
-from ..core.evaluation_report import write_evaluation_report
-from ..core.files import atomic_output
+from ..core.evaluation.metrics import evaluate_reconstruction
+from ..core.evaluation.report import write_evaluation_report
+from ..core.io.files import atomic_output
 from ..core.raster import Raster
 from ..qgis_compat import SOURCE_VECTOR, SOURCE_VECTOR_POLYGON, WKB_NOGEOMETRY
 

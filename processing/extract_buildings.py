@@ -13,8 +13,8 @@ from qgis.core import (
 )
 
 from . import common
-from ..core.building_extraction import extract_building_points
-from ..core.building_points import cluster_footprints
+from ..core.preparation.extraction import extract_building_points
+from ..core.preparation.building_points import cluster_footprints
 from ..core.point_cloud import CLASS_BUILDING, CLASS_UNCLASSIFIED, CLUSTER_ID
 from ..qgis_compat import WKB_POLYGON
 

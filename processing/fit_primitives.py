@@ -20,10 +20,10 @@ except ImportError:  # scipy < 1.8 names it only here
 
 from . import common
 from ..core.point_cloud import CLUSTER_ID, PRIMITIVE_ID, ROOF_SHAPE, ROOF_SHAPES
-from ..core.primitive_records import primitive_record
-from ..core.ransac_parameters import RansacParameters
-from ..core.roof_noise import parameters_for_cloud
-from ..core.roof_primitives import METHODS, fit_roof_primitives
+from ..core.primitives.records import primitive_record
+from ..core.primitives.parameters import RansacParameters
+from ..core.primitives.noise_level import parameters_for_cloud
+from ..core.primitives.fitting import METHODS, fit_roof_primitives
 from ..qgis_compat import WKB_POLYGON
 
 METHOD = "METHOD"

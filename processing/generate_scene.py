@@ -54,7 +54,7 @@ class GenerateSceneAlgorithm(common.RoofReconAlgorithm):
         self.addOutput(QgsProcessingOutputVectorLayer("TRUTH_BUILDINGS", self.tr("Reference buildings")))
 
     def processAlgorithm(self, parameters, context, feedback):
-        from ..core.synthetic_scene import generate_scene, write_scene
+        from ..core.synthetic.scene import generate_scene, write_scene
 
         folder = self.parameterAsString(parameters, self.OUTPUT_FOLDER, context)
         os.makedirs(folder, exist_ok=True)

@@ -11,7 +11,7 @@ from qgis.core import (
 )
 
 from . import common
-from ..core.ground_filter import dtm_from_ground, ground_filter, ground_outside_buildings
+from ..core.preparation.ground_filter import dtm_from_ground, ground_filter, ground_outside_buildings
 from ..core.point_cloud import CLASS_GROUND, CLASS_UNCLASSIFIED
 
 CLOTH_RESOLUTION = "CLOTH_RESOLUTION"

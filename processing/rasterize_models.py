@@ -17,7 +17,7 @@ from qgis.core import (
 
 from . import common
 from ..core.raster import Raster
-from ..core.rasterize_models import NO_BUILDING, rasterize_models, triangulate_faces
+from ..core.evaluation.rasterize import NO_BUILDING, rasterize_models, triangulate_faces
 from ..qgis_compat import SOURCE_VECTOR_POLYGON, solid_patches
 
 ID_FIELD = "ID_FIELD"

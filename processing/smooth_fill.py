@@ -7,7 +7,7 @@ from scipy.spatial import cKDTree
 
 from . import common
 from ..core.point_cloud import CLASS_BUILDING, CLUSTER_ID, PointCloud
-from ..core.preprocessing import fill_holes, median_filter_heights, moving_least_squares
+from ..core.preparation.smoothing import fill_holes, median_filter_heights, moving_least_squares
 
 RADIUS = "RADIUS"
 ORDER = "ORDER"

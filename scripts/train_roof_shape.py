@@ -29,7 +29,7 @@ def _import_plugin():
 def scene_flat_patches(n_scenes: int):
     """Flat buildings of generated scenes with seeds 1000.. (the benchmark holds out seeds 0-99)."""
     from roofrecon.core.roof_shape.synthesis import flat_roof_patches
-    from roofrecon.core.synthetic_scene import TRUTH_BUILDING_ID, TRUTH_ROOF_SHAPE, generate_scene
+    from roofrecon.core.synthetic.scene import TRUTH_BUILDING_ID, TRUTH_ROOF_SHAPE, generate_scene
 
     patches = []
     for seed in range(1000, 1000 + n_scenes):

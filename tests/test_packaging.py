@@ -29,7 +29,7 @@ def test_zip_holds_the_plugin_without_tests_or_dev_files():
     names = zipfile.ZipFile(REPO / out).namelist()
     assert all(n.startswith("roofrecon/") for n in names)
     for required in ("roofrecon/metadata.txt", "roofrecon/__init__.py", "roofrecon/plugin.py",
-                     "roofrecon/LICENSE", "roofrecon/processing/provider.py", "roofrecon/core/point_cloud_io.py",
+                     "roofrecon/LICENSE", "roofrecon/processing/provider.py", "roofrecon/core/io/point_cloud_io.py",
                      "roofrecon/i18n/roofrecon_fr.qm"):
         assert required in names, required
     for n in names:

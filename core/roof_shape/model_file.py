@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 from typing import Any, Dict, Optional
 
 from ..errors import RoofReconError
-from ..files import atomic_output
+from ..io.files import atomic_output
 from ..point_cloud import ROOF_SHAPES
 from . import features as F
 

@@ -23,7 +23,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from ..errors import RoofReconError
-from ..satellite_noise import StereoArtefacts, satellite_artefacts
+from ..synthetic.satellite_noise import StereoArtefacts, satellite_artefacts
 from .features import THINNING_TRAINING_CELLS_M, thin_to_density
 
 FLAT, SLOPED, CYLINDRICAL, SPHERICAL = 0, 1, 2, 3

@@ -45,8 +45,8 @@ def test_points_under_a_higher_roof_of_their_building_are_told_apart():
 
 def test_st_barth_lidar_faces_fit_the_roof_seen_from_above(shared_data):
     # hip roofs whose ridge lines end in steps at their feet, and roofs stepping into each other
-    from roofrecon.core.point_cloud_io import read_point_cloud
-    from roofrecon.core.roof_primitives import fit_roof_primitives
+    from roofrecon.core.io.point_cloud_io import read_point_cloud
+    from roofrecon.core.primitives.fitting import fit_roof_primitives
 
     laz = bench_models.LIDAR[1][1]
     cloud = read_point_cloud(str(shared_data / laz), require_crs=False)

@@ -18,7 +18,7 @@ def _load(name):
 
 
 def test_reasons_are_tallied_without_their_numbers():
-    from roofrecon.core.building_model import BuildingModel
+    from roofrecon.core.models.building_model import BuildingModel
 
     _load("bench_models")
     robustness = _load("bench_model_robustness")
@@ -32,7 +32,7 @@ def test_reasons_are_tallied_without_their_numbers():
 
 
 def test_every_building_of_a_small_scene_is_counted_once_per_run():
-    from roofrecon.core.synthetic_scene import generate_scene
+    from roofrecon.core.synthetic.scene import generate_scene
 
     _load("bench_models")
     robustness = _load("bench_model_robustness")

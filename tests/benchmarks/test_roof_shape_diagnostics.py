@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from roofrecon.core.ransac_parameters import RansacParameters
+from roofrecon.core.primitives.parameters import RansacParameters
 
 _BENCH = Path(__file__).resolve().parents[2] / "benchmarks"
 sys.path.insert(0, str(_BENCH))  # it imports bench_ransac beside it

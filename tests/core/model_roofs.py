@@ -10,7 +10,7 @@ import numpy as np
 from affine import Affine
 from shapely.geometry import Point, Polygon, box
 
-from roofrecon.core.primitives import CYLINDER, PLANE, SPHERE, RoofPrimitive, plane_slope_azimuth
+from roofrecon.core.primitives.types import CYLINDER, PLANE, SPHERE, RoofPrimitive, plane_slope_azimuth
 from roofrecon.core.raster import Raster
 
 GROUND_Z = 10.0

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 from shapely.geometry import Polygon, box
 
-from roofrecon.core.building_model import build_building_models, model_triangles, solid_is_closed
-from roofrecon.core.building_solid import ROOF, WALL, solid_problems, solid_volume_m3
+from roofrecon.core.models.building_model import build_building_models, model_triangles, solid_is_closed
+from roofrecon.core.models.building_solid import ROOF, WALL, solid_problems, solid_volume_m3
 from roofrecon.core.errors import RoofReconError
 
 
@@ -62,7 +62,7 @@ def test_gable_volume_matches_its_geometry(built):
     # Volume of the true gable clipped to the reconstructed footprint, integrated on a fine grid.
     xmin, ymin, xmax, ymax = fp.bounds
     g = np.mgrid[xmin:xmax:0.05, ymin:ymax:0.05].reshape(2, -1).T
-    from roofrecon.core.polygon_triangulation import points_in_rings
+    from roofrecon.core.models.triangulation import points_in_rings
     g = g[points_in_rings(g, [np.asarray(fp.exterior.coords)[:-1]])]
     t = np.tan(np.radians(30))
     z = 16 + t * np.minimum(g[:, 1], 8 - g[:, 1])
@@ -119,7 +119,7 @@ def test_input_checks():
 
 
 def test_solid_problems_sees_a_flipped_or_open_solid(built):
-    from roofrecon.core.building_solid import Surface
+    from roofrecon.core.models.building_solid import Surface
     surfaces = built[5][0].surfaces["2.2"]
     flipped = [Surface(s.semantic, s.ring[::-1], [h[::-1] for h in s.holes]) for s in surfaces]
     assert solid_problems(flipped) == ["faces point inwards"]
@@ -129,8 +129,8 @@ def test_solid_problems_sees_a_flipped_or_open_solid(built):
 def test_alternating_heights_around_a_vertex_still_give_a_manifold_solid():
     from shapely.geometry import box
 
-    from roofrecon.core.building_solid import partition_solid
-    from roofrecon.core.plan_partition import partition_from_polygons
+    from roofrecon.core.models.building_solid import partition_solid
+    from roofrecon.core.models.plan_partition import partition_from_polygons
 
     # Four squares meeting at (5, 5), heights alternating like a chessboard.
     squares = [box(0, 0, 5, 5), box(5, 0, 10, 5), box(5, 5, 10, 10), box(0, 5, 5, 10)]
@@ -142,8 +142,8 @@ def test_alternating_heights_around_a_vertex_still_give_a_manifold_solid():
 
 
 def _closed_solid_of(polygons, zs):
-    from roofrecon.core.building_solid import partition_solid
-    from roofrecon.core.plan_partition import partition_from_polygons
+    from roofrecon.core.models.building_solid import partition_solid
+    from roofrecon.core.models.plan_partition import partition_from_polygons
 
     part = partition_from_polygons(polygons, list(range(len(polygons))))
     heights = [lambda xy, z=z: np.full(len(xy), z) for z in zs]
@@ -197,8 +197,8 @@ def test_vertices_a_few_micrometres_apart_are_one_vertex_of_the_partition():
 def test_a_curved_roof_rising_steeply_at_a_shared_corner_still_gives_a_closed_solid():
     from shapely.geometry import box
 
-    from roofrecon.core.building_solid import partition_solid
-    from roofrecon.core.plan_partition import partition_from_polygons
+    from roofrecon.core.models.building_solid import partition_solid
+    from roofrecon.core.models.plan_partition import partition_from_polygons
 
     # Beside a flat roof at 5 m, a curved one under it along their shared edge that jumps above it
     # 5 um before the corner (5, 4), as a sphere extended past its rim did (synthetic scene 6, raw
@@ -220,8 +220,8 @@ def test_a_curved_roof_rising_steeply_at_a_shared_corner_still_gives_a_closed_so
 
 
 def test_curved_roofs_are_extended_past_their_rim_without_a_jump():
-    from roofrecon.core.building_model import primitive_height
-    from roofrecon.core.primitives import CYLINDER, SPHERE, RoofPrimitive
+    from roofrecon.core.models.building_model import primitive_height
+    from roofrecon.core.primitives.types import CYLINDER, SPHERE, RoofPrimitive
 
     sphere = RoofPrimitive(0, 0, SPHERE, 3, {"center": np.array([0.0, 0.0, 10.0]), "radius": 5.0}, 100, 0.05)
     cylinder = RoofPrimitive(1, 0, CYLINDER, 2, {"axis_point": np.array([0.0, 0.0, 10.0]),
@@ -249,7 +249,7 @@ def test_cancel_stops_the_run():
 def test_given_outlines_become_the_footprints():
     from shapely.geometry import box
 
-    from roofrecon.core.building_model import outlines_by_building
+    from roofrecon.core.models.building_model import outlines_by_building
 
     xyz, cid, pid, prims, _ = mr.scene(names=("gable", "hip"))
     outlines = [box(-0.2, -0.2, 12.2, 8.2), box(25.0, 0.0, 39.0, 10.0), box(100, 100, 108, 106)]
@@ -266,7 +266,7 @@ def test_given_outlines_become_the_footprints():
 def test_newell_normal_of_a_sliver_at_map_coordinates_is_its_own():
     """A sliver roof triangle (three almost collinear vertices, as ear clipping leaves on a straight
     edge) at UTM coordinates: the normal stays perpendicular to its edges (it was rounding noise)."""
-    from roofrecon.core.building_solid import newell_normal
+    from roofrecon.core.models.building_solid import newell_normal
 
     tri = np.array([[478231.99419798306, 3638021.7304546605, 131.47098686617625],  # from a generated scene
                     [478231.99419798306, 3638024.9909243714, 130.5645163022354],
@@ -281,7 +281,7 @@ def test_newell_normal_of_a_sliver_at_map_coordinates_is_its_own():
 
 def test_roof_face_areas_are_those_of_their_triangles(built):
     """Face areas come from the surfaces' Newell vectors (holes subtracting), not a triangulation."""
-    from roofrecon.core.building_solid import Surface, surface_triangles, surfaces_area_m2
+    from roofrecon.core.models.building_solid import Surface, surface_triangles, surfaces_area_m2
 
     def triangulated(surfaces):
         tri = np.concatenate([surface_triangles(s) for s in surfaces])
@@ -322,7 +322,7 @@ def test_a_courtyard_needs_the_ground_seen_in_it():
 def test_points_of_no_building_in_a_box_are_those_a_plain_mask_finds():
     """The grid-bucketed look-up gives exactly the points of no building inside a building's box,
     edges included, also at the far edge of the cloud and when the cloud spans more cells than fit."""
-    from roofrecon.core.building_model import points_by_building, points_of_no_building
+    from roofrecon.core.models.building_model import points_by_building, points_of_no_building
 
     rng = np.random.default_rng(5)
     xy = np.round(rng.uniform(0.0, 3000.0, (20000, 2)), 1) + [478000.0, 3638000.0]   # rounded: points on box edges
@@ -347,8 +347,8 @@ def test_points_of_no_building_in_a_box_are_those_a_plain_mask_finds():
 @pytest.mark.parametrize("footprint", [box(0, 0, 12, 8), Polygon([(0, 0), (12, 0), (12, 8), (0, 8)],
                                                                   [[(3, 3), (5, 3), (5, 5), (3, 5)]])])
 def test_level_footprint_is_extruded_as_the_general_solid_would_build_it(footprint, monkeypatch):
-    from roofrecon.core import building_solid
-    from roofrecon.core.plan_partition import partition_from_polygons
+    from roofrecon.core.models import building_solid
+    from roofrecon.core.models.plan_partition import partition_from_polygons
 
     part = partition_from_polygons([footprint], [0])
     heights = [lambda xy: np.full(len(xy), 7.5)]

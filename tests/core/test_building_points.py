@@ -9,9 +9,9 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
-from roofrecon.core import building_points as bp
-from roofrecon.core import mask_refinement
-from roofrecon.core.building_points import (building_points, cluster_footprints, derive_building_mask,
+from roofrecon.core.preparation import building_points as bp
+from roofrecon.core.preparation import mask_refinement
+from roofrecon.core.preparation.building_points import (building_points, cluster_footprints, derive_building_mask,
                                             euclidean_clusters)
 from roofrecon.core.errors import Canceled, RoofReconError
 from roofrecon.core.point_cloud import PointCloud
@@ -149,7 +149,7 @@ def test_footprints_follow_an_l_shaped_building():
 
 
 def test_synthetic_scene_with_truth_mask():
-    synthetic_scene = pytest.importorskip("roofrecon.core.synthetic_scene")
+    synthetic_scene = pytest.importorskip("roofrecon.core.synthetic.scene")
     scene = synthetic_scene.generate_scene(seed=2, size_m=100.0)
     truth = scene.cloud.dimension("truth_building_id") >= 0 if "truth_building_id" in scene.cloud.extra else None
     selected = building_points(scene.cloud.xyz, scene.truth_dtm, scene.truth_mask, crs_wkt=scene.crs_wkt)
@@ -281,7 +281,7 @@ def test_a_tree_crown_on_a_mapped_building_is_dropped_but_not_the_roof_or_a_gree
 
 
 def test_the_stage_chain_aligns_the_mask_adds_the_missed_house_and_derives_a_mask_without_one():
-    from roofrecon.core.building_extraction import extract_building_points
+    from roofrecon.core.preparation.extraction import extract_building_points
 
     xyz, n_ground, n_a, n_b = _houses_on_bare_ground()
     cloud = PointCloud(xyz, np.full((len(xyz), 3), 0.5, np.float32), crs_wkt=UTM31)

@@ -7,10 +7,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from roofrecon.core.curved_ransac import curved_ransac
+from roofrecon.core.primitives.curved_ransac import curved_ransac
 from roofrecon.core.neighbourhood import estimate_normals
-from roofrecon.core.ransac_parameters import RansacParameters
-from roofrecon.core.roof_primitives import fit_roof_primitives
+from roofrecon.core.primitives.parameters import RansacParameters
+from roofrecon.core.primitives.fitting import fit_roof_primitives
 
 _spec = importlib.util.spec_from_file_location("known_roofs", Path(__file__).with_name("known_roofs.py"))
 KR = importlib.util.module_from_spec(_spec)
@@ -118,7 +118,7 @@ def test_a_barely_bent_roof_is_a_plane_not_a_vault():
 
 
 def test_a_domes_smeared_base_is_part_of_the_dome_and_two_vaults_stay_two():
-    from roofrecon.core.curved_ransac import same_roof
+    from roofrecon.core.primitives.curved_ransac import same_roof
 
     dome_model = (np.array([0.0, 0.0, 3.0]), 2.6)
     # smoothing drags a small dome's rim down the walls, and a lower sphere of about the same centre fits it
@@ -154,7 +154,7 @@ def test_every_bay_of_a_shed_of_six_vaults_is_a_cylinder():
         assert ids[np.argmax(counts)] in cylinders and counts.max() > 0.8 * np.sum(bay == i)
     # and the shed is a closed LoD2.2 solid under six vaults (it was an LoD1.2 block)
     from affine import Affine
-    from roofrecon.core.building_model import build_building_models, solid_is_closed
+    from roofrecon.core.models.building_model import build_building_models, solid_is_closed
     from roofrecon.core.raster import Raster
 
     dtm = Raster(np.full((80, 60), OFFSET[2], np.float32), Affine(1.0, 0, OFFSET[0] - 20, 0, -1.0, OFFSET[1] + 60))
@@ -182,7 +182,7 @@ def test_a_clean_hip_roof_taken_for_a_dome_is_fitted_with_planes():
 
 @pytest.mark.parametrize("noise", [0.02, 0.3])
 def test_planes_explain_a_hip_better_than_a_sphere_but_not_a_dome(noise):
-    from roofrecon.core.roof_primitives import planes_explain_better
+    from roofrecon.core.primitives.fitting import planes_explain_better
 
     params = RansacParameters(**LIDAR) if noise < 0.1 else RansacParameters()
     roof = dome(4, noise=noise)

@@ -1,4 +1,4 @@
-"""Metrics of core/evaluation.py on hand-made rasters; every expected value is worked out here."""
+"""Metrics of core/evaluation/metrics.py on hand-made rasters; every expected value is worked out here."""
 from __future__ import annotations
 
 import json
@@ -7,13 +7,13 @@ import numpy as np
 import pytest
 
 from roofrecon.core.errors import RoofReconError
-from roofrecon.core.evaluation import (
+from roofrecon.core.evaluation.metrics import (
     evaluate_reconstruction,
     building_shape_accuracy,
     group_percentile,
     roof_shape_accuracy,
 )
-from roofrecon.core.evaluation_alignment import align_test_to_reference, shift_grid
+from roofrecon.core.evaluation.alignment import align_test_to_reference, shift_grid
 
 CELL = 0.5
 AREA = CELL * CELL
@@ -223,7 +223,7 @@ def test_scores_as_dict_is_json_and_grid_mismatch_is_refused():
 
 def test_synthetic_truth_against_itself_and_shifted():
     """CORE3D-style sanity figure on the generator's own truth rasters."""
-    synthetic_scene = pytest.importorskip("roofrecon.core.synthetic_scene")
+    synthetic_scene = pytest.importorskip("roofrecon.core.synthetic.scene")
     scene = synthetic_scene.generate_scene(seed=3, size_m=40.0)
     dsm, dtm = scene.truth_dsm.array, scene.truth_dtm.array
     mask = scene.truth_mask.array > 0

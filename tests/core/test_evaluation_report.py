@@ -6,8 +6,8 @@ import re
 
 import numpy as np
 
-from roofrecon.core.evaluation import evaluate_reconstruction
-from roofrecon.core.evaluation_report import write_evaluation_report
+from roofrecon.core.evaluation.metrics import evaluate_reconstruction
+from roofrecon.core.evaluation.report import write_evaluation_report
 
 
 def test_report_embeds_all_plots_and_the_scores(tmp_path):

@@ -4,9 +4,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from roofrecon.core import ground_filter as gf
+from roofrecon.core.preparation import ground_filter as gf
 from roofrecon.core.errors import Canceled, RoofReconError
-from roofrecon.core.ground_filter import dtm_from_ground, fill_voids, ground_filter
+from roofrecon.core.preparation.ground_filter import dtm_from_ground, fill_voids, ground_filter
 from roofrecon.core.progress import Progress
 
 ORIGIN = np.array([500000.0, 4000000.0])
@@ -111,7 +111,7 @@ def test_cloth_simulation_prints_nothing_on_stdout():
     from pathlib import Path
 
     plugins = Path(__file__).resolve().parents[2] / ".build" / "plugins"
-    code = ("import numpy as np; from roofrecon.core.ground_filter import ground_filter; "
+    code = ("import numpy as np; from roofrecon.core.preparation.ground_filter import ground_filter; "
             "rng = np.random.default_rng(0); xyz = np.c_[rng.uniform(0, 50, (5000, 2)), rng.normal(0, .1, 5000)]; "
             "print('ground', int(ground_filter(xyz).sum()))")
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120,
@@ -121,7 +121,7 @@ def test_cloth_simulation_prints_nothing_on_stdout():
 
 
 def test_ground_inside_the_building_mask_stays_out_of_the_dtm():
-    from roofrecon.core.ground_filter import ground_outside_buildings
+    from roofrecon.core.preparation.ground_filter import ground_outside_buildings
     from roofrecon.core.raster import Raster, grid_for_bounds
 
     # A low roof on a hillside taken for ground (as the cloth does when a house's uphill side is at
@@ -151,7 +151,7 @@ def test_ground_inside_the_building_mask_stays_out_of_the_dtm():
 
 
 def test_roof_edges_smeared_into_the_ground_do_not_lift_the_terrain_under_a_building():
-    from roofrecon.core.ground_filter import ground_outside_buildings
+    from roofrecon.core.preparation.ground_filter import ground_outside_buildings
     from roofrecon.core.raster import Raster, grid_for_bounds
 
     # Stereo matching drags a roof's edge down into the ground beside it: the "ground" within 1.5 m
@@ -181,7 +181,7 @@ def test_roof_edges_smeared_into_the_ground_do_not_lift_the_terrain_under_a_buil
 def test_a_mask_far_larger_than_the_cloud_gives_the_same_ground():
     from affine import Affine
 
-    from roofrecon.core.ground_filter import ground_outside_buildings
+    from roofrecon.core.preparation.ground_filter import ground_outside_buildings
     from roofrecon.core.raster import Raster, grid_for_bounds
 
     # A city-wide mask around a small tile: only its window under the points is worked on, and the

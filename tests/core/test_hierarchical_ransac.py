@@ -8,14 +8,14 @@ import numpy as np
 import pytest
 
 from roofrecon.core.errors import Canceled, RoofReconError
-from roofrecon.core.hierarchical_ransac import hierarchical_ransac, median_height_pooling, point_pyramid
-from roofrecon.core.multicue_ransac import fit_plane_svd, multicue_weights, score_hypotheses
-from roofrecon.core.preprocessing import median_filter_heights, moving_least_squares
+from roofrecon.core.primitives.hierarchical_ransac import hierarchical_ransac, median_height_pooling, point_pyramid
+from roofrecon.core.primitives.multicue_ransac import fit_plane_svd, multicue_weights, score_hypotheses
+from roofrecon.core.preparation.smoothing import median_filter_heights, moving_least_squares
 from roofrecon.core.progress import Progress
-from roofrecon.core.ransac_parameters import RansacParameters
-from roofrecon.core.roof_primitives import fit_roof_primitives
-from roofrecon.core.segmentation_quality import segmentation_quality
-from roofrecon.core.synthetic_scene import generate_scene
+from roofrecon.core.primitives.parameters import RansacParameters
+from roofrecon.core.primitives.fitting import fit_roof_primitives
+from roofrecon.core.evaluation.segmentation_quality import segmentation_quality
+from roofrecon.core.synthetic.scene import generate_scene
 
 
 def _known_roofs():
@@ -236,7 +236,7 @@ def test_small_hip_and_gable_roofs_get_all_their_faces():
 
 
 def test_refit_of_all_planes_at_once_matches_per_plane_fits():
-    from roofrecon.core.plane_cleanup import refit_all
+    from roofrecon.core.primitives.plane_cleanup import refit_all
 
     rng = np.random.default_rng(3)
     normals = np.array([[0.0, 0.5, 0.866], [0.0, 0.0, 1.0], [0.4, 0.0, 0.9165]])
@@ -267,7 +267,7 @@ def test_a_small_flat_roof_with_drooping_eaves_is_one_flat_plane():
 
 
 def test_connected_component_check_of_all_planes_at_once_matches_plane_by_plane():
-    from roofrecon.core.plane_cleanup import _split_disconnected_per_plane, split_disconnected
+    from roofrecon.core.primitives.plane_cleanup import _split_disconnected_per_plane, split_disconnected
 
     rng = np.random.default_rng(5)
     for _ in range(30):
@@ -285,7 +285,7 @@ def test_connected_component_check_of_all_planes_at_once_matches_plane_by_plane(
 
 
 def test_a_face_the_smoothing_bent_is_merged_back_but_not_with_its_hip_neighbour():
-    from roofrecon.core.plane_cleanup import merge_coplanar_planes, plan_neighbours
+    from roofrecon.core.primitives.plane_cleanup import merge_coplanar_planes, plan_neighbours
 
     # smoothing flattens a small face at its ridge and steepens it at its eave: RANSAC takes it for
     # two planes 18 deg apart falling the same way; the hip face beside it falls another way
@@ -305,7 +305,7 @@ def test_a_face_the_smoothing_bent_is_merged_back_but_not_with_its_hip_neighbour
 
 
 def test_pieces_of_one_face_fall_the_same_way_within_45_degrees_hip_faces_do_not():
-    from roofrecon.core.plane_cleanup import same_fall
+    from roofrecon.core.primitives.plane_cleanup import same_fall
 
     def normal(slope_deg, azimuth_deg):
         s, a = np.radians(slope_deg), np.radians(azimuth_deg)
@@ -319,7 +319,7 @@ def test_pieces_of_one_face_fall_the_same_way_within_45_degrees_hip_faces_do_not
 
 def _counting(monkeypatch, name):
     """Wrap a function of multicue_ransac so that its calls (and the hypotheses it draws) are counted."""
-    from roofrecon.core import multicue_ransac
+    from roofrecon.core.primitives import multicue_ransac
 
     calls = []
     inner = getattr(multicue_ransac, name)
@@ -333,7 +333,7 @@ def _counting(monkeypatch, name):
 
 
 def test_a_search_without_a_large_enough_plane_stops_once_one_would_have_been_drawn(monkeypatch):
-    from roofrecon.core.multicue_ransac import best_plane_hypothesis
+    from roofrecon.core.primitives.multicue_ransac import best_plane_hypothesis
 
     # scattered points hold no plane: the search runs to its cap unless it knows the smallest
     # plane it could accept (a third of the points), which it would have drawn within one batch
@@ -349,7 +349,7 @@ def test_a_search_without_a_large_enough_plane_stops_once_one_would_have_been_dr
 
 
 def test_levels_below_the_top_give_up_at_their_first_rejected_candidate(monkeypatch):
-    from roofrecon.core.multicue_ransac import extract_planes
+    from roofrecon.core.primitives.multicue_ransac import extract_planes
 
     # every candidate on scattered points is rejected (its inliers are no 40-point roof)
     xyz = np.random.default_rng(0).uniform([0, 0, 0], [20, 20, 8], (300, 3))
@@ -374,7 +374,7 @@ def test_the_top_level_and_level_0_allow_three_rejected_candidates_a_level_betwe
 
 
 def test_minimal_sets_are_a_seed_and_two_of_its_unfitted_neighbours():
-    from roofrecon.core.multicue_ransac import neighbour_table, plane_hypotheses
+    from roofrecon.core.primitives.multicue_ransac import neighbour_table, plane_hypotheses
 
     rng = np.random.default_rng(3)
     xyz = np.column_stack([rng.uniform(0, 10, (500, 2)), rng.normal(0, 0.1, 500)])

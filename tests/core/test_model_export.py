@@ -9,8 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from roofrecon.core.building_model import build_building_models
-from roofrecon.core.model_export import (cityjson_document, epsg_of, solid_multipolygon, validate_cityjson,
+from roofrecon.core.models.building_model import build_building_models
+from roofrecon.core.io.model_export import (cityjson_document, epsg_of, solid_multipolygon, validate_cityjson,
                                          write_cityjson, write_obj)
 
 
@@ -54,7 +54,7 @@ def _edges_pair_up(boundaries):
 
 
 def test_cityjson_is_valid_and_closed(models, tmp_path):
-    from roofrecon.core.building_solid import solid_problems
+    from roofrecon.core.models.building_solid import solid_problems
 
     assert all(m.status == "ok" for m in models)
     assert all(solid_problems(s) == [] for m in models for s in m.surfaces.values())  # at map offsets

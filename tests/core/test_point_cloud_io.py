@@ -7,7 +7,7 @@ from rasterio.crs import CRS
 
 from roofrecon.core.errors import RoofReconError
 from roofrecon.core.point_cloud import PointCloud
-from roofrecon.core.point_cloud_io import read_point_cloud, write_point_cloud
+from roofrecon.core.io.point_cloud_io import read_point_cloud, write_point_cloud
 
 UTM11 = CRS.from_epsg(32611).to_wkt()
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from roofrecon.core.polygon_triangulation import ear_clip, points_in_rings, signed_area, triangulate_polygon
+from roofrecon.core.models.triangulation import ear_clip, points_in_rings, signed_area, triangulate_polygon
 
 
 def _areas(pts, tris):
@@ -49,7 +49,7 @@ def test_ear_clipping_of_collinear_runs_makes_no_slivers():
 
 
 def test_holes_bridged_for_ear_clipping_even_when_touching_the_exterior():
-    from roofrecon.core.polygon_triangulation import _boundary_loops
+    from roofrecon.core.models.triangulation import _boundary_loops
 
     ext = np.array([[0, 0], [10, 0], [10, 6], [10, 10], [0, 10]], float)
     inner = np.array([[3, 3], [3, 5], [5, 5], [5, 3]], float)

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from roofrecon.core.errors import Canceled, RoofReconError
-from roofrecon.core.preprocessing import fill_holes, median_filter_heights, moving_least_squares
+from roofrecon.core.preparation.smoothing import fill_holes, median_filter_heights, moving_least_squares
 from roofrecon.core.progress import Progress
 
 X0, Y0 = 400000.0, 6000000.0

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from roofrecon.core.primitive_records import primitive_from_record, primitive_record, refit_primitives
+from roofrecon.core.primitives.records import primitive_from_record, primitive_record, refit_primitives
 
 
 def load_model_roofs():

@@ -1,13 +1,13 @@
-"""Rendering triangle soups and polygon faces to a DSM and a mask (core/rasterize_models.py)."""
+"""Rendering triangle soups and polygon faces to a DSM and a mask (core/evaluation/rasterize.py)."""
 from __future__ import annotations
 
 import numpy as np
 import pytest
 from affine import Affine
 
-from roofrecon.core import rasterize_models as rm
+from roofrecon.core.evaluation import rasterize as rm
 from roofrecon.core.errors import RoofReconError
-from roofrecon.core.evaluation import evaluate_reconstruction
+from roofrecon.core.evaluation.metrics import evaluate_reconstruction
 
 CELL = 0.5
 GRID = Affine(CELL, 0.0, 100.0, 0.0, -CELL, 220.0)   # 20 x 20 cells over x 100-110, y 210-220

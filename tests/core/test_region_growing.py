@@ -6,9 +6,9 @@ from pathlib import Path
 
 import numpy as np
 
-from roofrecon.core.region_growing import LOOSE, STRICT, RegionGrowingThresholds, region_growing
-from roofrecon.core.roof_primitives import fit_roof_primitives
-from roofrecon.core.segmentation_quality import segmentation_quality
+from roofrecon.core.primitives.region_growing import LOOSE, STRICT, RegionGrowingThresholds, region_growing
+from roofrecon.core.primitives.fitting import fit_roof_primitives
+from roofrecon.core.evaluation.segmentation_quality import segmentation_quality
 
 _spec = importlib.util.spec_from_file_location("known_roofs", Path(__file__).with_name("known_roofs.py"))
 KR = importlib.util.module_from_spec(_spec)

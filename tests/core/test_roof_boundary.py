@@ -6,7 +6,7 @@ import pytest
 from shapely.geometry import Point, Polygon
 
 from roofrecon.core.errors import RoofReconError
-from roofrecon.core.roof_boundary import (alpha_shape, dominant_direction_deg, point_spacing_m,
+from roofrecon.core.models.roof_boundary import (alpha_shape, dominant_direction_deg, point_spacing_m,
                                           regularize_outline, roof_outline)
 
 

@@ -6,10 +6,10 @@ from pathlib import Path
 
 import numpy as np
 
-from roofrecon.core.ransac_parameters import RansacParameters
-from roofrecon.core.roof_noise import (MIN_THRESHOLD_FACTOR, dominant_plane_noise_m, parameters_for_cloud,
+from roofrecon.core.primitives.parameters import RansacParameters
+from roofrecon.core.primitives.noise_level import (MIN_THRESHOLD_FACTOR, dominant_plane_noise_m, parameters_for_cloud,
                                        roof_noise_m, thresholds_for_noise)
-from roofrecon.core.roof_primitives import fit_roof_primitives
+from roofrecon.core.primitives.fitting import fit_roof_primitives
 
 
 def _known_roofs():

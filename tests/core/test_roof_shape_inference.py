@@ -6,7 +6,7 @@ import pytest
 
 pytest.importorskip("torch")
 
-from roofrecon.core.evaluation import roof_shape_accuracy  # noqa: E402
+from roofrecon.core.evaluation.metrics import roof_shape_accuracy  # noqa: E402
 from roofrecon.core.progress import Progress  # noqa: E402
 from roofrecon.core.roof_shape import load_roof_shape_model, segment_roof_shapes  # noqa: E402
 from roofrecon.core.roof_shape.inference import cluster_tiles  # noqa: E402
@@ -19,7 +19,7 @@ def model():
 
 @pytest.fixture(scope="module")
 def scene():
-    synthetic_scene = pytest.importorskip("roofrecon.core.synthetic_scene")
+    synthetic_scene = pytest.importorskip("roofrecon.core.synthetic.scene")
     scene = synthetic_scene.generate_scene(seed=0, size_m=200.0)   # seed 0: never trained on
     cloud = scene.cloud
     curved = [b.building_id for b in scene.buildings if b.roof_kind in ("vault", "dome")]
@@ -102,7 +102,7 @@ def test_same_seed_same_labels_and_bad_lengths_refused(model):
 
 
 def test_four_views_make_the_labels_invariant_to_quarter_turns(model):
-    synthetic_scene = pytest.importorskip("roofrecon.core.synthetic_scene")
+    synthetic_scene = pytest.importorskip("roofrecon.core.synthetic.scene")
     cloud = synthetic_scene.generate_scene(seed=3, size_m=150.0).cloud
     xyz, rgb, bid = cloud.xyz, cloud.rgb, cloud.extra["truth_building_id"]
     quarter = xyz[:, [1, 0, 2]] * [-1.0, 1.0, 1.0]   # turned by 90 deg about z

@@ -9,9 +9,9 @@ import pytest
 from shapely.geometry import box
 from shapely.ops import unary_union
 
-from roofrecon.core.polygon_triangulation import points_in_rings
-from roofrecon.core.roof_boundary import roof_outline
-from roofrecon.core.roof_topology import (_Grid, intersection_line, nearest_inlier_labels, plane_height_coefficients,
+from roofrecon.core.models.triangulation import points_in_rings
+from roofrecon.core.models.roof_boundary import roof_outline
+from roofrecon.core.models.roof_topology import (_Grid, intersection_line, nearest_inlier_labels, plane_height_coefficients,
                                           roof_topology)
 
 
@@ -109,7 +109,7 @@ def test_sliver_primitive_is_absorbed():
 
 
 def test_points_move_to_the_primitive_that_fits_them():
-    from roofrecon.core.roof_topology import best_fitting_labels
+    from roofrecon.core.models.roof_topology import best_fitting_labels
 
     low = mr.plane(0, 0, 10.0, 0.0, 0.0)
     high = mr.plane(1, 0, 11.0, 0.0, 0.0)

@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 
 from roofrecon.core.point_cloud import CLASS_BUILDING, CLASS_GROUND, CLASS_VEGETATION, PointCloud
-from roofrecon.core.primitives import RoofPrimitive
-from roofrecon.core.satellite_noise import degrade_to_satellite
-from roofrecon.core.synthetic_buildings import ROOF_KINDS
-from roofrecon.core.synthetic_scene import generate_scene, write_scene
+from roofrecon.core.primitives.types import RoofPrimitive
+from roofrecon.core.synthetic.satellite_noise import degrade_to_satellite
+from roofrecon.core.synthetic.buildings import ROOF_KINDS
+from roofrecon.core.synthetic.scene import generate_scene, write_scene
 
 
 @pytest.fixture(scope="module")
@@ -37,7 +37,7 @@ def test_same_seed_same_scene_other_seed_differs(scene):
 
 
 def test_default_layout_has_every_roof_kind_without_overlaps():
-    from roofrecon.core.synthetic_layout import make_layout
+    from roofrecon.core.synthetic.layout import make_layout
 
     layout = make_layout(300.0, int(round(300.0 ** 2 / 2200.0)), np.random.default_rng(0))
     assert {b.roof_kind for b in layout.buildings} == set(ROOF_KINDS)
@@ -230,7 +230,7 @@ def test_degrade_to_satellite_thins_adds_noise_keeps_attributes():
 
 
 def test_degrade_real_lidar(shared_data):
-    from roofrecon.core.point_cloud_io import read_point_cloud
+    from roofrecon.core.io.point_cloud_io import read_point_cloud
 
     cloud = read_point_cloud(str(next((shared_data / "ign_lidarhd_rgb").glob("*.laz"))))
     sat = degrade_to_satellite(cloud, seed=0)

@@ -6,7 +6,7 @@ import pytest
 from qgis.core import QgsProcessingException
 
 from roofrecon.core.point_cloud import PointCloud
-from roofrecon.core.point_cloud_io import write_point_cloud
+from roofrecon.core.io.point_cloud_io import write_point_cloud
 
 
 def _run_ground_filter(points, tmp_path, **extra):

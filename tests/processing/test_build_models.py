@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from roofrecon.core.point_cloud import PointCloud
-from roofrecon.core.point_cloud_io import write_point_cloud
+from roofrecon.core.io.point_cloud_io import write_point_cloud
 from roofrecon.core.raster import write_raster
 from roofrecon.qgis_compat import HAS_POLYHEDRAL_SURFACE, solid_patches
 
@@ -44,7 +44,7 @@ def _layer(path):
 def test_build_models_writes_solids_roofs_footprints_and_files(roofrecon_provider, inputs, tmp_path):
     import processing
 
-    from roofrecon.core.model_export import validate_cityjson
+    from roofrecon.core.io.model_export import validate_cityjson
     from roofrecon.qgis_compat import WKB_SOLID
 
     points, dtm, _ = inputs
@@ -76,7 +76,7 @@ def test_build_models_reads_the_primitives_layer(roofrecon_provider, inputs, tmp
     from qgis.core import QgsFeature, QgsField, QgsVectorLayer
     from qgis.PyQt.QtCore import QVariant
 
-    from roofrecon.core.primitive_records import primitive_record
+    from roofrecon.core.primitives.records import primitive_record
 
     points, dtm, prims = inputs
     records = [primitive_record(p) for p in prims]

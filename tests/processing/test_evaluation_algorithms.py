@@ -153,7 +153,7 @@ def test_evaluate_test_rasters_with_roof_shape_points(roofrecon_provider, refere
     import processing
 
     from roofrecon.core.point_cloud import PointCloud
-    from roofrecon.core.point_cloud_io import write_point_cloud
+    from roofrecon.core.io.point_cloud_io import write_point_cloud
 
     dsm = read_raster(reference["dsm"])
     higher = Raster(dsm.array + 2.0 * (read_raster(reference["mask"]).array > 0), GRID, dsm.crs_wkt, -9999.0)

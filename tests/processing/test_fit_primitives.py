@@ -10,12 +10,12 @@ import subprocess
 import numpy as np
 import pytest
 
-synthetic_scene = pytest.importorskip("roofrecon.core.synthetic_scene")
+synthetic_scene = pytest.importorskip("roofrecon.core.synthetic.scene")
 
 
 def _labelled_tile(folder, seed, size=60.0):
     from roofrecon.core.point_cloud import CLUSTER_ID, ROOF_SHAPE
-    from roofrecon.core.point_cloud_io import write_point_cloud
+    from roofrecon.core.io.point_cloud_io import write_point_cloud
 
     scene = synthetic_scene.generate_scene(seed=seed, size_m=size)
     cloud = scene.cloud
@@ -38,8 +38,8 @@ def _layer(value):
 def test_fit_primitives_writes_ids_and_one_row_per_primitive(roofrecon_provider, tile, tmp_path):
     import processing
 
-    from roofrecon.core.point_cloud_io import read_point_cloud
-    from roofrecon.core.segmentation_quality import segmentation_quality
+    from roofrecon.core.io.point_cloud_io import read_point_cloud
+    from roofrecon.core.evaluation.segmentation_quality import segmentation_quality
 
     path, cloud = tile
     params = {"POINTS": path, "METHOD": 0, "SEED": 3, "OUTPUT_POINTS": str(tmp_path / "p.laz"),
@@ -77,7 +77,7 @@ def test_missing_labels_are_refused(roofrecon_provider, tmp_path):
     import processing
     from qgis.core import QgsProcessingException
 
-    from roofrecon.core.point_cloud_io import write_point_cloud
+    from roofrecon.core.io.point_cloud_io import write_point_cloud
 
     cloud = synthetic_scene.generate_scene(seed=2, size_m=30.0).cloud
     path = write_point_cloud(str(tmp_path / "raw.laz"), cloud)
@@ -93,7 +93,7 @@ def test_thresholds_tighten_for_a_lidar_clean_roof(roofrecon_provider, tmp_path)
     from qgis.core import QgsProcessingFeedback
 
     from roofrecon.core.point_cloud import CLUSTER_ID, ROOF_SHAPE, PointCloud
-    from roofrecon.core.point_cloud_io import read_point_cloud, write_point_cloud
+    from roofrecon.core.io.point_cloud_io import read_point_cloud, write_point_cloud
 
     rng = np.random.default_rng(4)
     xy = rng.random((6000, 2)) * 20.0 + [500_000.0, 6_600_000.0]
@@ -123,7 +123,7 @@ def test_thresholds_tighten_for_a_lidar_clean_roof(roofrecon_provider, tmp_path)
 
 
 def test_in_a_model_over_two_tiles(one_step_model, tmp_path):
-    from roofrecon.core.point_cloud_io import read_point_cloud
+    from roofrecon.core.io.point_cloud_io import read_point_cloud
 
     run = one_step_model("fitprimitives", {"METHOD": 2})
     for seed in (31, 32):

@@ -8,14 +8,14 @@ import subprocess
 import numpy as np
 import pytest
 
-pytest.importorskip("roofrecon.core.synthetic_scene")
+pytest.importorskip("roofrecon.core.synthetic.scene")
 
 
 def test_generate_scene_writes_points_mask_and_truth(roofrecon_provider, tmp_path):
     import processing
     from qgis.core import QgsProcessingContext, QgsProcessingFeedback, QgsProject, QgsRasterLayer
 
-    from roofrecon.core.point_cloud_io import read_point_cloud
+    from roofrecon.core.io.point_cloud_io import read_point_cloud
 
     context = QgsProcessingContext()
     context.setProject(QgsProject.instance())
@@ -37,7 +37,7 @@ def test_generate_scene_writes_points_mask_and_truth(roofrecon_provider, tmp_pat
 def test_same_seed_gives_identical_scene_files(roofrecon_provider, tmp_path):
     import processing
 
-    from roofrecon.core.point_cloud_io import read_point_cloud
+    from roofrecon.core.io.point_cloud_io import read_point_cloud
 
     a = processing.run("roofrecon:generatescene", {"SEED": 9, "SIZE": 40, "OUTPUT_FOLDER": str(tmp_path / "a")})
     b = processing.run("roofrecon:generatescene", {"SEED": 9, "SIZE": 40, "OUTPUT_FOLDER": str(tmp_path / "b")})

@@ -6,13 +6,13 @@ import os
 import numpy as np
 import pytest
 
-synthetic_scene = pytest.importorskip("roofrecon.core.synthetic_scene")
+synthetic_scene = pytest.importorskip("roofrecon.core.synthetic.scene")
 
 
 @pytest.fixture(scope="module")
 def tile(tmp_path_factory):
     """A small synthetic tile on disk: points (LAZ) and the input building mask."""
-    from roofrecon.core.point_cloud_io import write_point_cloud
+    from roofrecon.core.io.point_cloud_io import write_point_cloud
     from roofrecon.core.raster import write_raster
 
     folder = tmp_path_factory.mktemp("tile")
@@ -35,7 +35,7 @@ def test_three_stages_one_by_one(roofrecon_provider, tile, tmp_path):
     from qgis.core import QgsVectorLayer
 
     from roofrecon.core.point_cloud import CLUSTER_ID
-    from roofrecon.core.point_cloud_io import read_point_cloud
+    from roofrecon.core.io.point_cloud_io import read_point_cloud
     from roofrecon.core.raster import read_raster
 
     folder, scene = tile
@@ -135,7 +135,7 @@ def test_model_chain_over_two_tiles(roofrecon_provider, tmp_path):
                            QgsProcessingModelOutput, QgsProcessingModelParameter, QgsProcessingParameterFile,
                            QgsProject)
 
-    from roofrecon.core.point_cloud_io import read_point_cloud, write_point_cloud
+    from roofrecon.core.io.point_cloud_io import read_point_cloud, write_point_cloud
     from roofrecon.qgis_compat import model_output_name
 
     model = QgsProcessingModelAlgorithm("preparation", "tests")
@@ -192,7 +192,7 @@ def test_flat_plane_gives_empty_but_valid_outputs(roofrecon_provider, tmp_path):
     from qgis.core import QgsProcessingException, QgsVectorLayer
 
     from roofrecon.core.point_cloud import PointCloud
-    from roofrecon.core.point_cloud_io import read_point_cloud, write_point_cloud
+    from roofrecon.core.io.point_cloud_io import read_point_cloud, write_point_cloud
 
     rng = np.random.default_rng(0)
     xyz = np.c_[rng.uniform(0, 40, (6000, 2)) + [478000, 3638000], np.full(6000, 20.0)]

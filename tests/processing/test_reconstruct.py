@@ -13,7 +13,7 @@ MODEL_ID = "roofrecon:Reconstruct buildings (model)"
 
 @pytest.fixture(scope="module")
 def scene(tmp_path_factory):
-    from roofrecon.core.synthetic_scene import generate_scene, write_scene
+    from roofrecon.core.synthetic.scene import generate_scene, write_scene
 
     paths = write_scene(generate_scene(seed=11, size_m=70), str(tmp_path_factory.mktemp("scene")))
     return {"OUTPUT_POINTS": paths["points"], "MASK": paths["building_mask"]}
@@ -48,7 +48,7 @@ def test_reconstruct_buildings_writes_every_output_and_styles_them(roofrecon_pro
     with open(result["CITYJSON"]) as f:
         city = json.load(f)
     assert city["type"] == "CityJSON" and city["CityObjects"]
-    from roofrecon.core.point_cloud_io import read_point_cloud
+    from roofrecon.core.io.point_cloud_io import read_point_cloud
     labelled = read_point_cloud(result["OUTPUT_POINTS"])
     assert {"cluster_id", "roof_shape", "roof_shape_prob", "primitive_id"} <= set(labelled.extra)
 

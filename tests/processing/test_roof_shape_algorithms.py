@@ -12,8 +12,8 @@ pytest.importorskip("torch")
 
 def _scene_points(tmp_path, seed=3, size=60.0):
     from roofrecon.core.point_cloud import CLUSTER_ID
-    from roofrecon.core.point_cloud_io import write_point_cloud
-    from roofrecon.core.synthetic_scene import generate_scene
+    from roofrecon.core.io.point_cloud_io import write_point_cloud
+    from roofrecon.core.synthetic.scene import generate_scene
 
     cloud = generate_scene(seed=seed, size_m=size).cloud
     cloud = cloud.with_dimension(CLUSTER_ID, cloud.extra["truth_building_id"])
@@ -44,7 +44,7 @@ def _footprints(cloud):
 def test_synthesize_train_and_segment_chain(roofrecon_provider, tmp_path):
     import processing
 
-    from roofrecon.core.point_cloud_io import read_point_cloud
+    from roofrecon.core.io.point_cloud_io import read_point_cloud
 
     roofs = processing.run("roofrecon:synthesizeroofs", {"N_ROOFS": 12, "SOURCE": 0, "POINTS_PER_ROOF": 256,
                                                          "SEED": 1, "OUTPUT_POINTS": str(tmp_path / "roofs.laz")})
@@ -78,8 +78,8 @@ def test_synthesize_train_and_segment_chain(roofrecon_provider, tmp_path):
 
 def test_modeler_chain_over_two_tiles_with_the_shipped_model(one_step_model, tmp_path):
     """A Graphical Modeler model wrapping 'Segment roof shapes', run over two tiles as batch mode does."""
-    from roofrecon.core.evaluation import roof_shape_accuracy
-    from roofrecon.core.point_cloud_io import read_point_cloud
+    from roofrecon.core.evaluation.metrics import roof_shape_accuracy
+    from roofrecon.core.io.point_cloud_io import read_point_cloud
 
     run = one_step_model("segmentroofshapes", {"SEED": 0})
     for seed in (5, 6):
@@ -95,7 +95,7 @@ def test_points_without_clusters_are_refused(roofrecon_provider, tmp_path):
     from qgis.core import QgsProcessingException
 
     from roofrecon.core.point_cloud import PointCloud
-    from roofrecon.core.point_cloud_io import write_point_cloud
+    from roofrecon.core.io.point_cloud_io import write_point_cloud
 
     path = str(tmp_path / "plain.laz")
     write_point_cloud(path, PointCloud(np.random.default_rng(0).uniform(0, 10, (50, 3))))
@@ -107,7 +107,7 @@ def test_views_are_an_advanced_parameter_passed_to_the_network(roofrecon_provide
     import processing
     from qgis.core import QgsApplication
 
-    from roofrecon.core.point_cloud_io import read_point_cloud
+    from roofrecon.core.io.point_cloud_io import read_point_cloud
     from roofrecon.core.roof_shape import segment_roof_shapes
     from roofrecon.qgis_compat import PARAMETER_ADVANCED
 

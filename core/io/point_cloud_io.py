@@ -1,0 +1,197 @@
+"""Reading LAS/LAZ, PLY and XYZ/CSV point clouds and writing LAS/LAZ with stage dimensions and CRS."""
+from __future__ import annotations
+
+import os
+from typing import Optional
+
+import numpy as np
+
+from ..errors import RoofReconError
+from .files import atomic_output
+from ..point_cloud import STAGE_DIMENSIONS, PointCloud
+
+POINT_CLOUD_EXTENSIONS = (".las", ".laz", ".ply", ".xyz", ".txt", ".csv")
+
+
+def read_point_cloud(path: str, crs_wkt: Optional[str] = None, require_crs: bool = False) -> PointCloud:
+    """Read a point cloud file; `crs_wkt` overrides the file's CRS (or supplies a missing one)."""
+    if not os.path.isfile(path):
+        raise RoofReconError(f"Point cloud file not found: {path}")
+    if os.path.getsize(path) == 0:
+        raise RoofReconError(f"Point cloud file is empty: {path}")
+    ext = os.path.splitext(path)[1].lower()
+    if ext in (".las", ".laz"):
+        cloud = _read_las(path)
+    elif ext == ".ply":
+        cloud = _read_ply(path)
+    elif ext in (".xyz", ".txt", ".csv"):
+        cloud = _read_text(path)
+    else:
+        raise RoofReconError(f"Unsupported point cloud format '{ext}' for {path}; "
+                             f"use one of {', '.join(POINT_CLOUD_EXTENSIONS)}")
+    if crs_wkt:
+        cloud.crs_wkt = crs_wkt
+    if len(cloud) == 0:
+        raise RoofReconError(f"Point cloud has no points: {path}")
+    bad = ~np.isfinite(cloud.xyz).all(axis=1)
+    if bad.any():
+        raise RoofReconError(f"Point cloud {path} has {int(bad.sum())} points with NaN or infinite coordinates")
+    if require_crs and not cloud.crs_wkt:
+        raise RoofReconError(f"Point cloud {path} has no CRS in its header; give the CRS explicitly")
+    return cloud
+
+
+def _read_las(path: str) -> PointCloud:
+    import laspy
+
+    try:
+        las = laspy.read(path)
+    except Exception as exc:  # laspy raises many kinds for truncated or foreign files
+        raise RoofReconError(f"Cannot read LAS/LAZ file {path}: {exc}") from exc
+    try:
+        xyz = np.column_stack([np.asarray(las.x), np.asarray(las.y), np.asarray(las.z)]).astype(np.float64)
+    except Exception as exc:
+        raise RoofReconError(f"LAS/LAZ file {path} is truncated or corrupt: {exc}") from exc
+    dims = set(las.point_format.dimension_names)
+    rgb = None
+    if {"red", "green", "blue"} <= dims:
+        raw = np.column_stack([las.red, las.green, las.blue]).astype(np.float32)
+        if raw.max(initial=0) > 0:  # formats with colour fields but no colour store zeros
+            rgb = raw / (255.0 if raw.max() <= 255 else 65535.0)
+    synthetic = np.asarray(las.synthetic, dtype=bool) if "synthetic" in dims else None
+    extra = {name: np.asarray(las[name]) for name in las.point_format.extra_dimension_names}
+    return PointCloud(xyz, rgb, np.asarray(las.classification, dtype=np.uint8), synthetic, extra,
+                      _las_crs_wkt(las.header))
+
+
+def _las_crs_wkt(header) -> Optional[str]:
+    """CRS from the WKT VLR, else from the GeoTIFF keys' EPSG code."""
+    from laspy.vlrs.known import GeoKeyDirectoryVlr, WktCoordinateSystemVlr
+
+    for vlr in list(header.vlrs) + list(getattr(header, "evlrs", None) or []):
+        if isinstance(vlr, WktCoordinateSystemVlr) and vlr.string.strip("\x00 "):
+            return vlr.string.strip("\x00 ")
+    for vlr in header.vlrs:
+        if isinstance(vlr, GeoKeyDirectoryVlr):
+            for key in vlr.geo_keys:
+                # 3072 ProjectedCSTypeGeoKey, 2048 GeographicTypeGeoKey; 32767 means user-defined
+                if key.id in (3072, 2048) and 0 < key.value_offset < 32767:
+                    return _epsg_wkt(key.value_offset)
+    return None
+
+
+def _epsg_wkt(code: int) -> Optional[str]:
+    from rasterio.crs import CRS
+    try:
+        return CRS.from_epsg(int(code)).to_wkt()
+    except Exception:
+        return None
+
+
+def _read_ply(path: str) -> PointCloud:
+    import open3d as o3d
+
+    with open(path, "rb") as f:
+        if not f.read(3) == b"ply":
+            raise RoofReconError(f"Not a PLY file: {path}")
+    pcd = o3d.io.read_point_cloud(path, format="ply")
+    xyz = np.asarray(pcd.points, dtype=np.float64)
+    if len(xyz) == 0:
+        raise RoofReconError(f"PLY file {path} has no readable vertices")
+    rgb = np.asarray(pcd.colors, dtype=np.float32) if pcd.has_colors() else None
+    return PointCloud(xyz, rgb)
+
+
+_TEXT_COLUMNS = {
+    "x": "x", "y": "y", "z": "z", "r": "r", "red": "r", "g": "g", "green": "g", "b": "b", "blue": "b",
+    "classification": "c", "class": "c",
+}
+
+
+def _read_text(path: str) -> PointCloud:
+    """x y z [r g b] text, whitespace or comma separated, with an optional header line naming columns."""
+    with open(path, "r", errors="replace") as f:
+        first = f.readline()
+    delimiter = "," if "," in first else None
+    tokens = [t.strip().lower() for t in (first.split(",") if delimiter else first.split())]
+    has_header = bool(tokens) and not _is_number(tokens[0])
+    try:
+        data = np.loadtxt(path, delimiter=delimiter, skiprows=1 if has_header else 0, ndmin=2,
+                          dtype=np.float64)
+    except ValueError as exc:
+        raise RoofReconError(f"Cannot parse text point cloud {path}: {exc}") from exc
+    if data.shape[1] < 3:
+        raise RoofReconError(f"Text point cloud {path} needs at least x, y, z columns")
+    if has_header:
+        names = [_TEXT_COLUMNS.get(t, t) for t in tokens]
+        col = {n: i for i, n in enumerate(names)}
+        if not {"x", "y", "z"} <= set(col):
+            raise RoofReconError(f"Header of {path} must name x, y and z columns, found {tokens}")
+    else:
+        col = {"x": 0, "y": 1, "z": 2}
+        if data.shape[1] >= 6:
+            col.update(r=3, g=4, b=5)
+    xyz = data[:, [col["x"], col["y"], col["z"]]]
+    rgb = None
+    if {"r", "g", "b"} <= set(col):
+        raw = data[:, [col["r"], col["g"], col["b"]]].astype(np.float32)
+        peak = raw.max(initial=0)
+        rgb = raw if peak <= 1.0 else raw / (255.0 if peak <= 255 else 65535.0)
+    cls = data[:, col["c"]].astype(np.uint8) if "c" in col else None
+    return PointCloud(xyz, rgb, cls)
+
+
+def _is_number(token: str) -> bool:
+    try:
+        float(token)
+        return True
+    except ValueError:
+        return False
+
+
+def write_point_cloud(path: str, cloud: PointCloud, scale_m: float = 0.001) -> str:
+    """Write LAS 1.4 (LAZ when the name ends in .laz) with RGB, synthetic flags, extra dims and CRS."""
+    import laspy
+    from laspy.vlrs.known import WktCoordinateSystemVlr
+
+    ext = os.path.splitext(path)[1].lower()
+    if ext not in (".las", ".laz"):
+        raise RoofReconError(f"Point clouds are written as .las or .laz, not '{ext}': {path}")
+    xyz = cloud.xyz
+    if len(xyz) and not np.isfinite(xyz).all():
+        raise RoofReconError("Cannot write points with NaN or infinite coordinates")
+    header = laspy.LasHeader(point_format=7 if cloud.has_rgb else 6, version="1.4")
+    low = np.floor(xyz.min(axis=0)) if len(xyz) else np.zeros(3)
+    header.offsets = low
+    header.scales = np.array([scale_m, scale_m, scale_m])
+    for name, values in cloud.extra.items():
+        header.add_extra_dim(laspy.ExtraBytesParams(name=name, type=_las_type(name, values)))
+    if cloud.crs_wkt:
+        header.vlrs.append(WktCoordinateSystemVlr(cloud.crs_wkt))
+        header.global_encoding.wkt = True
+    las = laspy.LasData(header)
+    las.x, las.y, las.z = xyz[:, 0], xyz[:, 1], xyz[:, 2]
+    las.classification = cloud.classification
+    las.synthetic = cloud.synthetic.astype(np.uint8)
+    if cloud.has_rgb:
+        rgb16 = np.round(np.clip(cloud.rgb, 0, 1) * 65535).astype(np.uint16)
+        las.red, las.green, las.blue = rgb16[:, 0], rgb16[:, 1], rgb16[:, 2]
+    for name, values in cloud.extra.items():
+        las[name] = values.astype(_las_type(name, values))
+    with atomic_output(path) as tmp:
+        try:
+            las.write(tmp)
+        except Exception as exc:
+            raise RoofReconError(f"Cannot write {path}: {exc}") from exc
+    return path
+
+
+def _las_type(name: str, values: np.ndarray):
+    if name in STAGE_DIMENSIONS:
+        return np.dtype(STAGE_DIMENSIONS[name][0])
+    dtype = np.asarray(values).dtype
+    if dtype == bool:
+        return np.dtype(np.uint8)
+    if dtype == np.float16:
+        return np.dtype(np.float32)
+    return dtype

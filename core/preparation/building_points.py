@@ -1,0 +1,339 @@
+"""Building points: points inside the building mask and above the DTM, split into buildings by
+Euclidean cluster extraction (the paper's step 1, PCL's algorithm; Danesfield: 2 m, 100 to 600,000
+points), and, when no mask is given, the mask itself derived from the points as Danesfield's height
+segmentation did (2 m for the mask, 4 m for seeds, vegetation removed by scatter and colour).
+"""
+from __future__ import annotations
+
+from typing import Dict, List, Optional
+
+import numpy as np
+from scipy import ndimage
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+from scipy.spatial import cKDTree
+from shapely.geometry import MultiPoint
+
+from ..errors import RoofReconError
+from ..neighbourhood import local_roughness
+from ..point_cloud import PointCloud
+from ..progress import NO_PROGRESS, Progress
+from ..raster import Raster, grid_for_bounds
+
+CLUSTER_TILE_POINTS = 250_000  # points per clustering tile: bounds the pair list to a few 100 MB
+GREEN_LIMIT_FACTOR = 0.8       # roughness limit of green cells, times max_roughness_m
+OTHER_LIMIT_FACTOR = 1.35      # ... of other cells when colour exists (stereo roofs can be rough)
+# A roof edge lies within ~1 m of the roof beside it (the eave of a 45 degree roof 1 m in) plus
+# stereo noise; walls and the ground that matching smears up to the eaves lie lower.
+EDGE_MAX_DROP_M = 2.0
+EDGE_ROOF_NEIGHBOURS = 8       # clustered points whose median z is "the roof beside" a candidate
+
+
+def height_above_dtm(xyz: np.ndarray, dtm: Raster) -> np.ndarray:
+    """z minus the DTM at each point (bilinear); NaN off the DTM."""
+    xyz = np.asarray(xyz, dtype=np.float64).reshape(-1, 3)
+    height = xyz[:, 2] - dtm.sample_bilinear(xyz[:, :2])
+    _, _, inside = dtm.cell_index(xyz[:, :2])
+    height[~inside] = np.nan
+    return height
+
+
+def same_crs(a: Optional[str], b: Optional[str]) -> bool:
+    """True when either CRS is unknown or both describe the same system."""
+    if not a or not b or a == b:
+        return True
+    from pyproj import CRS
+
+    try:
+        return CRS.from_wkt(a).equals(CRS.from_wkt(b), ignore_axis_order=True)
+    except Exception:  # an unreadable WKT: be strict rather than silently wrong
+        return False
+
+
+def building_points(xyz: np.ndarray, dtm: Raster, mask: Optional[Raster], min_height_m: float = 2.0,
+                    crs_wkt: Optional[str] = None, progress: Progress = NO_PROGRESS,
+                    height: Optional[np.ndarray] = None) -> np.ndarray:
+    """Bool (N,): inside the mask (any value > 0, sampled through its geotransform) and at least
+    `min_height_m` above the DTM. Without a mask, height alone decides. `height`: height_above_dtm
+    of xyz when the caller has it already."""
+    xyz = np.asarray(xyz, dtype=np.float64).reshape(-1, 3)
+    for raster, what in ((dtm, "DTM"), (mask, "building mask")):
+        if raster is not None and not same_crs(crs_wkt, raster.crs_wkt):
+            raise RoofReconError(f"The {what} is in another CRS than the points; reproject it to the "
+                                 f"points' CRS first")
+    if len(xyz) == 0:
+        return np.zeros(0, bool)
+    with np.errstate(invalid="ignore"):
+        selected = (height_above_dtm(xyz, dtm) if height is None else height) >= min_height_m
+    if mask is not None:
+        in_mask, inside = mask.set_at(xyz[:, :2])
+        if not inside.any():
+            raise RoofReconError(f"The building mask (extent {_extent(mask.bounds)}) does not overlap the "
+                                 f"point cloud (extent {_extent(_xy_bounds(xyz))})")
+        selected &= in_mask
+    if not selected.any():
+        progress.info(f"No point is inside the building mask and {min_height_m:g} m above the DTM: "
+                      f"no building points")
+    return selected
+
+
+def _xy_bounds(xyz):
+    return (*xyz[:, :2].min(axis=0), *xyz[:, :2].max(axis=0))
+
+
+def _extent(b) -> str:
+    return f"{b[0]:.1f}, {b[1]:.1f} - {b[2]:.1f}, {b[3]:.1f}"
+
+
+def euclidean_clusters(xyz: np.ndarray, tolerance_m: float = 2.0, min_points: int = 100,
+                       max_points: int = 600_000, progress: Progress = NO_PROGRESS) -> np.ndarray:
+    """Int32 cluster id per point (-1: in no cluster of min_points..max_points points): connected
+    components of the graph linking points closer than tolerance_m. Ids go by decreasing size.
+
+    Exact and bounded in memory: the cloud is cut into tiles with a tolerance-wide halo, so every
+    linked pair lies whole in some tile; each tile's components are joined through shared points."""
+    xyz = np.asarray(xyz, dtype=np.float64).reshape(-1, 3)
+    n = len(xyz)
+    labels = np.full(n, -1, np.int32)
+    if n == 0:
+        return labels
+    if not tolerance_m > 0:
+        raise RoofReconError(f"Cluster tolerance must be positive, got {tolerance_m}")
+    local = xyz - xyz.min(axis=0)
+    extent = np.maximum(local[:, :2].max(axis=0), tolerance_m)
+    side = max(np.sqrt(extent.prod() * CLUSTER_TILE_POINTS / n), 4.0 * tolerance_m)
+    n_tiles = np.maximum(np.ceil(extent / side).astype(int), 1)
+    sources, targets = [], []
+    total, done = int(n_tiles.prod()), 0
+    for i in range(n_tiles[0]):
+        for j in range(n_tiles[1]):
+            lo = np.array([i, j]) * side - tolerance_m
+            hi = lo + side + 2.0 * tolerance_m
+            ext = np.flatnonzero(np.all((local[:, :2] >= lo) & (local[:, :2] < hi), axis=1))
+            if len(ext) > 1:
+                pairs = cKDTree(local[ext]).query_pairs(tolerance_m, output_type="ndarray")
+                m = len(ext)
+                graph = coo_matrix((np.ones(len(pairs), np.int8), (pairs[:, 0], pairs[:, 1])), shape=(m, m))
+                _, tile_label = connected_components(graph, directed=False)
+                first = np.full(tile_label.max() + 1, m, np.int64)
+                np.minimum.at(first, tile_label, np.arange(m))
+                sources.append(ext)
+                targets.append(ext[first[tile_label]])
+            done += 1
+            progress.update(done / total)
+    if sources:
+        src = np.concatenate(sources)
+        dst = np.concatenate(targets)
+        graph = coo_matrix((np.ones(len(src), np.int8), (src, dst)), shape=(n, n))
+        _, component = connected_components(graph, directed=False)
+    else:
+        component = np.arange(n)
+    size = np.bincount(component)
+    keep = (size >= min_points) & (size <= max_points)
+    kept = np.flatnonzero(keep)
+    order = kept[np.argsort(-size[kept], kind="stable")]
+    new_id = np.full(len(size), -1, np.int32)
+    new_id[order] = np.arange(len(order), dtype=np.int32)
+    return new_id[component]
+
+
+def grow_beyond_mask(cloud: PointCloud, height: np.ndarray, cluster_id: np.ndarray, min_height_m: float = 2.0,
+                     step_m: float = 1.0, max_m: float = 2.0, max_roughness_m: Optional[float] = None,
+                     min_excess_green: float = 0.15, max_drop_m: Optional[float] = EDGE_MAX_DROP_M,
+                     surface: Optional[tuple] = None) -> np.ndarray:
+    """cluster_id with the building points a shifted or eroded mask missed: points at least
+    min_height_m above the DTM (`height`), smooth (with RGB the limit is OTHER_LIMIT_FACTOR looser)
+    and not green (see derive_building_mask), and no more than max_drop_m below the roof beside them
+    (median z of the nearest clustered points; None: no such test) join the cluster of the nearest
+    clustered point within step_m, ring by ring, at most max_m beyond it. Roof edges are what masks
+    miss most; trees beside them stay out by roughness and colour, walls and ground smeared up by
+    stereo matching by their height."""
+    ids = np.asarray(cluster_id, np.int32).copy()
+    clustered = np.flatnonzero(ids >= 0)
+    if not (step_m > 0 and max_m > 0) or len(clustered) == 0:
+        return ids
+    with np.errstate(invalid="ignore"):
+        high = np.flatnonzero((ids < 0) & (height >= min_height_m))
+    if len(high) == 0:
+        return ids
+    dist, _ = cKDTree(cloud.xyz[clustered, :2]).query(cloud.xyz[high, :2], distance_upper_bound=max_m + 1e-6)
+    near = high[np.isfinite(dist)]
+    if len(near) == 0:
+        return ids
+    # Roughness of the clustered points and the candidates (from `surface`, among all high points, or
+    # among these points alone): the limit comes from the roofs and the edges beside them.
+    pool = np.concatenate([clustered, near])
+    roughness, green = surface_at(cloud, pool, surface)
+    limit = auto_roughness_limit_m(roughness) if max_roughness_m is None else max_roughness_m
+    if cloud.rgb is not None and max_roughness_m is None:
+        limit *= OTHER_LIMIT_FACTOR  # colour keeps trees out surer than roughness (as in derive_building_mask)
+    ok = (roughness[len(clustered):] <= limit) & (green[len(clustered):] <= min_excess_green)
+    if max_drop_m is not None:
+        dist, j = cKDTree(cloud.xyz[clustered, :2]).query(cloud.xyz[near, :2], k=EDGE_ROOF_NEIGHBOURS,
+                                                           distance_upper_bound=max_m + 1e-6)
+        roof_z = np.where(np.isfinite(dist), cloud.xyz[clustered[np.minimum(j, len(clustered) - 1)], 2], np.nan)
+        with np.errstate(invalid="ignore"):  # every row has its nearest neighbour: no all-NaN median
+            ok &= cloud.xyz[near, 2] >= np.nanmedian(roof_z, axis=1) - max_drop_m
+    candidates = near[ok]
+    frontier = clustered
+    # Ring by ring until nothing joins (the pool already ends max_m out); the cap only bounds the loop.
+    for _ in range(int(np.ceil(max_m / step_m)) * 4 + 4):  # loop over rings, vectorised inside
+        if len(candidates) == 0 or len(frontier) == 0:
+            break
+        d, j = cKDTree(cloud.xyz[frontier]).query(cloud.xyz[candidates], distance_upper_bound=step_m + 1e-6)
+        joined = np.isfinite(d)
+        ids[candidates[joined]] = ids[frontier[j[joined]]]
+        frontier, candidates = candidates[joined], candidates[~joined]
+    return ids
+
+
+def roughness_and_green(cloud: PointCloud, k: int = 24) -> tuple:
+    """Per point: roughness (RMS off the plane of its k neighbours, metres) and excess green
+    2g - r - b (zeros without RGB): foliage is rough, and green where colour exists."""
+    if len(cloud) == 0:
+        return np.zeros(0), np.zeros(0)
+    roughness = local_roughness(cloud.xyz, k)
+    if cloud.rgb is None:
+        return roughness, np.zeros(len(cloud))
+    r, g, b = cloud.rgb[:, 0], cloud.rgb[:, 1], cloud.rgb[:, 2]
+    return roughness, 2.0 * g - r - b
+
+
+def surface_at(cloud: PointCloud, index: np.ndarray, surface: Optional[tuple] = None) -> tuple:
+    """roughness_and_green of the points `index`: among themselves, or looked up in `surface`
+    ((N,) roughness and excess green of the whole cloud, made once by high_points_surface)."""
+    if surface is None:
+        return roughness_and_green(cloud.subset(index))
+    return surface[0][index], surface[1][index]
+
+
+def high_points_surface(cloud: PointCloud, high: np.ndarray) -> tuple:
+    """(N,) roughness and excess green of the points where `high` (NaN and 0 elsewhere), computed
+    among the high points once for every stage-3 test that judges them."""
+    roughness, green = np.full(len(cloud), np.nan), np.zeros(len(cloud))
+    index = np.flatnonzero(high)
+    roughness[index], green[index] = roughness_and_green(cloud.subset(index))
+    return roughness, green
+
+
+def auto_roughness_limit_m(roughness: np.ndarray) -> float:
+    """Roughness between the cloud's roof and foliage modes (Otsu's threshold on the points above
+    the mask height), within 0.08 m to 0.45 m: lidar roofs are ~0.02 m rough, stereo roofs ~0.2 m."""
+    r = roughness[np.isfinite(roughness)]
+    if len(r) < 10:
+        return 0.45
+    top = max(float(np.percentile(r, 99)), 1e-6)
+    counts, edges = np.histogram(np.clip(r, 0.0, top), 256, (0.0, top))
+    centre = 0.5 * (edges[:-1] + edges[1:])
+    w0 = np.cumsum(counts)
+    w1 = w0[-1] - w0
+    s0 = np.cumsum(counts * centre)
+    m0 = s0 / np.maximum(w0, 1)
+    m1 = (s0[-1] - s0) / np.maximum(w1, 1)
+    return float(np.clip(centre[np.argmax(w0 * w1 * (m0 - m1) ** 2)], 0.08, 0.45))
+
+
+def derive_building_mask(cloud: PointCloud, dtm: Raster, cell_size_m: float = 0.5,
+                         mask_height_m: float = 2.0, seed_height_m: float = 4.0,
+                         min_area_m2: float = 20.0, min_width_m: float = 2.0,
+                         max_roughness_m: Optional[float] = None, min_excess_green: float = 0.15,
+                         progress: Progress = NO_PROGRESS, surface: Optional[tuple] = None) -> Raster:
+    """Uint8 building mask (1 building, 0 not) from height above the DTM, roughness and colour:
+    cells mostly covered by points mask_height_m above the DTM whose mean roughness (over 3 x 3
+    cells) stays below max_roughness_m (None: from the cloud, see auto_roughness_limit_m; with RGB
+    scaled by GREEN_LIMIT_FACTOR where most points are green, OTHER_LIMIT_FACTOR elsewhere),
+    grouped in regions that hold a cell seed_height_m high; small (< min_area_m2) and thin
+    (< min_width_m) parts dropped, holes smaller than min_area_m2 closed."""
+    if len(cloud) == 0:
+        raise RoofReconError("The point cloud is empty: cannot derive a building mask")
+    xyz = cloud.xyz
+    transform, shape = grid_for_bounds(*_xy_bounds(xyz), cell_size_m)
+    out = Raster(np.zeros(shape, np.uint8), transform, cloud.crs_wkt or dtm.crs_wkt, None)
+    with np.errstate(invalid="ignore"):
+        height = height_above_dtm(xyz, dtm)
+        above = np.flatnonzero(height >= mask_height_m)
+    progress.update(0.1)
+    if len(above) == 0:
+        progress.info(f"No point is {mask_height_m:g} m above the DTM: the building mask is empty")
+        return out
+    roughness, green = surface_at(cloud, above, surface)
+    if max_roughness_m is None:
+        max_roughness_m = auto_roughness_limit_m(roughness)
+    progress.update(0.7)
+    cells = shape[0] * shape[1]
+    row, col, _ = out.cell_index(xyz[:, :2])
+    key = row * shape[1] + col
+
+    def cell_sum(index, weights=None):
+        return np.bincount(key[index], weights, minlength=cells).reshape(shape).astype(np.float64)
+
+    n_above = cell_sum(above)
+    h_sum = cell_sum(above, height[above])
+    # Means over 3 x 3 cells: single noisy points neither make nor break a cell.
+    box = [ndimage.uniform_filter(a, 3, mode="nearest") for a in (
+        cell_sum(slice(None)), n_above, cell_sum(above, roughness), cell_sum(above, green > min_excess_green))]
+    n_box = np.maximum(box[1], 1e-9)
+    rough = box[2] / n_box
+    limit = np.full(shape, max_roughness_m)
+    if cloud.rgb is not None:  # colour is the surer cue: green lowers the bar (a green roof stays smooth)
+        limit = np.where(box[3] / n_box > 0.5, GREEN_LIMIT_FACTOR, OTHER_LIMIT_FACTOR) * max_roughness_m
+    candidate = (n_above > 0) & (2 * box[1] >= box[0]) & (rough <= limit)
+    seed = candidate & (h_sum >= seed_height_m * np.maximum(n_above, 1))
+    # Close one-cell voids (matching gaps) before the opening drops thin structures.
+    candidate = ndimage.binary_closing(candidate, np.ones((3, 3), bool), border_value=0) | candidate
+    width = max(int(round(min_width_m / cell_size_m)), 1)
+    if width > 1:
+        candidate = ndimage.binary_opening(candidate, np.ones((width, width), bool))
+    regions, n_regions = ndimage.label(candidate, structure=np.ones((3, 3), bool))
+    if n_regions:
+        area = np.bincount(regions.ravel(), minlength=n_regions + 1) * cell_size_m ** 2
+        seeded = np.bincount(regions.ravel(), weights=seed.ravel(), minlength=n_regions + 1) > 0
+        keep = seeded & (area >= min_area_m2)
+        keep[0] = False
+        mask = keep[regions]
+        holes, n_holes = ndimage.label(ndimage.binary_fill_holes(mask) & ~mask)
+        if n_holes:  # small holes are voids; large ones are courtyards and stay open
+            hole_area = np.bincount(holes.ravel(), minlength=n_holes + 1) * cell_size_m ** 2
+            small = hole_area < min_area_m2
+            small[0] = False
+            mask |= small[holes]
+        out.array[mask] = 1
+    progress.update(1.0)
+    if not out.array.any():
+        progress.info("No building region found: the derived building mask is empty")
+    return out
+
+
+def cluster_footprints(xyz: np.ndarray, cluster_id: np.ndarray, dtm: Optional[Raster] = None,
+                       alpha_m: Optional[float] = None, thin_cell_m: float = 0.25) -> List[Dict[str, object]]:
+    """One concave-hull (alpha-shape) footprint per cluster with its point count and heights above
+    the DTM (absolute heights without one). alpha_m defaults to three point spacings."""
+    from ..models.roof_boundary import alpha_shape, default_alpha_m, point_spacing_m
+
+    xyz = np.asarray(xyz, dtype=np.float64).reshape(-1, 3)
+    cluster_id = np.asarray(cluster_id).reshape(-1)
+    heights = xyz[:, 2] if dtm is None else height_above_dtm(xyz, dtm)
+    ids = cluster_id[cluster_id >= 0]
+    if len(ids) == 0:
+        return []
+    order = np.argsort(cluster_id, kind="stable")
+    ordered = cluster_id[order]
+    footprints = []
+    for cid in np.unique(ids):
+        members = order[np.searchsorted(ordered, cid, "left"):np.searchsorted(ordered, cid, "right")]
+        xy = xyz[members, :2]
+        # One point per small cell keeps the triangulation small on dense lidar.
+        _, first = np.unique(np.floor(xy / thin_cell_m).astype(np.int64), axis=0, return_index=True)
+        thin = xy[first]
+        alpha = alpha_m if alpha_m is not None else default_alpha_m(max(point_spacing_m(thin), thin_cell_m))
+        polygon = alpha_shape(thin, alpha)
+        if polygon.is_empty:
+            polygon = MultiPoint(thin.tolist()).convex_hull.buffer(thin_cell_m)
+        h = heights[members]
+        h = h[np.isfinite(h)]
+        footprints.append(dict(
+            cluster_id=int(cid), polygon=polygon, n_points=int(len(members)),
+            min_height_m=float(h.min()) if len(h) else float("nan"),
+            median_height_m=float(np.median(h)) if len(h) else float("nan"),
+            max_height_m=float(h.max()) if len(h) else float("nan")))
+    return footprints

@@ -1,0 +1,235 @@
+"""Stage 6: fit roof primitives per building, choosing the fitter by the points' roof shape.
+
+Points labelled flat/sloped go to multi-cue hierarchical RANSAC (or a baseline); cylindrical and
+spherical points go to curved RANSAC first and whatever it rejects joins the planar path.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import replace
+from typing import List, Optional, Tuple
+
+import numpy as np
+
+from .curved_ransac import curved_min_points, curved_ransac
+from ..errors import RoofReconError
+from .hierarchical_ransac import PlaneSegmentation, hierarchical_ransac
+from .multicue_ransac import fit_plane_svd
+from ..neighbourhood import estimate_normals
+from .types import CYLINDER, PLANE, SPHERE, RoofPrimitive, plane_slope_azimuth
+from ..progress import NO_PROGRESS, Progress
+from .parameters import RansacParameters
+from .region_growing import LOOSE, STRICT, region_growing
+
+__all__ = ["METHODS", "RansacParameters", "fit_roof_primitives"]
+
+# hierarchical: the paper's method; multicue: the same on level 0 only; plain: W = 1, level 0 only;
+# region_growing (loose thresholds) and region_growing_strict: the PCL-style baseline.
+METHODS = ("hierarchical", "multicue", "plain", "region_growing", "region_growing_strict")
+FLAT, SLOPED, CYLINDRICAL, SPHERICAL, SHAPE_NONE = 0, 1, 2, 3, 255
+
+
+def fit_roof_primitives(xyz: np.ndarray, cluster_id: np.ndarray, roof_shape: np.ndarray,
+                        rgb: Optional[np.ndarray] = None, normals: Optional[np.ndarray] = None,
+                        params: RansacParameters = RansacParameters(), seed: int = 0,
+                        method: str = "hierarchical",
+                        progress: Progress = NO_PROGRESS) -> Tuple[np.ndarray, List[RoofPrimitive]]:
+    """primitive_id per point (int32, -1 = none) and the primitives of all buildings.
+
+    building_id = cluster_id; primitive ids are unique over the scene. Each building is seeded
+    from (seed, building id), so results do not depend on which other buildings are present.
+    """
+    xyz, cluster_id, roof_shape, rgb, normals = _checked(xyz, cluster_id, roof_shape, rgb, normals, method)
+    primitive_id = np.full(len(xyz), -1, np.int32)
+    primitives: List[RoofPrimitive] = []
+    usable = (cluster_id >= 0) & (roof_shape <= SPHERICAL) & np.isfinite(xyz).all(axis=1)
+    buildings, members = np.unique(cluster_id[usable], return_inverse=True)
+    order = np.argsort(members.reshape(-1), kind="stable")
+    bounds = np.cumsum(np.bincount(members.reshape(-1), minlength=len(buildings)))
+    usable_idx = np.flatnonzero(usable)[order]
+    slow = 0
+    for i, building in enumerate(buildings):
+        progress.update(i / max(len(buildings), 1))  # cancel works between buildings
+        idx = usable_idx[(bounds[i - 1] if i else 0):bounds[i]]
+        if len(idx) < max(params.min_points, 3):
+            continue
+        b_seed = int(np.random.SeedSequence([int(seed), int(building)]).generate_state(1)[0])
+        start = time.monotonic()
+        found = fit_building(xyz[idx], roof_shape[idx], None if rgb is None else rgb[idx],
+                             None if normals is None else normals[idx], params, b_seed, method)
+        if time.monotonic() - start > params.max_seconds_per_building:
+            slow += 1
+        for labels_local, prim in found:
+            prim.primitive_id = len(primitives)
+            prim.building_id = int(building)
+            primitive_id[idx[labels_local]] = prim.primitive_id
+            primitives.append(prim)
+    if slow:
+        progress.info(f"{slow} building(s) reached the time limit of {params.max_seconds_per_building:g} s; "
+                      "their remaining points were left unfitted")
+    progress.update(1.0)
+    return primitive_id, primitives
+
+
+def fit_building(xyz, roof_shape, rgb, normals, params: RansacParameters, seed: int, method: str):
+    """[(point indices, RoofPrimitive)] of one building (ids filled in by the caller).
+
+    As the paper, each roof shape is fitted on its own points: curved first, then flat points with
+    near-horizontal planes and sloped points with tilted ones (with the flat points too when the flat
+    pass could not explain most of them); last, what the curved fit rejected, with planes of any slope.
+    A curved primitive whose points planes explain clearly better becomes those planes.
+    """
+    centre = xyz.mean(axis=0)
+    local = xyz - centre  # float32 scoring stays precise at UTM offsets
+    found = []
+    replaced = []  # planes of the points a curved fit claimed but planes explain better
+    free = np.zeros(len(xyz), bool)  # points rejected by an earlier fit
+    curved_normals = normals
+    if curved_normals is None and np.any((roof_shape == CYLINDRICAL) | (roof_shape == SPHERICAL)):
+        curved_normals = estimate_normals(local, params.normal_neighbours)
+    for shape, kind in ((CYLINDRICAL, CYLINDER), (SPHERICAL, SPHERE)):
+        idx = np.flatnonzero(roof_shape == shape)
+        if len(idx) < params.min_points:
+            free[idx] = True
+            continue
+        labels, fitted = curved_ransac(local[idx], curved_normals[idx], kind, params, seed + shape,
+                                       weighted=method != "plain")
+        free[idx[labels < 0]] = True  # rejected by the curved fit: back to the planar path
+        for k, p in enumerate(fitted):
+            members = idx[labels == k]
+            seg = planes_explain_better(local[members], p["rmse_m"], params, seed + shape + k, method)
+            if seg is None:
+                found.append((members, _curved_primitive(kind, shape, p, centre, len(members))))
+                continue
+            free[members[seg.labels < 0]] = True
+            for j in range(len(seg.normals)):
+                part = members[seg.labels == j]
+                replaced.append((part, _plane_primitive(seg, j, local[part], centre,
+                                                        planar_shape(seg.normals[j], params))))
+    curved_rejects = free.copy()
+    # planes on what the curved fit rejected need the share a second vault or dome needs: a real
+    # planar part taken for curved is large, the smeared eaves of a vault are slivers
+    curved = (roof_shape == CYLINDRICAL) | (roof_shape == SPHERICAL)
+    rejects_params = replace(params, min_points=curved_min_points(local[curved, :2], params))
+    passes = ((FLAT, roof_shape == FLAT, (0.0, params.flat_max_slope_deg), params),
+              (SLOPED, roof_shape == SLOPED, (params.sloped_min_slope_deg, params.max_slope_deg), params),
+              (None, curved_rejects, (0.0, params.max_slope_deg), rejects_params))
+    for shape, use, slope_range, pass_params in passes:
+        # flat points the flat pass rejects are parapets, furniture and smeared edges, unless most
+        # were rejected: then the roof was taken for flat and all its flat points are tried as sloped
+        # (the few planes the flat pass kept are slabs on rounded ridges, so they are dropped)
+        flat = roof_shape == FLAT
+        retry = shape == SLOPED and np.sum(free & flat) > 0.5 * max(np.sum(flat), 1)
+        if retry:
+            found = [(m, p) for m, p in found if not (p.kind == PLANE and p.roof_shape == FLAT)]
+            free[flat] = True
+        idx = np.flatnonzero(use | (free & flat & retry))
+        if len(idx) < max(pass_params.min_points, 3):
+            free[idx] = True
+            continue
+        bridge = local[np.concatenate([m for m, p in found if p.kind != PLANE] or [np.zeros(0, int)]), :2]
+        seg = segment_planes(local[idx], None if rgb is None else rgb[idx],
+                             None if normals is None else normals[idx], pass_params, seed + len(found) + 7,
+                             method, slope_range, bridge)
+        free[idx[seg.labels < 0]] = True
+        for k in range(len(seg.normals)):
+            members = idx[seg.labels == k]
+            free[members] = False
+            kind = shape if shape is not None else planar_shape(seg.normals[k], params)
+            found.append((members, _plane_primitive(seg, k, local[members], centre, kind)))
+    return found + replaced
+
+
+def planar_shape(normal, params: RansacParameters) -> int:
+    """FLAT or SLOPED by a plane's slope."""
+    return FLAT if plane_slope_azimuth(normal)[0] < params.flat_max_slope_deg else SLOPED
+
+
+def planes_explain_better(xyz, curved_rmse_m: float, params: RansacParameters, seed: int, method: str,
+                          min_share: float = 0.8, rmse_ratio: float = 0.5) -> Optional[PlaneSegmentation]:
+    """The plane segmentation of a curved primitive's points when planes explain them clearly better
+    (min_share of them fitted, at an RMSE under rmse_ratio x the curved fit's), else None.
+
+    Under satellite noise a sphere fits a hip roof about as well as its planes do, and a dome is
+    faceted by planes no better than the sphere fits it; lidar sees a hip's faces to a few
+    centimetres, which no sphere matches.
+    """
+    seg = segment_planes(xyz, None, None, params, seed, method, (0.0, params.max_slope_deg))
+    if len(seg.normals) == 0 or np.mean(seg.labels >= 0) < min_share:
+        return None
+    return seg if segmentation_rmse(xyz, seg) < rmse_ratio * curved_rmse_m else None
+
+
+def segmentation_rmse(xyz, seg: PlaneSegmentation) -> float:
+    """RMS distance of the fitted points to their planes (NaN when none is fitted)."""
+    fitted = seg.labels >= 0
+    if not fitted.any():
+        return float("nan")
+    lab = seg.labels[fitted]
+    d = np.einsum("ij,ij->i", xyz[fitted], np.asarray(seg.normals)[lab]) + np.asarray(seg.offsets)[lab]
+    return float(np.sqrt(np.mean(d * d)))
+
+
+def segment_planes(xyz, rgb, normals, params: RansacParameters, seed: int, method: str,
+                   slope_range_deg=None, bridge_xy=None) -> PlaneSegmentation:
+    """Plane segmentation of planar points by the chosen method."""
+    if method == "hierarchical":
+        return hierarchical_ransac(xyz, rgb, normals, params, seed, slope_range_deg=slope_range_deg,
+                                   bridge_xy=bridge_xy)
+    if method == "multicue":
+        return hierarchical_ransac(xyz, rgb, normals, params, seed, levels=1, slope_range_deg=slope_range_deg,
+                                   bridge_xy=bridge_xy)
+    if method == "plain":
+        return hierarchical_ransac(xyz, None, None, params, seed, weighted=False, levels=1,
+                                   slope_range_deg=slope_range_deg, bridge_xy=bridge_xy)
+    labels = region_growing(xyz, LOOSE if method == "region_growing" else STRICT, params.min_points,
+                            normals, params.max_seconds_per_building)
+    k = int(labels.max()) + 1
+    planes = [fit_plane_svd(xyz[labels == j]) for j in range(k)]
+    return PlaneSegmentation(labels, np.array([p[0] for p in planes]).reshape(-1, 3),
+                             np.array([p[1] for p in planes]), np.zeros(k, np.int64))
+
+
+def _plane_primitive(seg: PlaneSegmentation, k: int, local, centre, shape: int) -> RoofPrimitive:
+    n = seg.normals[k]
+    d_local = float(seg.offsets[k])
+    rmse = float(np.sqrt(np.mean((local @ n + d_local) ** 2)))
+    slope, azimuth = plane_slope_azimuth(n)
+    return RoofPrimitive(-1, -1, PLANE, shape, {"normal": n.copy(), "d": d_local - float(n @ centre)},
+                         len(local), rmse, int(seg.levels[k]), slope, azimuth)
+
+
+def _curved_primitive(kind, shape, p, centre, n_inliers) -> RoofPrimitive:
+    rmse = float(p.pop("rmse_m"))
+    if kind == CYLINDER:
+        p["axis_point"] = p["axis_point"] + centre
+        slope = float(np.degrees(np.arcsin(min(abs(p["axis_dir"][2]), 1.0))))  # of the axis
+        azimuth = float(np.degrees(np.arctan2(p["axis_dir"][0], p["axis_dir"][1])) % 180.0)
+    else:
+        p["center"] = p["center"] + centre
+        slope, azimuth = 0.0, 0.0
+    return RoofPrimitive(-1, -1, kind, shape, p, n_inliers, rmse, 0, slope, azimuth)
+
+
+def _checked(xyz, cluster_id, roof_shape, rgb, normals, method):
+    if method not in METHODS:
+        raise RoofReconError(f"Unknown primitive fitting method {method!r}; use one of {', '.join(METHODS)}")
+    xyz = np.asarray(xyz, dtype=np.float64)
+    if xyz.ndim != 2 or xyz.shape[1] != 3:
+        raise RoofReconError(f"Points must be an (N, 3) array, got shape {xyz.shape}")
+    n = len(xyz)
+    cluster_id = np.asarray(cluster_id).reshape(-1).astype(np.int64)
+    roof_shape = np.asarray(roof_shape).reshape(-1).astype(np.int64)
+    for name, arr in (("cluster_id", cluster_id), ("roof_shape", roof_shape)):
+        if len(arr) != n:
+            raise RoofReconError(f"'{name}' has {len(arr)} values for {n} points")
+    if rgb is not None:
+        rgb = np.asarray(rgb, dtype=np.float64).reshape(-1, 3)
+        if len(rgb) != n:
+            raise RoofReconError(f"Colours have {len(rgb)} values for {n} points")
+        rgb = np.nan_to_num(rgb)
+    if normals is not None:
+        normals = np.asarray(normals, dtype=np.float64).reshape(-1, 3)
+        if len(normals) != n:
+            raise RoofReconError(f"Normals have {len(normals)} values for {n} points")
+    return xyz, cluster_id, roof_shape, rgb, normals

@@ -43,7 +43,9 @@ import numpy as np  # noqa: E402
 from roofrecon.core.evaluation.metrics import evaluate_reconstruction  # noqa: E402
 from roofrecon.core.evaluation.report import PAPER_SCORES, write_evaluation_report  # noqa: E402
 from roofrecon.core.evaluation.rasterize import rasterize_models  # noqa: E402
-from stage_runner import StageLog, core_function, run_pipeline  # noqa: E402
+from roofrecon.core.roof_shape import load_roof_shape_model  # noqa: E402
+from roofrecon.core.synthetic.scene import generate_scene  # noqa: E402
+from stage_runner import StageLog, run_pipeline  # noqa: E402
 
 SCORE_KEYS = ("comp_2d", "corr_2d", "iou_2d", "comp_3d", "corr_3d", "iou_3d")
 PAPER_SHAPE_ACCURACY = {"AOI1": (10.5, 89.7), "AOI2": (13.1, 91.6), "AOI3": (62.8, 57.8),
@@ -53,25 +55,13 @@ ROOF_MODELS = (("synthesized", "roof_shape.pt"), ("standard shape", "roof_shape_
 
 def roof_models():
     """{training name: loaded model} for the weights shipped in models/ (absent ones left out)."""
-    load = core_function("roof_shape.model_file", "load_roof_shape_model")
-    found = {}
-    for name, filename in ROOF_MODELS:
-        path = REPO / "models" / filename
-        if load is not None and path.is_file():
-            try:
-                found[name] = load(str(path))
-            except Exception as exc:
-                print(f"cannot load {path}: {exc}")
-    return found
+    return {name: load_roof_shape_model(str(REPO / "models" / filename))
+            for name, filename in ROOF_MODELS if (REPO / "models" / filename).is_file()}
 
 
 def synthetic_scenes(seeds, sizes):
-    generate = core_function("synthetic.scene", "generate_scene")
-    if generate is None:
-        print("core/synthetic/scene.py is missing: no synthetic scenes")
-        return
     for seed, size in zip(seeds, sizes):
-        scene = generate(seed=seed, size_m=float(size))
+        scene = generate_scene(seed=seed, size_m=float(size))
         yield f"synthetic seed {seed}, {size:g} m", scene, float(size)
 
 
@@ -125,9 +115,11 @@ def run_scene(name, cloud, input_mask, truth, seed, models, out_dir, tile_size=N
             acc = building_shape_accuracy(result.cluster_id, result.truth_shape, predicted)
             entry["building_shape_accuracy"][training] = 100.0 * acc if acc == acc else None
     log = StageLog()
-    scored = log.run("9 rasterize + evaluate", score_scene, name, result, truth_dsm, truth_dtm, truth_mask,
-                     out_dir, needs_ok=bool(result.triangles))
-    entry["stages"].append(log.records[0].__dict__)
+    scored = None
+    if result.triangles:
+        with log.stage("Rasterize and evaluate"):
+            scored = score_scene(name, result, truth_dsm, truth_dtm, truth_mask, out_dir)
+        entry["stages"].append(log.records[0].__dict__)
     if scored is not None:
         scores, report = scored
         entry["scores"] = {k: v for k, v in scores.as_dict().items() if k not in ("per_building",)}

@@ -84,9 +84,7 @@ class BuildModelsAlgorithm(common.RoofReconAlgorithm):
 
     def processAlgorithm(self, parameters, context, feedback):
         from ..core.models.building_model import build_building_models
-        from ..core.io.model_export import model_attributes, solid_multipolygon, write_cityjson, write_obj
-        from ..core.point_cloud import CLUSTER_ID, PRIMITIVE_ID, ROOF_SHAPES
-        from ..core.primitives.records import primitive_record
+        from ..core.point_cloud import CLUSTER_ID, PRIMITIVE_ID
 
         cloud = common.read_points(self, parameters, context)
         if CLUSTER_ID not in cloud.extra or PRIMITIVE_ID not in cloud.extra:
@@ -102,40 +100,8 @@ class BuildModelsAlgorithm(common.RoofReconAlgorithm):
             faces, models = build_building_models(
                 cloud.xyz, cloud.dimension(CLUSTER_ID), cloud.dimension(PRIMITIVE_ID), primitives, dtm,
                 footprints=footprints, alpha_m=alpha, progress=common.core_progress(feedback).part(0.0, 0.9))
-        crs = common.qgis_crs(cloud.crs_wkt)
-        params = {p.primitive_id: p for p in primitives}
-        roof_rows = [(_geometry(f.polygon), [f.building_id, f.primitive_id, f.roof_shape, ROOF_SHAPES[f.roof_shape]
-                                             if 0 <= f.roof_shape < 4 else "", f.kind, f.slope_deg, f.azimuth_deg,
-                                             _value(f.rmse_m), f.area_m2, f.n_points,
-                                             primitive_record(params[f.primitive_id])["params"]])
-                     for f in faces]
-        building_rows, footprint_rows = [], []
-        for m in models:
-            a = model_attributes(m)
-            height = None if a["roof_z_median"] is None or a["ground_z_m"] is None else \
-                a["roof_z_median"] - a["ground_z_m"]
-            building_rows.append((_geometry(solid_multipolygon(m), solid_geometry) if m.lod else None,
-                                  [a[k] for k, _ in BUILDING_FIELDS[:8]] + [height] +
-                                  [a["roof_shapes"], a["rmse_m"], a["n_points"]]))
-            footprint_rows.append((_geometry(m.footprint), [m.building_id, m.status, float(m.footprint.area)]))
-        results = {}
-        for name, spec, wkb, rows in ((common.ROOFS, ROOF_FIELDS, WKB_POLYGONZ, roof_rows),
-                                      (common.BUILDINGS, BUILDING_FIELDS, WKB_SOLID, building_rows),
-                                      (common.FOOTPRINTS, FOOTPRINT_FIELDS, WKB_POLYGON, footprint_rows)):
-            results[name] = common.write_features(self, parameters, context, name, common.make_fields(spec),
-                                                  wkb, crs, rows)
-        for name, writer in ((CITYJSON, lambda p: write_cityjson(p, models, cloud.crs_wkt)),
-                             (OBJ, lambda p: write_obj(p, models))):
-            path = self.parameterAsFileOutput(parameters, name, context)
-            if path:
-                with common.core_errors():
-                    results[name] = writer(path)
-        counts = {s: sum(m.status == s for m in models) for s in ("ok", "fallback", "failed")}
-        feedback.pushInfo(self.tr("{} buildings: {} LoD2.2, {} fallback, {} failed; {} roof faces").format(
-            len(models), counts["ok"], counts["fallback"], counts["failed"], len(faces)))
-        for m in models:
-            if m.status != "ok":
-                feedback.pushInfo(self.tr("building {}: {} ({})").format(m.building_id, m.status, m.reason))
+        results = write_model_outputs(self, parameters, context, feedback, faces, models, primitives,
+                                      cloud.crs_wkt)
         style_model_outputs(context, results)
         return results
 
@@ -189,6 +155,50 @@ class BuildModelsAlgorithm(common.RoofReconAlgorithm):
         for p in missing:
             found[p.primitive_id] = p
         return list(found.values())
+
+
+def write_model_outputs(alg, parameters, context, feedback, faces, models, primitives, crs_wkt) -> dict:
+    """ROOFS, BUILDINGS, FOOTPRINTS sinks and the CityJSON / OBJ files of built models (shared with
+    'Reconstruct buildings'); returns {output name: destination}."""
+    from ..core.io.model_export import model_attributes, solid_multipolygon, write_cityjson, write_obj
+    from ..core.point_cloud import ROOF_SHAPES
+    from ..core.primitives.records import primitive_record
+
+    crs = common.qgis_crs(crs_wkt)
+    params = {p.primitive_id: p for p in primitives}
+    roof_rows = [(_geometry(f.polygon), [f.building_id, f.primitive_id, f.roof_shape, ROOF_SHAPES[f.roof_shape]
+                                         if 0 <= f.roof_shape < 4 else "", f.kind, f.slope_deg, f.azimuth_deg,
+                                         _value(f.rmse_m), f.area_m2, f.n_points,
+                                         primitive_record(params[f.primitive_id])["params"]])
+                 for f in faces]
+    building_rows, footprint_rows = [], []
+    for m in models:
+        a = model_attributes(m)
+        height = None if a["roof_z_median"] is None or a["ground_z_m"] is None else \
+            a["roof_z_median"] - a["ground_z_m"]
+        building_rows.append((_geometry(solid_multipolygon(m), solid_geometry) if m.lod else None,
+                              [a[k] for k, _ in BUILDING_FIELDS[:8]] + [height] +
+                              [a["roof_shapes"], a["rmse_m"], a["n_points"]]))
+        footprint_rows.append((_geometry(m.footprint), [m.building_id, m.status, float(m.footprint.area)]))
+    results = {}
+    for name, spec, wkb, rows in ((common.ROOFS, ROOF_FIELDS, WKB_POLYGONZ, roof_rows),
+                                  (common.BUILDINGS, BUILDING_FIELDS, WKB_SOLID, building_rows),
+                                  (common.FOOTPRINTS, FOOTPRINT_FIELDS, WKB_POLYGON, footprint_rows)):
+        results[name] = common.write_features(alg, parameters, context, name, common.make_fields(spec),
+                                              wkb, crs, rows)
+    for name, writer in ((CITYJSON, lambda p: write_cityjson(p, models, crs_wkt)),
+                         (OBJ, lambda p: write_obj(p, models))):
+        path = alg.parameterAsFileOutput(parameters, name, context)
+        if path:
+            with common.core_errors():
+                results[name] = writer(path)
+    counts = {s: sum(m.status == s for m in models) for s in ("ok", "fallback", "failed")}
+    feedback.pushInfo(alg.tr("{} buildings: {} LoD2.2, {} fallback, {} failed; {} roof faces").format(
+        len(models), counts["ok"], counts["fallback"], counts["failed"], len(faces)))
+    for m in models:
+        if m.status != "ok":
+            feedback.pushInfo(alg.tr("building {}: {} ({})").format(m.building_id, m.status, m.reason))
+    return results
 
 
 ALGORITHMS = [BuildModelsAlgorithm]

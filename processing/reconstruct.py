@@ -1,19 +1,20 @@
-"""Processing algorithm: Reconstruct buildings — the whole pipeline, built from the stage algorithms."""
+"""Processing algorithm: Reconstruct buildings, the whole pipeline of core/pipeline.py in one process."""
 from __future__ import annotations
+
+import os
 
 from qgis.core import (
     QgsProcessingException,
-    QgsProcessingMultiStepFeedback,
     QgsProcessingParameterBoolean,
     QgsProcessingParameterFeatureSink,
     QgsProcessingParameterFile,
     QgsProcessingParameterFileDestination,
     QgsProcessingParameterRasterDestination,
     QgsProcessingParameterRasterLayer,
-    QgsProcessingUtils,
 )
 
 from . import common
+from .build_models import write_model_outputs
 from .layers import style_model_outputs
 from ..qgis_compat import FILE_BEHAVIOR_FILE
 
@@ -32,8 +33,10 @@ class ReconstructBuildingsAlgorithm(common.RoofReconAlgorithm):
             "points and clusters (from the building mask, or a mask derived from the points when none is "
             "given), smoothing and hole filling, per-point roof shape segmentation by the shipped (or "
             "given) network, multi-cue hierarchical RANSAC for planar roofs and RANSAC for curved ones, and "
-            "closed 3D building models. Each stage runs with its defaults; run the stage algorithms one by "
-            "one (or edit the shipped Graphical Modeler model) to tune them.")
+            "closed 3D building models. The stages run in memory, one after the other, and the outputs "
+            "are written at the end, so a failed or canceled run leaves none of them. Each stage runs with "
+            "its defaults; run the stage algorithms one by one (or edit the shipped Graphical Modeler "
+            "model) to tune them.")
 
     def initAlgorithm(self, config=None):
         common.add_points_parameter(self)
@@ -56,53 +59,40 @@ class ReconstructBuildingsAlgorithm(common.RoofReconAlgorithm):
             OBJ, self.tr("OBJ file"), "Wavefront OBJ (*.obj)", optional=True, createByDefault=False))
 
     def processAlgorithm(self, parameters, context, feedback):
-        import processing
+        from ..core.pipeline import PipelineConfig, reconstruct_buildings
+        from ..core.roof_shape import load_roof_shape_model
 
-        steps = QgsProcessingMultiStepFeedback(6, feedback)
-        seed = self.parameterAsInt(parameters, common.SEED, context)
-        points = common.points_path(self, parameters, context)
-        crs = parameters.get(common.CRS)
-
-        def temp(name):
-            return QgsProcessingUtils.generateTempFilename(name)
-
-        def run(step, algorithm, params):
-            steps.setCurrentStep(step)
-            if feedback.isCanceled():
-                raise QgsProcessingException(self.tr("Canceled: no output was written"))
-            steps.pushInfo(self.tr("Step {}/6: {}").format(step + 1, algorithm))
-            return processing.run(algorithm, params, context=context, feedback=steps, is_child_algorithm=True)
-
-        ground = run(0, "roofrecon:groundfilter", {
-            common.POINTS: points, common.CRS: crs, common.MASK: parameters.get(common.MASK),
-            common.OUTPUT_POINTS: temp("ground.laz"),
-            common.OUTPUT_DTM: parameters[common.OUTPUT_DTM]})
-        dtm = ground[common.OUTPUT_DTM]
-        buildings = run(1, "roofrecon:extractbuildings", {
-            common.POINTS: ground[common.OUTPUT_POINTS], common.CRS: crs, common.DTM: dtm,
-            common.MASK: parameters.get(common.MASK), common.OUTPUT_POINTS: temp("buildings.laz")})
-        labelled = buildings[common.OUTPUT_POINTS]
-        if self.parameterAsBoolean(parameters, SMOOTH, context):
-            labelled = run(2, "roofrecon:smoothroofs", {
-                common.POINTS: labelled, common.CRS: crs,
-                common.OUTPUT_POINTS: temp("smoothed.laz")})[common.OUTPUT_POINTS]
-        shapes = run(3, "roofrecon:segmentroofshapes", {
-            common.POINTS: labelled, common.CRS: crs, MODEL: parameters.get(MODEL), common.SEED: seed,
-            common.VIEWS: self.parameterAsInt(parameters, common.VIEWS, context),
-            common.OUTPUT_POINTS: temp("shapes.laz")})
-        fitted = run(4, "roofrecon:fitprimitives", {
-            common.POINTS: shapes[common.OUTPUT_POINTS], common.CRS: crs, common.SEED: seed,
-            common.OUTPUT_POINTS: parameters[common.OUTPUT_POINTS], common.PRIMITIVES: "TEMPORARY_OUTPUT"})
-        models = run(5, "roofrecon:buildmodels", {
-            common.POINTS: fitted[common.OUTPUT_POINTS], common.CRS: crs,
-            common.PRIMITIVES: fitted[common.PRIMITIVES], common.DTM: dtm,
-            common.ROOFS: parameters[common.ROOFS], common.BUILDINGS: parameters[common.BUILDINGS],
-            common.FOOTPRINTS: parameters[common.FOOTPRINTS], CITYJSON: parameters.get(CITYJSON),
-            OBJ: parameters.get(OBJ)})
-        results = {common.OUTPUT_DTM: dtm, common.OUTPUT_POINTS: fitted[common.OUTPUT_POINTS]}
-        for key in (common.ROOFS, common.BUILDINGS, common.FOOTPRINTS, CITYJSON, OBJ):
-            if models.get(key):
-                results[key] = models[key]
+        cloud = common.read_points(self, parameters, context)
+        mask = common.read_raster_parameter(self, parameters, context, common.MASK)
+        if mask is not None:
+            common.check_same_crs(self, cloud, mask, self.tr("building mask"))
+        with common.core_errors():
+            model = load_roof_shape_model(self.parameterAsFile(parameters, MODEL, context) or None)
+        config = PipelineConfig(seed=self.parameterAsInt(parameters, common.SEED, context),
+                                smooth=self.parameterAsBoolean(parameters, SMOOTH, context),
+                                roof_shape_model=model, views=self.parameterAsInt(parameters, common.VIEWS, context),
+                                threads=common.cpu_threads())
+        # One process, in memory: the stages hand their arrays on, and each output is written once, at the end.
+        with common.core_errors():
+            state = reconstruct_buildings(cloud, mask, config, common.core_progress(feedback).part(0.0, 0.95))
+        if not state.models:
+            raise QgsProcessingException(self.tr("No building found: {} of {} points are building points").format(
+                len(state.building_points), len(cloud)))
+        written = []
+        try:
+            results = {common.OUTPUT_DTM: common.write_raster_output(
+                state.dtm, self.parameterAsOutputLayer(parameters, common.OUTPUT_DTM, context))}
+            written.append(results[common.OUTPUT_DTM])
+            results[common.OUTPUT_POINTS] = common.write_points(
+                state.cloud, self.parameterAsFileOutput(parameters, common.OUTPUT_POINTS, context))
+            written.append(results[common.OUTPUT_POINTS])
+            results.update(write_model_outputs(self, parameters, context, feedback, state.faces, state.models,
+                                               state.primitives, state.cloud.crs_wkt))
+        except Exception:
+            for path in written:   # all or nothing: no DTM or points left beside a failed model output
+                if os.path.isfile(path):
+                    os.remove(path)
+            raise
         style_model_outputs(context, results)
         return results
 

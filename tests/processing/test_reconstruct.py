@@ -101,3 +101,48 @@ def test_reconstruct_through_qgis_process(scene, qgis_process, tmp_path):
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     results = json.loads(proc.stdout[proc.stdout.index("{"):])["results"]
     _check_models(results["ROOFS"], results["BUILDINGS"], results["FOOTPRINTS"])
+
+
+class _CancelAtStep(QgsProcessingFeedback):
+    """Cancels the run when the log says the given step has started (after earlier steps finished)."""
+
+    def __init__(self, step):
+        super().__init__()
+        self.step = step
+
+    def pushInfo(self, info):
+        super().pushInfo(info)
+        if info.startswith(f"Step {self.step}/"):
+            self.cancel()
+
+
+def _outputs(tmp_path, **extra):
+    out = {k: str(tmp_path / v) for k, v in (("OUTPUT_DTM", "dtm.tif"), ("OUTPUT_POINTS", "labelled.laz"),
+                                             ("ROOFS", "roofs.gpkg"), ("BUILDINGS", "buildings.gpkg"),
+                                             ("FOOTPRINTS", "footprints.gpkg"))}
+    out.update(extra)
+    return out
+
+
+@pytest.mark.parametrize("step", [2, 5])
+def test_a_run_canceled_after_its_first_steps_leaves_no_output(roofrecon_provider, scene, tmp_path, step):
+    # The DTM of step 1 and the points of step 5 stayed on disk when the stages wrote them as they went.
+    import processing
+    from qgis.core import QgsProcessingException
+
+    with pytest.raises(QgsProcessingException, match="Canceled"):
+        processing.run("roofrecon:reconstruct", dict(POINTS=scene["OUTPUT_POINTS"], MASK=scene["MASK"],
+                                                     **_outputs(tmp_path)), feedback=_CancelAtStep(step))
+    assert sorted(p.name for p in tmp_path.iterdir()) == []
+
+
+def test_a_run_whose_last_output_fails_leaves_none_of_the_others(roofrecon_provider, scene, tmp_path):
+    import processing
+    from qgis.core import QgsProcessingException
+
+    blocked = tmp_path / "not_a_folder"
+    blocked.write_text("a file where the CityJSON's folder should be")
+    with pytest.raises(QgsProcessingException):
+        processing.run("roofrecon:reconstruct", dict(POINTS=scene["OUTPUT_POINTS"], MASK=scene["MASK"],
+                                                     **_outputs(tmp_path, CITYJSON=str(blocked / "b.city.json"))))
+    assert not (tmp_path / "dtm.tif").exists() and not (tmp_path / "labelled.laz").exists()

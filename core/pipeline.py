@@ -1,0 +1,246 @@
+"""The pipeline, defined once: the paper's stages, their order and defaults, and one function that runs
+them in memory with progress and cancel.
+
+Each stage reads and extends one `PipelineState`: the whole point cloud (every point, with the stage
+dimensions of DESIGN.md added as the stages go: ground and building classes, cluster_id, roof_shape,
+roof_shape_prob, primitive_id; hole-filling points appended and flagged synthetic), the DTM, the
+primitives and the models. "Reconstruct buildings", the benchmarks and the Graphical Modeler model
+(`scripts/make_pipeline_model.py`, from `STAGES[k].algorithm` and `.inputs`) all chain `STAGES`.
+To add a stage: write its function here (state, config, progress), add it to `STAGES` where it
+belongs, and give it the Processing algorithm that runs it alone.
+"""
+from __future__ import annotations
+
+from contextlib import nullcontext
+from dataclasses import dataclass, field
+from typing import Callable, ContextManager, Dict, List, Optional, Tuple
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from .models.building_model import build_building_models
+from .preparation.extraction import extract_building_points
+from .preparation.ground_filter import dtm_from_ground, ground_filter, ground_outside_buildings
+from .preparation.smoothing import fill_holes, median_filter_heights, moving_least_squares
+from .primitives.fitting import fit_roof_primitives
+from .primitives.noise_level import parameters_for_cloud
+from .primitives.parameters import RansacParameters
+from .roof_shape import load_roof_shape_model, segment_roof_shapes
+from .point_cloud import (CLASS_BUILDING, CLASS_GROUND, CLASS_UNCLASSIFIED, CLUSTER_ID, PRIMITIVE_ID, ROOF_SHAPE,
+                          ROOF_SHAPE_PROB, PointCloud)
+from .progress import NO_PROGRESS, Progress
+from .raster import Raster
+
+DTM_CELL_M = 0.5          # 'Ground filter and DTM' CELL_SIZE default
+
+
+@dataclass(frozen=True)
+class PipelineConfig:
+    """What "Reconstruct buildings" lets a user choose; every other parameter is the stage's default."""
+    seed: int = 0
+    dtm_cell_m: float = DTM_CELL_M
+    smooth: bool = True                       # stage 2, smoothing and hole filling
+    roof_shape_model: object = None           # a RoofShapeModel or a .pt path; None: the shipped model
+    views: int = 1                            # roof shape votes of the cluster turned about z
+    threads: Optional[int] = None             # CPU threads of the network (None: torch's setting)
+    adapt_to_noise: bool = True               # RANSAC thresholds tightened for clean clouds
+    footprints: Optional[Dict[int, object]] = None   # outlines by building id (shapely), replacing traced ones
+    alpha_m: Optional[float] = None           # alpha-shape radius (None: from the point spacing)
+
+
+@dataclass
+class PipelineState:
+    cloud: PointCloud                          # all points, stage dimensions added as the stages run
+    mask: Optional[Raster] = None              # the user's building mask, if any
+    dtm: Optional[Raster] = None
+    ground: Optional[np.ndarray] = None        # (N,) bool of the input points
+    extraction: object = None                  # preparation.extraction.BuildingExtraction
+    n_input: int = 0                           # points before hole filling appended its own
+    roof_noise_m: Optional[float] = None
+    ransac_parameters: object = None           # the RansacParameters fitting used
+    primitives: List[object] = field(default_factory=list)
+    faces: List[object] = field(default_factory=list)
+    models: List[object] = field(default_factory=list)
+
+    @property
+    def building_points(self) -> np.ndarray:
+        """Indices of the points of a building cluster (cluster_id >= 0)."""
+        return np.flatnonzero(self.cloud.dimension(CLUSTER_ID) >= 0)
+
+
+# -- the stages ------------------------------------------------------------------------------------
+
+def ground_and_dtm(state: PipelineState, config: PipelineConfig, progress: Progress) -> None:
+    """Stage 1: cloth-simulation ground (class 2) and a void-filled DTM; with a mask, roofs are no
+    ground, and roof edges smeared beside them stay out of the DTM."""
+    cloud = state.cloud
+    ground = ground_filter(cloud.xyz, progress=progress.part(0.0, 0.8))
+    terrain = ground
+    if state.mask is not None:
+        ground = ground_outside_buildings(cloud.xyz, ground, state.mask, margin_m=0.0)
+        terrain = ground_outside_buildings(cloud.xyz, ground, state.mask, progress)
+    bounds = (*cloud.xyz[:, :2].min(axis=0), *cloud.xyz[:, :2].max(axis=0))
+    state.dtm = dtm_from_ground(cloud.xyz[terrain], bounds, config.dtm_cell_m, cloud.crs_wkt)
+    state.ground = ground
+    cloud.classification = reclassified(cloud.classification, ground, CLASS_GROUND)
+    progress.info(f"{int(np.count_nonzero(ground))} of {len(cloud)} points are ground")
+
+
+def building_clusters(state: PipelineState, config: PipelineConfig, progress: Progress) -> None:
+    """Stage 3 (before smoothing, which needs the buildings): points in the mask and above the DTM,
+    Euclidean clusters (cluster_id)."""
+    found = extract_building_points(state.cloud, state.dtm, state.mask, progress=progress)
+    state.extraction = found
+    cloud = state.cloud
+    cloud.classification = reclassified(cloud.classification, found.selected, CLASS_BUILDING)
+    state.cloud = cloud.with_dimension(CLUSTER_ID, found.cluster_id)
+    state.n_input = len(cloud)
+    progress.info(f"{int(np.count_nonzero(found.selected))} building points, "
+                  f"{int(found.cluster_id.max()) + 1} clusters")
+
+
+def smoothing_and_hole_filling(state: PipelineState, config: PipelineConfig, progress: Progress) -> None:
+    """Stage 2: moving least squares and a median filter on the building points, then hole filling."""
+    cloud = state.cloud
+    roof = state.building_points
+    ids = cloud.extra[CLUSTER_ID][roof]
+    xyz = moving_least_squares(cloud.xyz[roof], cluster_id=ids, progress=progress.part(0.0, 0.6))
+    xyz = median_filter_heights(xyz, cluster_id=ids, progress=progress.part(0.6, 0.8))
+    new_xyz, new_ids = fill_holes(xyz, cluster_id=ids, return_cluster_id=True, progress=progress.part(0.8, 1.0))
+    smoothed = cloud.xyz.copy()
+    smoothed[roof] = xyz
+    cloud.xyz = smoothed
+    state.cloud = with_filled_points(cloud, roof, new_xyz, new_ids)
+    progress.info(f"{len(roof)} roof points smoothed, {len(new_xyz)} points added in holes")
+
+
+def roof_shapes(state: PipelineState, config: PipelineConfig, progress: Progress) -> None:
+    """Stage 4: roof_shape and roof_shape_prob of every building point by the network."""
+    model = config.roof_shape_model
+    if model is None or isinstance(model, str):
+        model = load_roof_shape_model(model)
+    cloud = state.cloud
+    shape, prob = segment_roof_shapes(cloud.xyz, cloud.extra[CLUSTER_ID], cloud.rgb, model=model,
+                                      seed=config.seed, threads=config.threads, views=config.views,
+                                      progress=progress)
+    state.cloud = cloud.with_dimension(ROOF_SHAPE, shape).with_dimension(ROOF_SHAPE_PROB, prob)
+
+
+def roof_primitives(state: PipelineState, config: PipelineConfig, progress: Progress) -> None:
+    """Stage 5: multi-cue hierarchical RANSAC (planes), RANSAC (cylinders, spheres); primitive_id."""
+    cloud = state.cloud
+    params = RansacParameters()
+    if config.adapt_to_noise:
+        params, state.roof_noise_m = parameters_for_cloud(params, cloud.xyz, cloud.extra[CLUSTER_ID],
+                                                          cloud.extra[ROOF_SHAPE], config.seed)
+        progress.info(f"Roof noise {state.roof_noise_m:.3f} m: inlier threshold {params.distance_threshold_m:.2f} m")
+    state.ransac_parameters = params
+    primitive_id, state.primitives = fit_roof_primitives(
+        cloud.xyz, cloud.extra[CLUSTER_ID], cloud.extra[ROOF_SHAPE], cloud.rgb, params=params, seed=config.seed,
+        progress=progress)
+    state.cloud = cloud.with_dimension(PRIMITIVE_ID, primitive_id)
+    progress.info(f"{len(state.primitives)} primitives")
+
+
+def building_models(state: PipelineState, config: PipelineConfig, progress: Progress) -> None:
+    """Stage 6: roof boundaries and topology, closed LoD1.2 / 1.3 / 2.2 solids. Every point goes in: the
+    ground seen in a hole of a footprint tells a courtyard from a void of the matching."""
+    cloud = state.cloud
+    state.faces, state.models = build_building_models(
+        cloud.xyz, cloud.dimension(CLUSTER_ID), cloud.dimension(PRIMITIVE_ID), state.primitives, state.dtm,
+        footprints=config.footprints, alpha_m=config.alpha_m, progress=progress)
+    counts = {s: sum(m.status == s for m in state.models) for s in ("ok", "fallback", "failed")}
+    progress.info(f"{len(state.models)} buildings: {counts['ok']} LoD2.2, {counts['fallback']} fallback, "
+                  f"{counts['failed']} failed; {len(state.faces)} roof faces")
+
+
+@dataclass(frozen=True)
+class Stage:
+    key: str                     # a child id in the Graphical Modeler model
+    name: str                    # what the log says
+    run: Callable[[PipelineState, PipelineConfig, Progress], None]
+    weight: float                # share of the progress bar (about its share of the time)
+    algorithm: str               # the Processing algorithm that runs this stage alone
+    inputs: Tuple[Tuple[str, str], ...]   # (its parameter, "model input" or "stage key.OUTPUT")
+
+
+STAGES: Tuple[Stage, ...] = (
+    Stage("ground_filter", "Ground filter and DTM", ground_and_dtm, 0.15, "roofrecon:groundfilter",
+          (("POINTS", "points"), ("MASK", "mask"))),
+    Stage("building_points", "Extract building points", building_clusters, 0.07, "roofrecon:extractbuildings",
+          (("POINTS", "ground_filter.OUTPUT_POINTS"), ("DTM", "ground_filter.OUTPUT_DTM"), ("MASK", "mask"))),
+    Stage("smoothing", "Smooth and fill roofs", smoothing_and_hole_filling, 0.1, "roofrecon:smoothroofs",
+          (("POINTS", "building_points.OUTPUT_POINTS"),)),
+    Stage("roof_shapes", "Segment roof shapes", roof_shapes, 0.13, "roofrecon:segmentroofshapes",
+          (("POINTS", "smoothing.OUTPUT_POINTS"), ("SEED", "seed"))),
+    Stage("primitives", "Fit roof primitives", roof_primitives, 0.3, "roofrecon:fitprimitives",
+          (("POINTS", "roof_shapes.OUTPUT_POINTS"), ("SEED", "seed"))),
+    Stage("models", "Build 3D models", building_models, 0.25, "roofrecon:buildmodels",
+          (("POINTS", "primitives.OUTPUT_POINTS"), ("PRIMITIVES", "primitives.PRIMITIVES"),
+           ("DTM", "ground_filter.OUTPUT_DTM"))),
+)
+
+
+def stages_for(config: PipelineConfig) -> Tuple[Stage, ...]:
+    """The stages `config` runs (config.smooth = False skips smoothing and hole filling)."""
+    return tuple(s for s in STAGES if config.smooth or s.key != "smoothing")
+
+
+def reconstruct_buildings(cloud: PointCloud, mask: Optional[Raster] = None,
+                          config: PipelineConfig = PipelineConfig(), progress: Progress = NO_PROGRESS,
+                          stage_context: Optional[Callable[[Stage], ContextManager]] = None) -> PipelineState:
+    """Every stage in order on one cloud, in memory (the input cloud is not changed). Raises Canceled
+    between and inside stages when the user stops; `stage_context(stage)` wraps each stage (the
+    benchmarks time it)."""
+    state = PipelineState(cloud.subset(slice(None)), mask, n_input=len(cloud))
+    return run_stages(state, config, stages_for(config), progress, stage_context)
+
+
+def run_stages(state: PipelineState, config: PipelineConfig, stages: Tuple[Stage, ...],
+               progress: Progress = NO_PROGRESS,
+               stage_context: Optional[Callable[[Stage], ContextManager]] = None) -> PipelineState:
+    """`stages` (a run of STAGES, e.g. from primitives on for a state with known roof shapes) on `state`."""
+    total = sum(s.weight for s in stages)
+    done = 0.0
+    for k, stage in enumerate(stages):
+        progress.check()
+        progress.info(f"Step {k + 1}/{len(stages)}: {stage.name}")
+        with stage_context(stage) if stage_context else nullcontext():
+            stage.run(state, config, progress.part(done / total, (done + stage.weight) / total))
+        done += stage.weight
+    progress.update(1.0)
+    return state
+
+
+def stages_from(key: str) -> Tuple[Stage, ...]:
+    """STAGES from the one named `key` on."""
+    keys = [s.key for s in STAGES]
+    if key not in keys:
+        raise KeyError(f"no stage {key!r}; the stages are {keys}")
+    return STAGES[keys.index(key):]
+
+
+# -- small helpers of the stages ------------------------------------------------------------------
+
+def reclassified(classes: np.ndarray, selected: np.ndarray, cls: int) -> np.ndarray:
+    """`cls` for the selected points; points that had `cls` and are no longer selected become unclassified."""
+    out = classes.copy()
+    out[(out == cls) & ~selected] = CLASS_UNCLASSIFIED
+    out[selected] = cls
+    return out
+
+
+def with_filled_points(cloud: PointCloud, roof: np.ndarray, new_xyz: np.ndarray, new_ids: np.ndarray) -> PointCloud:
+    """The cloud plus hole-filling points: flagged synthetic, class building, their cluster id,
+    colour and other attributes taken from the nearest roof point."""
+    if len(new_xyz) == 0:
+        return cloud
+    origin = cloud.xyz[roof, :2].min(axis=0)
+    _, nearest = cKDTree(cloud.xyz[roof, :2] - origin).query(new_xyz[:, :2] - origin)
+    source = cloud.subset(roof[nearest])
+    source.xyz = new_xyz
+    source.classification = np.full(len(new_xyz), CLASS_BUILDING, np.uint8)
+    source.synthetic = np.ones(len(new_xyz), bool)
+    if CLUSTER_ID in cloud.extra:
+        source.extra[CLUSTER_ID] = new_ids.astype(np.int32)
+    return PointCloud.concatenate([cloud, source])

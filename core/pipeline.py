@@ -161,12 +161,13 @@ class Stage:
     run: Callable[[PipelineState, PipelineConfig, Progress], None]
     weight: float                # share of the progress bar (about its share of the time)
     algorithm: str               # the Processing algorithm that runs this stage alone
-    inputs: Tuple[Tuple[str, str], ...]   # (its parameter, "model input" or "stage key.OUTPUT")
+    inputs: Tuple[Tuple[str, str], ...]   # (its parameter, "points" / "mask" / "seed" or "stage key.OUTPUT")
+    results: Tuple[Tuple[str, str], ...] = ()   # (its output, title): what the pipeline hands the user
 
 
 STAGES: Tuple[Stage, ...] = (
     Stage("ground_filter", "Ground filter and DTM", ground_and_dtm, 0.15, "roofrecon:groundfilter",
-          (("POINTS", "points"), ("MASK", "mask"))),
+          (("POINTS", "points"), ("MASK", "mask")), (("OUTPUT_DTM", "DTM"),)),
     Stage("building_points", "Extract building points", building_clusters, 0.07, "roofrecon:extractbuildings",
           (("POINTS", "ground_filter.OUTPUT_POINTS"), ("DTM", "ground_filter.OUTPUT_DTM"), ("MASK", "mask"))),
     Stage("smoothing", "Smooth and fill roofs", smoothing_and_hole_filling, 0.1, "roofrecon:smoothroofs",
@@ -174,10 +175,11 @@ STAGES: Tuple[Stage, ...] = (
     Stage("roof_shapes", "Segment roof shapes", roof_shapes, 0.13, "roofrecon:segmentroofshapes",
           (("POINTS", "smoothing.OUTPUT_POINTS"), ("SEED", "seed"))),
     Stage("primitives", "Fit roof primitives", roof_primitives, 0.3, "roofrecon:fitprimitives",
-          (("POINTS", "roof_shapes.OUTPUT_POINTS"), ("SEED", "seed"))),
+          (("POINTS", "roof_shapes.OUTPUT_POINTS"), ("SEED", "seed")), (("OUTPUT_POINTS", "Labelled points"),)),
     Stage("models", "Build 3D models", building_models, 0.25, "roofrecon:buildmodels",
           (("POINTS", "primitives.OUTPUT_POINTS"), ("PRIMITIVES", "primitives.PRIMITIVES"),
-           ("DTM", "ground_filter.OUTPUT_DTM"))),
+           ("DTM", "ground_filter.OUTPUT_DTM")),
+          (("ROOFS", "Roof faces"), ("BUILDINGS", "Buildings"), ("FOOTPRINTS", "Footprints"), ("CITYJSON", "CityJSON"))),
 )
 
 

@@ -1,7 +1,8 @@
 """Write processing/models/reconstruct_buildings.model3: the pipeline as a Graphical Modeler model.
 
-The model chains the stage algorithms exactly like "Reconstruct buildings" does, so users can open it
-in the modeler and change any stage's parameters. Re-run this script when a stage's parameters change:
+The model chains the stage algorithms of core/pipeline.py's STAGES, in their order and with their
+inputs, as "Reconstruct buildings" runs them, so users can open it in the modeler and change any
+stage's parameters. Re-run this script when a stage's parameters change:
   QT_QPA_PLATFORM=offscreen .venv/bin/python scripts/make_pipeline_model.py
 """
 from __future__ import annotations
@@ -59,26 +60,19 @@ def build_model():
         model.addChildAlgorithm(c)
         return c
 
-    child("ground_filter", "roofrecon:groundfilter", 400, 80,
-          {"POINTS": Source.fromModelParameter("points"), "MASK": Source.fromModelParameter("mask")},
-          [("OUTPUT_DTM", "DTM")])
-    child("building_points", "roofrecon:extractbuildings", 400, 200,
-          {"POINTS": Source.fromChildOutput("ground_filter", "OUTPUT_POINTS"),
-           "DTM": Source.fromChildOutput("ground_filter", "OUTPUT_DTM"),
-           "MASK": Source.fromModelParameter("mask")})
-    child("smoothing", "roofrecon:smoothroofs", 400, 320,
-          {"POINTS": Source.fromChildOutput("building_points", "OUTPUT_POINTS")})
-    child("roof_shapes", "roofrecon:segmentroofshapes", 400, 440,
-          {"POINTS": Source.fromChildOutput("smoothing", "OUTPUT_POINTS"), "SEED": Source.fromStaticValue(0)})
-    child("primitives", "roofrecon:fitprimitives", 400, 560,
-          {"POINTS": Source.fromChildOutput("roof_shapes", "OUTPUT_POINTS"), "SEED": Source.fromStaticValue(0)},
-          [("OUTPUT_POINTS", "Labelled points")])
-    child("models", "roofrecon:buildmodels", 400, 680,
-          {"POINTS": Source.fromChildOutput("primitives", "OUTPUT_POINTS"),
-           "PRIMITIVES": Source.fromChildOutput("primitives", "PRIMITIVES"),
-           "DTM": Source.fromChildOutput("ground_filter", "OUTPUT_DTM")},
-          [("ROOFS", "Roof faces"), ("BUILDINGS", "Buildings"), ("FOOTPRINTS", "Footprints"),
-           ("CITYJSON", "CityJSON")])
+    from roofrecon.core.pipeline import STAGES
+
+    def source(value):
+        if value in ("points", "mask"):
+            return Source.fromModelParameter(value)
+        if value == "seed":
+            return Source.fromStaticValue(0)
+        stage, output = value.split(".")
+        return Source.fromChildOutput(stage, output)
+
+    for k, stage in enumerate(STAGES):
+        child(stage.key, stage.algorithm, 400, 80 + 120 * k, {name: source(v) for name, v in stage.inputs},
+              stage.results)
     model.updateDestinationParameters()
     return model
 

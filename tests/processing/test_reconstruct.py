@@ -146,3 +146,27 @@ def test_a_run_whose_last_output_fails_leaves_none_of_the_others(roofrecon_provi
         processing.run("roofrecon:reconstruct", dict(POINTS=scene["OUTPUT_POINTS"], MASK=scene["MASK"],
                                                      **_outputs(tmp_path, CITYJSON=str(blocked / "b.city.json"))))
     assert not (tmp_path / "dtm.tif").exists() and not (tmp_path / "labelled.laz").exists()
+
+
+def test_shipped_modeler_model_is_the_pipeline_definition(roofrecon_provider):
+    # scripts/make_pipeline_model.py writes it from core/pipeline.py's STAGES: re-run it when they change.
+    from qgis.core import QgsApplication, QgsProcessingModelChildParameterSource as Source
+
+    from roofrecon.core.pipeline import STAGES
+
+    model = QgsApplication.processingRegistry().algorithmById(MODEL_ID)
+    children = model.childAlgorithms()
+    assert set(children) == {s.key for s in STAGES}
+    for stage in STAGES:
+        child = children[stage.key]
+        assert child.algorithmId() == stage.algorithm
+        assert QgsApplication.processingRegistry().algorithmById(stage.algorithm) is not None
+        for name, value in stage.inputs:
+            (src,) = child.parameterSources()[name]
+            if value in ("points", "mask"):
+                assert src.source() == Source.ModelParameter and src.parameterName() == value
+            elif "." in value:
+                assert (src.outputChildId(), src.outputName()) == tuple(value.split("."))
+        for definition in child.algorithm().parameterDefinitions():   # every input set: none went stale
+            if not definition.isDestination() and definition.defaultValue() is not None:
+                assert definition.name() in child.parameterSources(), (stage.key, definition.name())

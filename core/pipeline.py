@@ -11,7 +11,7 @@ belongs, and give it the Processing algorithm that runs it alone.
 """
 from __future__ import annotations
 
-from contextlib import nullcontext
+from contextlib import contextmanager, nullcontext
 from dataclasses import dataclass, field
 from typing import Callable, ContextManager, Dict, List, Optional, Tuple
 
@@ -28,10 +28,16 @@ from .primitives.parameters import RansacParameters
 from .roof_shape import load_roof_shape_model, segment_roof_shapes
 from .point_cloud import (CLASS_BUILDING, CLASS_GROUND, CLASS_UNCLASSIFIED, CLUSTER_ID, PRIMITIVE_ID, ROOF_SHAPE,
                           ROOF_SHAPE_PROB, PointCloud)
+from .parallel import dask_client, map_in_order
 from .progress import NO_PROGRESS, Progress
 from .raster import Raster
 
 DTM_CELL_M = 0.5          # 'Ground filter and DTM' CELL_SIZE default
+# Buildings are fitted and modelled on several worker processes only when there are this many
+# building points: below it, starting the workers costs more than it saves.
+MIN_POINTS_TO_DISTRIBUTE = 200_000
+CHUNKS_PER_WORKER = 6     # runs of buildings per worker: enough that one slow building does not idle the rest
+SEEN_CELL_M = 8.0         # cells in which a chunk takes the points of no building (points_of_no_building's)
 
 
 @dataclass(frozen=True)
@@ -46,6 +52,7 @@ class PipelineConfig:
     adapt_to_noise: bool = True               # RANSAC thresholds tightened for clean clouds
     footprints: Optional[Dict[int, object]] = None   # outlines by building id (shapely), replacing traced ones
     alpha_m: Optional[float] = None           # alpha-shape radius (None: from the point spacing)
+    workers: int = 1                          # processes for the per-building stages (Dask LocalCluster)
 
 
 @dataclass
@@ -61,6 +68,7 @@ class PipelineState:
     primitives: List[object] = field(default_factory=list)
     faces: List[object] = field(default_factory=list)
     models: List[object] = field(default_factory=list)
+    client: object = None                      # the Dask client of the per-building stages, if any
 
     @property
     def building_points(self) -> np.ndarray:
@@ -135,9 +143,23 @@ def roof_primitives(state: PipelineState, config: PipelineConfig, progress: Prog
                                                           cloud.extra[ROOF_SHAPE], config.seed)
         progress.info(f"Roof noise {state.roof_noise_m:.3f} m: inlier threshold {params.distance_threshold_m:.2f} m")
     state.ransac_parameters = params
-    primitive_id, state.primitives = fit_roof_primitives(
-        cloud.xyz, cloud.extra[CLUSTER_ID], cloud.extra[ROOF_SHAPE], cloud.rgb, params=params, seed=config.seed,
-        progress=progress)
+    ids = cloud.extra[CLUSTER_ID]
+    chunks = building_chunks(ids, state)
+    if not chunks:
+        primitive_id, state.primitives = fit_roof_primitives(
+            cloud.xyz, ids, cloud.extra[ROOF_SHAPE], cloud.rgb, params=params, seed=config.seed, progress=progress)
+    else:
+        jobs = [(cloud.xyz[sel], ids[sel], cloud.extra[ROOF_SHAPE][sel], None if cloud.rgb is None else cloud.rgb[sel],
+                 params, config.seed) for sel in chunks]
+        primitive_id = np.full(len(cloud), -1, np.int32)
+        state.primitives = []
+        for sel, (local_id, found) in zip(chunks, map_in_order(state.client, _fit_chunk, jobs, progress)):
+            # the ids a serial run gives: each building's seed is its own, runs are in building order
+            offset = len(state.primitives)
+            primitive_id[sel] = np.where(local_id >= 0, local_id + offset, -1)
+            for p in found:
+                p.primitive_id += offset
+            state.primitives += found
     state.cloud = cloud.with_dimension(PRIMITIVE_ID, primitive_id)
     progress.info(f"{len(state.primitives)} primitives")
 
@@ -146,9 +168,25 @@ def building_models(state: PipelineState, config: PipelineConfig, progress: Prog
     """Stage 6: roof boundaries and topology, closed LoD1.2 / 1.3 / 2.2 solids. Every point goes in: the
     ground seen in a hole of a footprint tells a courtyard from a void of the matching."""
     cloud = state.cloud
-    state.faces, state.models = build_building_models(
-        cloud.xyz, cloud.dimension(CLUSTER_ID), cloud.dimension(PRIMITIVE_ID), state.primitives, state.dtm,
-        footprints=config.footprints, alpha_m=config.alpha_m, progress=progress)
+    ids, pid = cloud.dimension(CLUSTER_ID), cloud.dimension(PRIMITIVE_ID)
+    chunks = building_chunks(ids, state)
+    if not chunks:
+        state.faces, state.models = build_building_models(
+            cloud.xyz, ids, pid, state.primitives, state.dtm, footprints=config.footprints, alpha_m=config.alpha_m,
+            progress=progress)
+    else:
+        dtm = state.client.scatter(state.dtm, broadcast=True)
+        jobs = []
+        starts = [-np.inf] + [ids[sel].min() for sel in chunks[1:]] + [np.inf]   # ranges that tile the ids
+        for sel, lo, hi in zip(chunks, starts[:-1], starts[1:]):
+            with_seen = np.concatenate([sel, seen_from(cloud.xyz, ids, sel)])
+            jobs.append((cloud.xyz[with_seen], ids[with_seen], pid[with_seen],
+                         [p for p in state.primitives if lo <= p.building_id < hi], dtm,
+                         {b: f for b, f in (config.footprints or {}).items() if lo <= b < hi} or None, config.alpha_m))
+        state.faces, state.models = [], []
+        for faces, models in map_in_order(state.client, build_building_models, jobs, progress):
+            state.faces += faces
+            state.models += models
     counts = {s: sum(m.status == s for m in state.models) for s in ("ok", "fallback", "failed")}
     progress.info(f"{len(state.models)} buildings: {counts['ok']} LoD2.2, {counts['fallback']} fallback, "
                   f"{counts['failed']} failed; {len(state.faces)} roof faces")
@@ -204,14 +242,30 @@ def run_stages(state: PipelineState, config: PipelineConfig, stages: Tuple[Stage
     """`stages` (a run of STAGES, e.g. from primitives on for a state with known roof shapes) on `state`."""
     total = sum(s.weight for s in stages)
     done = 0.0
-    for k, stage in enumerate(stages):
-        progress.check()
-        progress.info(f"Step {k + 1}/{len(stages)}: {stage.name}")
-        with stage_context(stage) if stage_context else nullcontext():
-            stage.run(state, config, progress.part(done / total, (done + stage.weight) / total))
-        done += stage.weight
+    with _client_for(state, config):
+        for k, stage in enumerate(stages):
+            progress.check()
+            progress.info(f"Step {k + 1}/{len(stages)}: {stage.name}")
+            with stage_context(stage) if stage_context else nullcontext():
+                stage.run(state, config, progress.part(done / total, (done + stage.weight) / total))
+            done += stage.weight
     progress.update(1.0)
     return state
+
+
+@contextmanager
+def _client_for(state: PipelineState, config: PipelineConfig):
+    """A LocalCluster of config.workers processes for this run, when asked for and the cloud is large
+    enough to gain from it (state.client is set meanwhile)."""
+    if config.workers <= 1 or state.client is not None or len(state.cloud) < MIN_POINTS_TO_DISTRIBUTE:
+        yield
+        return
+    with dask_client(workers=config.workers) as client:
+        state.client = client
+        try:
+            yield
+        finally:
+            state.client = None
 
 
 def stages_from(key: str) -> Tuple[Stage, ...]:
@@ -223,6 +277,55 @@ def stages_from(key: str) -> Tuple[Stage, ...]:
 
 
 # -- small helpers of the stages ------------------------------------------------------------------
+
+def _fit_chunk(xyz, cluster_id, roof_shape, rgb, params, seed):
+    """fit_roof_primitives of a run of buildings, on a worker (a module-level function: it is pickled)."""
+    return fit_roof_primitives(xyz, cluster_id, roof_shape, rgb, params=params, seed=seed)
+
+
+def building_chunks(cluster_id: np.ndarray, state: PipelineState) -> List[np.ndarray]:
+    """Point indices of runs of consecutive building ids with about equal numbers of points, one run
+    per task of the state's Dask client; [] when there is no client or too few building points."""
+    if state.client is None:
+        return []
+    members = np.flatnonzero(cluster_id >= 0)
+    if len(members) < MIN_POINTS_TO_DISTRIBUTE:
+        return []
+    n_workers = max(len(state.client.scheduler_info().get("workers", {})), 1)
+    counts = np.bincount(cluster_id[members])
+    n_runs = min(CHUNKS_PER_WORKER * n_workers, len(counts))
+    # run k ends at the building where the cumulative count passes k/n of the points
+    ends = np.unique(np.searchsorted(np.cumsum(counts), np.arange(1, n_runs) * len(members) / n_runs))
+    run_of_building = np.searchsorted(ends, np.arange(len(counts)), side="right")
+    run = run_of_building[cluster_id[members]]
+    order = np.argsort(run, kind="stable")
+    return [part for part in np.split(members[order], np.cumsum(np.bincount(run))[:-1]) if len(part)]
+
+
+def seen_from(xyz: np.ndarray, cluster_id: np.ndarray, building_points: np.ndarray) -> np.ndarray:
+    """Indices of the points of no building in the SEEN_CELL_M cells that the boxes of these building
+    points' buildings touch: all that points_of_no_building can return for them."""
+    other = np.flatnonzero(cluster_id < 0)
+    if len(other) == 0 or len(building_points) == 0:
+        return other[:0]
+    ids = cluster_id[building_points]
+    order = np.argsort(ids, kind="stable")
+    starts = np.flatnonzero(np.r_[True, ids[order][1:] != ids[order][:-1]])
+    xy = xyz[building_points[order], :2]
+    lo = np.minimum.reduceat(xy, starts, axis=0)
+    hi = np.maximum.reduceat(xy, starts, axis=0)
+    origin = xyz[:, :2].min(axis=0)
+    c0, c1 = np.floor((lo - origin) / SEEN_CELL_M).astype(np.int64), np.floor((hi - origin) / SEEN_CELL_M).astype(np.int64)
+    shape = np.floor((xyz[:, :2].max(axis=0) - origin) / SEEN_CELL_M).astype(np.int64) + 1
+    covered = np.zeros((shape[1] + 1, shape[0] + 1), np.int32)    # box corners as a 2D difference array
+    np.add.at(covered, (c0[:, 1], c0[:, 0]), 1)
+    np.add.at(covered, (c0[:, 1], c1[:, 0] + 1), -1)
+    np.add.at(covered, (c1[:, 1] + 1, c0[:, 0]), -1)
+    np.add.at(covered, (c1[:, 1] + 1, c1[:, 0] + 1), 1)
+    covered = covered.cumsum(axis=0).cumsum(axis=1) > 0
+    cell = np.floor((xyz[other, :2] - origin) / SEEN_CELL_M).astype(np.int64)
+    return other[covered[cell[:, 1], cell[:, 0]]]
+
 
 def reclassified(classes: np.ndarray, selected: np.ndarray, cls: int) -> np.ndarray:
     """`cls` for the selected points; points that had `cls` and are no longer selected become unclassified."""

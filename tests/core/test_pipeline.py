@@ -70,3 +70,50 @@ def test_later_stages_run_on_a_state_with_known_roof_shapes(scene):
     assert again.models and [s.key for s in stages_from("primitives")] == ["primitives", "models"]
     with pytest.raises(KeyError, match="no stage"):
         stages_from("roofs")
+
+
+def test_buildings_spread_over_two_dask_workers_give_the_serial_result(monkeypatch):
+    # A real LocalCluster of two processes; the per-building stages split the buildings into runs.
+    import roofrecon.core.pipeline as pipeline
+    from roofrecon.core.synthetic.scene import generate_scene
+
+    pytest.importorskip("distributed")
+    scene = generate_scene(seed=4, size_m=100)
+    serial = reconstruct_buildings(scene.cloud, scene.building_mask, PipelineConfig(seed=2))
+    monkeypatch.setattr(pipeline, "MIN_POINTS_TO_DISTRIBUTE", 1000)
+    spread = reconstruct_buildings(scene.cloud, scene.building_mask, PipelineConfig(seed=2, workers=2))
+    assert len(np.unique(serial.cloud.extra[CLUSTER_ID])) > 4      # several runs of buildings
+    assert np.array_equal(serial.cloud.extra[PRIMITIVE_ID], spread.cloud.extra[PRIMITIVE_ID])
+    assert [(p.primitive_id, p.building_id, p.kind) for p in serial.primitives] == \
+        [(p.primitive_id, p.building_id, p.kind) for p in spread.primitives]
+    assert [(m.building_id, m.status, m.lod, round(m.footprint.area, 6)) for m in serial.models] == \
+        [(m.building_id, m.status, m.lod, round(m.footprint.area, 6)) for m in spread.models]
+    assert [(f.building_id, f.primitive_id, round(f.area_m2, 6)) for f in serial.faces] == \
+        [(f.building_id, f.primitive_id, round(f.area_m2, 6)) for f in spread.faces]
+    assert spread.client is None
+
+
+def test_building_runs_cover_every_building_point_once():
+    from roofrecon.core.pipeline import PipelineState, building_chunks, seen_from
+    from roofrecon.core.point_cloud import PointCloud
+
+    class FakeClient:        # building_chunks only asks the client how many workers it has
+        def scheduler_info(self):
+            return {"workers": {"a": 0, "b": 0}}
+
+    rng = np.random.default_rng(0)
+    ids = np.repeat(np.arange(40), rng.integers(1, 20000, 40)).astype(np.int32)
+    ids = np.concatenate([ids, np.full(5000, -1, np.int32)])
+    rng.shuffle(ids)
+    state = PipelineState(PointCloud(np.zeros((len(ids), 3))), client=FakeClient())
+    runs = building_chunks(ids, state)
+    joined = np.sort(np.concatenate(runs))
+    assert np.array_equal(joined, np.flatnonzero(ids >= 0))
+    firsts = [ids[r].min() for r in runs]
+    assert firsts == sorted(firsts) and all(ids[a].max() < ids[b].min() for a, b in zip(runs, runs[1:]))
+    xyz = np.column_stack([rng.uniform(0, 500, (len(ids), 2)), np.zeros(len(ids))])
+    seen = seen_from(xyz, ids, runs[0])
+    assert (ids[seen] < 0).all()
+    lo, hi = xyz[runs[0], :2].min(0), xyz[runs[0], :2].max(0)
+    inside = np.flatnonzero((ids < 0) & (xyz[:, :2] >= lo).all(1) & (xyz[:, :2] <= hi).all(1))
+    assert set(inside.tolist()) <= set(seen.tolist())

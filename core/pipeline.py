@@ -11,7 +11,7 @@ belongs, and give it the Processing algorithm that runs it alone.
 """
 from __future__ import annotations
 
-from contextlib import contextmanager, nullcontext
+from contextlib import ExitStack, contextmanager, nullcontext
 from dataclasses import dataclass, field
 from typing import Callable, ContextManager, Dict, List, Optional, Tuple
 
@@ -26,6 +26,7 @@ from .primitives.fitting import fit_roof_primitives
 from .primitives.noise_level import parameters_for_cloud
 from .primitives.parameters import RansacParameters
 from .roof_shape import load_roof_shape_model, segment_roof_shapes
+from .errors import RoofReconError
 from .point_cloud import (CLASS_BUILDING, CLASS_GROUND, CLASS_UNCLASSIFIED, CLUSTER_ID, PRIMITIVE_ID, ROOF_SHAPE,
                           ROOF_SHAPE_PROB, PointCloud)
 from .parallel import dask_client, map_in_order
@@ -53,6 +54,9 @@ class PipelineConfig:
     footprints: Optional[Dict[int, object]] = None   # outlines by building id (shapely), replacing traced ones
     alpha_m: Optional[float] = None           # alpha-shape radius (None: from the point spacing)
     workers: int = 1                          # processes for the per-building stages (Dask LocalCluster)
+    location_seeds: bool = False              # seed each building's RANSAC by where it is, not its cluster id
+    mask_align_m: float = 3.0                 # largest shift that moves the mask onto the points (0: off)
+    ground_tiles_m: Optional[Tuple[float, float]] = None   # (core, margin) of cloth tiles anchored to the core's multiples
 
 
 @dataclass
@@ -69,6 +73,7 @@ class PipelineState:
     faces: List[object] = field(default_factory=list)
     models: List[object] = field(default_factory=list)
     client: object = None                      # the Dask client of the per-building stages, if any
+    start_client: Optional[Callable[[], object]] = None   # starts one, when the run may
 
     @property
     def building_points(self) -> np.ndarray:
@@ -82,7 +87,7 @@ def ground_and_dtm(state: PipelineState, config: PipelineConfig, progress: Progr
     """Stage 1: cloth-simulation ground (class 2) and a void-filled DTM; with a mask, roofs are no
     ground, and roof edges smeared beside them stay out of the DTM."""
     cloud = state.cloud
-    ground = ground_filter(cloud.xyz, progress=progress.part(0.0, 0.8))
+    ground = ground_filter(cloud.xyz, progress=progress.part(0.0, 0.8), tiles_m=config.ground_tiles_m)
     terrain = ground
     if state.mask is not None:
         ground = ground_outside_buildings(cloud.xyz, ground, state.mask, margin_m=0.0)
@@ -97,7 +102,7 @@ def ground_and_dtm(state: PipelineState, config: PipelineConfig, progress: Progr
 def building_clusters(state: PipelineState, config: PipelineConfig, progress: Progress) -> None:
     """Stage 3 (before smoothing, which needs the buildings): points in the mask and above the DTM,
     Euclidean clusters (cluster_id)."""
-    found = extract_building_points(state.cloud, state.dtm, state.mask, progress=progress)
+    found = extract_building_points(state.cloud, state.dtm, state.mask, align_m=config.mask_align_m, progress=progress)
     state.extraction = found
     cloud = state.cloud
     cloud.classification = reclassified(cloud.classification, found.selected, CLASS_BUILDING)
@@ -144,13 +149,15 @@ def roof_primitives(state: PipelineState, config: PipelineConfig, progress: Prog
         progress.info(f"Roof noise {state.roof_noise_m:.3f} m: inlier threshold {params.distance_threshold_m:.2f} m")
     state.ransac_parameters = params
     ids = cloud.extra[CLUSTER_ID]
+    keys = location_keys(cloud.xyz, ids) if config.location_seeds else None
     chunks = building_chunks(ids, state)
     if not chunks:
         primitive_id, state.primitives = fit_roof_primitives(
-            cloud.xyz, ids, cloud.extra[ROOF_SHAPE], cloud.rgb, params=params, seed=config.seed, progress=progress)
+            cloud.xyz, ids, cloud.extra[ROOF_SHAPE], cloud.rgb, params=params, seed=config.seed, progress=progress,
+            building_keys=keys)
     else:
         jobs = [(cloud.xyz[sel], ids[sel], cloud.extra[ROOF_SHAPE][sel], None if cloud.rgb is None else cloud.rgb[sel],
-                 params, config.seed) for sel in chunks]
+                 params, config.seed, keys) for sel in chunks]
         primitive_id = np.full(len(cloud), -1, np.int32)
         state.primitives = []
         for sel, (local_id, found) in zip(chunks, map_in_order(state.client, _fit_chunk, jobs, progress)):
@@ -242,7 +249,7 @@ def run_stages(state: PipelineState, config: PipelineConfig, stages: Tuple[Stage
     """`stages` (a run of STAGES, e.g. from primitives on for a state with known roof shapes) on `state`."""
     total = sum(s.weight for s in stages)
     done = 0.0
-    with _client_for(state, config):
+    with _client_for(state, config, progress):
         for k, stage in enumerate(stages):
             progress.check()
             progress.info(f"Step {k + 1}/{len(stages)}: {stage.name}")
@@ -254,17 +261,25 @@ def run_stages(state: PipelineState, config: PipelineConfig, stages: Tuple[Stage
 
 
 @contextmanager
-def _client_for(state: PipelineState, config: PipelineConfig):
-    """A LocalCluster of config.workers processes for this run, when asked for and the cloud is large
-    enough to gain from it (state.client is set meanwhile)."""
-    if config.workers <= 1 or state.client is not None or len(state.cloud) < MIN_POINTS_TO_DISTRIBUTE:
-        yield
-        return
-    with dask_client(workers=config.workers) as client:
-        state.client = client
+def _client_for(state: PipelineState, config: PipelineConfig, progress: Progress):
+    """Lets the per-building stages start a LocalCluster of config.workers processes the first time
+    they have enough points to gain from it (state.start_client), and closes it when the run ends."""
+    with ExitStack() as stack:
+        def start():
+            if state.client is None:
+                try:
+                    state.client = stack.enter_context(dask_client(workers=config.workers))
+                except RoofReconError as exc:   # no Dask here: the same result, on one core
+                    state.start_client = None
+                    progress.info(f"{exc}; the buildings are processed one after the other")
+            return state.client
+
+        if config.workers > 1 and state.client is None:
+            state.start_client = start
         try:
             yield
         finally:
+            state.start_client = None
             state.client = None
 
 
@@ -278,18 +293,29 @@ def stages_from(key: str) -> Tuple[Stage, ...]:
 
 # -- small helpers of the stages ------------------------------------------------------------------
 
-def _fit_chunk(xyz, cluster_id, roof_shape, rgb, params, seed):
+def _fit_chunk(xyz, cluster_id, roof_shape, rgb, params, seed, keys):
     """fit_roof_primitives of a run of buildings, on a worker (a module-level function: it is pickled)."""
-    return fit_roof_primitives(xyz, cluster_id, roof_shape, rgb, params=params, seed=seed)
+    return fit_roof_primitives(xyz, cluster_id, roof_shape, rgb, params=params, seed=seed, building_keys=keys)
+
+
+def location_keys(xyz: np.ndarray, cluster_id: np.ndarray) -> Dict[int, int]:
+    """{cluster id: a key from the millimetre coordinates of its first point}: the same building gets
+    the same key whichever tile it was numbered in (points come in a canonical order there)."""
+    members = np.flatnonzero(cluster_id >= 0)
+    ids, first = np.unique(cluster_id[members], return_index=True)
+    mm = np.round(xyz[members[first]] * 1000.0).astype(np.int64)
+    key = (mm[:, 0] * 73856093) ^ (mm[:, 1] * 19349663) ^ (mm[:, 2] * 83492791)
+    return {int(c): int(k) for c, k in zip(ids, key % (2 ** 31))}
 
 
 def building_chunks(cluster_id: np.ndarray, state: PipelineState) -> List[np.ndarray]:
     """Point indices of runs of consecutive building ids with about equal numbers of points, one run
-    per task of the state's Dask client; [] when there is no client or too few building points."""
-    if state.client is None:
-        return []
+    per task of the state's Dask client (started here if need be); [] when the run has none or there
+    are too few building points."""
     members = np.flatnonzero(cluster_id >= 0)
-    if len(members) < MIN_POINTS_TO_DISTRIBUTE:
+    if len(members) < MIN_POINTS_TO_DISTRIBUTE or (state.client is None and state.start_client is None):
+        return []
+    if state.client is None and state.start_client() is None:
         return []
     n_workers = max(len(state.client.scheduler_info().get("workers", {})), 1)
     counts = np.bincount(cluster_id[members])

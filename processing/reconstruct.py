@@ -9,6 +9,7 @@ from qgis.core import (
     QgsProcessingParameterFeatureSink,
     QgsProcessingParameterFile,
     QgsProcessingParameterFileDestination,
+    QgsProcessingParameterNumber,
     QgsProcessingParameterRasterDestination,
     QgsProcessingParameterRasterLayer,
 )
@@ -16,12 +17,13 @@ from qgis.core import (
 from . import common
 from .build_models import write_model_outputs
 from .layers import style_model_outputs
-from ..qgis_compat import FILE_BEHAVIOR_FILE
+from ..qgis_compat import FILE_BEHAVIOR_FILE, PARAMETER_ADVANCED
 
 SMOOTH = "SMOOTH"
 MODEL = "MODEL"
 CITYJSON = "CITYJSON"
 OBJ = "OBJ"
+WORKERS = "WORKERS"
 
 
 class ReconstructBuildingsAlgorithm(common.RoofReconAlgorithm):
@@ -34,7 +36,9 @@ class ReconstructBuildingsAlgorithm(common.RoofReconAlgorithm):
             "given), smoothing and hole filling, per-point roof shape segmentation by the shipped (or "
             "given) network, multi-cue hierarchical RANSAC for planar roofs and RANSAC for curved ones, and "
             "closed 3D building models. The stages run in memory, one after the other, and the outputs "
-            "are written at the end, so a failed or canceled run leaves none of them. Each stage runs with "
+            "are written at the end, so a failed or canceled run leaves none of them. On a large cloud, "
+            "primitives and models are computed on several worker processes (Dask), one per CPU core by "
+            "default (WORKERS, advanced), with the same result as one. Each stage runs with "
             "its defaults; run the stage algorithms one by one (or edit the shipped Graphical Modeler "
             "model) to tune them.")
 
@@ -48,6 +52,11 @@ class ReconstructBuildingsAlgorithm(common.RoofReconAlgorithm):
             fileFilter="PyTorch weights (*.pt)", optional=True))
         common.add_seed_parameter(self)
         common.add_views_parameter(self)
+        workers = QgsProcessingParameterNumber(
+            WORKERS, self.tr("Worker processes for the per-building stages (0: one per CPU core QGIS may use)"),
+            QgsProcessingParameterNumber.Integer, 0, minValue=0, maxValue=256)
+        workers.setFlags(workers.flags() | PARAMETER_ADVANCED)
+        self.addParameter(workers)
         self.addParameter(QgsProcessingParameterRasterDestination(common.OUTPUT_DTM, self.tr("DTM")))
         common.add_points_destination(self, "Labelled points")
         self.addParameter(QgsProcessingParameterFeatureSink(common.ROOFS, self.tr("Roof faces")))
@@ -71,7 +80,8 @@ class ReconstructBuildingsAlgorithm(common.RoofReconAlgorithm):
         config = PipelineConfig(seed=self.parameterAsInt(parameters, common.SEED, context),
                                 smooth=self.parameterAsBoolean(parameters, SMOOTH, context),
                                 roof_shape_model=model, views=self.parameterAsInt(parameters, common.VIEWS, context),
-                                threads=common.cpu_threads())
+                                threads=common.cpu_threads(),
+                                workers=self.parameterAsInt(parameters, WORKERS, context) or common.cpu_threads())
         # One process, in memory: the stages hand their arrays on, and each output is written once, at the end.
         with common.core_errors():
             state = reconstruct_buildings(cloud, mask, config, common.core_progress(feedback).part(0.0, 0.95))

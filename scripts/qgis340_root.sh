@@ -25,7 +25,8 @@ VENV=/opt/roofrecon-venv
 # scripts/setup.sh installs on the host (lrelease, zip, git for make_zip.sh, xvfb) are here too.
 APT_PACKAGES="qgis python3-qgis qgis-providers python3-torch python3-open3d python3-rasterio
   python3-shapely python3-scipy python3-laspy python3-matplotlib python3-jsonschema python3-pytest
-  python3-venv python3-pip g++ python3-dev ca-certificates qttools5-dev-tools zip git make xvfb"
+  python3-dask python3-distributed python3-threadpoolctl python3-venv python3-pip g++ python3-dev
+  ca-certificates qttools5-dev-tools zip git make xvfb"
 BASE_MARKER=.roofrecon-base-complete
 APT_MARKER=.roofrecon-apt-complete
 PIP_MARKER=.roofrecon-pip-complete

@@ -11,7 +11,7 @@ export PATH
 
 APT_PACKAGES="qgis python3-qgis qgis-providers python3-torch python3-open3d python3-rasterio
   python3-shapely python3-scipy python3-matplotlib python3-venv python3-pip xvfb qttools5-dev-tools
-  make zip"
+  python3-dask python3-distributed python3-threadpoolctl make zip"
 missing=""
 for p in $APT_PACKAGES; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing="$missing $p"

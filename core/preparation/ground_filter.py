@@ -33,9 +33,13 @@ LOW_OUTLIER_M = 1.5       # points further below the ground surface are noise, n
 
 def ground_filter(xyz: np.ndarray, cloth_resolution_m: float = 2.0, rigidness: int = 2,
                   class_threshold_m: float = 0.5, slope_smoothing: bool = False, iterations: int = 500,
-                  time_step: float = 0.65, progress: Progress = NO_PROGRESS) -> np.ndarray:
+                  time_step: float = 0.65, progress: Progress = NO_PROGRESS,
+                  tiles_m: Optional[Tuple[float, float]] = None) -> np.ndarray:
     """Boolean (N,) ground flag of each point by the Cloth Simulation Filter (points far below the
-    ground surface are low noise, not ground)."""
+    ground surface are low noise, not ground). The cloth hangs on tiles of TILE_CORE_M with a margin
+    of TILE_MARGIN_M from the cloud's corner; `tiles_m` = (core, margin) anchors them to multiples of
+    the core instead, so that a point's flag depends on the points of its tile only, not on where
+    the cloud was cut (tiles of a city read with their neighbours)."""
     xyz = np.asarray(xyz, dtype=np.float64).reshape(-1, 3)
     if len(xyz) == 0:
         raise RoofReconError("The point cloud is empty: nothing to filter")
@@ -52,7 +56,7 @@ def ground_filter(xyz: np.ndarray, cloth_resolution_m: float = 2.0, rigidness: i
     cells, rep = _thin_low_quantile(xyz, THIN_CELL_SHARE * cloth_resolution_m)
     rep = rep[~_low_outliers(xyz[rep, 2], cells)]
     cells.key = cells.point_key[rep]
-    rep_ground = _cloth_on_tiles(xyz[rep], params, progress.part(0.0, 0.9))
+    rep_ground = _cloth_on_tiles(xyz[rep], params, progress.part(0.0, 0.9), tiles_m)
 
     # Ground surface on the cloth grid: ground cells' heights, the rest nearest-filled.
     grid = np.full(cells.shape, np.nan)
@@ -110,20 +114,23 @@ def _low_outliers(z: np.ndarray, cells: _Cells, window: int = 5) -> np.ndarray:
     return z < floor.flat[cells.key] - LOW_OUTLIER_M
 
 
-def _cloth_on_tiles(xyz: np.ndarray, params: dict, progress: Progress) -> np.ndarray:
+def _cloth_on_tiles(xyz: np.ndarray, params: dict, progress: Progress,
+                    tiles_m: Optional[Tuple[float, float]] = None) -> np.ndarray:
     """CSF ground flags, computed on overlapping tiles; each point takes the flag of its tile core."""
+    core_m, margin_m = tiles_m or (TILE_CORE_M, TILE_MARGIN_M)
     lo = xyz[:, :2].min(axis=0)
     hi = xyz[:, :2].max(axis=0)
-    n_tiles = np.maximum(np.ceil((hi - lo) / TILE_CORE_M).astype(int), 1)
+    if tiles_m is not None:
+        lo = np.floor(lo / core_m) * core_m
+    n_tiles = np.maximum(np.ceil((hi - lo) / core_m).astype(int), 1)
     ground = np.zeros(len(xyz), bool)
     total = int(n_tiles.prod())
     done = 0
     for i in range(n_tiles[0]):
         for j in range(n_tiles[1]):
-            core_lo = lo + np.array([i, j]) * TILE_CORE_M
-            core_hi = np.where(np.array([i, j]) == n_tiles - 1, hi + 1.0, core_lo + TILE_CORE_M)
-            in_tile = np.all((xyz[:, :2] >= core_lo - TILE_MARGIN_M) & (xyz[:, :2] < core_hi + TILE_MARGIN_M),
-                             axis=1)
+            core_lo = lo + np.array([i, j]) * core_m
+            core_hi = np.where(np.array([i, j]) == n_tiles - 1, hi + 1.0, core_lo + core_m)
+            in_tile = np.all((xyz[:, :2] >= core_lo - margin_m) & (xyz[:, :2] < core_hi + margin_m), axis=1)
             idx = np.flatnonzero(in_tile)
             in_core = np.all((xyz[idx, :2] >= core_lo) & (xyz[idx, :2] < core_hi), axis=1)
             if in_core.any():
@@ -139,12 +146,16 @@ def _cloth_simulation(xyz: np.ndarray, params: dict) -> np.ndarray:
 
     if len(xyz) < 3:
         return np.ones(len(xyz), bool)
+    from threadpoolctl import threadpool_limits
+
     csf = CSF.CSF()
     for name, value in params.items():
         setattr(csf.params, name, value)
     local = xyz - xyz.min(axis=0)  # the cloth works in a local frame: keep UTM offsets out of it
     ground, off_ground = CSF.VecInt(), CSF.VecInt()
-    with _quiet_stdout():
+    # One OpenMP thread: the cloth's parallel time steps race, and flags changed from run to run
+    # (6 of 150,000 points of the same input); with one thread the same input gives the same ground.
+    with _quiet_stdout(), threadpool_limits(limits=1, user_api="openmp"):
         csf.setPointCloud(local)
         csf.do_filtering(ground, off_ground, False)
     # The SWIG vectors convert element by element: convert the shorter one.

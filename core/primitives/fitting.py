@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import replace
-from typing import List, Optional, Tuple
+from typing import Dict, List, Optional, Tuple
 
 import numpy as np
 
@@ -32,12 +32,14 @@ FLAT, SLOPED, CYLINDRICAL, SPHERICAL, SHAPE_NONE = 0, 1, 2, 3, 255
 def fit_roof_primitives(xyz: np.ndarray, cluster_id: np.ndarray, roof_shape: np.ndarray,
                         rgb: Optional[np.ndarray] = None, normals: Optional[np.ndarray] = None,
                         params: RansacParameters = RansacParameters(), seed: int = 0,
-                        method: str = "hierarchical",
-                        progress: Progress = NO_PROGRESS) -> Tuple[np.ndarray, List[RoofPrimitive]]:
+                        method: str = "hierarchical", progress: Progress = NO_PROGRESS,
+                        building_keys: Optional[Dict[int, int]] = None) -> Tuple[np.ndarray, List[RoofPrimitive]]:
     """primitive_id per point (int32, -1 = none) and the primitives of all buildings.
 
     building_id = cluster_id; primitive ids are unique over the scene. Each building is seeded
-    from (seed, building id), so results do not depend on which other buildings are present.
+    from (seed, its key), so results do not depend on which other buildings are present; the key is
+    the building id unless `building_keys` gives one that does not depend on how clusters were
+    numbered either (tiles number the same building differently).
     """
     xyz, cluster_id, roof_shape, rgb, normals = _checked(xyz, cluster_id, roof_shape, rgb, normals, method)
     primitive_id = np.full(len(xyz), -1, np.int32)
@@ -53,7 +55,8 @@ def fit_roof_primitives(xyz: np.ndarray, cluster_id: np.ndarray, roof_shape: np.
         idx = usable_idx[(bounds[i - 1] if i else 0):bounds[i]]
         if len(idx) < max(params.min_points, 3):
             continue
-        b_seed = int(np.random.SeedSequence([int(seed), int(building)]).generate_state(1)[0])
+        key = building if building_keys is None else building_keys[int(building)]
+        b_seed = int(np.random.SeedSequence([int(seed), int(key)]).generate_state(1)[0])
         start = time.monotonic()
         found = fit_building(xyz[idx], roof_shape[idx], None if rgb is None else rgb[idx],
                              None if normals is None else normals[idx], params, b_seed, method)

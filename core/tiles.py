@@ -1,0 +1,333 @@
+"""Many tiles as one seamless result: each tile is reconstructed with the points of its neighbours
+within a buffer, and keeps the buildings whose footprint centroid it owns, so that every building
+appears once and does not depend on where the tile edges fall. Tiles run as Dask tasks (a
+LocalCluster here, or any scheduler); a finished tile's buildings are kept as JSON beside the others,
+so a re-run after a crash or a cancel does only the rest.
+
+Not a stage: it runs the pipeline of core/pipeline.py on each tile.
+"""
+from __future__ import annotations
+
+import glob
+import hashlib
+import json
+import os
+import time
+from dataclasses import asdict, dataclass, replace
+from typing import Dict, List, Optional, Sequence, Tuple
+
+import numpy as np
+
+from .errors import Canceled, RoofReconError
+from .io.model_records import read_tile_models, write_tile_models
+from .io.point_cloud_io import read_point_cloud
+from .pipeline import STAGES, PipelineConfig, PipelineState, run_stages
+from .preparation.mask_refinement import shifted
+from .point_cloud import CLUSTER_ID, PointCloud
+from .progress import NO_PROGRESS, Progress
+from .raster import Raster
+
+BUFFER_M = 50.0              # neighbours' points read around a tile: more than half the widest building
+ALIGN_SAMPLE_TILES = 4       # tiles (nearest the mosaic's centre) whose points register the mask once for all
+ALIGN_SAMPLE_SHARE = 8       # one point in this many (chosen by its coordinates) registers the mask
+TERRAIN_CELL_M = 5.0         # lowest point per cell, then opened over TERRAIN_WINDOW_M: the terrain
+TERRAIN_WINDOW_M = 60.0      # under buildings narrower than this, for the mask's registration only
+# Cloth tiles anchored to a global grid: a tile's ground is computed from every point of each cloth
+# tile its buffer touches (core and margin, and GROUND_READ_EXTRA_M more for the low-outlier window),
+# so it is the ground an uncut run gives.
+GROUND_TILES_M = (200.0, 50.0)
+GROUND_READ_EXTRA_M = 10.0
+TILE_SUFFIXES = (".las", ".laz")
+RESULT_SUFFIX = ".tile.json"
+Bounds = Tuple[float, float, float, float]   # xmin, ymin, xmax, ymax
+
+
+@dataclass(frozen=True)
+class Tile:
+    path: str
+    bounds: Bounds
+
+    @property
+    def name(self) -> str:
+        return os.path.basename(self.path)
+
+
+def tile_bounds(path: str) -> Bounds:
+    """The xy extent in a LAS/LAZ/COPC header, without reading the points."""
+    import laspy
+
+    try:
+        with laspy.open(path) as reader:
+            lo, hi = reader.header.mins, reader.header.maxs
+    except Exception as exc:  # laspy raises many types for files that are not LAS
+        raise RoofReconError(f"Tile {path} is not a readable LAS/LAZ file: {exc}") from exc
+    return float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1])
+
+
+def find_tiles(sources: Sequence[str]) -> List[Tile]:
+    """Tiles from files, folders (their LAS/LAZ files) and .vpc virtual point clouds, in a fixed order."""
+    paths: List[str] = []
+    for source in sources:
+        if os.path.isdir(source):
+            paths += sorted(p for p in glob.glob(os.path.join(source, "*")) if p.lower().endswith(TILE_SUFFIXES))
+        elif source.lower().endswith(".vpc"):
+            paths += vpc_tiles(source)
+        elif os.path.isfile(source):
+            if not source.lower().endswith(TILE_SUFFIXES):
+                raise RoofReconError(f"Tile {source} is not a LAS/LAZ/COPC file")
+            paths.append(source)
+        else:
+            raise RoofReconError(f"Tile source not found: {source}")
+    paths = list(dict.fromkeys(os.path.abspath(p) for p in paths))
+    if not paths:
+        raise RoofReconError(f"No LAS/LAZ tile in {', '.join(sources) or 'the input'}")
+    return [Tile(p, tile_bounds(p)) for p in paths]
+
+
+def vpc_tiles(path: str) -> List[str]:
+    """The local files a virtual point cloud (.vpc, a STAC ItemCollection) lists."""
+    try:
+        with open(path, encoding="utf-8") as fh:
+            doc = json.load(fh)
+        hrefs = [f["assets"]["data"]["href"] for f in doc["features"]]
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise RoofReconError(f"{path} is not a virtual point cloud (.vpc) with data assets: {exc}") from exc
+    base = os.path.dirname(os.path.abspath(path))
+    out = [h if os.path.isabs(h) else os.path.normpath(os.path.join(base, h)) for h in hrefs]
+    missing = [h for h in out if not os.path.isfile(h)]
+    if missing:
+        raise RoofReconError(f"{path} lists files that are not here (only local tiles are read): {missing[:3]}")
+    return out
+
+
+def owner_tile(xy: np.ndarray, bounds: np.ndarray) -> np.ndarray:
+    """For each point (M, 2), the index of the tile (T, 4 bounds) that owns it: the first whose
+    half-open extent holds it, else the nearest. Every tile applies the same rule, so a building
+    seen by two tiles is kept by exactly one."""
+    xy = np.asarray(xy, np.float64).reshape(-1, 2)
+    x, y = xy[:, :1], xy[:, 1:]
+    inside = (x >= bounds[:, 0]) & (x < bounds[:, 2]) & (y >= bounds[:, 1]) & (y < bounds[:, 3])
+    dx = np.maximum(np.maximum(bounds[:, 0] - x, x - bounds[:, 2]), 0)
+    dy = np.maximum(np.maximum(bounds[:, 1] - y, y - bounds[:, 3]), 0)
+    return np.where(inside.any(axis=1), inside.argmax(axis=1), np.hypot(dx, dy).argmin(axis=1))
+
+
+def buffered(bounds: Bounds, buffer_m: float) -> Bounds:
+    return bounds[0] - buffer_m, bounds[1] - buffer_m, bounds[2] + buffer_m, bounds[3] + buffer_m
+
+
+def overlaps(a: Bounds, b: Bounds) -> bool:
+    return a[0] <= b[2] and b[0] <= a[2] and a[1] <= b[3] and b[1] <= a[3]
+
+
+def points_in(tiles: Sequence[Tile], area: Bounds, crs_wkt: Optional[str]) -> PointCloud:
+    """The points of the tiles that fall in `area`, read one file at a time (memory stays at one
+    tile plus what is kept), in a canonical order (by x, y, z) so that a building's points come in
+    the same order whichever tiles they were read from."""
+    parts = []
+    for tile in tiles:
+        if not overlaps(tile.bounds, area):
+            continue
+        cloud = read_point_cloud(tile.path, crs_wkt=crs_wkt)
+        x, y = cloud.xyz[:, 0], cloud.xyz[:, 1]
+        keep = (x >= area[0]) & (x <= area[2]) & (y >= area[1]) & (y <= area[3])
+        parts.append(cloud.subset(np.flatnonzero(keep)))
+    cloud = PointCloud.concatenate(parts)
+    if parts:
+        cloud.crs_wkt = parts[0].crs_wkt
+    order = np.lexsort((cloud.xyz[:, 2], cloud.xyz[:, 1], cloud.xyz[:, 0]))
+    return cloud.subset(order)
+
+
+def ground_area(area: Bounds, tiles_m: Tuple[float, float] = GROUND_TILES_M) -> Bounds:
+    """The extent of the anchored cloth tiles (with their margins) whose cores meet `area`."""
+    core, margin = tiles_m
+    pad = margin + GROUND_READ_EXTRA_M
+    return (np.floor(area[0] / core) * core - pad, np.floor(area[1] / core) * core - pad,
+            np.ceil(area[2] / core) * core + pad, np.ceil(area[3] / core) * core + pad)
+
+
+def mask_window(path: Optional[str], area: Bounds) -> Optional[Raster]:
+    """The cells of a mask raster (GeoTIFF, VRT) over `area`, on the raster's own grid."""
+    if not path:
+        return None
+    import rasterio
+    from rasterio.windows import from_bounds
+
+    try:
+        with rasterio.open(path) as src:
+            window = from_bounds(*area, transform=src.transform).round_offsets().round_lengths()
+            array = src.read(1, window=window, boundless=True, fill_value=0)
+            return Raster(array, src.window_transform(window), src.crs.to_wkt() if src.crs else None, src.nodata)
+    except rasterio.errors.RasterioIOError as exc:
+        raise RoofReconError(f"Cannot read the building mask {path}: {exc}") from exc
+
+
+def sample_points(xyz: np.ndarray, share: int) -> np.ndarray:
+    """Indices of about one point in `share`, chosen by its millimetre coordinates: the same points
+    whichever files they were read from."""
+    mm = np.round(xyz * 1000.0).astype(np.int64)
+    key = (mm[:, 0] * 73856093) ^ (mm[:, 1] * 19349663) ^ (mm[:, 2] * 83492791)
+    return np.flatnonzero(key % share == 0)
+
+
+def mosaic_mask_shift(tiles: Sequence[Tile], mask_path: str, crs_wkt: Optional[str], align_m: float,
+                      min_height_m: float = 2.0) -> Tuple[float, float]:
+    """The shift that moves the mask onto the points, found once for the whole mosaic (per tile it
+    would differ from tile to tile, and so would the buildings along the cuts): on a sample of the
+    tiles nearest the mosaic's centre, with points above a morphological terrain as the high ones."""
+    from scipy import ndimage
+
+    from .preparation.mask_refinement import mask_offset_m
+
+    bounds = np.array([t.bounds for t in tiles])
+    centre = np.array([bounds[:, 0].min() + bounds[:, 2].max(), bounds[:, 1].min() + bounds[:, 3].max()]) / 2
+    mid = np.column_stack([(bounds[:, 0] + bounds[:, 2]) / 2, (bounds[:, 1] + bounds[:, 3]) / 2])
+    chosen = [tiles[k] for k in np.argsort(np.hypot(*(mid - centre).T), kind="stable")[:ALIGN_SAMPLE_TILES]]
+    xyz = np.concatenate([c.xyz[sample_points(c.xyz, ALIGN_SAMPLE_SHARE)]
+                          for c in (read_point_cloud(t.path, crs_wkt=crs_wkt) for t in chosen)])
+    origin = np.floor(xyz[:, :2].min(axis=0) / TERRAIN_CELL_M) * TERRAIN_CELL_M
+    cell = ((xyz[:, :2] - origin) // TERRAIN_CELL_M).astype(np.int64)
+    shape = cell.max(axis=0) + 1
+    low = np.full((shape[1], shape[0]), np.inf)
+    np.minimum.at(low, (cell[:, 1], cell[:, 0]), xyz[:, 2])
+    low[~np.isfinite(low)] = np.nanmax(np.where(np.isfinite(low), low, np.nan))
+    window = int(np.ceil(TERRAIN_WINDOW_M / TERRAIN_CELL_M))
+    terrain = ndimage.grey_opening(low, size=(window, window))
+    high = xyz[:, 2] - terrain[cell[:, 1], cell[:, 0]] >= min_height_m
+    area = (bounds[:, 0].min() - align_m, bounds[:, 1].min() - align_m, bounds[:, 2].max() + align_m,
+            bounds[:, 3].max() + align_m)
+    sample_area = (xyz[:, 0].min(), xyz[:, 1].min(), xyz[:, 0].max(), xyz[:, 1].max())
+    mask = mask_window(mask_path, tuple(max(a, b) if k < 2 else min(a, b)
+                                        for k, (a, b) in enumerate(zip(area, buffered(sample_area, align_m)))))
+    return mask_offset_m(mask, xyz[:, :2], high, align_m)
+
+
+@dataclass(frozen=True)
+class TileJob:
+    index: int                   # of the tile in `tiles`
+    tiles: Tuple[Tile, ...]
+    results_folder: str
+    mask_path: Optional[str] = None
+    buffer_m: float = BUFFER_M
+    crs_wkt: Optional[str] = None    # for tiles whose header has none
+    config: PipelineConfig = PipelineConfig()
+    mask_shift_m: Tuple[float, float] = (0.0, 0.0)   # mosaic_mask_shift's, applied to every tile
+
+    @property
+    def tile(self) -> Tile:
+        return self.tiles[self.index]
+
+    @property
+    def result_path(self) -> str:
+        stem = os.path.splitext(self.tile.name)[0]
+        return os.path.join(self.results_folder, f"{self.index:05d}_{stem}{RESULT_SUFFIX}")
+
+    def key(self) -> str:
+        """What the tile's result was made from: the files it read (size, time), the mask, the buffer
+        and the parameters. A result of another key is redone."""
+        area = buffered(self.tile.bounds, self.buffer_m)
+        read = [t for t in self.tiles if overlaps(t.bounds, area)] + ([Tile(self.mask_path, area)] if self.mask_path else [])
+        files = [(t.path, os.path.getsize(t.path), os.path.getmtime(t.path)) for t in read]
+        config = {k: (v if isinstance(v, (int, float, str, bool, type(None))) else repr(v))
+                  for k, v in asdict(replace(self.config, footprints=None)).items()}
+        text = json.dumps([files, self.buffer_m, self.crs_wkt, config, [t.bounds for t in self.tiles],
+                           list(self.mask_shift_m)], sort_keys=True)
+        return hashlib.sha256(text.encode()).hexdigest()
+
+
+def reconstruct_tile(job: TileJob) -> Dict[str, object]:
+    """One tile with its buffer through the pipeline; keeps the buildings it owns as JSON in the
+    results folder. A summary dict: status "done", "kept" (finished by an earlier run) or "failed"
+    with the reason. Runs on a Dask worker: a module-level function of plain arguments."""
+    t0 = time.perf_counter()
+    summary = {"tile": job.tile.name, "index": job.index, "status": "done", "reason": "", "buildings": 0,
+               "points": 0, "seconds": 0.0}
+    key = job.key()
+    if read_tile_models(job.result_path, key) is not None:
+        return dict(summary, status="kept", **read_tile_models(job.result_path, key)[2])
+    try:
+        area = buffered(job.tile.bounds, job.buffer_m)
+        # one process per tile (the tiles are the parallel work); buildings seeded by where they are;
+        # the mask registered once for the mosaic; ground on cloth tiles anchored to a global grid
+        config = replace(job.config, workers=1, location_seeds=True, mask_align_m=0.0, ground_tiles_m=GROUND_TILES_M)
+        wide = ground_area(area)
+        mask = mask_window(job.mask_path, wide)
+        if mask is not None:
+            mask = shifted(mask, *job.mask_shift_m)
+        state = PipelineState(points_in(job.tiles, wide, job.crs_wkt), mask)
+        run_stages(state, config, STAGES[:1])
+        # the rest on the tile and its buffer only
+        x, y = state.cloud.xyz[:, 0], state.cloud.xyz[:, 1]
+        keep = np.flatnonzero((x >= area[0]) & (x <= area[2]) & (y >= area[1]) & (y <= area[3]))
+        state.cloud, state.ground = state.cloud.subset(keep), state.ground[keep]
+        state.n_input = len(keep)
+        summary["points"] = int(len(keep))
+        run_stages(state, config, STAGES[1:])
+        models, faces = owned_buildings(state, job)
+        summary.update(buildings=len(models), seconds=round(time.perf_counter() - t0, 2))
+        write_tile_models(job.result_path, key, models, faces, {"buildings": len(models), "points": summary["points"],
+                                                                "seconds": summary["seconds"]})
+    except Canceled:
+        raise
+    except (RoofReconError, MemoryError, ValueError) as exc:  # one bad tile must not stop the others
+        summary.update(status="failed", reason=f"{type(exc).__name__}: {exc}",
+                       seconds=round(time.perf_counter() - t0, 2))
+    return summary
+
+
+def owned_buildings(state, job: TileJob):
+    """(models, [(face, its primitive's params)]) of the buildings whose footprint centroid the job's
+    tile owns."""
+    from .primitives.records import primitive_record
+
+    bounds = np.array([t.bounds for t in job.tiles], np.float64)
+    modelled = [m for m in state.models if not m.footprint.is_empty]
+    centroids = np.array([(m.footprint.centroid.x, m.footprint.centroid.y) for m in modelled]).reshape(-1, 2)
+    mine = {m.building_id for m, owner in zip(modelled, owner_tile(centroids, bounds)) if owner == job.index}
+    params = {p.primitive_id: primitive_record(p)["params"] for p in state.primitives}
+    return ([m for m in state.models if m.building_id in mine],
+            [(f, params[f.primitive_id]) for f in state.faces if f.building_id in mine])
+
+
+def merged_results(jobs: Sequence[TileJob]):
+    """(models, [(face, params)]) of every finished tile, building ids renumbered 0.. in tile order
+    and primitive ids made unique over the result."""
+    models, faces = [], []
+    for job in jobs:
+        found = read_tile_models(job.result_path, job.key())
+        if found is None:
+            continue
+        tile_models, tile_faces, _ = found
+        renumber = {m.building_id: len(models) + k for k, m in enumerate(tile_models)}
+        primitive_offset = 1 + max((f.primitive_id for f, _ in faces), default=-1)
+        for m in tile_models:
+            m.building_id = renumber[m.building_id]
+        for f, params in tile_faces:
+            f.building_id = renumber[f.building_id]
+            f.primitive_id += primitive_offset
+        models += tile_models
+        faces += tile_faces
+    return models, faces
+
+
+def reconstruct_tiles(jobs: Sequence[TileJob], client=None, progress: Progress = NO_PROGRESS) -> List[dict]:
+    """Every job, on the Dask client's workers when one is given (else here, one after the other);
+    summaries in job order. A worker that dies has its tile redone by another (Dask's retries)."""
+    if client is None:
+        out = []
+        for k, job in enumerate(jobs):
+            progress.update(k / max(len(jobs), 1))
+            out.append(reconstruct_tile(job))
+            progress.info(_line(out[-1]))
+        progress.update(1.0)
+        return out
+    from .parallel import map_in_order
+
+    return map_in_order(client, reconstruct_tile, [(j,) for j in jobs], progress,
+                        on_result=lambda k, s: progress.info(_line(s)))
+
+
+def _line(s: dict) -> str:
+    return (f"tile {s['tile']}: {s['status']}, {s['buildings']} buildings, {s['seconds']:.1f} s"
+            + (f" ({s['reason']})" if s["reason"] else ""))

@@ -13,8 +13,9 @@ from typing import Callable, Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
+from ..alpha_shape import unique_rows
 from ..errors import RoofReconError
-from .plan_partition import PlanPartition, add_vertices_on_edges, densify_edges, next_in_ring, split_at, unique_rows
+from .plan_partition import PlanPartition, add_vertices_on_edges, densify_edges, next_in_ring, split_at
 from .triangulation import points_in_rings, signed_area, triangulate_polygon
 
 ROOF, WALL, GROUND = "RoofSurface", "WallSurface", "GroundSurface"

@@ -16,6 +16,7 @@ from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 from shapely.geometry import Point, Polygon
 
+from ..alpha_shape import unique_rows
 from ..errors import RoofReconError
 from .triangulation import chain_loops, signed_area
 
@@ -72,17 +73,6 @@ def split_at(a: np.ndarray, cuts: np.ndarray) -> List[np.ndarray]:
     (a solid splits a few dozen stacks and wall rings)."""
     bounds = [0] + np.asarray(cuts, dtype=np.int64).tolist() + [len(a)]
     return [a[s:e] for s, e in zip(bounds[:-1], bounds[1:])]
-
-
-def unique_rows(rows: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
-    """Index of the first occurrence of each distinct row, rows in lexicographic order, and each row's
-    rank: np.unique(axis=0, return_index=True, return_inverse=True) without its slow structured sort."""
-    order = np.lexsort(rows.T[::-1])
-    new = np.ones(len(rows), bool)
-    new[1:] = np.any(rows[order[1:]] != rows[order[:-1]], axis=1)
-    inverse = np.empty(len(rows), np.int64)
-    inverse[order] = np.cumsum(new) - 1
-    return order[new], inverse
 
 
 def _weld_points(xy: np.ndarray, tolerance_m: float) -> Tuple[np.ndarray, np.ndarray]:

@@ -23,9 +23,9 @@ from shapely.geometry import LineString, MultiLineString, Polygon
 from shapely.ops import linemerge, polygonize, unary_union
 from shapely.prepared import prep
 
+from ..alpha_shape import point_spacing_m
 from .plan_partition import welded_faces
 from ..primitives.types import PLANE, RoofPrimitive
-from .roof_boundary import point_spacing_m
 
 
 @dataclass

@@ -14,6 +14,7 @@ from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 from shapely.geometry import MultiPoint
 
+from ..alpha_shape import alpha_shape, default_alpha_m, point_spacing_m
 from ..errors import RoofReconError
 from ..neighbourhood import local_roughness
 from ..point_cloud import PointCloud
@@ -308,8 +309,6 @@ def cluster_footprints(xyz: np.ndarray, cluster_id: np.ndarray, dtm: Optional[Ra
                        alpha_m: Optional[float] = None, thin_cell_m: float = 0.25) -> List[Dict[str, object]]:
     """One concave-hull (alpha-shape) footprint per cluster with its point count and heights above
     the DTM (absolute heights without one). alpha_m defaults to three point spacings."""
-    from ..models.roof_boundary import alpha_shape, default_alpha_m, point_spacing_m
-
     xyz = np.asarray(xyz, dtype=np.float64).reshape(-1, 3)
     cluster_id = np.asarray(cluster_id).reshape(-1)
     heights = xyz[:, 2] if dtm is None else height_above_dtm(xyz, dtm)

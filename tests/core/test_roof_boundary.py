@@ -6,8 +6,8 @@ import pytest
 from shapely.geometry import Point, Polygon
 
 from roofrecon.core.errors import RoofReconError
-from roofrecon.core.models.roof_boundary import (alpha_shape, dominant_direction_deg, point_spacing_m,
-                                          regularize_outline, roof_outline)
+from roofrecon.core.alpha_shape import alpha_shape, point_spacing_m
+from roofrecon.core.models.roof_boundary import dominant_direction_deg, regularize_outline, roof_outline
 
 
 def _rotated_l_with_courtyard(angle_deg=20.0, seed=0):

@@ -86,6 +86,7 @@ class TrainRoofShapeAlgorithm(common.RoofReconAlgorithm):
         with common.core_errors():
             initial = roof_shape.load_roof_shape_model(initial_path) if initial_path else None
         points = initial.points_per_sample if initial else POINTS_PER_SAMPLE
+        spec = None  # the synthesis ranges, when the roofs are synthesized
         if parameters.get(common.POINTS):
             cloud = common.read_points(self, parameters, context, require_crs=False)
             label = self.parameterAsString(parameters, LABEL_FIELD, context) or LABEL_DIMENSION
@@ -98,9 +99,11 @@ class TrainRoofShapeAlgorithm(common.RoofReconAlgorithm):
             described = f"labelled points {common.points_path(self, parameters, context)} ({label})"
         else:
             source = SOURCES[self.parameterAsEnum(parameters, SOURCE, context)]
+            spec = roof_shape.RoofSynthesisSpec()
             with common.core_errors():
                 roofs = roof_shape.synthesize_training_roofs(
-                    self.parameterAsInt(parameters, N_ROOFS, context), seed, source, points_per_roof=points)
+                    self.parameterAsInt(parameters, N_ROOFS, context), seed, source, points_per_roof=points,
+                    spec=spec)
             described = f"{len(roofs)} synthesized {source} roofs, seed {seed}"
         if len(roofs) < 2:
             raise QgsProcessingException(self.tr("Need at least 2 training roofs, found {}").format(len(roofs)))
@@ -117,7 +120,7 @@ class TrainRoofShapeAlgorithm(common.RoofReconAlgorithm):
                 lr_decay=self.parameterAsDouble(parameters, LR_DECAY, context),
                 lr_step=self.parameterAsInt(parameters, LR_STEP, context), seed=seed, progress=progress,
                 points_per_sample=points, initial=initial,
-                average_last=self.parameterAsInt(parameters, AVERAGE_LAST, context))
+                average_last=self.parameterAsInt(parameters, AVERAGE_LAST, context), synthesis_spec=spec)
             path = self.parameterAsFileOutput(parameters, OUTPUT_MODEL, context)
             roof_shape.save_roof_shape_model(model, path, {"training_data": {"description": described},
                                                            "history": history})

@@ -62,14 +62,16 @@ def main(argv=None) -> int:
     from roofrecon.core.progress import Progress
     from roofrecon.core.roof_shape import (save_roof_shape_model, synthesize_training_roofs,
                                            train_roof_shape_model)
+    from roofrecon.core.roof_shape.synthesis import RoofSynthesisSpec
 
     torch.set_num_threads(args.threads)
     t0 = time.time()
     patches = scene_flat_patches(args.scene_patches) if args.source == "realistic" else None
     # Seeds: training roofs from seed*1000+1000.., validation from a disjoint range.
+    spec = RoofSynthesisSpec()
     train = synthesize_training_roofs(args.n_train, 1000 + args.seed * 1000, args.source,
-                                      flat_patches=patches, points_per_roof=args.points)
-    val = synthesize_training_roofs(args.n_val, 500 + args.seed, args.source, points_per_roof=args.points)
+                                      flat_patches=patches, points_per_roof=args.points, spec=spec)
+    val = synthesize_training_roofs(args.n_val, 500 + args.seed, args.source, points_per_roof=args.points, spec=spec)
     print(f"{len(patches or [])} flat patches from generated scenes", flush=True)
     print(f"synthesized {len(train)} + {len(val)} roofs in {time.time() - t0:.0f} s", flush=True)
     def describe(history):
@@ -90,7 +92,7 @@ def main(argv=None) -> int:
     model, history = train_roof_shape_model(
         train, val, epochs=args.epochs, batch_size=args.batch_size, seed=args.seed, width=args.width,
         lr_step=args.lr_step, points_per_sample=args.points, progress=Progress(log=lambda m: print(m, flush=True)),
-        checkpoint=checkpoint, average_last=args.average_last)
+        checkpoint=checkpoint, average_last=args.average_last, synthesis_spec=spec)
     save_roof_shape_model(model, args.out, describe(history))
     print(f"wrote {args.out} in {time.time() - t0:.0f} s; best validation accuracy "
           f"{model.metadata['training']['best_val_accuracy']:.4f}", flush=True)

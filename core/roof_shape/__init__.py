@@ -7,8 +7,8 @@ from __future__ import annotations
 
 from .inference import segment_roof_shapes
 from .model_file import RoofShapeModel, load_roof_shape_model, save_roof_shape_model
-from .synthesis import synthesize_training_roofs
+from .synthesis import RoofSynthesisSpec, synthesize_training_roofs
 from .training import train_roof_shape_model
 
-__all__ = ["RoofShapeModel", "load_roof_shape_model", "save_roof_shape_model", "segment_roof_shapes",
+__all__ = ["RoofShapeModel", "RoofSynthesisSpec", "load_roof_shape_model", "save_roof_shape_model", "segment_roof_shapes",
            "synthesize_training_roofs", "train_roof_shape_model"]

@@ -16,8 +16,8 @@ such outliers by distance; training them as their roof keeps them from flipping 
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Callable, List, Optional, Sequence, Tuple
+from dataclasses import asdict, dataclass
+from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -27,11 +27,94 @@ from ..synthetic.satellite_noise import StereoArtefacts, satellite_artefacts
 from .features import THINNING_TRAINING_CELLS_M, thin_to_density
 
 FLAT, SLOPED, CYLINDRICAL, SPHERICAL = 0, 1, 2, 3
-# Sloped pitches: low-pitch roofs (sheds, industrial halls) are common and, under satellite noise, the
-# ones most easily taken for flat, so they get a share of their own; flat roofs stay within 2 degrees.
-LOW_PITCH_DEG, STEEP_PITCH_DEG, LOW_PITCH_SHARE = (6.0, 15.0), (15.0, 50.0), 0.4
-# Half spans: a vault's half width, a dome's base radius, and the other shapes' half width.
-VAULT_HALF_SPAN_M, DOME_HALF_SPAN_M, PLANE_HALF_SPAN_M = (5.0, 14.0), (5.0, 16.0), (3.0, 12.0)
+Range = Tuple[float, float]  # (low, high), drawn uniformly; counts (lo, hi) are inclusive
+
+
+@dataclass(frozen=True)
+class RoofSynthesisSpec:
+    """What the training roofs are drawn from: every range and share of the synthesis, in metres,
+    degrees and points per m2. A trained model's JSON holds it (`as_dict`), so the file says what it
+    was trained on. The defaults are the shipped models' training data."""
+    # Simple roofs. Sloped pitches: low-pitch roofs (sheds, industrial halls) are common and, under
+    # satellite noise, the ones most easily taken for flat, so they get a share of their own.
+    flat_drainage_slope_deg: Range = (0.0, 2.0)   # a drainage slope is still "flat"
+    low_pitch_deg: Range = (6.0, 15.0)
+    steep_pitch_deg: Range = (15.0, 50.0)
+    low_pitch_share: float = 0.4
+    sloped_kinds: Tuple[str, ...] = ("shed", "gable", "gable", "hip")   # drawn with equal odds
+    # Half spans: a vault's half width, a dome's base radius, and the other shapes' half width.
+    # Curved roofs span at least 10 m: vaults and domes cover halls, stations and shrines, and a
+    # house-sized one is indistinguishable from a low gable or hip under satellite noise.
+    vault_half_span_m: Range = (5.0, 14.0)
+    dome_half_span_m: Range = (5.0, 16.0)
+    plane_half_span_m: Range = (3.0, 12.0)
+    length_per_width: Range = (1.0, 3.0)          # a rectangle's length over its width
+    # Curved roofs rise at least about 1/6 of their span: a shallower bend is within satellite noise
+    # of a flat roof, and such labels taught the network to call flat roofs curved.
+    vault_half_angle_deg: Range = (38.0, 90.0)
+    dome_half_angle_deg: Range = (40.0, 90.0)
+    vault_bays: Tuple[int, ...] = (1, 1, 2, 3)    # side-by-side barrel vaults, drawn with equal odds ...
+    min_half_width_for_bays_m: float = 6.0        # ... on rectangles wider than twice this
+    dome_rim_m: float = 0.3                       # smeared rim kept around a dome's disc
+    # Flat patches made here by the satellite-stereo model.
+    density_per_m2: Range = (3.0, 10.0)
+    building_height_m: Range = (4.0, 25.0)
+    patch_margin_m: float = 4.0                   # ground around the roof that smearing reaches
+    oversampling: float = 1.35                    # clean points per final point (the model drops some)
+    grid_jitter_spacings: float = 0.3             # clean grid points moved up to this x the spacing
+    clutter_share: float = 0.7                    # flat roofs with HVAC boxes or stair houses
+    clutter_boxes: Tuple[int, int] = (1, 4)
+    clutter_centre_share: float = 0.8             # box centres within this share of the half spans
+    clutter_half_size_m: Range = (0.8, 3.5)
+    clutter_height_m: Range = (0.5, 2.5)
+    parapet_share: float = 0.35
+    parapet_width_m: float = 0.6
+    parapet_height_m: Range = (0.3, 1.2)
+    noise_rms_m: Range = (0.1, 0.55)
+    noise_correlation_length_m: Range = (1.5, 6.0)
+    noise_white_share: Range = (0.2, 0.7)
+    smear_m: Range = (0.0, 1.2)
+    void_fraction: Range = (0.0, 0.06)
+    sun_azimuth_deg: Range = (0.0, 360.0)
+    sun_elevation_deg: Range = (35.0, 75.0)
+    rim_min_height_share: float = 0.5             # smeared points above this x the roof height stay
+    dropout_share: Range = (0.0, 0.3)             # share of the points dropped at random
+    roof_colour: Range = (0.2, 0.8)               # per channel, one colour per roof ...
+    colour_noise: float = 0.05                    # ... plus Gaussian noise per point
+    shadow_darkening: float = 0.25
+    # The "standard shape" baseline: ideal flat rectangles plus white noise.
+    standard_noise_m: Range = (0.05, 0.3)
+    # Crops of the caller's flat patches.
+    given_patch_share: float = 0.5                # simple roofs cut from a given patch when there are some
+    crop_attempts: int = 4
+    crop_fill_share: float = 0.95                 # a crop spans at most this share of its patch
+    min_crop_half_span_m: float = 2.5
+    min_crop_points: int = 30
+    # Complex roofs.
+    simple_roofs: Tuple[int, int] = (1, 3)
+    min_simple_roof_points: int = 10
+    turned_share: float = 0.3                     # later simple roofs turned at random (else aligned)
+    offset_sizes: Range = (0.3, 0.9)              # distance of a later simple roof, in mean sizes
+    base_height_m: Range = (-4.0, 6.0)            # height of a later simple roof over the first
+    tree_share: float = 0.3                       # realistic roofs with tree crowns touching them
+    trees: Tuple[int, int] = (1, 2)
+    tree_radius_m: Range = (2.0, 5.0)
+    tree_density_per_m2: Range = (3.0, 8.0)
+    tree_top_quantile: Range = (0.2, 0.9)         # crown top at this quantile of the roof heights
+    tree_crown_drop: float = 0.5                  # crown falls this x its radius to its rim
+    tree_noise_m: float = 0.6
+    tree_colour: Tuple[float, float, float] = (0.25, 0.4, 0.2)
+    tree_colour_noise: float = 0.07
+    # Training windows: thinned to about the network's density.
+    thinning_cell_m: Range = THINNING_TRAINING_CELLS_M
+    min_roof_points: int = 16
+
+    def as_dict(self) -> Dict[str, Any]:
+        """The spec as plain JSON values (tuples as lists)."""
+        return {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(self).items()}
+
+
+DEFAULT_SPEC = RoofSynthesisSpec()
 Roof = Tuple[np.ndarray, Optional[np.ndarray], np.ndarray]  # xyz, rgb or None, labels uint8
 FlatPatch = Tuple[np.ndarray, Optional[np.ndarray]]        # xyz, rgb or None
 
@@ -47,73 +130,78 @@ class SimpleRoof:
 
 # ---------- flat roof patches ----------
 
-def _grid_points(half_w: float, half_l: float, density: float, rng) -> np.ndarray:
+def _grid_points(half_w: float, half_l: float, density: float, rng, jitter_spacings: float) -> np.ndarray:
     s = 1.0 / np.sqrt(density)
-    xs = np.arange(-half_w, half_w + 1e-9, s)
+    xs = np.arange(-half_w, half_w + 1e-9, s)  # (1e-9: the far edge is on the grid)
     ys = np.arange(-half_l, half_l + 1e-9, s)
     xy = np.stack(np.meshgrid(xs, ys, indexing="ij"), -1).reshape(-1, 2)
-    return xy + rng.uniform(-0.3 * s, 0.3 * s, xy.shape)
+    return xy + rng.uniform(-jitter_spacings * s, jitter_spacings * s, xy.shape)
 
 
-def realistic_flat_patch(half_w_m: float, half_l_m: float, rng, clutter: bool = True) -> FlatPatch:
+def realistic_flat_patch(half_w_m: float, half_l_m: float, rng, clutter: bool = True,
+                         spec: RoofSynthesisSpec = DEFAULT_SPEC) -> FlatPatch:
     """A flat building roof (rectangle 2 half_w x 2 half_l, origin centred, z around 0) seen by the
     satellite-stereo model, with its smeared edge, voids, shadows and, optionally, HVAC boxes and a
     parapet. Points beyond the footprint are dropped except the smeared rim the roof bleeds into."""
-    density = rng.uniform(3.0, 10.0)
-    height = rng.uniform(4.0, 25.0)
-    margin = 4.0
-    xy = _grid_points(half_w_m + margin, half_l_m + margin, density * 1.35, rng)
+    density = rng.uniform(*spec.density_per_m2)
+    height = rng.uniform(*spec.building_height_m)
+    margin = spec.patch_margin_m
+    xy = _grid_points(half_w_m + margin, half_l_m + margin, density * spec.oversampling, rng,
+                      spec.grid_jitter_spacings)
     inside = (np.abs(xy[:, 0]) <= half_w_m) & (np.abs(xy[:, 1]) <= half_l_m)
     z = np.where(inside, height, 0.0)
-    if clutter and rng.random() < 0.7:
-        for _ in range(rng.integers(1, 5)):  # HVAC boxes, stair houses
-            c = rng.uniform([-half_w_m, -half_l_m], [half_w_m, half_l_m]) * 0.8
-            s = rng.uniform(0.8, 3.5, 2)
+    if clutter and rng.random() < spec.clutter_share:
+        for _ in range(rng.integers(spec.clutter_boxes[0], spec.clutter_boxes[1] + 1)):  # HVAC boxes, stair houses
+            c = rng.uniform([-half_w_m, -half_l_m], [half_w_m, half_l_m]) * spec.clutter_centre_share
+            s = rng.uniform(*spec.clutter_half_size_m, 2)
             box = inside & (np.abs(xy[:, 0] - c[0]) < s[0]) & (np.abs(xy[:, 1] - c[1]) < s[1])
-            z[box] += rng.uniform(0.5, 2.5)
-    if clutter and rng.random() < 0.35:
-        rim = inside & ((half_w_m - np.abs(xy[:, 0]) < 0.6) | (half_l_m - np.abs(xy[:, 1]) < 0.6))
-        z[rim] += rng.uniform(0.3, 1.2)
+            z[box] += rng.uniform(*spec.clutter_height_m)
+    if clutter and rng.random() < spec.parapet_share:
+        rim = inside & ((half_w_m - np.abs(xy[:, 0]) < spec.parapet_width_m)
+                        | (half_l_m - np.abs(xy[:, 1]) < spec.parapet_width_m))
+        z[rim] += rng.uniform(*spec.parapet_height_m)
     params = StereoArtefacts(
-        noise_rms_m=rng.uniform(0.1, 0.55), correlation_length_m=rng.uniform(1.5, 6.0),
-        white_share=rng.uniform(0.2, 0.7), smear_m=rng.uniform(0.0, 1.2),
-        void_fraction=rng.uniform(0.0, 0.06), sun_azimuth_deg=rng.uniform(0, 360),
-        sun_elevation_deg=rng.uniform(35, 75),
+        noise_rms_m=rng.uniform(*spec.noise_rms_m), correlation_length_m=rng.uniform(*spec.noise_correlation_length_m),
+        white_share=rng.uniform(*spec.noise_white_share), smear_m=rng.uniform(*spec.smear_m),
+        void_fraction=rng.uniform(*spec.void_fraction), sun_azimuth_deg=rng.uniform(*spec.sun_azimuth_deg),
+        sun_elevation_deg=rng.uniform(*spec.sun_elevation_deg),
         density_variation=0.0)  # its random field degenerates on patches this small: thinned below
     clean = np.column_stack([xy, z])
-    art = satellite_artefacts(clean, None, params, rng, target_points=int(len(xy) / 1.35))
+    art = satellite_artefacts(clean, None, params, rng, target_points=int(len(xy) / spec.oversampling))
     pts = clean[art.index]
     pts[:, 2] = art.z
-    keep = inside[art.index] | (pts[:, 2] > 0.5 * height)  # the rim that clusters pick up
-    keep &= rng.random(len(pts)) < 1.0 - rng.uniform(0.0, 0.3)
+    keep = inside[art.index] | (pts[:, 2] > spec.rim_min_height_share * height)  # the rim that clusters pick up
+    keep &= rng.random(len(pts)) < 1.0 - rng.uniform(*spec.dropout_share)
     pts = pts[keep]
     pts[:, 2] -= height
-    base = rng.uniform(0.2, 0.8, 3)
-    rgb = np.clip(base + rng.normal(0, 0.05, (len(pts), 3)) - 0.25 * art.in_shadow[keep, None], 0, 1)
+    base = rng.uniform(*spec.roof_colour, 3)
+    rgb = np.clip(base + rng.normal(0, spec.colour_noise, (len(pts), 3))
+                  - spec.shadow_darkening * art.in_shadow[keep, None], 0, 1)
     return pts, rgb.astype(np.float32)
 
 
-def standard_flat_patch(half_w_m: float, half_l_m: float, rng, clutter: bool = False) -> FlatPatch:
+def standard_flat_patch(half_w_m: float, half_l_m: float, rng, clutter: bool = False,
+                        spec: RoofSynthesisSpec = DEFAULT_SPEC) -> FlatPatch:
     """The baseline: points drawn uniformly on an ideal flat rectangle plus Gaussian noise."""
-    density = rng.uniform(3.0, 10.0)
-    n = max(int(density * 4 * half_w_m * half_l_m), 10)
+    density = rng.uniform(*spec.density_per_m2)
+    n = max(int(density * 4 * half_w_m * half_l_m), spec.min_simple_roof_points)
     xy = rng.uniform([-half_w_m, -half_l_m], [half_w_m, half_l_m], (n, 2))
-    z = rng.normal(0.0, rng.uniform(0.05, 0.3), n)
-    rgb = np.clip(rng.uniform(0.2, 0.8, 3) + rng.normal(0, 0.05, (n, 3)), 0, 1)
+    z = rng.normal(0.0, rng.uniform(*spec.standard_noise_m), n)
+    rgb = np.clip(rng.uniform(*spec.roof_colour, 3) + rng.normal(0, spec.colour_noise, (n, 3)), 0, 1)
     return np.column_stack([xy, z]), rgb.astype(np.float32)
 
 
-def _crop_from_given(patches: Sequence[FlatPatch], half_w: float, half_l: float, rng):
+def _crop_from_given(patches: Sequence[FlatPatch], half_w: float, half_l: float, rng, spec: RoofSynthesisSpec):
     """A rectangle cut out of one of the caller's flat patches, centred at the origin, shrunk to fit
     the patch when needed: (xyz, rgb, half_w, half_l), or None."""
-    for _ in range(4):
+    for _ in range(spec.crop_attempts):
         xyz, rgb = patches[int(rng.integers(len(patches)))]
         lo, hi = xyz[:, :2].min(axis=0), xyz[:, :2].max(axis=0)
         a = rng.uniform(0, np.pi)
         c, s = np.cos(a), np.sin(a)
         ext = np.array([abs(c) * half_w + abs(s) * half_l, abs(s) * half_w + abs(c) * half_l])
-        shrink = min(1.0, 0.95 * float(np.min((hi - lo) / (2 * ext))))
-        if shrink * min(half_w, half_l) < 2.5:
+        shrink = min(1.0, spec.crop_fill_share * float(np.min((hi - lo) / (2 * ext))))
+        if shrink * min(half_w, half_l) < spec.min_crop_half_span_m:
             continue
         hw, hl, ext = half_w * shrink, half_l * shrink, ext * shrink
         centre = rng.uniform(lo + ext, hi - ext)
@@ -121,7 +209,7 @@ def _crop_from_given(patches: Sequence[FlatPatch], half_w: float, half_l: float,
         u = c * d[:, 0] + s * d[:, 1]
         v = -s * d[:, 0] + c * d[:, 1]
         sel = (np.abs(u) <= hw) & (np.abs(v) <= hl)
-        if sel.sum() < 30:
+        if sel.sum() < spec.min_crop_points:
             continue
         out = np.column_stack([u[sel], v[sel], xyz[sel, 2] - xyz[sel, 2].mean()])
         return out, None if rgb is None else rgb[sel], hw, hl
@@ -146,45 +234,45 @@ def flat_roof_patches(xyz: np.ndarray, rgb: Optional[np.ndarray], building_id: n
 
 # ---------- bending a flat patch into a shape: z' = z - h0 + g(x, y) ----------
 
-def _roof_surface(label: int, half_w: float, half_l: float, rng) -> Callable[[np.ndarray], np.ndarray]:
+def _roof_surface(label: int, half_w: float, half_l: float, rng,
+                  spec: RoofSynthesisSpec) -> Callable[[np.ndarray], np.ndarray]:
     """g(x, y) in the simple roof's own frame (x across, y along), zero at the eaves."""
     if label == FLAT:
-        t = np.tan(np.radians(rng.uniform(0.0, 2.0)))  # drainage slope is still "flat"
+        t = np.tan(np.radians(rng.uniform(*spec.flat_drainage_slope_deg)))
         return lambda xy: t * (xy[:, 0] + half_w)
     if label == SLOPED:
-        low, high = LOW_PITCH_DEG if rng.random() < LOW_PITCH_SHARE else STEEP_PITCH_DEG
+        low, high = spec.low_pitch_deg if rng.random() < spec.low_pitch_share else spec.steep_pitch_deg
         t = np.tan(np.radians(rng.uniform(low, high)))
-        kind = rng.choice(["shed", "gable", "gable", "hip"])
+        kind = rng.choice(list(spec.sloped_kinds))
         if kind == "shed":
             return lambda xy: t * (xy[:, 0] + half_w)
         if kind == "gable":
             return lambda xy: t * (half_w - np.abs(xy[:, 0]))
         return lambda xy: t * np.minimum(half_w - np.abs(xy[:, 0]), half_l - np.abs(xy[:, 1]))
     if label == CYLINDRICAL:  # the rectangle's width is a chord of the cylinder's cross-section
-        bays = int(rng.choice([1, 1, 2, 3])) if half_w > 6 else 1  # side-by-side barrel vaults
+        bays = int(rng.choice(list(spec.vault_bays))) if half_w > spec.min_half_width_for_bays_m else 1
         hb = half_w / bays
-        r = hb / np.sin(np.radians(rng.uniform(38.0, 90.0)))  # rise >= 0.16 span: flatter is noise
+        r = hb / np.sin(np.radians(rng.uniform(*spec.vault_half_angle_deg)))
         across = lambda x: np.mod(x + half_w, 2 * hb) - hb
         return lambda xy: np.sqrt(np.maximum(r * r - across(xy[:, 0]) ** 2, 0)) - np.sqrt(r * r - hb ** 2)
-    # spherical: the disc is a cap of the sphere, rise >= 0.17 of its diameter (flatter is noise)
-    r = half_w / np.sin(np.radians(rng.uniform(40.0, 90.0)))
+    # spherical: the disc is a cap of the sphere
+    r = half_w / np.sin(np.radians(rng.uniform(*spec.dome_half_angle_deg)))
     return lambda xy: np.sqrt(np.maximum(r * r - (xy ** 2).sum(1), 0)) - np.sqrt(r * r - half_w ** 2)
 
 
 def synthesize_simple_roof(label: int, rng, source: str = "realistic",
-                           flat_patches: Optional[Sequence[FlatPatch]] = None) -> SimpleRoof:
+                           flat_patches: Optional[Sequence[FlatPatch]] = None,
+                           spec: RoofSynthesisSpec = DEFAULT_SPEC) -> SimpleRoof:
     """One simple roof of the given shape in its own frame (origin at the footprint centre)."""
-    # Curved roofs span at least 10 m: vaults and domes cover halls, stations and shrines, and a house-
-    # sized one is indistinguishable from a low gable or hip under satellite noise (the prior decides).
     if label == SPHERICAL:
-        half_w = half_l = rng.uniform(*DOME_HALF_SPAN_M)
+        half_w = half_l = rng.uniform(*spec.dome_half_span_m)
     else:
-        half_w = rng.uniform(*(VAULT_HALF_SPAN_M if label == CYLINDRICAL else PLANE_HALF_SPAN_M))
-        half_l = half_w * rng.uniform(1.0, 3.0)
+        half_w = rng.uniform(*(spec.vault_half_span_m if label == CYLINDRICAL else spec.plane_half_span_m))
+        half_l = half_w * rng.uniform(*spec.length_per_width)
     make = realistic_flat_patch if source == "realistic" else standard_flat_patch
     patch = None
-    if flat_patches and source == "realistic" and rng.random() < 0.5:
-        patch = _crop_from_given(flat_patches, half_w, half_l, rng)
+    if flat_patches and source == "realistic" and rng.random() < spec.given_patch_share:
+        patch = _crop_from_given(flat_patches, half_w, half_l, rng, spec)
         if patch is not None:
             if label == SPHERICAL:
                 half_l = half_w = min(patch[2], patch[3])
@@ -192,17 +280,17 @@ def synthesize_simple_roof(label: int, rng, source: str = "realistic",
                 half_w, half_l = patch[2], patch[3]
             patch = patch[:2]
     if patch is None:
-        patch = make(half_w, half_l, rng, clutter=(label == FLAT))
+        patch = make(half_w, half_l, rng, clutter=(label == FLAT), spec=spec)
     xyz, rgb = patch
     if rgb is None:
         rgb = np.full((len(xyz), 3), -1.0, np.float32)  # marks "no colour" through the merge
     if label == SPHERICAL:
-        keep = (xyz[:, :2] ** 2).sum(1) <= (half_w + 0.3) ** 2  # the disc crop (plus smeared rim)
+        keep = (xyz[:, :2] ** 2).sum(1) <= (half_w + spec.dome_rim_m) ** 2  # the disc crop (plus smeared rim)
         xyz, rgb = xyz[keep], rgb[keep]
         inside = lambda xy, a=half_w: (xy ** 2).sum(1) <= a * a
     else:
         inside = lambda xy, a=half_w, b=half_l: (np.abs(xy[:, 0]) <= a) & (np.abs(xy[:, 1]) <= b)
-    g = _roof_surface(label, half_w, half_l, rng)
+    g = _roof_surface(label, half_w, half_l, rng, spec)
     # The smeared rim outside the footprint follows the eave height of its edge.
     edge_g = lambda xy: g(np.clip(xy, [-half_w, -half_l], [half_w, half_l]))
     return SimpleRoof(bend_flat_roof(xyz, edge_g, inside(xyz[:, :2])), rgb, label, inside, g)
@@ -234,41 +322,43 @@ def _place(roof: SimpleRoof, angle: float, offset: np.ndarray, base_m: float) ->
                       lambda xy: base_m + roof.surface(to_local(xy)))
 
 
-def _tree_crowns(xyz: np.ndarray, rng) -> np.ndarray:
+def _tree_crowns(xyz: np.ndarray, rng, spec: RoofSynthesisSpec) -> np.ndarray:
     """Tree crowns touching the roof edge, at heights like the roof's: rough, noisy blobs."""
     out = []
     lo, hi = xyz[:, :2].min(axis=0), xyz[:, :2].max(axis=0)
-    for _ in range(rng.integers(1, 3)):
+    for _ in range(rng.integers(spec.trees[0], spec.trees[1] + 1)):
         edge = rng.integers(4)
         t = rng.random()
         p = np.array([lo[0] + t * (hi[0] - lo[0]), lo[1] + t * (hi[1] - lo[1])])
         p[edge % 2] = (lo if edge < 2 else hi)[edge % 2]
-        radius = rng.uniform(2.0, 5.0)
-        n = int(rng.uniform(3, 8) * np.pi * radius ** 2)
+        radius = rng.uniform(*spec.tree_radius_m)
+        n = int(rng.uniform(*spec.tree_density_per_m2) * np.pi * radius ** 2)
         r = radius * np.sqrt(rng.random(n))
         a = rng.uniform(0, 2 * np.pi, n)
-        top = np.quantile(xyz[:, 2], rng.uniform(0.2, 0.9))
-        z = top - 0.5 * radius * (r / radius) ** 2 + rng.normal(0, 0.6, n)
+        top = np.quantile(xyz[:, 2], rng.uniform(*spec.tree_top_quantile))
+        z = top - spec.tree_crown_drop * radius * (r / radius) ** 2 + rng.normal(0, spec.tree_noise_m, n)
         out.append(np.column_stack([p[0] + r * np.cos(a), p[1] + r * np.sin(a), z]))
     return np.concatenate(out)
 
 
 def synthesize_complex_roof(rng, source: str = "realistic",
-                            flat_patches: Optional[Sequence[FlatPatch]] = None) -> Roof:
-    """1 to 3 simple roofs of random shapes, adjoining or overlapping (the higher surface wins)."""
+                            flat_patches: Optional[Sequence[FlatPatch]] = None,
+                            spec: RoofSynthesisSpec = DEFAULT_SPEC) -> Roof:
+    """spec.simple_roofs (1 to 3) simple roofs of random shapes, adjoining or overlapping (the higher
+    surface wins)."""
     parts: List[SimpleRoof] = []
-    for _ in range(int(rng.integers(1, 4))):
-        simple = synthesize_simple_roof(int(rng.integers(4)), rng, source, flat_patches)
-        if len(simple.xyz) < 10:
+    for _ in range(int(rng.integers(spec.simple_roofs[0], spec.simple_roofs[1] + 1))):
+        simple = synthesize_simple_roof(int(rng.integers(4)), rng, source, flat_patches, spec)
+        if len(simple.xyz) < spec.min_simple_roof_points:
             continue
-        angle = rng.uniform(0, np.pi) if (not parts or rng.random() < 0.3) else 0.0
+        angle = rng.uniform(0, np.pi) if (not parts or rng.random() < spec.turned_share) else 0.0
         offset = np.zeros(2)
         if parts:
             ref = parts[0].xyz[:, :2]
             size = 0.5 * ((ref.max(0) - ref.min(0)).mean() + (simple.xyz[:, :2].max(0) - simple.xyz[:, :2].min(0)).mean())
             d = rng.uniform(0, 2 * np.pi)
-            offset = ref.mean(axis=0) + size * rng.uniform(0.3, 0.9) * np.array([np.cos(d), np.sin(d)])
-        parts.append(_place(simple, angle, offset, rng.uniform(-4.0, 6.0) if parts else 0.0))
+            offset = ref.mean(axis=0) + size * rng.uniform(*spec.offset_sizes) * np.array([np.cos(d), np.sin(d)])
+        parts.append(_place(simple, angle, offset, rng.uniform(*spec.base_height_m) if parts else 0.0))
     if not parts:
         return np.zeros((0, 3)), None, np.zeros(0, np.uint8)
     kept = []
@@ -282,10 +372,10 @@ def synthesize_complex_roof(rng, source: str = "realistic",
     xyz = np.concatenate([p.xyz[k] for p, k in zip(parts, kept)])
     rgb = np.concatenate([p.rgb[k] for p, k in zip(parts, kept)])
     labels = np.concatenate([np.full(int(k.sum()), p.label, np.uint8) for p, k in zip(parts, kept)])
-    if source == "realistic" and rng.random() < 0.3 and len(xyz):
-        trees = _tree_crowns(xyz, rng)
+    if source == "realistic" and rng.random() < spec.tree_share and len(xyz):
+        trees = _tree_crowns(xyz, rng, spec)
         _, near = cKDTree(xyz[:, :2]).query(trees[:, :2])
-        green = np.clip(np.array([0.25, 0.4, 0.2]) + rng.normal(0, 0.07, (len(trees), 3)), 0, 1)
+        green = np.clip(np.array(spec.tree_colour) + rng.normal(0, spec.tree_colour_noise, (len(trees), 3)), 0, 1)
         xyz = np.concatenate([xyz, trees])
         rgb = np.concatenate([rgb, np.where(rgb[near] < 0, -1.0, green).astype(np.float32)])
         labels = np.concatenate([labels, labels[near]])
@@ -293,10 +383,10 @@ def synthesize_complex_roof(rng, source: str = "realistic",
     return xyz, (rgb if has_rgb else None), labels
 
 
-def _window(roof: Roof, n_points: int, rng) -> Roof:
+def _window(roof: Roof, n_points: int, rng, spec: RoofSynthesisSpec) -> Roof:
     """At most n_points of the roof thinned to about the network's density: the nearest to a random
     point, like an inference tile."""
-    keep = thin_to_density(roof[0], rng.uniform(*THINNING_TRAINING_CELLS_M))
+    keep = thin_to_density(roof[0], rng.uniform(*spec.thinning_cell_m))
     xyz, labels = roof[0][keep], roof[2][keep]
     rgb = None if roof[1] is None else roof[1][keep]
     if len(xyz) <= n_points:
@@ -309,18 +399,19 @@ def _window(roof: Roof, n_points: int, rng) -> Roof:
 
 def synthesize_training_roofs(n_roofs: int, seed: int, source: str = "realistic",
                               flat_patches: Optional[Sequence[FlatPatch]] = None,
-                              points_per_roof: int = 512) -> List[Roof]:
+                              points_per_roof: int = 512, spec: RoofSynthesisSpec = DEFAULT_SPEC) -> List[Roof]:
     """`n_roofs` labelled complex roofs (xyz centred near the origin, rgb or None, labels uint8),
-    each at most `points_per_roof` points. source: "realistic" (bent flat patches) or "standard"."""
+    each at most `points_per_roof` points. source: "realistic" (bent flat patches) or "standard";
+    spec: the ranges they are drawn from."""
     if source not in ("realistic", "standard"):
         raise RoofReconError(f"Unknown roof source '{source}': use 'realistic' or 'standard'")
-    if n_roofs < 0 or points_per_roof < 16:
-        raise RoofReconError("Need n_roofs >= 0 and points_per_roof >= 16")
+    if n_roofs < 0 or points_per_roof < spec.min_roof_points:
+        raise RoofReconError(f"Need n_roofs >= 0 and points_per_roof >= {spec.min_roof_points}")
     rng = np.random.default_rng(seed)
     roofs = []
     while len(roofs) < n_roofs:
-        xyz, rgb, labels = _window(synthesize_complex_roof(rng, source, flat_patches), points_per_roof, rng)
-        if len(xyz) < 16:
+        xyz, rgb, labels = _window(synthesize_complex_roof(rng, source, flat_patches, spec), points_per_roof, rng, spec)
+        if len(xyz) < spec.min_roof_points:
             continue
         xyz = xyz - np.array([xyz[:, 0].mean(), xyz[:, 1].mean(), 0.0])
         roofs.append((xyz, rgb, labels.astype(np.uint8)))

@@ -12,6 +12,7 @@ from ..errors import RoofReconError
 from ..progress import NO_PROGRESS, Progress
 from . import features as F
 from .model_file import RoofShapeModel, model_metadata
+from .synthesis import RoofSynthesisSpec
 
 RGB_DROP_PROBABILITY = 0.5   # train with and without colour: real clouds come both ways
 SCALE_RANGE = (0.8, 1.25)    # uniform in x, y and z, so slopes (the labels) are unchanged
@@ -94,12 +95,15 @@ def train_roof_shape_model(train_set: Sequence, val_set: Sequence, epochs: int, 
                            progress: Progress = NO_PROGRESS, width: int = 32, points_per_sample: int = POINTS_PER_SAMPLE,
                            initial: Optional[RoofShapeModel] = None,
                            checkpoint: Optional[Callable[[RoofShapeModel, List[Dict]], None]] = None,
-                           average_last: int = 0) -> Tuple[RoofShapeModel, List[Dict]]:
+                           average_last: int = 0,
+                           synthesis_spec: Optional[RoofSynthesisSpec] = None) -> Tuple[RoofShapeModel, List[Dict]]:
     """Train on labelled roofs [(xyz, rgb|None, labels)]; returns the model with the best validation
     accuracy and the per-epoch history. `initial` fine-tunes an existing model (e.g. on own roofs);
     `checkpoint(best model so far, history)` is called after every epoch (a long run can be stopped).
     average_last > 0: the model returned is instead the average of the weights at the end of the last
-    `average_last` epochs (stochastic weight averaging), its BatchNorm statistics recomputed."""
+    `average_last` epochs (stochastic weight averaging), its BatchNorm statistics recomputed.
+    synthesis_spec: the spec the roofs were synthesized from (None: not synthesized), kept in the
+    model's metadata so its JSON says what it was trained on."""
     import torch
 
     from .network import RoofShapeNet
@@ -168,7 +172,7 @@ def train_roof_shape_model(train_set: Sequence, val_set: Sequence, epochs: int, 
                       + (f", validation accuracy {entry['val_accuracy']:.3f}" if "val_accuracy" in entry else ""))
         if checkpoint is not None:
             checkpoint(_best_model(best_state, width, points_per_sample, epoch + 1, batch_size, lr, lr_decay,
-                                   lr_step, seed, train_set, val_set, best_acc), history)
+                                   lr_step, seed, train_set, val_set, best_acc, synthesis_spec), history)
     if averaged is not None:
         net.load_state_dict(averaged)
         recompute_batchnorm(net, train, batch_size, rng)
@@ -177,7 +181,7 @@ def train_roof_shape_model(train_set: Sequence, val_set: Sequence, epochs: int, 
         history.append({"averaged_epochs": n_averaged, "val_accuracy": best_acc})
         progress.info(f"weights averaged over the last {n_averaged} epochs: validation accuracy {best_acc:.3f}")
     model = _best_model(best_state, width, points_per_sample, epochs, batch_size, lr, lr_decay, lr_step, seed,
-                        train_set, val_set, best_acc)
+                        train_set, val_set, best_acc, synthesis_spec)
     model.metadata["training"]["averaged_epochs"] = n_averaged
     return model, history
 
@@ -218,7 +222,7 @@ def recompute_batchnorm(net, data: PreparedRoofs, batch_size: int, rng) -> None:
 
 
 def _best_model(state, width, points_per_sample, epochs, batch_size, lr, lr_decay, lr_step, seed,
-                train_set, val_set, best_acc) -> RoofShapeModel:
+                train_set, val_set, best_acc, synthesis_spec: Optional[RoofSynthesisSpec]) -> RoofShapeModel:
     from .network import RoofShapeNet
 
     net = RoofShapeNet(width=width)
@@ -229,6 +233,8 @@ def _best_model(state, width, points_per_sample, epochs, batch_size, lr, lr_deca
                      "lr_step": lr_step, "seed": seed, "n_train_roofs": len(train_set),
                      "n_val_roofs": len(val_set or []), "best_val_accuracy": best_acc,
                      "rgb_drop_probability": RGB_DROP_PROBABILITY, "scale_range": list(SCALE_RANGE)}})
+    if synthesis_spec is not None:
+        meta["synthesis_spec"] = synthesis_spec.as_dict()
     return RoofShapeModel(net, meta)
 
 

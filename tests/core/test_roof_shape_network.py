@@ -11,7 +11,8 @@ torch = pytest.importorskip("torch")
 
 from roofrecon.core.errors import RoofReconError  # noqa: E402
 from roofrecon.core.roof_shape import (  # noqa: E402
-    load_roof_shape_model, save_roof_shape_model, synthesize_training_roofs, train_roof_shape_model)
+    RoofSynthesisSpec, load_roof_shape_model, save_roof_shape_model, synthesize_training_roofs,
+    train_roof_shape_model)
 from roofrecon.core.roof_shape import features as F  # noqa: E402
 from roofrecon.core.roof_shape.model_file import SHIPPED_MODEL  # noqa: E402
 from roofrecon.core.roof_shape.network import FoldedRoofShapeNet, RoofShapeNet, count_parameters  # noqa: E402
@@ -152,6 +153,19 @@ def test_tiny_training_reduces_the_loss_and_round_trips_through_its_file(tmp_pat
     args = [torch.from_numpy(a)[None] for a in (sf.features, sf.knn, sf.knn_dilated)]
     with torch.no_grad():
         np.testing.assert_allclose(model.net(*args).numpy(), again.net(*args).numpy(), atol=1e-6)
+
+
+def test_a_model_trained_on_synthesized_roofs_says_in_its_json_what_they_were_drawn_from(tmp_path):
+    spec = RoofSynthesisSpec(steep_pitch_deg=(15.0, 45.0))
+    train = synthesize_training_roofs(8, seed=3, points_per_roof=64, spec=spec)
+    model, _ = train_roof_shape_model(train, [], epochs=1, batch_size=8, seed=0, width=8,
+                                      points_per_sample=64, synthesis_spec=spec)
+    path = str(tmp_path / "m.pt")
+    save_roof_shape_model(model, path)
+    meta = json.load(open(str(tmp_path / "m.json")))
+    assert meta["synthesis_spec"] == spec.as_dict()
+    assert meta["synthesis_spec"]["steep_pitch_deg"] == [15.0, 45.0]
+    assert load_roof_shape_model(path).metadata["synthesis_spec"]["low_pitch_deg"] == [6.0, 15.0]
 
 
 def test_weight_averaging_is_the_mean_of_the_last_epochs_with_batchnorm_statistics_recomputed():

@@ -1,13 +1,16 @@
 """Roof synthesis (paper section 3.3): bending keeps the flat roof's noise; realistic vs standard."""
 from __future__ import annotations
 
+import hashlib
+from dataclasses import replace
+
 import numpy as np
 import pytest
 from scipy.spatial import cKDTree
 
 from roofrecon.core.errors import RoofReconError
 from roofrecon.core.roof_shape.synthesis import (
-    CYLINDRICAL, SPHERICAL, bend_flat_roof, flat_roof_patches, realistic_flat_patch, standard_flat_patch,
+    CYLINDRICAL, SPHERICAL, RoofSynthesisSpec, bend_flat_roof, flat_roof_patches, realistic_flat_patch, standard_flat_patch,
     synthesize_simple_roof, synthesize_training_roofs)
 
 
@@ -86,3 +89,49 @@ def test_given_flat_patches_are_used_and_flat_buildings_found():
 def test_unknown_source_is_refused():
     with pytest.raises(RoofReconError):
         synthesize_training_roofs(2, seed=0, source="ideal")
+
+
+def _roofs_digest(roofs) -> str:
+    """Checksum of roofs rounded to 0.1 mm (the last bits of numpy's float functions differ between
+    versions; a changed range moves points by far more)."""
+    h = hashlib.sha256()
+    for xyz, rgb, labels in roofs:
+        h.update(np.round(xyz, 4).astype(np.float64).tobytes())
+        h.update(np.asarray(labels, np.uint8).tobytes())
+        h.update(b"n" if rgb is None else np.round(rgb, 4).astype(np.float64).tobytes())
+    return h.hexdigest()[:16]
+
+
+def _three_kinds_of_roofs(spec=RoofSynthesisSpec()):
+    rng = np.random.default_rng(21)
+    patches = [realistic_flat_patch(14.0, 16.0, rng, clutter=False, spec=spec) for _ in range(2)]
+    return (synthesize_training_roofs(6, seed=11, points_per_roof=256, spec=spec),
+            synthesize_training_roofs(4, seed=12, source="standard", points_per_roof=256, spec=spec),
+            synthesize_training_roofs(4, seed=13, flat_patches=patches, points_per_roof=256, spec=spec))
+
+
+# Checksums of the roofs the synthesis gave before its ranges became RoofSynthesisSpec (commit
+# 9b07c82): the shipped models were trained on these, so the default spec must keep them.
+SHIPPED_TRAINING_DIGESTS = ("cf05f1c1727a3704", "4a4f1544173a62c0", "b29b0367772f7175")
+
+
+def test_the_default_spec_synthesizes_the_roofs_the_shipped_models_were_trained_on():
+    realistic, standard, given = _three_kinds_of_roofs()
+    assert [np.bincount(r[2], minlength=4).tolist() for r in standard] == \
+        [[0, 256, 0, 0], [0, 123, 133, 0], [0, 256, 0, 0], [241, 0, 0, 15]]
+    assert tuple(_roofs_digest(r) for r in (realistic, standard, given)) == SHIPPED_TRAINING_DIGESTS
+
+
+def test_every_range_of_the_spec_reaches_the_roofs():
+    default = [_roofs_digest(r) for r in _three_kinds_of_roofs()]
+    steeper = [_roofs_digest(r) for r in _three_kinds_of_roofs(replace(RoofSynthesisSpec(), steep_pitch_deg=(20.0, 55.0)))]
+    no_trees = [_roofs_digest(r) for r in _three_kinds_of_roofs(replace(RoofSynthesisSpec(), tree_share=0.0))]
+    assert steeper != default and no_trees != default
+
+
+def test_spec_is_plain_json():
+    import json
+
+    spec = RoofSynthesisSpec().as_dict()
+    assert json.loads(json.dumps(spec)) == spec
+    assert spec["steep_pitch_deg"] == [15.0, 50.0] and spec["low_pitch_share"] == 0.4

@@ -20,13 +20,13 @@ from .triangulation import points_in_rings
 from ..primitives.types import CYLINDER, PLANE, SPHERE, RoofPrimitive
 from ..progress import NO_PROGRESS, Progress
 from ..raster import Raster
+from ..thresholds import WALL_SLOPE_DEG
 from .roof_boundary import roof_outline
 from .roof_topology import roof_topology
 
 __all__ = ["RoofFace", "Surface", "BuildingModel", "build_building_models", "model_triangles",
            "solid_is_closed", "primitive_height", "outlines_by_building"]
 
-MAX_ROOF_SLOPE_DEG = 75.0   # steeper planes are walls, not roofs
 LEVEL_GAP_M = 1.5           # roof parts whose typical heights differ more are separate LoD1.3 blocks
 
 
@@ -87,7 +87,7 @@ def _within_rim(v: np.ndarray, radius) -> np.ndarray:
 def _is_roof(primitive: RoofPrimitive) -> bool:
     if primitive.kind == PLANE:
         n = np.asarray(primitive.params["normal"], dtype=np.float64)
-        return abs(n[2]) / max(np.linalg.norm(n), 1e-12) >= np.cos(np.radians(MAX_ROOF_SLOPE_DEG))
+        return abs(n[2]) / max(np.linalg.norm(n), 1e-12) >= np.cos(np.radians(WALL_SLOPE_DEG))
     return primitive.kind in (CYLINDER, SPHERE)
 
 

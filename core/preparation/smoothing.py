@@ -17,7 +17,12 @@ from ..errors import RoofReconError
 from ..progress import NO_PROGRESS, Progress
 
 CHUNK_POINTS = 50_000
-MAX_SLOPE_TAN = np.tan(np.radians(70.0))  # steeper local fits are walls: their points stay put
+# A local fit steeper than this spans a step (a wall, or an eave the matching smeared down): its point
+# stays put. Not WALL_SLOPE_DEG (the pitch of a face): the quadratic over radius_m blends the roof with
+# what lies beside it, so its slope grows with a step's height over the window. Faces of roofs up to
+# 50 degrees never reach it; set to WALL_SLOPE_DEG, benchmark shape accuracy moved by -1.3 to +1.0
+# points per scene and 3D IoU by under 0.01 (issue 22): no reason to change it.
+STEP_FIT_SLOPE_DEG = 70.0
 
 
 def _neighbours(xyz, radius_m, max_neighbours, cluster_id, height_band_m, start, stop, tree, local):
@@ -107,7 +112,7 @@ def moving_least_squares(xyz: np.ndarray, radius_m: float = 1.5, order: int = 2,
             coeff = _solve_positive_definite(a, b)
             steep = np.zeros(len(rows), bool)
             if o >= 1:
-                steep = np.hypot(coeff[:, 1], coeff[:, 2]) / radius_m > MAX_SLOPE_TAN
+                steep = np.hypot(coeff[:, 1], coeff[:, 2]) / radius_m > np.tan(np.radians(STEP_FIT_SLOPE_DEG))
             shift[rows] = np.where(steep, 0.0, coeff[:, 0])
             todo[rows] = False
         out[start:stop, 2] += shift

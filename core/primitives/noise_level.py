@@ -14,11 +14,11 @@ from dataclasses import replace
 import numpy as np
 from scipy.spatial import cKDTree
 
+from ..thresholds import WALL_SLOPE_DEG
 from .parameters import RansacParameters
 
 NOMINAL_NOISE_M = 0.06   # the default thresholds hold for roofs at least this noisy (patch estimate)
 MIN_THRESHOLD_FACTOR = 0.3  # a lidar-clean cloud: threshold 0.15 m of 0.5 m
-MAX_ROOF_SLOPE_DEG = 60.0   # steeper hypotheses are walls or smeared eaves
 PATCH_M = 12.0               # plan patch of one noise estimate: a face or two, wider than smoothing
 
 
@@ -48,7 +48,7 @@ def dominant_plane_noise_m(xyz: np.ndarray, rng: np.random.Generator, hypotheses
     length = np.linalg.norm(normal, axis=1)
     ok = length > 1e-9
     normal, a = normal[ok] / length[ok, None], a[ok]
-    roof = np.abs(normal[:, 2]) >= np.cos(np.radians(MAX_ROOF_SLOPE_DEG))
+    roof = np.abs(normal[:, 2]) >= np.cos(np.radians(WALL_SLOPE_DEG))
     if not roof.any():
         return float("nan")
     normal, a = normal[roof], a[roof]

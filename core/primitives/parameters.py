@@ -3,6 +3,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from ..thresholds import WALL_SLOPE_DEG
+
 
 @dataclass
 class RansacParameters:
@@ -37,7 +39,7 @@ class RansacParameters:
     assign_leftovers: bool = True         # unfitted points join the nearest compatible primitive
     flat_max_slope_deg: float = 6.0       # planes of points labelled flat are at most this steep
     sloped_min_slope_deg: float = 0.0     # planes of points labelled sloped are at least this steep
-    max_slope_deg: float = 58.0           # steeper planes are walls or smeared roof edges, not roofs
+    max_slope_deg: float = WALL_SLOPE_DEG  # steeper planes are walls or smeared roof edges, not roofs
     min_width_m: float = 2.0              # narrower long strips are rounded ridges or smeared edges, not roofs
     min_radius_m: float = 1.0             # curved primitives outside these radii are rejected
     max_radius_m: float = 60.0

@@ -1,0 +1,10 @@
+"""Physical limits shared by several stages, named once (a stage may not import a later one, so
+they sit at the top of core/)."""
+from __future__ import annotations
+
+# A plane steeper than this is a wall (or a roof edge smeared down by the stereo matching), not a
+# roof: RANSAC's planes (RansacParameters.max_slope_deg), the noise estimate's plane hypotheses and
+# the primitives the models stage takes as roofs. The synthesis trains roofs up to 50 degrees.
+WALL_SLOPE_DEG = 58.0
+
+__all__ = ["WALL_SLOPE_DEG"]

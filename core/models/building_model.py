@@ -28,6 +28,13 @@ __all__ = ["RoofFace", "Surface", "BuildingModel", "build_building_models", "mod
            "solid_is_closed", "primitive_height", "outlines_by_building"]
 
 LEVEL_GAP_M = 1.5           # roof parts whose typical heights differ more are separate LoD1.3 blocks
+RIM_SHARE = 0.999           # a curved primitive's height past its rim: its height at this share of its radius
+GROUND_PERCENTILE = 5.0     # the ground under a footprint: this percentile of the DTM along its outline
+NO_DTM_DROP_M = 1.0         # without a DTM the ground lies this far below the lowest point
+MIN_FOOTPRINT_AREA_M2 = 1.0  # points covering less in plan are no building (a wall, a pole)
+MIN_BLOCK_HEIGHT_M = 0.5    # an LoD1.2 block rises at least this above the ground
+ROOF_CAP_PERCENTILE = 99.5  # roof faces are capped this far above this percentile of the points' heights ...
+ROOF_CAP_MARGIN_M = 2.0     # ... (a primitive extrapolated past its points can rise far above the roof)
 
 
 @dataclass
@@ -62,7 +69,7 @@ class BuildingModel:
 
 
 def primitive_height(primitive: RoofPrimitive, xy: np.ndarray) -> np.ndarray:
-    """Roof height of a primitive, extended past a curved primitive's rim by its height at 0.999 of
+    """Roof height of a primitive, extended past a curved primitive's rim by its height at RIM_SHARE of
     its radius (from there on, not only where it is undefined: the height stays continuous, so walls
     beside it find where it crosses a neighbour's, not a jump)."""
     xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
@@ -79,9 +86,9 @@ def primitive_height(primitive: RoofPrimitive, xy: np.ndarray) -> np.ndarray:
 
 
 def _within_rim(v: np.ndarray, radius) -> np.ndarray:
-    """Plan offsets from a curved primitive's centre or axis, shortened to at most 0.999 of its radius."""
+    """Plan offsets from a curved primitive's centre or axis, shortened to at most RIM_SHARE of its radius."""
     r = np.maximum(np.linalg.norm(v, axis=1), 1e-12)
-    return v * np.minimum(1.0, 0.999 * float(radius) / r)[:, None]
+    return v * np.minimum(1.0, RIM_SHARE * float(radius) / r)[:, None]
 
 
 def _is_roof(primitive: RoofPrimitive) -> bool:
@@ -101,7 +108,7 @@ def _largest_polygon(geom) -> Polygon:
 
 
 def ground_height_m(dtm: Raster, footprint: Polygon, spacing_m: float = 1.0) -> Optional[float]:
-    """Low ground under a footprint: 5th percentile of the DTM along its (densified) outline."""
+    """Low ground under a footprint: GROUND_PERCENTILE of the DTM along its (densified) outline."""
     ring = np.asarray(footprint.exterior.coords)
     seg = np.diff(ring, axis=0)
     n = np.maximum(np.ceil(np.hypot(seg[:, 0], seg[:, 1]) / spacing_m).astype(int), 1)
@@ -111,7 +118,7 @@ def ground_height_m(dtm: Raster, footprint: Polygon, spacing_m: float = 1.0) -> 
     xy = np.vstack([xy, np.asarray(footprint.representative_point().coords)])
     z = dtm.sample(xy)
     z = z[np.isfinite(z)]
-    return float(np.percentile(z, 5)) if len(z) else None
+    return float(np.percentile(z, GROUND_PERCENTILE)) if len(z) else None
 
 
 def _roof_height_at(part: PlanPartition, heights, xy: np.ndarray, face_inside=None) -> np.ndarray:
@@ -212,21 +219,21 @@ def _model_building(bid: int, xyz: np.ndarray, pids: np.ndarray, prims: List[Roo
         return [], model
     fp = _largest_polygon(footprint if footprint is not None else
                           roof_outline(xyz[:, :2], alpha_m, seen_xy=seen_xy))
-    if fp.is_empty or fp.area < 1.0:
+    if fp.is_empty or fp.area < MIN_FOOTPRINT_AREA_M2:
         model.reason = "points cover no area in plan (only a wall?)"
         return [], model
     model.footprint = fp
     reasons = []
     ground = ground_height_m(dtm, fp)
     if ground is None:
-        ground = float(xyz[:, 2].min()) - 1.0
-        reasons.append("no DTM under the building: ground set 1 m below its lowest point")
+        ground = float(xyz[:, 2].min()) - NO_DTM_DROP_M
+        reasons.append(f"no DTM under the building: ground set {NO_DTM_DROP_M:g} m below its lowest point")
     model.ground_z_m = ground
     inside = points_in_rings(xyz[:, :2], [np.asarray(fp.exterior.coords)[:-1]] +
                              [np.asarray(r.coords)[:-1] for r in fp.interiors])
     z_in = xyz[inside, 2] if inside.any() else xyz[:, 2]
-    z_med = max(float(np.median(z_in)), ground + 0.5)
-    z_cap = float(np.percentile(z_in, 99.5)) + 2.0
+    z_med = max(float(np.median(z_in)), ground + MIN_BLOCK_HEIGHT_M)
+    z_cap = float(np.percentile(z_in, ROOF_CAP_PERCENTILE)) + ROOF_CAP_MARGIN_M
     part12, h12, s12, _ = _solid([fp], [_constant(z_med)], ground)
     model.surfaces["1.2"] = s12
     best = (part12, h12, "1.2", None)

@@ -15,6 +15,17 @@ from shapely.ops import unary_union
 from ..alpha_shape import alpha_shape_with_spacing
 from .triangulation import points_in_rings
 
+# Regularisation of an outline (regularize_outline, _regularize_ring). "_TOLERANCES": multiples of the
+# simplification tolerance (about one point spacing).
+MIN_SNAPPED_LENGTH_SHARE = 0.6  # right angles only where edges near the dominant directions make this share of a ring
+JOG_TOLERANCES = 2.0           # parallel edges offset by less than this are one edge (a jog of noise)
+SHORT_EDGE_JOGS = 3.0          # unsnapped edges shorter than this x the jog tolerance are rounded corners
+PARALLEL_SINE = 1e-6           # edges whose directions' cross product is below this are parallel
+JOG_MAX_ANGLE_DEG = 10.0       # neighbouring edges closer than this to parallel meet by a step, not a corner
+MAX_AREA_CHANGE_SHARE = 0.15   # a regularised outline changing the area by more is refused ...
+MAX_SHIFT_TOLERANCES = 3.0     # ... and so is one moving its boundary by more (Hausdorff distance)
+MIN_TOLERANCE_M = 0.3          # roof_outline's default tolerance: one point spacing, at least this
+
 
 def dominant_direction_deg(polygon: Polygon) -> float:
     """Main direction of a building outline in [0, 90) degrees from the x axis.
@@ -46,12 +57,12 @@ def _regularize_ring(coords: np.ndarray, direction_deg: float, tolerance_m: floa
     k = np.round((angle - theta) / (np.pi / 2))
     snapped = theta + k * np.pi / 2
     snap = np.abs(angle - snapped) <= np.radians(max_angle_deg)
-    if np.sum(length[snap]) < 0.6 * np.sum(length):
+    if np.sum(length[snap]) < MIN_SNAPPED_LENGTH_SHARE * np.sum(length):
         return coords  # mostly curved or free-form: the data does not support right angles
-    tolerance_m = 2.0 * tolerance_m  # jogs and corner cuts smaller than this are noise
+    tolerance_m = JOG_TOLERANCES * tolerance_m  # jogs and corner cuts smaller than this are noise
     direction = np.where(snap, snapped, angle)
     # Short unsnapped edges are mostly corners the alpha shape rounded off: let neighbours meet.
-    keep = snap | (length >= 3.0 * tolerance_m)
+    keep = snap | (length >= SHORT_EDGE_JOGS * tolerance_m)
     if keep.sum() >= 3:
         pts, nxt, length, direction = pts[keep], nxt[keep], length[keep], direction[keep]
     lines = [[np.array([np.cos(a), np.sin(a)]), (pts[i] + nxt[i]) / 2.0, length[i]]
@@ -64,9 +75,9 @@ def _regularize_ring(coords: np.ndarray, direction_deg: float, tolerance_m: floa
             j = (i + 1) % len(lines)
             u1, m1, l1 = lines[i]
             u2, m2, l2 = lines[j]
-            if abs(u1[0] * u2[1] - u1[1] * u2[0]) < 1e-6 and u1 @ u2 > 0:
+            if abs(u1[0] * u2[1] - u1[1] * u2[0]) < PARALLEL_SINE and u1 @ u2 > 0:
                 offset = abs(u1[0] * (m2 - m1)[1] - u1[1] * (m2 - m1)[0])
-                if offset < tolerance_m or min(l1, l2) < 3.0 * tolerance_m:
+                if offset < tolerance_m or min(l1, l2) < SHORT_EDGE_JOGS * tolerance_m:
                     lines[i] = [u1, (m1 * l1 + m2 * l2) / (l1 + l2), l1 + l2]
                     del lines[j]
                     changed = True
@@ -76,7 +87,7 @@ def _regularize_ring(coords: np.ndarray, direction_deg: float, tolerance_m: floa
         u1, m1, _ = lines[i - 1]
         u2, m2, _ = lines[i]
         det = u1[0] * (-u2[1]) - u1[1] * (-u2[0])
-        if abs(det) < np.sin(np.radians(10)):
+        if abs(det) < np.sin(np.radians(JOG_MAX_ANGLE_DEG)):
             # Nearly parallel but offset (a jog): step across at the gap between the two edges.
             gap = (m1 + u1 * lines[i - 1][2] / 2.0 + m2 - u2 * lines[i][2] / 2.0) / 2.0
             out.append(m1 + u1 * (u1 @ (gap - m1)))
@@ -122,8 +133,8 @@ def regularize_outline(polygon: Polygon, tolerance_m: float, max_angle_deg: floa
     if isinstance(result, MultiPolygon):
         result = max(result.geoms, key=lambda g: g.area)
     if (result.is_empty or not isinstance(result, Polygon)
-            or abs(result.area - simple.area) > 0.15 * simple.area
-            or result.hausdorff_distance(simple) > 3.0 * tolerance_m):
+            or abs(result.area - simple.area) > MAX_AREA_CHANGE_SHARE * simple.area
+            or result.hausdorff_distance(simple) > MAX_SHIFT_TOLERANCES * tolerance_m):
         return simple
     return result
 
@@ -160,7 +171,7 @@ def roof_outline(xy: np.ndarray, alpha_m: Optional[float] = None, tolerance_m: O
     xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
     shape, spacing = alpha_shape_with_spacing(xy, alpha_m)
     if tolerance_m is None:
-        tolerance_m = max(spacing, 0.3)
+        tolerance_m = max(spacing, MIN_TOLERANCE_M)
     parts = [g for g in getattr(shape, "geoms", [shape]) if not g.is_empty and g.area >= min_part_area_m2]
     out = []
     for part in parts:

@@ -27,6 +27,26 @@ from ..alpha_shape import point_spacing_m
 from .plan_partition import welded_faces
 from ..primitives.types import PLANE, RoofPrimitive
 
+# Partition grid: cells of half a point spacing within these bounds, a margin of cells around the footprint.
+GRID_CELL_M = (0.1, 0.5)
+GRID_MARGIN_CELLS = 4
+MIN_REGION_CELLS = 4            # grid regions smaller than this (or than the smallest face) are merged away
+DEFAULT_SPACING_M = 0.5         # point spacing assumed with fewer than 2 inliers
+REFIT_NEIGHBOURS = 8            # k nearest inliers of a point moved to its best-fitting primitive
+# A point hidden under higher roof points (a lidar roof under an eave) rises above its neighbours by
+# at least this, and by this many primitive RMSEs: well above the noise (a raw satellite cloud's
+# neighbours differ by a metre too).
+HIDDEN_MIN_RISE_M = 1.0
+HIDDEN_RISE_RMSES = 5.0
+MIN_REACH_M = 2.0               # a boundary moves onto a ridge line from this far at least ...
+REACH_SPACINGS = 4.0            # ... or this many point spacings
+MISFIT_RMSES = 3.0              # a cell keeps its label when its point fits it better by this many RMSEs
+RIDGE_SIDE_SHARE = 0.75         # a ridge: each plane has at least this share of its inliers on its side of the line
+ARC_TOLERANCE_CELLS = 1.0       # boundary arcs simplified to this many grid cells
+RIDGE_ARC_TOLERANCES = 2.5      # arc points within this many arc tolerances of a ridge line are on it
+NODE_LINES_MIN_SINGULAR = 0.2   # ridge lines through a node meet at one point unless nearly parallel (SVD)
+NODE_KEY_PER_M = 1e6            # arc ends are one node when they agree to the micrometre
+
 
 @dataclass
 class RoofEdge:
@@ -262,7 +282,8 @@ def snap_ridges(grid: _Grid, labels: np.ndarray, xy: np.ndarray, point_label: np
         if len(fa) == 0 or len(fb) == 0:
             continue
         side = np.sign(np.median(fa))
-        if side == 0 or np.mean(np.sign(fa) == side) < 0.75 or np.mean(np.sign(fb) == -side) < 0.75:
+        if (side == 0 or np.mean(np.sign(fa) == side) < RIDGE_SIDE_SHARE
+                or np.mean(np.sign(fb) == -side) < RIDGE_SIDE_SHARE):
             continue
         boundary = _pair_boundary(labels, a, b, boxes)
         fcell = f[0] + f[1] * cx[boundary] + f[2] * cy[boundary]
@@ -319,7 +340,7 @@ def _arc_probes(grid: _Grid, coords: np.ndarray) -> np.ndarray:
 
 
 def _node_key(p) -> Tuple[int, int]:
-    return int(round(p[0] * 1e6)), int(round(p[1] * 1e6))
+    return int(round(p[0] * NODE_KEY_PER_M)), int(round(p[1] * NODE_KEY_PER_M))
 
 
 def _region_rings(grid: _Grid, labels: np.ndarray) -> MultiLineString:
@@ -373,7 +394,7 @@ def _snapped_arcs(grid: _Grid, labels: np.ndarray, ridges: Dict, tolerance_m: fl
         ridge = ridges.get(pair)
         kinds.append(ridge)
         if ridge is not None and not arc.is_ring:
-            on = on_line(c, ridge[1], ridge[2], 2.5 * tolerance_m)
+            on = on_line(c, ridge[1], ridge[2], RIDGE_ARC_TOLERANCES * tolerance_m)
             for end, end_on in ((c[0], on[0]), (c[-1], on[-1])):
                 if end_on:  # an end where the boundary has left the line (a step beyond the ridge) stays
                     node_lines[_node_key(end)].append((ridge[1], ridge[2], end))
@@ -382,7 +403,7 @@ def _snapped_arcs(grid: _Grid, labels: np.ndarray, ridges: Dict, tolerance_m: fl
         p = lines[0][2]
         normals = np.array([ln[0] for ln in lines])
         offsets = np.array([ln[1] for ln in lines])
-        if len(lines) > 1 and np.linalg.svd(normals, compute_uv=False)[-1] > 0.2:
+        if len(lines) > 1 and np.linalg.svd(normals, compute_uv=False)[-1] > NODE_LINES_MIN_SINGULAR:
             q = np.linalg.lstsq(normals, offsets, rcond=None)[0]
         else:
             q = p - (normals[0] @ p - offsets[0]) * normals[0]
@@ -391,7 +412,7 @@ def _snapped_arcs(grid: _Grid, labels: np.ndarray, ridges: Dict, tolerance_m: fl
     out = []
     for arc, c, ridge in zip(arcs, coords, kinds):
         if ridge is not None and not arc.is_ring:
-            c = ridge_arc(c, ridge[1], ridge[2], 2.5 * tolerance_m, tolerance_m)
+            c = ridge_arc(c, ridge[1], ridge[2], RIDGE_ARC_TOLERANCES * tolerance_m, tolerance_m)
         else:
             s = np.asarray(arc.simplify(tolerance_m, preserve_topology=False).coords)
             c = s if len(s) >= (4 if arc.is_ring else 2) else c
@@ -505,37 +526,36 @@ def roof_topology(xy: np.ndarray, point_label: np.ndarray, primitives: Sequence[
     local = xy - origin
     fp = translate(footprint, -origin[0], -origin[1])
     refit = z is not None and len(primitives) > 1
-    tree, spacing, neighbours = _inlier_neighbours(local[point_label >= 0], 8 if refit else 2)
-    spacing = spacing or 0.5
+    tree, spacing, neighbours = _inlier_neighbours(local[point_label >= 0], REFIT_NEIGHBOURS if refit else 2)
+    spacing = spacing or DEFAULT_SPACING_M
     if refit:
         # (best fitting only moves labelled points between primitives: the inliers stay the same)
         point_label = best_fitting_labels(np.column_stack([xy, z]), point_label, primitives, neighbours=neighbours)
         inliers = np.flatnonzero(point_label >= 0)
-        # well above the roofs' noise: a raw satellite cloud's neighbours differ by a metre too
-        rise = max(1.0, 5.0 * float(np.median([p.rmse_m for p in primitives])))
+        rise = max(HIDDEN_MIN_RISE_M, HIDDEN_RISE_RMSES * float(np.median([p.rmse_m for p in primitives])))
         hidden = inliers[under_higher_points(np.column_stack([local[inliers], z[inliers]]), spacing, rise)]
         if len(hidden) and len(hidden) < len(inliers):
             point_label = point_label.copy()
             point_label[hidden] = -1  # the faces follow the roof seen from above
             tree = None
     if cell_m is None:
-        cell_m = float(np.clip(spacing / 2.0, 0.1, 0.5))
+        cell_m = float(np.clip(spacing / 2.0, *GRID_CELL_M))
     xmin, ymin, xmax, ymax = fp.bounds
     cell_m = max(cell_m, float(np.sqrt((xmax - xmin + 1) * (ymax - ymin + 1) / max_cells)))
-    margin = 4 * cell_m
+    margin = GRID_MARGIN_CELLS * cell_m
     grid = _Grid((xmin - margin, ymin - margin, xmax + margin, ymax + margin), cell_m)
     n = len(primitives)
     labels = label_roof_grid(grid, local, point_label, n, min_face_area_m2, tree=tree)
     coefs = [plane_height_coefficients(p, origin) for p in primitives]
-    reach = max(2.0, 4.0 * spacing)
+    reach = max(MIN_REACH_M, REACH_SPACINGS * spacing)
     # the points' own fit decides where it clearly disagrees with the line (lidar); within the noise
     # (satellite clouds) the line does
-    misfit = 3.0 * float(np.median([p.rmse_m for p in primitives])) if refit else np.inf
+    misfit = MISFIT_RMSES * float(np.median([p.rmse_m for p in primitives])) if refit else np.inf
     labels, ridges = snap_ridges(grid, labels, local, point_label, coefs, step_m, reach,
                                  z if refit else None, misfit)
-    labels = _drop_small_regions(labels, n, max(4, int(min_face_area_m2 / cell_m ** 2)))
+    labels = _drop_small_regions(labels, n, max(MIN_REGION_CELLS, int(min_face_area_m2 / cell_m ** 2)))
     # One label over the grid: its only arc is the grid's edge, outside the footprint, which cuts no face.
-    arcs = _snapped_arcs(grid, labels, ridges, 1.0 * cell_m, reach) if labels.min() < labels.max() else []
+    arcs = _snapped_arcs(grid, labels, ridges, ARC_TOLERANCE_CELLS * cell_m, reach) if labels.min() < labels.max() else []
     faces = _faces_from_arcs(arcs, fp, grid, labels, min_face_area_m2)
     # Back in map coordinates, vertices a few ulps apart can coincide: repair such faces there.
     faces = [(k, g) for k, p in faces if k >= 0 for g in _valid_parts(translate(p, origin[0], origin[1]))]

@@ -28,6 +28,13 @@ OTHER_LIMIT_FACTOR = 1.35      # ... of other cells when colour exists (stereo r
 # stereo noise; walls and the ground that matching smears up to the eaves lie lower.
 EDGE_MAX_DROP_M = 2.0
 EDGE_ROOF_NEIGHBOURS = 8       # clustered points whose median z is "the roof beside" a candidate
+MIN_TILE_TOLERANCES = 4.0      # a clustering tile is at least this many cluster tolerances wide
+# Automatic roughness limit (Otsu between roof and foliage roughness): within these bounds, the
+# upper one when too few points; lidar roofs are ~0.02 m rough, stereo roofs ~0.2 m.
+ROUGHNESS_LIMIT_M = (0.08, 0.45)
+MIN_ROUGHNESS_POINTS = 10
+ROUGHNESS_TOP_PERCENTILE = 99.0  # the histogram ends here: a few very rough points do not stretch it
+ROUGHNESS_BINS = 256
 
 
 def height_above_dtm(xyz: np.ndarray, dtm: Raster) -> np.ndarray:
@@ -102,7 +109,7 @@ def euclidean_clusters(xyz: np.ndarray, tolerance_m: float = 2.0, min_points: in
         raise RoofReconError(f"Cluster tolerance must be positive, got {tolerance_m}")
     local = xyz - xyz.min(axis=0)
     extent = np.maximum(local[:, :2].max(axis=0), tolerance_m)
-    side = max(np.sqrt(extent.prod() * CLUSTER_TILE_POINTS / n), 4.0 * tolerance_m)
+    side = max(np.sqrt(extent.prod() * CLUSTER_TILE_POINTS / n), MIN_TILE_TOLERANCES * tolerance_m)
     n_tiles = np.maximum(np.ceil(extent / side).astype(int), 1)
     sources, targets = [], []
     total, done = int(n_tiles.prod()), 0
@@ -219,19 +226,19 @@ def high_points_surface(cloud: PointCloud, high: np.ndarray) -> tuple:
 
 def auto_roughness_limit_m(roughness: np.ndarray) -> float:
     """Roughness between the cloud's roof and foliage modes (Otsu's threshold on the points above
-    the mask height), within 0.08 m to 0.45 m: lidar roofs are ~0.02 m rough, stereo roofs ~0.2 m."""
+    the mask height), within ROUGHNESS_LIMIT_M."""
     r = roughness[np.isfinite(roughness)]
-    if len(r) < 10:
-        return 0.45
-    top = max(float(np.percentile(r, 99)), 1e-6)
-    counts, edges = np.histogram(np.clip(r, 0.0, top), 256, (0.0, top))
+    if len(r) < MIN_ROUGHNESS_POINTS:
+        return ROUGHNESS_LIMIT_M[1]
+    top = max(float(np.percentile(r, ROUGHNESS_TOP_PERCENTILE)), 1e-6)
+    counts, edges = np.histogram(np.clip(r, 0.0, top), ROUGHNESS_BINS, (0.0, top))
     centre = 0.5 * (edges[:-1] + edges[1:])
     w0 = np.cumsum(counts)
     w1 = w0[-1] - w0
     s0 = np.cumsum(counts * centre)
     m0 = s0 / np.maximum(w0, 1)
     m1 = (s0[-1] - s0) / np.maximum(w1, 1)
-    return float(np.clip(centre[np.argmax(w0 * w1 * (m0 - m1) ** 2)], 0.08, 0.45))
+    return float(np.clip(centre[np.argmax(w0 * w1 * (m0 - m1) ** 2)], *ROUGHNESS_LIMIT_M))
 
 
 def derive_building_mask(cloud: PointCloud, dtm: Raster, cell_size_m: float = 0.5,

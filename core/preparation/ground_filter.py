@@ -29,6 +29,8 @@ THIN_CELL_SHARE = 0.75    # thinning cell side, times the cloth resolution
 THIN_QUANTILE = 0.25      # which point of a thinning cell touches the cloth (low, but not the outlier)
 RECENTRE_STEPS = 3        # passes moving the ground surface from the cloth to the middle of the noise
 LOW_OUTLIER_M = 1.5       # points further below the ground surface are noise, not ground
+LOW_OUTLIER_FLOOR_PERCENTILE = 25  # a cell is a low outlier below this percentile of the cells around, less LOW_OUTLIER_M
+MAX_DTM_CELLS = 400_000_000  # a larger DTM would not fit in memory
 
 
 def ground_filter(xyz: np.ndarray, cloth_resolution_m: float = 2.0, rigidness: int = 2,
@@ -106,7 +108,7 @@ def _low_outliers(z: np.ndarray, cells: _Cells, window: int = 5) -> np.ndarray:
     grid = np.full(cells.shape, np.nan)
     grid.flat[cells.key] = z
     grid = fill_voids(grid, linear=False)
-    floor = ndimage.percentile_filter(grid, 25, size=window, mode="nearest")
+    floor = ndimage.percentile_filter(grid, LOW_OUTLIER_FLOOR_PERCENTILE, size=window, mode="nearest")
     return z < floor.flat[cells.key] - LOW_OUTLIER_M
 
 
@@ -229,7 +231,7 @@ def dtm_from_ground(ground_xyz: np.ndarray, bounds: Tuple[float, float, float, f
     if not (xmax > xmin and ymax > ymin):
         raise RoofReconError(f"Empty DTM extent {bounds}")
     transform, shape = grid_for_bounds(xmin, ymin, xmax, ymax, cell_size_m)
-    if shape[0] * shape[1] > 400_000_000:
+    if shape[0] * shape[1] > MAX_DTM_CELLS:
         raise RoofReconError(f"A DTM of {shape[1]} x {shape[0]} cells is too large; use larger cells")
     probe = Raster(np.zeros(shape, np.uint8), transform)
     row, col, inside = probe.cell_index(ground_xyz[:, :2])

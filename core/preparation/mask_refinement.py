@@ -21,6 +21,7 @@ from ..raster import Raster
 
 GREEN_MIN_EXCESS = 0.15      # excess green 2g - r - b of a green point (derive_building_mask's default)
 OFFSET_SAMPLE_POINTS = 500_000  # points enough to score a shift; more only cost time
+FINE_SHIFT_CELLS = 0.25      # the fine search around the best whole-cell shift steps by this many cells
 CROWN_MIN_AREA_M2 = 4.0      # the smallest crown patch dropped: a tree about 2 m across
 CROWN_CELL_M = 0.5           # cell of the plan area of a patch
 GREY_MAX_GREEN_SHARE = 0.05  # a region with fewer green points holds no foliage at all ...
@@ -55,7 +56,7 @@ def mask_offset_m(mask: Raster, xy: np.ndarray, high: np.ndarray, max_shift_m: f
 
     cells = max_shift_m / mask.cell_size
     best, best_score = (0.0, 0.0), score(0.0, 0.0)
-    for step, span, centre in ((1.0, cells, (0.0, 0.0)), (0.25, 1.0, None)):  # coarse, then fine
+    for step, span, centre in ((1.0, cells, (0.0, 0.0)), (FINE_SHIFT_CELLS, 1.0, None)):  # coarse, then fine
         centre = best if centre is None else centre
         offsets = np.arange(-np.floor(span / step), np.floor(span / step) + 1) * step
         for du in centre[0] + offsets:  # a few hundred shifts, each vectorised over the points

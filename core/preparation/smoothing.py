@@ -23,6 +23,7 @@ CHUNK_POINTS = 50_000
 # 50 degrees never reach it; set to WALL_SLOPE_DEG, benchmark shape accuracy moved by -1.3 to +1.0
 # points per scene and 3D IoU by under 0.01 (issue 22): no reason to change it.
 STEP_FIT_SLOPE_DEG = 70.0
+MLS_RIDGE_SHARE = 1e-3  # ridge regularisation of the fits, times their weight: damps the terms of thin fits
 
 
 def _neighbours(xyz, radius_m, max_neighbours, cluster_id, height_band_m, start, stop, tree, local):
@@ -105,7 +106,7 @@ def moving_least_squares(xyz: np.ndarray, radius_m: float = 1.5, order: int = 2,
             terms = _polynomial_terms(u[rows], v[rows], o)
             weighted = terms * weight[rows, :, None]
             a = np.matmul(weighted.transpose(0, 2, 1), terms)
-            ridge = 1e-3 * weight[rows].sum(axis=1)  # damps the non-constant terms of thin fits
+            ridge = MLS_RIDGE_SHARE * weight[rows].sum(axis=1)  # damps the non-constant terms of thin fits
             diag = np.arange(1, n_terms)
             a[:, diag, diag] += ridge[:, None]
             b = np.einsum("ckm,ck->cm", weighted, dz[rows])

@@ -18,6 +18,14 @@ from .parameters import RansacParameters
 
 _CHUNK_ELEMENTS = 2_000_000
 _REFIT_POINTS = 3000
+SAMPLE_NEIGHBOURS = 48           # minimal sets come from a seed's k nearest, k at least this ...
+SAMPLE_NEIGHBOURS_SHARE = 10     # ... or a tenth of the points
+LOCAL_AXIS_SHARE = 0.3           # cylinder hypotheses whose axis comes from the seed's neighbours' normals ...
+LOCAL_AXIS_NEIGHBOURS = 64       # ... of this many neighbours
+ROBUST_LOSS_SCALE_M = 0.3        # refits: residuals beyond this weigh less (soft L1)
+CURVED_PARAMETERS = 5            # a cylinder's: fewer points fit no curved primitive
+LEFTOVER_JOIN_THRESHOLDS = 1.5   # leftovers closer than this x distance_threshold_m join a fitted roof
+ARC_KEPT_PERCENT = 95.0          # the arc a primitive's points span leaves out the outer 5 %
 
 
 def _unit(v):
@@ -27,7 +35,7 @@ def _unit(v):
 def _local_samples(xyz, tree, rng, count: int, size: int):
     """Minimal sets of `size` points: a random seed and neighbours from a wide neighbourhood."""
     m = len(xyz)
-    k = int(min(m, max(48, m // 10)))
+    k = int(min(m, max(SAMPLE_NEIGHBOURS, m // SAMPLE_NEIGHBOURS_SHARE)))
     seeds = rng.integers(0, m, size=count)
     _, nb = tree.query(xyz[seeds], k=k)
     nb = np.asarray(nb).reshape(count, k)
@@ -53,8 +61,8 @@ def cylinder_hypotheses(xyz, normals, tree, rng, count, params: RansacParameters
         candidates.append(_smallest_direction(normals))
     axes = np.array(candidates)[rng.integers(0, len(candidates), size=count)]
     if normals is not None:
-        local = _smallest_direction(normals[nb[:, :64]])
-        use_local = rng.random(count) < 0.3
+        local = _smallest_direction(normals[nb[:, :LOCAL_AXIS_NEIGHBOURS]])
+        use_local = rng.random(count) < LOCAL_AXIS_SHARE
         axes[use_local] = local[use_local]
     axes = _unit(axes)
     # orthonormal frame (e1, e2) across each axis, circumcircle of the 3 projected points
@@ -152,7 +160,7 @@ def refit_cylinder(xyz, axis, point, radius):
         v = xyz - q
         return np.linalg.norm(v - np.outer(v @ a, a), axis=1) - r
 
-    sol = least_squares(residual, np.array([0.0, 0.0, 0.0, 0.0, radius]), loss="soft_l1", f_scale=0.3)
+    sol = least_squares(residual, np.array([0.0, 0.0, 0.0, 0.0, radius]), loss="soft_l1", f_scale=ROBUST_LOSS_SCALE_M)
     return model(sol.x)
 
 
@@ -160,7 +168,7 @@ def refit_sphere(xyz, centre, radius):
     def residual(x):
         return np.linalg.norm(xyz - x[:3], axis=1) - x[3]
 
-    sol = least_squares(residual, np.r_[centre, radius], loss="soft_l1", f_scale=0.3)
+    sol = least_squares(residual, np.r_[centre, radius], loss="soft_l1", f_scale=ROBUST_LOSS_SCALE_M)
     return sol.x[:3], float(sol.x[3])
 
 
@@ -212,7 +220,7 @@ def curved_ransac(xyz: np.ndarray, normals, kind: str, params: RansacParameters,
     if models and len(remaining):  # leftovers of a fitted roof (noise, edges) join it when close
         dist = np.stack([_model_distance(xyz[remaining], None, kind, m)[0] for m in models], axis=1)
         j = np.argmin(dist, axis=1)
-        close = dist[np.arange(len(remaining)), j] < 1.5 * params.distance_threshold_m
+        close = dist[np.arange(len(remaining)), j] < LEFTOVER_JOIN_THRESHOLDS * params.distance_threshold_m
         labels[remaining[close]] = j[close]
     return labels, found
 
@@ -227,7 +235,7 @@ def curved_min_points(xy: np.ndarray, params: RansacParameters) -> int:
     cells = np.unique(np.floor(xy).astype(np.int64), axis=0) if len(xy) else np.zeros((0, 2))
     density = len(xy) / max(len(cells), 1)  # points per occupied 1 m cell: voids do not dilute it
     share = params.curved_min_share * len(xy)
-    return max(params.min_points, 5, int(min(share, params.curved_min_area_m2 * density)))
+    return max(params.min_points, CURVED_PARAMETERS, int(min(share, params.curved_min_area_m2 * density)))
 
 
 def same_roof(kind, model, models, max_axis_angle_deg: float = 20.0) -> int:
@@ -291,7 +299,7 @@ def _refine(pts, nrm, kind, model, params: RansacParameters, rng):
 
     for _ in range(2):
         inl = inliers(model)
-        if len(inl) < 5:
+        if len(inl) < CURVED_PARAMETERS:
             break
         fit = inl if len(inl) <= _REFIT_POINTS else rng.choice(inl, _REFIT_POINTS, replace=False)
         model = refit_cylinder(pts[fit], *model) if kind == "cylinder" else refit_sphere(pts[fit], *model)
@@ -304,14 +312,15 @@ def arc_extent_deg(pts, kind, model) -> float:
     if kind == "sphere":
         v = pts - model[0]
         polar = np.degrees(np.arccos(np.clip(v[:, 2] / np.maximum(np.linalg.norm(v, axis=1), 1e-9), -1, 1)))
-        return 2.0 * float(np.percentile(polar, 95)) if len(pts) else 0.0
+        return 2.0 * float(np.percentile(polar, ARC_KEPT_PERCENT)) if len(pts) else 0.0
     axis, point, _ = model
     e1 = _unit(np.cross(axis, [0.0, 0.0, 1.0]) if abs(axis[2]) < 0.9 else np.cross(axis, [1.0, 0.0, 0.0]))
     e2 = np.cross(axis, e1)
     v = pts - point
     angle = np.degrees(np.arctan2(v @ e2, v @ e1))
     angle = (angle - np.median(angle) + 180.0) % 360.0 - 180.0  # centred on the roof's middle
-    return float(np.percentile(angle, 97.5) - np.percentile(angle, 2.5)) if len(pts) else 0.0
+    tail = (100.0 - ARC_KEPT_PERCENT) / 2.0
+    return float(np.percentile(angle, 100.0 - tail) - np.percentile(angle, tail)) if len(pts) else 0.0
 
 
 def _describe(pts, kind, model) -> Dict[str, object]:

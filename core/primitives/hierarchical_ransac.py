@@ -17,6 +17,11 @@ from .multicue_ransac import extract_planes, fit_plane_svd, neighbour_table
 from .plane_cleanup import assign_to_best_plane, finish_planes, plan_neighbours
 from .parameters import RansacParameters
 
+# A coarse level's points lie 2^l times farther apart, so fewer neighbours span a minimal set and a
+# normal there, but at least these.
+MIN_SAMPLE_NEIGHBOURS = 8
+MIN_NORMAL_NEIGHBOURS = 6
+
 
 MAX_FAILURES, BETWEEN_FAILURES = 3, 1
 
@@ -140,8 +145,9 @@ def hierarchical_ransac(xyz: np.ndarray, rgb: Optional[np.ndarray], normals: Opt
         # one plan tree per level for the neighbours of the clean-up (none needed on top)
         tree = cKDTree(pts[:, :2]) if plane_n or level == 0 else None
         # a coarse level's points lie 2^l times farther apart: fewer neighbours span a minimal set
-        level_params = replace(params, sample_neighbours=max(8, params.sample_neighbours // 2 ** level))
-        k_normals = max(6, params.normal_neighbours // 2 ** level)
+        level_params = replace(params, sample_neighbours=max(MIN_SAMPLE_NEIGHBOURS,
+                                                             params.sample_neighbours // 2 ** level))
+        k_normals = max(MIN_NORMAL_NEIGHBOURS, params.normal_neighbours // 2 ** level)
         estimate = weighted and normals is None  # one k-NN query per point for its normal and minimal sets
         neighbours = neighbour_table(pts, labels < 0,
                                      max(level_params.sample_neighbours, k_normals if estimate else 0))

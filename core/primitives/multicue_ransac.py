@@ -12,7 +12,13 @@ import numpy as np
 from scipy import ndimage
 from scipy.spatial import cKDTree
 
-from .parameters import RansacParameters
+from .parameters import COMPONENT_GRID_MAX_CELLS, RansacParameters
+
+COLLINEAR_AREA_SHARE = 1e-3      # a minimal set spanning less area than this x its size squared is collinear
+# Adaptive stop: the inlier share w decides the hypotheses needed; local sampling draws both
+# neighbours from the smallest plane accepted at least this share of the time ...
+MIN_LOCAL_SAMPLE_SUCCESS = 0.25
+MAX_INLIER_SHARE = 0.999         # ... and w stays below 1 (log(1 - w) finite)
 
 _CHUNK_ELEMENTS = 2_000_000  # points x hypotheses per matrix block: bounds memory on big roofs
 
@@ -57,7 +63,7 @@ def plane_hypotheses(xyz: np.ndarray, neighbours: np.ndarray, rng: np.random.Gen
     normals = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
     norm = np.linalg.norm(normals, axis=1)
     scale = np.maximum(np.linalg.norm(p[:, 1:] - p[:, :1], axis=2).max(axis=1), 1e-9)
-    valid = (norm > 1e-3 * scale ** 2) & (keys[rows, pick] < 2.0).all(axis=1)  # collinear sets give no plane
+    valid = (norm > COLLINEAR_AREA_SHARE * scale ** 2) & (keys[rows, pick] < 2.0).all(axis=1)  # collinear: no plane
     normals = normals / np.maximum(norm, 1e-12)[:, None]
     normals *= np.where(normals[:, 2:3] < 0, -1.0, 1.0)
     d = -np.einsum("hi,hi->h", normals, p[:, 0])
@@ -198,9 +204,9 @@ def best_plane_hypothesis(xyz, normals, rgb, rng: np.random.Generator, params: R
             j = int(np.argmax(s))
             if s[j] > best_score:
                 best, best_score, best_count = (hn[j], float(hd[j])), float(s[j]), float(c[j])
-        # local sampling succeeds when the seed lands on the plane and its neighbours follow; the
-        # smallest plane accepted draws both neighbours from it at least a quarter of the time
-        w = min(max((best_count / len(score_idx)) ** 2, 0.25 * min_inliers / m, 1e-12), 0.999)
+        # local sampling succeeds when the seed lands on the plane and its neighbours follow
+        w = min(max((best_count / len(score_idx)) ** 2, MIN_LOCAL_SAMPLE_SUCCESS * min_inliers / m, 1e-12),
+                MAX_INLIER_SHARE)
         needed = int(np.ceil(np.log(1.0 - params.confidence) / np.log(1.0 - w)))
         if time.monotonic() > deadline:
             break
@@ -295,7 +301,7 @@ def connected_parts(xy: np.ndarray, gap_m: float, bridge_xy: Optional[np.ndarray
         return connected_parts(np.concatenate([xy, bridge_xy]), gap_m)[:len(xy)]
     lo = xy.min(axis=0)
     extent = float(np.max(xy.max(axis=0) - lo))
-    gap = max(gap_m, extent / 4000.0, 1e-6)  # keep the grid bounded on huge roofs
+    gap = max(gap_m, extent / COMPONENT_GRID_MAX_CELLS, 1e-6)  # keep the grid bounded on huge roofs
     ij = np.floor((xy - lo) / gap).astype(np.int64)
     grid = np.zeros(ij.max(axis=0) + 1, bool)
     grid[ij[:, 0], ij[:, 1]] = True

@@ -20,6 +20,12 @@ from .parameters import RansacParameters
 NOMINAL_NOISE_M = 0.06   # the default thresholds hold for roofs at least this noisy (patch estimate)
 MIN_THRESHOLD_FACTOR = 0.3  # a lidar-clean cloud: threshold 0.15 m of 0.5 m
 PATCH_M = 12.0               # plan patch of one noise estimate: a face or two, wider than smoothing
+MIN_PATCH_POINTS = 10        # fewer points give no noise estimate
+SAMPLE_NEIGHBOURS = 24       # minimal sets: a seed and two of its k nearest in plan
+MAD_TO_SIGMA = 1.4826        # a normal distribution's sigma over its median absolute deviation
+BAND_SIGMAS = 2.5            # the inlier band is this many sigma of its own inliers ...
+BAND_SETTLED_SHARE = 0.02    # ... until it changes by less than this share
+MIN_BAND_M = 1e-3
 
 
 def dominant_plane_noise_m(xyz: np.ndarray, rng: np.random.Generator, hypotheses: int = 256,
@@ -35,12 +41,12 @@ def dominant_plane_noise_m(xyz: np.ndarray, rng: np.random.Generator, hypotheses
     xyz = np.asarray(xyz, dtype=np.float64).reshape(-1, 3)
     if len(xyz) > sample_points:
         xyz = xyz[rng.choice(len(xyz), sample_points, replace=False)]
-    if len(xyz) < 10:
+    if len(xyz) < MIN_PATCH_POINTS:
         return float("nan")
     xyz = xyz - xyz.mean(axis=0)
     # Minimal sets from a seed and two of its plan neighbours: most fall on one face.
     seeds = rng.integers(0, len(xyz), hypotheses)
-    k = min(24, len(xyz))
+    k = min(SAMPLE_NEIGHBOURS, len(xyz))
     _, nb = cKDTree(xyz[:, :2]).query(xyz[seeds, :2], k=k)
     pick = nb[np.arange(hypotheses)[:, None], rng.integers(1, k, (hypotheses, 2))]
     a, b, c = xyz[seeds], xyz[pick[:, 0]], xyz[pick[:, 1]]
@@ -58,18 +64,18 @@ def dominant_plane_noise_m(xyz: np.ndarray, rng: np.random.Generator, hypotheses
     for _ in range(rounds):
         inliers = distance[:, np.argmax((distance <= band).sum(axis=0))] <= band
         for _ in range(2):  # the minimal set's plane is tilted by the noise: refit on the band
-            if np.count_nonzero(inliers) < 10:
+            if np.count_nonzero(inliers) < MIN_PATCH_POINTS:
                 return sigma
             centre = xyz[inliers].mean(axis=0)
             normal = np.linalg.svd(xyz[inliers] - centre, full_matrices=False)[2][2]
             residual = (xyz - centre) @ normal
             inliers = np.abs(residual) <= band
         r = residual[inliers]
-        sigma = 1.4826 * float(np.median(np.abs(r - np.median(r))))
-        new_band = min(2.5 * sigma, max_m)
-        if abs(new_band - band) <= 0.02 * band:
+        sigma = MAD_TO_SIGMA * float(np.median(np.abs(r - np.median(r))))
+        new_band = min(BAND_SIGMAS * sigma, max_m)
+        if abs(new_band - band) <= BAND_SETTLED_SHARE * band:
             break
-        band = max(new_band, 1e-3)
+        band = max(new_band, MIN_BAND_M)
     return sigma
 
 

@@ -5,6 +5,10 @@ from dataclasses import dataclass
 
 from ..thresholds import WALL_SLOPE_DEG
 
+# Connectivity of a plane's points is read on a grid of cells gap_m wide, coarser on a huge roof so
+# that it has at most this many cells along its longer side.
+COMPONENT_GRID_MAX_CELLS = 4000.0
+
 
 @dataclass
 class RansacParameters:

@@ -11,7 +11,7 @@ from scipy import ndimage
 from scipy.spatial import cKDTree
 
 from .multicue_ransac import connected_parts, multicue_weights, normal_agrees, plausible_plan_shape
-from .parameters import RansacParameters
+from .parameters import COMPONENT_GRID_MAX_CELLS, RansacParameters
 
 
 def plane_moments(xyz, labels, k, weights=None):
@@ -236,7 +236,7 @@ def split_disconnected(xyz, labels, gap_m: float, min_points: int, bridge_xy=Non
     lo[planes] = np.minimum.reduceat(xy, starts, axis=0)
     extent = np.zeros(k)
     extent[planes] = np.max(np.maximum.reduceat(xy, starts, axis=0) - lo[planes], axis=1)
-    gap = np.maximum(np.maximum(gap_m, extent / 4000.0), 1e-6)  # as connected_parts
+    gap = np.maximum(np.maximum(gap_m, extent / COMPONENT_GRID_MAX_CELLS), 1e-6)  # as connected_parts
     ij = np.floor((xy - lo[lab]) / gap[lab, None]).astype(np.int64)
     size = np.zeros((k, 2), np.int64)
     size[planes] = np.maximum.reduceat(ij, starts, axis=0) + 1

@@ -29,6 +29,9 @@ DILATION = 2          # every 2nd of the K_LARGE neighbours: 16 points reaching 
 THINNING_CELL_M = 0.7  # the network sees one point per cell in plan (~2 /m2), in training and inference
 THINNING_MIN_POINTS = 300
 THINNING_TRAINING_CELLS_M = (0.5, 0.9)  # training roofs drawn at densities around it: robust to the source
+THINNING_CELL_SHARES = (1.0, 0.8, 0.65, 0.5)  # finer cells tried for a cluster short of THINNING_MIN_POINTS
+VARIATION_SCALE = 10.0  # surface variation (0..1/3) times this: 0..~3, like the other channels
+HEIGHT_CLIP_M = 3.0     # height off the coarse plane clipped here: trees and smeared rims lie far off it
 
 
 def _workers(n: int) -> int:
@@ -51,7 +54,7 @@ def thinning_cells(xyz: np.ndarray, cell_m: float = THINNING_CELL_M,
     if cell_m <= 0 or n == 0:
         return np.arange(n), np.arange(n)
     xy = xyz[:, :2] - xyz[:, :2].min(axis=0)
-    for cell_size in cell_m * np.array([1.0, 0.8, 0.65, 0.5]):  # loop over 4 cell sizes
+    for cell_size in cell_m * np.array(THINNING_CELL_SHARES):  # loop over 4 cell sizes
         cell = np.floor(xy / cell_size).astype(np.int64)
         key = cell[:, 0] * (int(cell[:, 1].max()) + 1) + cell[:, 1]
         order = np.lexsort((-xyz[:, 2], key))   # highest first in each cell: the surface a DSM sees
@@ -182,9 +185,8 @@ def coarse_geometry(local: np.ndarray) -> np.ndarray:
     variation = lam / np.maximum(np.trace(cov, axis1=1, axis2=2), 1e-12)
     _, near = cKDTree(coarse[:, :2]).query(local[:, :2], workers=_workers(n))
     out[:, 0:3] = normal[near]
-    out[:, 3] = variation[near] * 10.0   # 0..~3, like the other channels
-    # metres above the coarse plane, clipped: trees and smeared rims lie far off it
-    out[:, 4] = np.clip(np.einsum("ni,ni->n", local - mean[near], normal[near]), -3.0, 3.0)
+    out[:, 3] = variation[near] * VARIATION_SCALE
+    out[:, 4] = np.clip(np.einsum("ni,ni->n", local - mean[near], normal[near]), -HEIGHT_CLIP_M, HEIGHT_CLIP_M)
     return out
 
 

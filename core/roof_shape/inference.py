@@ -24,6 +24,8 @@ from . import features as F
 MIN_CLUSTER_POINTS = 10
 MIN_WIDTH_M = 0.5          # a cluster thinner than this in plan is a line or a wall, not a roof
 TILE_OVERLAP = 1.4         # each point lies in about this many tiles
+ONE_TILE_SHARE = 1.25      # a cluster up to this x the network's budget is one tile (no overlap needed)
+MIN_TILE_WEIGHT = 0.05     # a tile's vote falls off from its centre to this at its edge
 TILES_PER_BATCH = 16
 SMOOTHING_PASSES = 2       # of vote averaging over the K_LARGE nearest neighbours
 
@@ -71,7 +73,7 @@ def cluster_tiles(xy: np.ndarray, budget: int) -> List[np.ndarray]:
     each disjoint chunk of about budget / TILE_OVERLAP points, plus the points nearest its centre
     up to the budget, so every point is voted on with context around it."""
     n = len(xy)
-    if n <= int(1.25 * budget):
+    if n <= int(ONE_TILE_SHARE * budget):
         return [np.arange(n)]
     chunks = _equal_chunks(xy, int(np.ceil(n * TILE_OVERLAP / budget)))
     tree = cKDTree(xy)
@@ -85,7 +87,7 @@ def cluster_tiles(xy: np.ndarray, budget: int) -> List[np.ndarray]:
 
 def _tile_weight(xy: np.ndarray) -> np.ndarray:
     d2 = ((xy - xy.mean(axis=0)) ** 2).sum(axis=1)
-    return np.maximum(1.0 - d2 / max(float(d2.max()), 1e-9), 0.05)
+    return np.maximum(1.0 - d2 / max(float(d2.max()), 1e-9), MIN_TILE_WEIGHT)
 
 
 def _turned(xyz: np.ndarray, angle_rad: float) -> np.ndarray:

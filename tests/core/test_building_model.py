@@ -363,3 +363,24 @@ def test_level_footprint_is_extruded_as_the_general_solid_would_build_it(footpri
         for h, g in zip(a.holes, b.holes):
             np.testing.assert_array_equal(h, g)
     assert solid_is_closed(fast) and solid_volume_m3(fast) > 0
+
+
+@pytest.mark.parametrize("slope_deg", [50.0, 65.0])
+def test_a_plane_steeper_than_the_wall_slope_is_a_wall_for_the_models_as_for_ransac(slope_deg):
+    """The models stage took planes up to 75 degrees as roofs, RANSAC fits them up to 58: one limit."""
+    from roofrecon.core.primitives.parameters import RansacParameters
+    from roofrecon.core.primitives.types import PLANE, RoofPrimitive
+    from roofrecon.core.thresholds import WALL_SLOPE_DEG
+
+    assert RansacParameters().max_slope_deg == WALL_SLOPE_DEG
+    g = np.mgrid[0:8:0.5, 0:10:0.5].reshape(2, -1).T + 0.25
+    t = np.tan(np.radians(slope_deg))
+    xyz = np.column_stack([g, 5.0 + t * g[:, 0]])
+    normal = np.array([-t, 0.0, 1.0]) / np.hypot(t, 1.0)
+    prim = RoofPrimitive(7, 0, PLANE, 1, {"normal": normal, "d": float(-normal @ xyz[0])}, len(xyz), 0.0,
+                         slope_deg=slope_deg, azimuth_deg=270.0)
+    _, (model,) = build_building_models(xyz, np.zeros(len(xyz), int), np.full(len(xyz), 7), [prim], mr.flat_dtm())
+    if slope_deg < WALL_SLOPE_DEG:
+        assert model.lod == "2.2", model.reason
+    else:
+        assert model.lod != "2.2" and "no usable roof primitives" in model.reason

@@ -28,3 +28,17 @@ def install_hint(missing) -> str:
     return (f"Install the missing Python packages into the Python that QGIS uses: "
             f"python -m pip install {names}  (on Debian/Ubuntu the packages python3-torch, "
             f"python3-open3d, python3-rasterio, python3-scipy, python3-shapely exist too)")
+
+
+# What every algorithm needs (reading and writing LAS/LAZ and GeoTIFF); stages add their own (CSF, torch).
+BASE_IMPORTS = ("numpy", "scipy", "laspy", "lazrs", "rasterio", "shapely")
+
+
+def dependency_problem(import_names) -> "str | None":
+    """The message naming the packages among `import_names` that cannot be imported, or None."""
+    wanted = set(import_names)
+    missing = [entry for entry in missing_dependencies() if entry[0] in wanted]
+    if not missing:
+        return None
+    names = ", ".join(f"{pip} ({purpose})" for _, pip, purpose in missing)
+    return f"Missing Python packages: {names}. {install_hint(missing)}"

@@ -82,19 +82,19 @@ class BuildModelsAlgorithm(common.RoofReconAlgorithm):
         self.addParameter(QgsProcessingParameterFileDestination(
             OBJ, self.tr("OBJ file"), "Wavefront OBJ (*.obj)", optional=True, createByDefault=False))
 
-    def processAlgorithm(self, parameters, context, feedback):
+    def process(self, parameters, context, feedback):
         from ..core.models.building_model import build_building_models
         from ..core.io.model_export import model_attributes, solid_multipolygon, write_cityjson, write_obj
         from ..core.point_cloud import CLUSTER_ID, PRIMITIVE_ID, ROOF_SHAPES
         from ..core.primitives.records import primitive_record
 
-        cloud = common.read_points(self, parameters, context)
+        cloud = common.read_points(self, parameters, context, feedback=feedback)
         if CLUSTER_ID not in cloud.extra or PRIMITIVE_ID not in cloud.extra:
             raise common.QgsProcessingException(self.tr(
                 "The points have no cluster_id and primitive_id: run 'Extract building points' and "
                 "'Fit roof primitives' first"))
         dtm = common.read_raster_parameter(self, parameters, context, common.DTM)
-        common.check_same_crs(self, cloud, dtm, self.tr("DTM"))
+        common.check_raster(self, cloud, dtm, self.tr("DTM"), feedback)
         primitives = self.primitives(parameters, context, cloud, feedback)
         alpha = self.parameterAsDouble(parameters, ALPHA, context) or None
         footprints = self.outlines(parameters, context, cloud)
@@ -129,7 +129,8 @@ class BuildModelsAlgorithm(common.RoofReconAlgorithm):
             path = self.parameterAsFileOutput(parameters, name, context)
             if path:
                 with common.core_errors():
-                    results[name] = writer(path)
+                    writer(self.outputs.stage(path))
+                results[name] = path
         counts = {s: sum(m.status == s for m in models) for s in ("ok", "fallback", "failed")}
         feedback.pushInfo(self.tr("{} buildings: {} LoD2.2, {} fallback, {} failed; {} roof faces").format(
             len(models), counts["ok"], counts["fallback"], counts["failed"], len(faces)))

@@ -5,10 +5,13 @@ Algorithms stay thin: declare parameters, convert them here, call core, write ou
 from __future__ import annotations
 
 import os
+import re
 from contextlib import contextmanager
 from typing import Iterable, List, Optional, Tuple
 
+import numpy as np
 from qgis.core import (
+    Qgis,
     QgsCoordinateReferenceSystem,
     QgsFeature,
     QgsFeatureSink,
@@ -18,20 +21,26 @@ from qgis.core import (
     QgsProcessingAlgorithm,
     QgsProcessingException,
     QgsProcessingParameterCrs,
+    QgsProcessingParameterFeatureSink,
     QgsProcessingParameterFile,
     QgsProcessingParameterFileDestination,
     QgsProcessingParameterNumber,
+    QgsProcessingParameterRasterDestination,
+    QgsProcessingParameterVectorDestination,
     QgsProcessingUtils,
+    QgsUnitTypes,
 )
 from qgis.PyQt.QtCore import QCoreApplication
 from qgis.PyQt.QtGui import QIcon
 
+from ..core.dependencies import BASE_IMPORTS, dependency_problem
 from ..core.errors import Canceled, RoofReconError
 from ..core.point_cloud import PointCloud
-from ..core.io.point_cloud_io import read_point_cloud, write_point_cloud
+from ..core.io.files import OutputSet, output_folder_problem
+from ..core.io.point_cloud_io import drop_outlying_points, read_point_cloud, write_point_cloud
 from ..core.progress import Progress
 from ..core.raster import Raster, read_raster, write_raster
-from ..qgis_compat import FIELD_DOUBLE, FIELD_INT, FIELD_STRING, FILE_BEHAVIOR_FILE, PARAMETER_ADVANCED
+from ..qgis_compat import FIELD_DOUBLE, FIELD_INT, FIELD_STRING, FILE_BEHAVIOR_FILE, PARAMETER_ADVANCED, _enum
 
 PLUGIN_DIR = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -51,6 +60,9 @@ FOOTPRINTS = "FOOTPRINTS"
 PRIMITIVES = "PRIMITIVES"
 POINT_CLOUD_FILTER = "Point clouds (*.las *.laz *.ply *.xyz *.txt *.csv)"
 LAS_FILTER = "LAZ files (*.laz);;LAS files (*.las)"
+RASTER_EXTENSIONS = ("tif", "tiff")  # core.raster.write_raster writes GeoTIFF whatever the name says
+# Below this share of the points on a DTM or mask, the run goes on with a warning (none: refused).
+MIN_RASTER_COVER_SHARE = 0.5
 
 
 def tr(text: str) -> str:
@@ -90,6 +102,43 @@ class RoofReconAlgorithm(QgsProcessingAlgorithm):
 
     def createInstance(self):
         return type(self)()
+
+    # Import names this algorithm needs beyond BASE_IMPORTS (e.g. "CSF", "torch").
+    REQUIRES: Tuple[str, ...] = ()
+
+    def checkParameterValues(self, parameters, context):  # noqa: N802 (QGIS API)
+        """QGIS's checks, then the packages, every output path and the algorithm's own checks, before any
+        work: a bad last output must not cost a run."""
+        ok, message = super().checkParameterValues(parameters, context)
+        if not ok:
+            return ok, message
+        message = (dependency_problem(BASE_IMPORTS + self.REQUIRES) or output_problem(self, parameters, context)
+                   or self.check_inputs(parameters, context))
+        return (False, message) if message else (True, "")
+
+    def check_inputs(self, parameters, context) -> Optional[str]:
+        """A subclass's up-front check of its inputs (e.g. a model file): a message, or None."""
+        return None
+
+    def processAlgorithm(self, parameters, context, feedback):  # noqa: N802 (QGIS API)
+        """process() with all or nothing: its outputs are moved into place only when it succeeds, and a
+        failure or cancel removes what it wrote."""
+        self.outputs = OutputSet()
+        try:
+            results = self.process(parameters, context, feedback)
+            if feedback is not None and feedback.isCanceled():
+                raise QgsProcessingException(tr("Canceled: no output was written"))
+            self.outputs.commit()
+        except OSError as exc:
+            self.outputs.discard()
+            raise QgsProcessingException(os_error_message(exc)) from exc
+        except BaseException:
+            self.outputs.discard()
+            raise
+        return results
+
+    def process(self, parameters, context, feedback) -> dict:
+        raise NotImplementedError
 
 
 # ---- parameters -----------------------------------------------------------------------------
@@ -143,8 +192,10 @@ def points_path(alg, parameters, context, name: str = POINTS) -> str:
     raise QgsProcessingException(alg.tr("Point cloud file not found: {}").format(value))
 
 
-def read_points(alg, parameters, context, name: str = POINTS, require_crs: bool = True) -> PointCloud:
-    """Read a point cloud parameter through core, with the CRS parameter as a fallback CRS."""
+def read_points(alg, parameters, context, name: str = POINTS, require_crs: bool = True,
+                feedback=None) -> PointCloud:
+    """Read a point cloud parameter through core, with the CRS parameter as a fallback CRS; refuse a CRS
+    not in metres and drop stray points far from the rest (logged with their count)."""
     path = points_path(alg, parameters, context, name)
     crs_wkt = None
     if CRS in parameters and parameters.get(CRS) not in (None, ""):
@@ -159,7 +210,29 @@ def read_points(alg, parameters, context, name: str = POINTS, require_crs: bool 
                     f"Point cloud {path} has no CRS in its header; set the parameter "
                     f"'CRS of the points' to the coordinate reference system of the file")
             cloud.crs_wkt = crs_wkt
+        check_metric_crs(cloud.crs_wkt, f"Point cloud {os.path.basename(path)}")
+        cloud, dropped = drop_outlying_points(cloud, f"Point cloud {path}")
+    if dropped and feedback is not None:
+        feedback.pushWarning(tr("{} stray points far from the rest of {} dropped (e.g. at 0, 0)").format(
+            dropped, os.path.basename(path)))
     return cloud
+
+
+_METRES = QgsUnitTypes.encodeUnit(_enum(Qgis, "DistanceUnit", "Meters", QgsUnitTypes, "DistanceMeters"))
+
+
+def check_metric_crs(crs_wkt: Optional[str], what: str) -> None:
+    """Refuse a geographic CRS (degrees) or a projected one in other units than metres (US feet)."""
+    crs = qgis_crs(crs_wkt)
+    if not crs.isValid():
+        return
+    if crs.isGeographic():
+        raise RoofReconError(f"{what} is in {crs.userFriendlyIdentifier()}, a geographic CRS in degrees; "
+                             f"reproject it to a projected CRS in metres (e.g. its UTM zone) first")
+    units = crs.mapUnits()
+    if QgsUnitTypes.encodeUnit(units) != _METRES:
+        raise RoofReconError(f"{what} is in {crs.userFriendlyIdentifier()}, whose unit is "
+                             f"{QgsUnitTypes.toString(units)}, not metres; reproject it to a CRS in metres first")
 
 
 def read_raster_parameter(alg, parameters, context, name: str) -> Optional[Raster]:
@@ -183,14 +256,101 @@ def check_same_crs(alg, cloud: PointCloud, raster: Raster, what: str):
             "(Raster > Projections > Warp)").format(what, b.userFriendlyIdentifier(), a.userFriendlyIdentifier()))
 
 
-def write_points(cloud: PointCloud, path: str) -> str:
-    with core_errors():
-        return write_point_cloud(path, cloud)
+def _extent(bounds) -> str:
+    return "({:.1f}, {:.1f}) to ({:.1f}, {:.1f})".format(*bounds)
 
 
-def write_raster_output(raster: Raster, path: str) -> str:
+def check_raster(alg, cloud: PointCloud, raster: Raster, what: str, feedback=None):
+    """Refuse a DTM or mask in another CRS or whose extent misses the points (both extents in the message);
+    warn when it covers less than MIN_RASTER_COVER_SHARE of them."""
+    check_same_crs(alg, cloud, raster, what)
+    xmin, ymin, xmax, ymax = raster.bounds
+    x, y = cloud.xyz[:, 0], cloud.xyz[:, 1]
+    on = np.count_nonzero((x >= xmin) & (x <= xmax) & (y >= ymin) & (y <= ymax))
+    points_extent = _extent((x.min(), y.min(), x.max(), y.max()))
+    if on == 0:
+        raise QgsProcessingException(alg.tr(
+            "The {} covers {} but the points lie in {}: none of them is on it; give the {} of these points"
+        ).format(what, _extent(raster.bounds), points_extent, what))
+    if on < MIN_RASTER_COVER_SHARE * len(cloud) and feedback is not None:
+        feedback.pushWarning(alg.tr("The {} ({}) covers only {} of the {} points ({})").format(
+            what, _extent(raster.bounds), on, len(cloud), points_extent))
+
+
+def check_mask_selects(alg, cloud: PointCloud, mask: Raster):
+    """Refuse a building mask that selects no point (all zero, or its buildings are elsewhere)."""
+    selected, _ = mask.set_at(cloud.xyz[:, :2])
+    if not selected.any():
+        raise QgsProcessingException(alg.tr(
+            "No building points: the mask selects 0 of {} points (no cell > 0 under them); give the "
+            "building mask of these points, or leave the mask empty to derive one from the points"
+        ).format(len(cloud)))
+
+
+# ---- outputs: checked before any work, written all or nothing ------------------------------
+
+_PROVIDER_URI = re.compile(r"^(memory|ogr|postgres|postgis|spatialite|TEMPORARY_OUTPUT)\b|://", re.IGNORECASE)
+
+
+def _allowed_extensions(definition) -> Tuple[str, ...]:
+    if isinstance(definition, QgsProcessingParameterFileDestination):
+        return tuple(e.lower() for e in re.findall(r"\*\.([\w.]+)", definition.fileFilter()))
+    if isinstance(definition, QgsProcessingParameterRasterDestination):
+        return RASTER_EXTENSIONS
+    if isinstance(definition, (QgsProcessingParameterFeatureSink, QgsProcessingParameterVectorDestination)):
+        return tuple(e.lower() for e in definition.supportedOutputVectorLayerExtensions())
+    return ()
+
+
+def _destination(alg, parameters, context, definition) -> str:
+    """The file an output parameter names ('' for none, a memory layer or a database)."""
+    if not parameters.get(definition.name()):
+        return ""
+    if isinstance(definition, QgsProcessingParameterFileDestination):
+        value = alg.parameterAsFileOutput(parameters, definition.name(), context)
+    else:
+        value = alg.parameterAsOutputLayer(parameters, definition.name(), context)
+    value = (value or "").split("|")[0]
+    return "" if _PROVIDER_URI.search(value) else value
+
+
+def output_problem(alg, parameters, context) -> Optional[str]:
+    """Why an output path of the algorithm cannot be written (extension, folder), naming the parameter."""
+    for definition in alg.destinationParameterDefinitions():
+        allowed = _allowed_extensions(definition)
+        path = _destination(alg, parameters, context, definition) if allowed else ""
+        if not path:
+            continue
+        name = os.path.basename(path).lower()
+        if not any(name.endswith("." + ext) and len(name) > len(ext) + 1 for ext in allowed):
+            return alg.tr("{} ({}): {} is not an allowed file type; use one of {}").format(
+                definition.name(), definition.description(), path, ", ".join("." + e for e in allowed))
+        problem = output_folder_problem(path)
+        if problem:
+            return alg.tr("{} ({}): {}").format(definition.name(), definition.description(), problem)
+    return None
+
+
+def os_error_message(exc: OSError) -> str:
+    """An OSError as the user needs it: what could not be written or read, and the folder."""
+    path = exc.filename or ""
+    folder = os.path.dirname(os.path.abspath(path)) if path else ""
+    where = tr(" in the folder {}").format(folder) if folder else ""
+    return tr("Cannot write {}{}: {}; no output was written").format(
+        os.path.basename(path) or tr("an output"), where, exc.strerror or exc)
+
+
+def write_points(cloud: PointCloud, path: str, outputs: Optional[OutputSet] = None) -> str:
+    """Write a point cloud output; with `outputs`, under a hidden name until the run commits."""
     with core_errors():
-        return write_raster(path, raster)
+        write_point_cloud(outputs.stage(path) if outputs is not None else path, cloud)
+    return path
+
+
+def write_raster_output(raster: Raster, path: str, outputs: Optional[OutputSet] = None) -> str:
+    with core_errors():
+        write_raster(outputs.stage(path) if outputs is not None else path, raster)
+    return path
 
 
 def qgis_crs(wkt: Optional[str]) -> QgsCoordinateReferenceSystem:
@@ -241,6 +401,9 @@ def make_fields(spec: Iterable[Tuple[str, type]]) -> QgsFields:
 def write_features(alg, parameters, context, name: str, fields: QgsFields, wkb_type, crs,
                    rows: Iterable[Tuple[object, List[object]]]) -> str:
     """Create the sink `name` and add (QgsGeometry or None, attribute list) rows; returns its id."""
+    outputs = getattr(alg, "outputs", None)
+    if outputs is not None:  # a file QGIS creates in place: removed if the run fails
+        outputs.created_in_place(_destination(alg, parameters, context, alg.parameterDefinition(name)))
     sink, dest_id = alg.parameterAsSink(parameters, name, context, fields, wkb_type, crs)
     if sink is None:
         raise QgsProcessingException(alg.invalidSinkError(parameters, name))

@@ -83,15 +83,16 @@ class ExtractBuildingsAlgorithm(common.RoofReconAlgorithm):
         self.addParameter(QgsProcessingParameterRasterDestination(
             common.OUTPUT_MASK, self.tr("Derived building mask"), optional=True, createByDefault=False))
 
-    def processAlgorithm(self, parameters, context, feedback):
-        cloud = common.read_points(self, parameters, context, require_crs=False)
+    def process(self, parameters, context, feedback):
+        cloud = common.read_points(self, parameters, context, require_crs=False, feedback=feedback)
         dtm = common.read_raster_parameter(self, parameters, context, common.DTM)
         if dtm is None:
             raise QgsProcessingException(self.tr("A DTM is required: run 'Ground filter and DTM' first"))
-        common.check_same_crs(self, cloud, dtm, "DTM")
+        common.check_raster(self, cloud, dtm, "DTM", feedback)
         mask = common.read_raster_parameter(self, parameters, context, common.MASK)
         if mask is not None:
-            common.check_same_crs(self, cloud, mask, "building mask")
+            common.check_raster(self, cloud, mask, "building mask", feedback)
+            common.check_mask_selects(self, cloud, mask)
         progress = common.core_progress(feedback)
         results = {}
         with common.core_errors():
@@ -108,7 +109,8 @@ class ExtractBuildingsAlgorithm(common.RoofReconAlgorithm):
                 drop_crowns=self.parameterAsBool(parameters, DROP_CROWNS, context), progress=progress)
         if found.derived_mask is not None and parameters.get(common.OUTPUT_MASK):
             results[common.OUTPUT_MASK] = common.write_raster_output(
-                found.derived_mask, self.parameterAsOutputLayer(parameters, common.OUTPUT_MASK, context))
+                found.derived_mask, self.parameterAsOutputLayer(parameters, common.OUTPUT_MASK, context),
+                self.outputs)
         if mask is not None:
             feedback.pushInfo(self.tr("Building mask moved by {:.2f}, {:.2f} m onto the points").format(
                 *found.mask_shift_m))
@@ -119,7 +121,7 @@ class ExtractBuildingsAlgorithm(common.RoofReconAlgorithm):
         selected, ids = found.selected, found.cluster_id
         index = np.flatnonzero(selected)
         if len(index) == 0:
-            feedback.pushWarning(self.tr("No building points found: the output has no cluster"))
+            feedback.pushWarning(no_building_message(self, cloud, dtm, mask, parameters, context))
         classes = cloud.classification.copy()
         classes[(classes == CLASS_BUILDING) & ~selected] = CLASS_UNCLASSIFIED
         classes[selected] = CLASS_BUILDING
@@ -131,7 +133,7 @@ class ExtractBuildingsAlgorithm(common.RoofReconAlgorithm):
             results[common.FOOTPRINTS] = self.footprints(parameters, context, cloud, ids, dtm)
         progress.update(0.95)
         results[common.OUTPUT_POINTS] = common.write_points(
-            cloud, self.parameterAsFileOutput(parameters, common.OUTPUT_POINTS, context))
+            cloud, self.parameterAsFileOutput(parameters, common.OUTPUT_POINTS, context), self.outputs)
         return results
 
     def footprints(self, parameters, context, cloud, ids, dtm):
@@ -144,6 +146,20 @@ class ExtractBuildingsAlgorithm(common.RoofReconAlgorithm):
         return common.write_features(self, parameters, context, common.FOOTPRINTS,
                                      common.make_fields(FOOTPRINT_FIELDS), WKB_POLYGON,
                                      common.qgis_crs(cloud.crs_wkt), rows)
+
+
+def no_building_message(alg, cloud, dtm, mask, parameters, context) -> str:
+    """Why no building point was found, with the numbers: nothing above the DTM, or nothing in the mask."""
+    min_height = alg.parameterAsDouble(parameters, MIN_HEIGHT, context)
+    above = cloud.xyz[:, 2] - dtm.sample(cloud.xyz[:, :2])
+    high = int(np.count_nonzero(above >= min_height))
+    highest = np.nanmax(above) if np.isfinite(above).any() else float("nan")
+    text = alg.tr("No building found above the DTM: {} of {} points are at least {:.1f} m above it "
+                  "(the highest {:.1f} m)").format(high, len(cloud), min_height, highest)
+    if mask is not None:
+        text += alg.tr("; the mask selects {} of them").format(
+            int(np.count_nonzero(mask.set_at(cloud.xyz[:, :2])[0] & (above >= min_height))))
+    return text + alg.tr("; the output has no cluster")
 
 
 ALGORITHMS = [ExtractBuildingsAlgorithm]

@@ -89,8 +89,8 @@ class FitPrimitivesAlgorithm(common.RoofReconAlgorithm):
         common.add_points_destination(self, "Points with primitive_id")
         self.addParameter(QgsProcessingParameterFeatureSink(common.PRIMITIVES, self.tr("Roof primitives")))
 
-    def processAlgorithm(self, parameters, context, feedback):
-        cloud = common.read_points(self, parameters, context, require_crs=False)
+    def process(self, parameters, context, feedback):
+        cloud = common.read_points(self, parameters, context, require_crs=False, feedback=feedback)
         for name, stage in ((CLUSTER_ID, "Extract building points"), (ROOF_SHAPE, "Segment roof shapes")):
             if name not in cloud.extra:
                 raise QgsProcessingException(self.tr("The points have no {} dimension: run '{}' first")
@@ -120,7 +120,8 @@ class FitPrimitivesAlgorithm(common.RoofReconAlgorithm):
             len(primitives), 100.0 * np.mean(primitive_id[cloud.extra[ROOF_SHAPE] < 4] >= 0)
             if np.any(cloud.extra[ROOF_SHAPE] < 4) else 0.0))
         out = common.write_points(cloud.with_dimension(PRIMITIVE_ID, primitive_id),
-                                  self.parameterAsFileOutput(parameters, common.OUTPUT_POINTS, context))
+                                  self.parameterAsFileOutput(parameters, common.OUTPUT_POINTS, context),
+                                  self.outputs)
         order = np.argsort(primitive_id, kind="stable")
         starts = np.searchsorted(primitive_id[order], np.arange(len(primitives) + 1))
         rows = []

@@ -24,6 +24,7 @@ CELL_SIZE = "CELL_SIZE"
 
 class GroundFilterAlgorithm(common.RoofReconAlgorithm):
     NAME = "groundfilter"
+    REQUIRES = ("CSF",)
     DISPLAY_NAME = "Ground filter and DTM"
     GROUP = "Point cloud preparation"
     GROUP_ID = "preparation"
@@ -61,8 +62,11 @@ class GroundFilterAlgorithm(common.RoofReconAlgorithm):
             common.MASK, self.tr("Building mask (optional: no ground inside it for the DTM)"), optional=True))
         self.addParameter(QgsProcessingParameterRasterDestination(common.OUTPUT_DTM, self.tr("DTM")))
 
-    def processAlgorithm(self, parameters, context, feedback):
-        cloud = common.read_points(self, parameters, context)
+    def process(self, parameters, context, feedback):
+        cloud = common.read_points(self, parameters, context, feedback=feedback)
+        mask = common.read_raster_parameter(self, parameters, context, common.MASK)
+        if mask is not None:
+            common.check_raster(self, cloud, mask, self.tr("building mask"), feedback)
         progress = common.core_progress(feedback)
         with common.core_errors():
             ground = ground_filter(
@@ -73,10 +77,8 @@ class GroundFilterAlgorithm(common.RoofReconAlgorithm):
                 slope_smoothing=self.parameterAsBool(parameters, SLOPE_SMOOTHING, context),
                 iterations=self.parameterAsInt(parameters, ITERATIONS, context),
                 progress=progress.part(0.0, 0.8))
-            mask = common.read_raster_parameter(self, parameters, context, common.MASK)
             terrain = ground
             if mask is not None:
-                common.check_same_crs(self, cloud, mask, self.tr("building mask"))
                 ground = ground_outside_buildings(cloud.xyz, ground, mask, margin_m=0.0)  # roofs are no ground
                 # ... and the roof edges smeared beside them stay out of the DTM, not out of the class
                 terrain = ground_outside_buildings(cloud.xyz, ground, mask, progress)
@@ -89,10 +91,10 @@ class GroundFilterAlgorithm(common.RoofReconAlgorithm):
         classes[ground] = CLASS_GROUND
         cloud.classification = classes
         feedback.pushInfo(self.tr("{} of {} points are ground").format(int(np.count_nonzero(ground)), len(cloud)))
-        dtm_path = common.write_raster_output(dtm, self.parameterAsOutputLayer(parameters, common.OUTPUT_DTM,
-                                                                               context))
-        points_path = common.write_points(cloud, self.parameterAsFileOutput(parameters, common.OUTPUT_POINTS,
-                                                                            context))
+        dtm_path = common.write_raster_output(
+            dtm, self.parameterAsOutputLayer(parameters, common.OUTPUT_DTM, context), self.outputs)
+        points_path = common.write_points(
+            cloud, self.parameterAsFileOutput(parameters, common.OUTPUT_POINTS, context), self.outputs)
         return {common.OUTPUT_POINTS: points_path, common.OUTPUT_DTM: dtm_path}
 
 

@@ -46,6 +46,7 @@ def majority_shapes(cluster_id: np.ndarray, shape: np.ndarray) -> dict:
 
 class SegmentRoofShapesAlgorithm(common.RoofReconAlgorithm):
     NAME = "segmentroofshapes"
+    REQUIRES = ("torch",)
     DISPLAY_NAME = "Segment roof shapes"
     GROUP = "Roof shape"
     GROUP_ID = "roofshape"
@@ -76,12 +77,27 @@ class SegmentRoofShapesAlgorithm(common.RoofReconAlgorithm):
             OUTPUT_FOOTPRINTS, self.tr("Footprints with roof shapes"), optional=True,
             createByDefault=False))
 
-    def processAlgorithm(self, parameters, context, feedback):
+    def check_inputs(self, parameters, context):
+        """A bad model file is refused before any work (it is read again, cheaply, by process)."""
+        model_path = self.parameterAsFile(parameters, MODEL, context)
+        if not model_path:
+            return None
+        try:
+            with common.core_errors():
+                import_roof_shape().load_roof_shape_model(model_path)
+        except QgsProcessingException as exc:
+            return "MODEL: " + str(exc)
+        return None
+
+    def process(self, parameters, context, feedback):
         roof_shape = import_roof_shape()
-        cloud = common.read_points(self, parameters, context, require_crs=False)
+        cloud = common.read_points(self, parameters, context, require_crs=False, feedback=feedback)
         if CLUSTER_ID not in cloud.extra:
             raise QgsProcessingException(self.tr(
                 "The points have no cluster_id dimension: run 'Extract building points' first"))
+        if not np.any(cloud.extra[CLUSTER_ID] >= 0):
+            feedback.pushWarning(self.tr("No building points: all {} points have cluster_id -1; every point "
+                                         "gets roof_shape 255").format(len(cloud)))
         model_path = self.parameterAsFile(parameters, MODEL, context) or None
         with common.core_errors():
             model = roof_shape.load_roof_shape_model(model_path)
@@ -95,7 +111,8 @@ class SegmentRoofShapesAlgorithm(common.RoofReconAlgorithm):
         counts = np.bincount(shape[labelled], minlength=len(ROOF_SHAPES))
         feedback.pushInfo(self.tr("Labelled points: ") + ", ".join(
             f"{name} {int(n)}" for name, n in zip(ROOF_SHAPES, counts)))
-        out = common.write_points(cloud, self.parameterAsFileOutput(parameters, common.OUTPUT_POINTS, context))
+        out = common.write_points(cloud, self.parameterAsFileOutput(parameters, common.OUTPUT_POINTS, context),
+                                  self.outputs)
         results = {common.OUTPUT_POINTS: out}
         source = self.parameterAsSource(parameters, common.FOOTPRINTS, context)
         if source is not None and parameters.get(OUTPUT_FOOTPRINTS) is not None:

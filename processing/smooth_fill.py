@@ -66,17 +66,21 @@ class SmoothFillAlgorithm(common.RoofReconAlgorithm):
                                  6.0, minValue=0.1))
         common.add_points_destination(self, "Smoothed and filled points")
 
-    def processAlgorithm(self, parameters, context, feedback):
-        cloud = common.read_points(self, parameters, context, require_crs=False)
+    def process(self, parameters, context, feedback):
+        cloud = common.read_points(self, parameters, context, require_crs=False, feedback=feedback)
         if CLUSTER_ID in cloud.extra:
             ids = cloud.extra[CLUSTER_ID].astype(np.int64)
         else:
             ids = np.where(cloud.classification == CLASS_BUILDING, 0, -1)
         roof = np.flatnonzero(ids >= 0)
+        if len(roof) == 0 and CLUSTER_ID in cloud.extra:
+            raise QgsProcessingException(self.tr(
+                "No building points: all {} points have cluster_id -1 ('Extract building points' found no "
+                "building in this cloud)").format(len(cloud)))
         if len(roof) == 0:
             raise QgsProcessingException(self.tr(
-                "No building points: the points need a cluster_id dimension or class 6; run "
-                "'Extract building points' first"))
+                "No building points: the {} points have no cluster_id dimension and none has class 6 "
+                "(building); run 'Extract building points' first").format(len(cloud)))
         band = self.parameterAsDouble(parameters, HEIGHT_BAND, context)
         progress = common.core_progress(feedback)
         with common.core_errors():
@@ -100,7 +104,8 @@ class SmoothFillAlgorithm(common.RoofReconAlgorithm):
         cloud = with_new_points(cloud, roof, new_xyz, new_ids)
         feedback.pushInfo(self.tr("{} roof points smoothed, {} points added in holes").format(len(roof),
                                                                                              len(new_xyz)))
-        out = common.write_points(cloud, self.parameterAsFileOutput(parameters, common.OUTPUT_POINTS, context))
+        out = common.write_points(cloud, self.parameterAsFileOutput(parameters, common.OUTPUT_POINTS, context),
+                                  self.outputs)
         return {common.OUTPUT_POINTS: out}
 
 

@@ -11,6 +11,13 @@ from .files import atomic_output
 from ..point_cloud import STAGE_DIMENSIONS, PointCloud
 
 POINT_CLOUD_EXTENSIONS = (".las", ".laz", ".ply", ".xyz", ".txt", ".csv")
+# Stray points: the dense core is the set of coarse cells holding at least this share of the median occupied
+# cell's points; points farther than the margin outside the core's extent are outliers (a point at (0, 0) or
+# 20 km away makes a DTM of millions of cells). More outliers than the share refused means a broken file.
+OUTLIER_CELL_M = 20.0
+DENSE_CELL_SHARE = 0.05
+OUTLIER_MARGIN_M = 50.0
+MAX_OUTLIER_SHARE = 0.5
 
 
 def read_point_cloud(path: str, crs_wkt: Optional[str] = None, require_crs: bool = False) -> PointCloud:
@@ -41,6 +48,52 @@ def read_point_cloud(path: str, crs_wkt: Optional[str] = None, require_crs: bool
     return cloud
 
 
+def outlying_points(xy: np.ndarray, cell_m: float = OUTLIER_CELL_M, margin_m: float = OUTLIER_MARGIN_M,
+                    dense_share: float = DENSE_CELL_SHARE) -> np.ndarray:
+    """Points far outside the extent of the cloud's dense core (a coarse occupancy grid), as a boolean mask."""
+    xy = np.asarray(xy, dtype=np.float64)[:, :2]
+    if len(xy) == 0:
+        return np.zeros(0, bool)
+    cells = np.floor((xy - xy.min(axis=0)) / cell_m).astype(np.int64)
+    occupied, counts = np.unique(cells, axis=0, return_counts=True)
+    dense = counts >= dense_share * np.median(counts)
+    margin = int(np.ceil(margin_m / cell_m))
+    low, high = occupied[dense].min(axis=0) - margin, occupied[dense].max(axis=0) + margin
+    return ((cells < low) | (cells > high)).any(axis=1)
+
+
+def drop_outlying_points(cloud: PointCloud, source: str) -> "tuple[PointCloud, int]":
+    """The cloud without its outlying points and how many were dropped; refuses a cloud of mostly outliers."""
+    far = outlying_points(cloud.xyz)
+    n = int(np.count_nonzero(far))
+    if n == 0:
+        return cloud, 0
+    if n > MAX_OUTLIER_SHARE * len(cloud):
+        raise RoofReconError(f"{source}: {n} of {len(cloud)} points lie far from the rest (no dense core of "
+                             f"points); check the coordinates")
+    return cloud.subset(np.flatnonzero(~far)), n
+
+
+def _stage_dimension(path: str, name: str, values: np.ndarray) -> np.ndarray:
+    """A stage dimension (cluster_id, roof_shape, ...) in its own type, or an error when the file's dimension
+    of that name holds something else (another tool's arrays, fractions where ids belong)."""
+    dtype = np.dtype(STAGE_DIMENSIONS[name][0])
+    problem = None
+    if values.ndim != 1:
+        problem = f"an array of {values.shape[1:]} values per point"
+    elif dtype.kind in "iu":
+        with np.errstate(invalid="ignore", over="ignore"):
+            cast = values.astype(dtype)
+            if not np.array_equal(cast.astype(np.float64), values.astype(np.float64)):
+                problem = f"{values.dtype} values that are not {dtype} numbers"
+    elif values.dtype.kind not in "iuf" or not np.isfinite(values.astype(np.float64)).all():
+        problem = f"{values.dtype} values that are not finite numbers"
+    if problem:
+        raise RoofReconError(f"LAS/LAZ file {path} has an extra dimension '{name}' holding {problem}, not the "
+                             f"{dtype} RoofRecon writes: rename or remove that dimension of the other tool")
+    return values.astype(dtype)
+
+
 def _read_las(path: str) -> PointCloud:
     import laspy
 
@@ -60,6 +113,8 @@ def _read_las(path: str) -> PointCloud:
             rgb = raw / (255.0 if raw.max() <= 255 else 65535.0)
     synthetic = np.asarray(las.synthetic, dtype=bool) if "synthetic" in dims else None
     extra = {name: np.asarray(las[name]) for name in las.point_format.extra_dimension_names}
+    for name in set(extra) & set(STAGE_DIMENSIONS):
+        extra[name] = _stage_dimension(path, name, extra[name])
     return PointCloud(xyz, rgb, np.asarray(las.classification, dtype=np.uint8), synthetic, extra,
                       _las_crs_wkt(las.header))
 
@@ -91,15 +146,62 @@ def _epsg_wkt(code: int) -> Optional[str]:
 def _read_ply(path: str) -> PointCloud:
     import open3d as o3d
 
-    with open(path, "rb") as f:
-        if not f.read(3) == b"ply":
-            raise RoofReconError(f"Not a PLY file: {path}")
+    _check_ply_length(path)
     pcd = o3d.io.read_point_cloud(path, format="ply")
     xyz = np.asarray(pcd.points, dtype=np.float64)
     if len(xyz) == 0:
         raise RoofReconError(f"PLY file {path} has no readable vertices")
     rgb = np.asarray(pcd.colors, dtype=np.float32) if pcd.has_colors() else None
     return PointCloud(xyz, rgb)
+
+
+_PLY_SIZES = {"char": 1, "uchar": 1, "int8": 1, "uint8": 1, "short": 2, "ushort": 2, "int16": 2, "uint16": 2,
+              "int": 4, "uint": 4, "int32": 4, "uint32": 4, "float": 4, "float32": 4, "double": 8, "float64": 8}
+
+
+def _check_ply_length(path: str) -> None:
+    """Refuse a PLY file shorter than its header says: Open3D reads the missing vertices as zeros
+    (or garbage) with only a warning."""
+    with open(path, "rb") as f:
+        if f.read(3) != b"ply":
+            raise RoofReconError(f"Not a PLY file: {path}")
+        f.seek(0)
+        header = []
+        for line in f:
+            header.append(line.decode("ascii", "replace").strip())
+            if header[-1] == "end_header" or len(header) > 1000:
+                break
+        body_start = f.tell() if header[-1] == "end_header" else None
+    if body_start is None:
+        raise RoofReconError(f"PLY file {path} has no end_header line: truncated or not a PLY file")
+    binary = any(line.startswith("format binary") for line in header)
+    elements = []  # [name, count, row bytes or None when a list property makes rows variable]
+    for words in (line.split() for line in header):
+        if words[:1] == ["element"] and len(words) == 3 and words[2].isdigit():
+            elements.append([words[1], int(words[2]), 0])
+        elif words[:1] == ["property"] and elements and elements[-1][2] is not None:
+            item = _PLY_SIZES.get(words[1]) if len(words) == 3 else None  # a list property has 5 words
+            elements[-1][2] = None if item is None else elements[-1][2] + item
+    rows = [e for e in elements if e[0] == "vertex"]
+    if not rows:
+        raise RoofReconError(f"PLY file {path} has no vertex element")
+    size = os.path.getsize(path) - body_start
+    # Only the elements up to the vertices are counted: faces after them have variable-length rows.
+    before = elements[: elements.index(rows[0]) + 1]
+    if binary:
+        if all(e[2] for e in before):
+            need = sum(count * row for _, count, row in before)
+            if size < need:
+                raise RoofReconError(f"PLY file {path} is truncated: its header declares {rows[0][1]} vertices "
+                                     f"({need} bytes) but it holds {size} bytes after the header")
+        return
+    with open(path, "rb") as f:
+        f.seek(body_start)
+        lines = sum(1 for line in f if line.strip())
+    need = sum(count for _, count, _ in before)
+    if lines < need:
+        raise RoofReconError(f"PLY file {path} is truncated: its header declares {rows[0][1]} vertices but "
+                             f"it holds {lines} data lines")
 
 
 _TEXT_COLUMNS = {

@@ -37,7 +37,7 @@ from ..core.dependencies import BASE_IMPORTS, dependency_problem
 from ..core.errors import Canceled, RoofReconError
 from ..core.point_cloud import PointCloud
 from ..core.io.files import OutputSet, output_folder_problem
-from ..core.io.point_cloud_io import drop_outlying_points, read_point_cloud, write_point_cloud
+from ..core.io.point_cloud_io import check_tile_span, drop_outlying_points, read_point_cloud, write_point_cloud
 from ..core.progress import Progress
 from ..core.raster import Raster, read_raster, write_raster
 from ..qgis_compat import FIELD_DOUBLE, FIELD_INT, FIELD_STRING, FILE_BEHAVIOR_FILE, PARAMETER_ADVANCED, _enum
@@ -125,7 +125,8 @@ class RoofReconAlgorithm(QgsProcessingAlgorithm):
         failure or cancel removes what it wrote."""
         self.outputs = OutputSet()
         try:
-            results = self.process(parameters, context, feedback)
+            with core_errors():  # also a cancel or core error raised between the algorithm's core calls
+                results = self.process(parameters, context, feedback)
             if feedback is not None and feedback.isCanceled():
                 raise QgsProcessingException(tr("Canceled: no output was written"))
             self.outputs.commit()
@@ -212,6 +213,7 @@ def read_points(alg, parameters, context, name: str = POINTS, require_crs: bool 
             cloud.crs_wkt = crs_wkt
         check_metric_crs(cloud.crs_wkt, f"Point cloud {os.path.basename(path)}")
         cloud, dropped = drop_outlying_points(cloud, f"Point cloud {path}")
+        check_tile_span(cloud, f"Point cloud {path}")
     if dropped and feedback is not None:
         feedback.pushWarning(tr("{} stray points far from the rest of {} dropped (e.g. at 0, 0)").format(
             dropped, os.path.basename(path)))

@@ -11,13 +11,15 @@ from .files import atomic_output
 from ..point_cloud import STAGE_DIMENSIONS, PointCloud
 
 POINT_CLOUD_EXTENSIONS = (".las", ".laz", ".ply", ".xyz", ".txt", ".csv")
-# Stray points: the dense core is the set of coarse cells holding at least this share of the median occupied
-# cell's points; points farther than the margin outside the core's extent are outliers (a point at (0, 0) or
+# Stray points: the dense core is the set of coarse cells holding at least this share of the points of the
+# cell of the median point; points farther than the margin outside the core's extent are outliers (a point at (0, 0) or
 # 20 km away makes a DTM of millions of cells). More outliers than the share refused means a broken file.
 OUTLIER_CELL_M = 20.0
 DENSE_CELL_SHARE = 0.05
 OUTLIER_MARGIN_M = 50.0
 MAX_OUTLIER_SHARE = 0.5
+# A tile wider than this (after stray points are dropped) needs rasters of billions of cells: refused.
+MAX_TILE_SPAN_M = 10_000.0
 
 
 def read_point_cloud(path: str, crs_wkt: Optional[str] = None, require_crs: bool = False) -> PointCloud:
@@ -55,8 +57,9 @@ def outlying_points(xy: np.ndarray, cell_m: float = OUTLIER_CELL_M, margin_m: fl
     if len(xy) == 0:
         return np.zeros(0, bool)
     cells = np.floor((xy - xy.min(axis=0)) / cell_m).astype(np.int64)
-    occupied, counts = np.unique(cells, axis=0, return_counts=True)
-    dense = counts >= dense_share * np.median(counts)
+    occupied, inverse, counts = np.unique(cells, axis=0, return_inverse=True, return_counts=True)
+    # The median over points, not cells: a thousand stray points in a thousand cells outvote no core cell.
+    dense = counts >= dense_share * np.median(counts[inverse.reshape(-1)])
     margin = int(np.ceil(margin_m / cell_m))
     low, high = occupied[dense].min(axis=0) - margin, occupied[dense].max(axis=0) + margin
     return ((cells < low) | (cells > high)).any(axis=1)
@@ -72,6 +75,14 @@ def drop_outlying_points(cloud: PointCloud, source: str) -> "tuple[PointCloud, i
         raise RoofReconError(f"{source}: {n} of {len(cloud)} points lie far from the rest (no dense core of "
                              f"points); check the coordinates")
     return cloud.subset(np.flatnonzero(~far)), n
+
+
+def check_tile_span(cloud: PointCloud, source: str, max_span_m: float = MAX_TILE_SPAN_M) -> None:
+    """Refuse a cloud wider than a tile can be (its DTM and grids would not fit in memory)."""
+    span = cloud.xyz[:, :2].max(axis=0) - cloud.xyz[:, :2].min(axis=0)
+    if (span > max_span_m).any():
+        raise RoofReconError(f"{source} spans {span[0]:.0f} x {span[1]:.0f} m, more than a tile of "
+                             f"{max_span_m:.0f} m; split it into tiles (or check the coordinates)")
 
 
 def _stage_dimension(path: str, name: str, values: np.ndarray) -> np.ndarray:
@@ -264,8 +275,11 @@ def write_point_cloud(path: str, cloud: PointCloud, scale_m: float = 0.001) -> s
         raise RoofReconError("Cannot write points with NaN or infinite coordinates")
     header = laspy.LasHeader(point_format=7 if cloud.has_rgb else 6, version="1.4")
     low = np.floor(xyz.min(axis=0)) if len(xyz) else np.zeros(3)
+    span = xyz.max(axis=0) - low if len(xyz) else np.zeros(3)
     header.offsets = low
-    header.scales = np.array([scale_m, scale_m, scale_m])
+    # LAS stores int32 steps: a span beyond 2**31 steps (a stray point 3000 km off) gets a coarser decimal step
+    coarsest = 10.0 ** np.ceil(np.log10(np.maximum(span, 1e-9) / (2**31 - 2)))
+    header.scales = np.maximum(scale_m, coarsest)
     for name, values in cloud.extra.items():
         header.add_extra_dim(laspy.ExtraBytesParams(name=name, type=_las_type(name, values)))
     if cloud.crs_wkt:

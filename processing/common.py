@@ -131,12 +131,17 @@ class RoofReconAlgorithm(QgsProcessingAlgorithm):
                 raise QgsProcessingException(tr("Canceled: no output was written"))
             self.outputs.commit()
         except OSError as exc:
-            self.outputs.discard()
+            self._discard_outputs(feedback)
             raise QgsProcessingException(os_error_message(exc)) from exc
         except BaseException:
-            self.outputs.discard()
+            self._discard_outputs(feedback)
             raise
         return results
+
+    def _discard_outputs(self, feedback):
+        started = self.outputs.discard()
+        if started and feedback is not None:
+            feedback.pushInfo(tr("Unfinished outputs removed: {}").format(", ".join(started)))
 
     def process(self, parameters, context, feedback) -> dict:
         raise NotImplementedError

@@ -31,6 +31,18 @@ def import_roof_shape():
     return roof_shape
 
 
+def model_problem(path) -> "str | None":
+    """Why a MODEL file cannot be used, or None: checked before any work (process reads it again, cheaply)."""
+    if not path:
+        return None
+    try:
+        with common.core_errors():
+            import_roof_shape().load_roof_shape_model(path)
+    except QgsProcessingException as exc:
+        return f"{MODEL}: {exc}"
+    return None
+
+
 def majority_shapes(cluster_id: np.ndarray, shape: np.ndarray) -> dict:
     """cluster id -> (majority shape code, its share of the cluster's labelled points)."""
     ok = (cluster_id >= 0) & (shape != SHAPE_NONE)
@@ -78,16 +90,7 @@ class SegmentRoofShapesAlgorithm(common.RoofReconAlgorithm):
             createByDefault=False))
 
     def check_inputs(self, parameters, context):
-        """A bad model file is refused before any work (it is read again, cheaply, by process)."""
-        model_path = self.parameterAsFile(parameters, MODEL, context)
-        if not model_path:
-            return None
-        try:
-            with common.core_errors():
-                import_roof_shape().load_roof_shape_model(model_path)
-        except QgsProcessingException as exc:
-            return "MODEL: " + str(exc)
-        return None
+        return model_problem(self.parameterAsFile(parameters, MODEL, context))
 
     def process(self, parameters, context, feedback):
         roof_shape = import_roof_shape()

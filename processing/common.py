@@ -409,8 +409,12 @@ def write_features(alg, parameters, context, name: str, fields: QgsFields, wkb_t
                    rows: Iterable[Tuple[object, List[object]]]) -> str:
     """Create the sink `name` and add (QgsGeometry or None, attribute list) rows; returns its id."""
     outputs = getattr(alg, "outputs", None)
-    if outputs is not None:  # a file QGIS creates in place: removed if the run fails
-        outputs.created_in_place(_destination(alg, parameters, context, alg.parameterDefinition(name)))
+    value = alg.parameterAsOutputLayer(parameters, name, context) if parameters.get(name) else ""
+    # A file QGIS creates whole in place: removed, and an old one put back, if the run fails. Not a layer
+    # added to a GeoPackage (|layername=), a database, nor a shapefile's set of files.
+    if (outputs is not None and value and "|" not in value and not _PROVIDER_URI.search(value)
+            and not value.lower().endswith(".shp")):
+        outputs.created_in_place(value)
     sink, dest_id = alg.parameterAsSink(parameters, name, context, fields, wkb_type, crs)
     if sink is None:
         raise QgsProcessingException(alg.invalidSinkError(parameters, name))

@@ -79,6 +79,7 @@ class OutputSet:
     def __init__(self):
         self._staged: List[Tuple[str, str]] = []
         self._created: List[str] = []
+        self._backups: List[Tuple[str, str]] = []  # (hidden copy, path) of files replaced in place
 
     def stage(self, path: str) -> str:
         """The hidden path to write `path`'s content to."""
@@ -87,14 +88,22 @@ class OutputSet:
         return tmp
 
     def created_in_place(self, path: str) -> None:
-        """Note a file about to be created at `path` by someone else; removed by discard() if it is new."""
-        if path and not os.path.exists(path):
-            self._created.append(path)
+        """Note a file about to be (re)created whole at `path` by someone else: removed by discard(), and an
+        old file there is kept aside until commit() (put back by discard())."""
+        if not path:
+            return
+        if os.path.isfile(path):
+            backup = _hidden_temp(path)
+            os.replace(path, backup)
+            self._backups.append((backup, path))
+        self._created.append(path)
 
     def commit(self) -> None:
         for tmp, path in self._staged:
             replace_file(tmp, path)
-        self._staged, self._created = [], []
+        for backup, _ in self._backups:
+            _remove(backup)
+        self._staged, self._created, self._backups = [], [], []
 
     def discard(self) -> List[str]:
         """Remove everything written so far; returns the targets that had been started."""
@@ -108,7 +117,9 @@ class OutputSet:
                 started.append(path)
             for suffix in ("", "-wal", "-shm", "-journal"):  # SQLite's companions of a GeoPackage
                 _remove(path + suffix)
-        self._staged, self._created = [], []
+        for backup, path in self._backups:
+            os.replace(backup, path)
+        self._staged, self._created, self._backups = [], [], []
         return started
 
 

@@ -11,6 +11,7 @@ import subprocess
 
 import numpy as np
 import pytest
+from qgis.core import QgsProcessingFeedback
 
 synthetic_scene = pytest.importorskip("roofrecon.core.synthetic.scene")
 
@@ -339,26 +340,22 @@ def test_fuzz_readonly_output_folder_is_named(stages, tmp_path):
 
 # ---- cases with a valid result ------------------------------------------------------------------
 
-class Warnings:
-    """A real feedback that keeps the warnings it is given (and can cancel at a progress)."""
+class Warnings(QgsProcessingFeedback):
+    """A real feedback that keeps the warnings it is given (and cancels once the progress reaches cancel_at)."""
 
-    def __new__(cls, cancel_at=None):
-        from qgis.core import QgsProcessingFeedback
+    def __init__(self, cancel_at=None):
+        super().__init__()
+        self.cancel_at = cancel_at
+        self.warnings = []
 
-        class _Feedback(QgsProcessingFeedback):
-            def __init__(self):
-                super().__init__()
-                self.warnings = []
+    def pushWarning(self, text):  # noqa: N802 (QGIS API)
+        self.warnings.append(text)
+        super().pushWarning(text)
 
-            def pushWarning(self, text):  # noqa: N802 (QGIS API)
-                self.warnings.append(text)
-                super().pushWarning(text)
-
-            def setProgress(self, value):  # noqa: N802 (QGIS API)
-                super().setProgress(value)
-                if cancel_at is not None and value >= cancel_at:
-                    self.cancel()
-        return _Feedback()
+    def setProgress(self, value):  # noqa: N802 (QGIS API)
+        super().setProgress(value)
+        if self.cancel_at is not None and value >= self.cancel_at:
+            self.cancel()
 
 
 @pytest.mark.parametrize("where", [(0.0, 0.0), (FAR_M * 4, 0.0)], ids=["at_origin", "20km_away"])
@@ -430,6 +427,30 @@ def test_fuzz_cancel_late_leaves_no_output(stages, tmp_path, alg):
     out.mkdir()
     params = {**inputs_of(alg, stages), **outputs_of(alg, out)}
     assert_refused(alg, params, r"Canceled: no output was written", out, Warnings(cancel_at=90))
+
+
+class CancelAfterWriting(QgsProcessingFeedback):
+    """Cancels at the summary buildmodels logs once its layers are written."""
+
+    def pushInfo(self, text):  # noqa: N802 (QGIS API)
+        super().pushInfo(text)
+        if "roof faces" in text:
+            self.cancel()
+
+
+def test_fuzz_cancel_after_layers_written_restores_the_old_ones(stages, tmp_path):
+    """Layers QGIS writes in place are removed on a cancel, and the files they replaced come back."""
+    out = tmp_path / "out"
+    out.mkdir()
+    params = {**inputs_of("buildmodels", stages), **outputs_of("buildmodels", out)}
+    old = out / "roofs.gpkg"
+    old.write_bytes(b"the roofs of an earlier run")
+    from qgis.core import QgsProcessingException
+
+    with pytest.raises(QgsProcessingException, match="Canceled: no output was written"):
+        run("buildmodels", params, CancelAfterWriting())
+    assert sorted(os.listdir(out)) == ["roofs.gpkg"]
+    assert old.read_bytes() == b"the roofs of an earlier run"
 
 
 # ---- through qgis_process: no traceback on stderr -----------------------------------------------

@@ -97,7 +97,7 @@ class RasterizeModelsAlgorithm(common.RoofReconAlgorithm):
         self.addParameter(QgsProcessingParameterRasterDestination(
             OUTPUT_IDS, self.tr("Model building ids"), optional=True, createByDefault=False))
 
-    def processAlgorithm(self, parameters, context, feedback):
+    def process(self, parameters, context, feedback):
         source = self.parameterAsSource(parameters, common.BUILDINGS, context)
         if source is None:
             raise QgsProcessingException(self.invalidSourceError(parameters, common.BUILDINGS))
@@ -112,15 +112,15 @@ class RasterizeModelsAlgorithm(common.RoofReconAlgorithm):
             OUTPUT_DSM: common.write_raster_output(
                 Raster(np.where(np.isfinite(dsm), dsm, NODATA).astype(np.float32), grid.transform,
                        grid.crs_wkt, NODATA),
-                self.parameterAsOutputLayer(parameters, OUTPUT_DSM, context)),
+                self.parameterAsOutputLayer(parameters, OUTPUT_DSM, context), self.outputs),
             common.OUTPUT_MASK: common.write_raster_output(
                 Raster(mask.astype(np.uint8), grid.transform, grid.crs_wkt, None),
-                self.parameterAsOutputLayer(parameters, common.OUTPUT_MASK, context)),
+                self.parameterAsOutputLayer(parameters, common.OUTPUT_MASK, context), self.outputs),
         }
         ids_path = self.parameterAsOutputLayer(parameters, OUTPUT_IDS, context)
         if ids_path:
             outputs[OUTPUT_IDS] = common.write_raster_output(
-                Raster(ids, grid.transform, grid.crs_wkt, NO_BUILDING), ids_path)
+                Raster(ids, grid.transform, grid.crs_wkt, NO_BUILDING), ids_path, self.outputs)
         return outputs
 
 

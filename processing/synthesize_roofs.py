@@ -55,7 +55,7 @@ class SynthesizeRoofsAlgorithm(common.RoofReconAlgorithm):
         common.add_seed_parameter(self)
         common.add_points_destination(self, "Training roofs")
 
-    def processAlgorithm(self, parameters, context, feedback):
+    def process(self, parameters, context, feedback):
         from ..core.roof_shape.synthesis import synthesize_training_roofs
 
         patches, crs_wkt = None, None
@@ -75,7 +75,8 @@ class SynthesizeRoofsAlgorithm(common.RoofReconAlgorithm):
                 points_per_roof=self.parameterAsInt(parameters, POINTS_PER_ROOF, context))
         feedback.setProgress(80)
         out = common.write_points(roofs_to_cloud(roofs, crs_wkt),
-                                  self.parameterAsFileOutput(parameters, common.OUTPUT_POINTS, context))
+                                  self.parameterAsFileOutput(parameters, common.OUTPUT_POINTS, context),
+                                  self.outputs)
         return {common.OUTPUT_POINTS: out}
 
 

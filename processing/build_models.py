@@ -82,17 +82,17 @@ class BuildModelsAlgorithm(common.RoofReconAlgorithm):
         self.addParameter(QgsProcessingParameterFileDestination(
             OBJ, self.tr("OBJ file"), "Wavefront OBJ (*.obj)", optional=True, createByDefault=False))
 
-    def processAlgorithm(self, parameters, context, feedback):
+    def process(self, parameters, context, feedback):
         from ..core.models.building_model import build_building_models
         from ..core.point_cloud import CLUSTER_ID, PRIMITIVE_ID
 
-        cloud = common.read_points(self, parameters, context)
+        cloud = common.read_points(self, parameters, context, feedback=feedback)
         if CLUSTER_ID not in cloud.extra or PRIMITIVE_ID not in cloud.extra:
             raise common.QgsProcessingException(self.tr(
                 "The points have no cluster_id and primitive_id: run 'Extract building points' and "
                 "'Fit roof primitives' first"))
         dtm = common.read_raster_parameter(self, parameters, context, common.DTM)
-        common.check_same_crs(self, cloud, dtm, self.tr("DTM"))
+        common.check_raster(self, cloud, dtm, self.tr("DTM"), feedback)
         primitives = self.primitives(parameters, context, cloud, feedback)
         alpha = self.parameterAsDouble(parameters, ALPHA, context) or None
         footprints = self.outlines(parameters, context, cloud)
@@ -191,7 +191,8 @@ def write_model_outputs(alg, parameters, context, feedback, faces, models, primi
         path = alg.parameterAsFileOutput(parameters, name, context)
         if path:
             with common.core_errors():
-                results[name] = writer(path)
+                writer(alg.outputs.stage(path))   # moved into place with the others, or not at all
+            results[name] = path
     counts = {s: sum(m.status == s for m in models) for s in ("ok", "fallback", "failed")}
     feedback.pushInfo(alg.tr("{} buildings: {} LoD2.2, {} fallback, {} failed; {} roof faces").format(
         len(models), counts["ok"], counts["fallback"], counts["failed"], len(faces)))

@@ -1,8 +1,6 @@
 """Processing algorithm: Reconstruct buildings, the whole pipeline of core/pipeline.py in one process."""
 from __future__ import annotations
 
-import os
-
 from qgis.core import (
     QgsProcessingException,
     QgsProcessingParameterBoolean,
@@ -17,6 +15,7 @@ from qgis.core import (
 from . import common
 from .build_models import write_model_outputs
 from .layers import style_model_outputs
+from .segment_roof_shapes import model_problem
 from ..qgis_compat import FILE_BEHAVIOR_FILE, PARAMETER_ADVANCED
 
 SMOOTH = "SMOOTH"
@@ -67,42 +66,40 @@ class ReconstructBuildingsAlgorithm(common.RoofReconAlgorithm):
         self.addParameter(QgsProcessingParameterFileDestination(
             OBJ, self.tr("OBJ file"), "Wavefront OBJ (*.obj)", optional=True, createByDefault=False))
 
-    def processAlgorithm(self, parameters, context, feedback):
+    REQUIRES = ("CSF", "torch")
+
+    def check_inputs(self, parameters, context):
+        return model_problem(self.parameterAsFile(parameters, MODEL, context))
+
+    def process(self, parameters, context, feedback):
         from ..core.pipeline import PipelineConfig, reconstruct_buildings
         from ..core.roof_shape import load_roof_shape_model
 
-        cloud = common.read_points(self, parameters, context)
+        cloud = common.read_points(self, parameters, context, feedback=feedback)
         mask = common.read_raster_parameter(self, parameters, context, common.MASK)
         if mask is not None:
-            common.check_same_crs(self, cloud, mask, self.tr("building mask"))
-        with common.core_errors():
-            model = load_roof_shape_model(self.parameterAsFile(parameters, MODEL, context) or None)
+            common.check_raster(self, cloud, mask, self.tr("building mask"), feedback)
+            common.check_mask_selects(self, cloud, mask)
+        model = load_roof_shape_model(self.parameterAsFile(parameters, MODEL, context) or None)
         config = PipelineConfig(seed=self.parameterAsInt(parameters, common.SEED, context),
                                 smooth=self.parameterAsBoolean(parameters, SMOOTH, context),
                                 roof_shape_model=model, views=self.parameterAsInt(parameters, common.VIEWS, context),
                                 threads=common.cpu_threads(),
                                 workers=self.parameterAsInt(parameters, WORKERS, context) or common.cpu_threads())
-        # One process, in memory: the stages hand their arrays on, and each output is written once, at the end.
-        with common.core_errors():
-            state = reconstruct_buildings(cloud, mask, config, common.core_progress(feedback).part(0.0, 0.95))
+        # One process, in memory: the stages hand their arrays on, and each output is written once, at
+        # the end, all or nothing (common.RoofReconAlgorithm).
+        state = reconstruct_buildings(cloud, mask, config, common.core_progress(feedback).part(0.0, 0.95))
         if not state.models:
-            raise QgsProcessingException(self.tr("No building found: {} of {} points are building points").format(
-                len(state.building_points), len(cloud)))
-        written = []
-        try:
-            results = {common.OUTPUT_DTM: common.write_raster_output(
-                state.dtm, self.parameterAsOutputLayer(parameters, common.OUTPUT_DTM, context))}
-            written.append(results[common.OUTPUT_DTM])
-            results[common.OUTPUT_POINTS] = common.write_points(
-                state.cloud, self.parameterAsFileOutput(parameters, common.OUTPUT_POINTS, context))
-            written.append(results[common.OUTPUT_POINTS])
-            results.update(write_model_outputs(self, parameters, context, feedback, state.faces, state.models,
-                                               state.primitives, state.cloud.crs_wkt))
-        except Exception:
-            for path in written:   # all or nothing: no DTM or points left beside a failed model output
-                if os.path.isfile(path):
-                    os.remove(path)
-            raise
+            raise QgsProcessingException(self.tr(
+                "No building found: {} of {} points are building points (above the DTM{})").format(
+                len(state.building_points), len(cloud), self.tr(" and in the mask") if mask is not None else ""))
+        results = {
+            common.OUTPUT_DTM: common.write_raster_output(
+                state.dtm, self.parameterAsOutputLayer(parameters, common.OUTPUT_DTM, context), self.outputs),
+            common.OUTPUT_POINTS: common.write_points(
+                state.cloud, self.parameterAsFileOutput(parameters, common.OUTPUT_POINTS, context), self.outputs)}
+        results.update(write_model_outputs(self, parameters, context, feedback, state.faces, state.models,
+                                           state.primitives, state.cloud.crs_wkt))
         style_model_outputs(context, results)
         return results
 

@@ -31,6 +31,18 @@ def import_roof_shape():
     return roof_shape
 
 
+def model_problem(path) -> "str | None":
+    """Why a MODEL file cannot be used, or None: checked before any work (process reads it again, cheaply)."""
+    if not path:
+        return None
+    try:
+        with common.core_errors():
+            import_roof_shape().load_roof_shape_model(path)
+    except QgsProcessingException as exc:
+        return f"{MODEL}: {exc}"
+    return None
+
+
 def majority_shapes(cluster_id: np.ndarray, shape: np.ndarray) -> dict:
     """cluster id -> (majority shape code, its share of the cluster's labelled points)."""
     ok = (cluster_id >= 0) & (shape != SHAPE_NONE)
@@ -46,6 +58,7 @@ def majority_shapes(cluster_id: np.ndarray, shape: np.ndarray) -> dict:
 
 class SegmentRoofShapesAlgorithm(common.RoofReconAlgorithm):
     NAME = "segmentroofshapes"
+    REQUIRES = ("torch",)
     DISPLAY_NAME = "Segment roof shapes"
     GROUP = "Roof shape"
     GROUP_ID = "roofshape"
@@ -76,12 +89,18 @@ class SegmentRoofShapesAlgorithm(common.RoofReconAlgorithm):
             OUTPUT_FOOTPRINTS, self.tr("Footprints with roof shapes"), optional=True,
             createByDefault=False))
 
-    def processAlgorithm(self, parameters, context, feedback):
+    def check_inputs(self, parameters, context):
+        return model_problem(self.parameterAsFile(parameters, MODEL, context))
+
+    def process(self, parameters, context, feedback):
         roof_shape = import_roof_shape()
-        cloud = common.read_points(self, parameters, context, require_crs=False)
+        cloud = common.read_points(self, parameters, context, require_crs=False, feedback=feedback)
         if CLUSTER_ID not in cloud.extra:
             raise QgsProcessingException(self.tr(
                 "The points have no cluster_id dimension: run 'Extract building points' first"))
+        if not np.any(cloud.extra[CLUSTER_ID] >= 0):
+            feedback.pushWarning(self.tr("No building points: all {} points have cluster_id -1; every point "
+                                         "gets roof_shape 255").format(len(cloud)))
         model_path = self.parameterAsFile(parameters, MODEL, context) or None
         with common.core_errors():
             model = roof_shape.load_roof_shape_model(model_path)
@@ -95,7 +114,8 @@ class SegmentRoofShapesAlgorithm(common.RoofReconAlgorithm):
         counts = np.bincount(shape[labelled], minlength=len(ROOF_SHAPES))
         feedback.pushInfo(self.tr("Labelled points: ") + ", ".join(
             f"{name} {int(n)}" for name, n in zip(ROOF_SHAPES, counts)))
-        out = common.write_points(cloud, self.parameterAsFileOutput(parameters, common.OUTPUT_POINTS, context))
+        out = common.write_points(cloud, self.parameterAsFileOutput(parameters, common.OUTPUT_POINTS, context),
+                                  self.outputs)
         results = {common.OUTPUT_POINTS: out}
         source = self.parameterAsSource(parameters, common.FOOTPRINTS, context)
         if source is not None and parameters.get(OUTPUT_FOOTPRINTS) is not None:

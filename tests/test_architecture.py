@@ -9,6 +9,7 @@ import pytest
 
 CORE = Path(__file__).resolve().parents[1] / "core"
 STAGES = ("preparation", "roof_shape", "primitives", "models", "evaluation")
+DRIVERS = ("pipeline.py", "tiles.py")   # above the stages: they chain them
 
 
 def _imported_modules(path: Path, source: str = None):
@@ -45,7 +46,7 @@ def test_no_stage_imports_a_later_stage(path):
     own = _stage_of(".".join(["core", *path.relative_to(CORE).with_suffix("").parts]))
     if own is None:
         # shared modules at the top of core (and io, synthetic) are not stages; the top ones import no stage
-        if path.parent == CORE:
+        if path.parent == CORE and path.name not in DRIVERS:
             assert not [m for m in _imported_modules(path) if _stage_of(m)], f"{path.name} imports a stage"
         return
     later = {s for s in STAGES[STAGES.index(own) + 1:]}

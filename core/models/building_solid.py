@@ -16,6 +16,7 @@ import numpy as np
 from ..alpha_shape import unique_rows
 from ..errors import RoofReconError
 from .plan_partition import PlanPartition, add_vertices_on_edges, densify_edges, next_in_ring, split_at
+from .shell_check import WELD_M, conform_rings
 from .triangulation import points_in_rings, signed_area, triangulate_polygon
 
 ROOF, WALL, GROUND = "RoofSurface", "WallSurface", "GroundSurface"
@@ -233,7 +234,7 @@ def partition_solid(part: PlanPartition, heights: Sequence[HeightFunction], grou
     if len(part.rings) == 1 and not curved:
         prism = _prism(part, heights[0], ground_z, min_wall_m, z_merge_m)
         if prism is not None:
-            return prism
+            return watertight(*prism)
     if curved:
         part = densify_edges(part, mesh_spacing_m, curved)
     # Beside a curved roof the pieces of a split edge may cross again: split until none does.
@@ -265,7 +266,25 @@ def partition_solid(part: PlanPartition, heights: Sequence[HeightFunction], grou
         surfaces += roof
         owner += [f] * len(roof)
     floors = _floors(part, ground_z)
-    return surfaces + walls + floors, owner + [-1] * (len(walls) + len(floors))
+    return watertight(surfaces + walls + floors, owner + [-1] * (len(walls) + len(floors)))
+
+
+def watertight(surfaces: Sequence[Surface], owner: Sequence[int],
+               tolerance_m: float = WELD_M) -> Tuple[List[Surface], List[int]]:
+    """The surfaces with every edge cut where a vertex of another surface lies on it (within
+    tolerance_m), so that each edge is shared by exactly two surfaces as the strict closed-shell
+    check of mesh tools wants (shell_check.shell_check); a surface narrower than tolerance_m
+    (beside a plan edge shorter than that) is dropped with its owner entry, and its holes likewise."""
+    rings = [r for s in surfaces for r in [s.ring] + list(s.holes)]
+    fixed = conform_rings(rings, tolerance_m)
+    out, out_owner, k = [], [], 0
+    for s, o in zip(surfaces, owner):
+        ring, holes = fixed[k], fixed[k + 1:k + 1 + len(s.holes)]
+        k += 1 + len(s.holes)
+        if len(ring) >= 3:
+            out.append(Surface(s.semantic, ring, [h for h in holes if len(h) >= 3]))
+            out_owner.append(o)
+    return out, out_owner
 
 
 def _floors(part: PlanPartition, ground_z: float) -> List[Surface]:
@@ -418,7 +437,8 @@ def surface_triangles(surface: Surface) -> np.ndarray:
     keep = [c for c in range(3) if c != axis]
     perm = keep + [axis]
     rings = [surface.ring[:, perm]] + [h[:, perm] for h in surface.holes]
-    pts, tris = triangulate_polygon(rings[0], rings[1:], conforming=True)
+    # No point added on the boundary: the neighbouring surfaces' triangles share these edges.
+    pts, tris = triangulate_polygon(rings[0], rings[1:], conforming=False)
     inv = np.argsort(perm)
     tri = pts[tris][:, :, inv]
     tn = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])

@@ -14,6 +14,8 @@ Prints Markdown tables and writes bench_output/bench_models.json. Modes:
   points can get much closer to the outlines than that), and the model-to-point RMSE without the
   points under higher ones (median_model_rmse_top_surface_m: lidar sees roofs under eaves and at the
   foot of walls, which no 2.5D roof can fit together with the roof above).
+lod22_watertight (_obj): LoD2.2 solids passing the strict closed-shell check (core/models/shell_check.py)
+as surfaces (GeoPackage, CityJSON) and as the OBJ's triangles, out of lod22_solids.
 RANSAC runs with the thresholds "Fit roof primitives" uses by default: tightened for clouds whose
 measured roof noise is below the satellite level (core/primitives/noise_level.py; roof_noise_m in the table).
 """
@@ -37,6 +39,7 @@ if not os.path.exists(os.path.join(REPO, ".build", "plugins", "roofrecon")):
 
 from roofrecon.core.models.building_model import build_building_models, solid_is_closed  # noqa: E402
 from roofrecon.core.models.building_solid import solid_problems  # noqa: E402
+from roofrecon.core.models.shell_check import shell_check  # noqa: E402
 from roofrecon.core.preparation.smoothing import median_filter_heights, moving_least_squares  # noqa: E402
 from roofrecon.core.primitives.types import RoofPrimitive, plane_slope_azimuth  # noqa: E402
 from roofrecon.core.primitives.parameters import RansacParameters  # noqa: E402
@@ -122,6 +125,18 @@ def top_surface_fit(faces, prims, xyz, cid, pid) -> dict:
             "median_model_rmse_top_surface_m": float(np.median(rmse)) if rmse else None}
 
 
+def watertight_counts(models) -> dict:
+    """LoD2.2 solids, and how many pass the strict closed-shell check of mesh tools (vertices welded
+    at 1 mm, every edge in exactly two faces, once each way) as the surfaces the GeoPackage and
+    CityJSON store, and as the OBJ's triangles."""
+    from roofrecon.core.models.building_model import model_triangles
+
+    lod22 = [m for m in models if "2.2" in m.surfaces]
+    return {"lod22_solids": len(lod22),
+            "lod22_watertight": sum(shell_check(m.surfaces["2.2"]).closed for m in lod22),
+            "lod22_watertight_obj": sum(shell_check(model_triangles(m, "2.2")).closed for m in lod22)}
+
+
 def score(faces, models, prims, truth_footprints, seconds, points=None) -> dict:
     fit = face_fit(faces, prims, *points) if points is not None else []
     closed = [solid_is_closed(m.surfaces[m.lod]) for m in models if m.lod]
@@ -140,7 +155,7 @@ def score(faces, models, prims, truth_footprints, seconds, points=None) -> dict:
             "median_model_rmse_m": float(np.median(rmse)) if rmse else None,
             "median_footprint_iou": float(np.median(ious)) if ious else None,
             "footprint_iou_ge_085_share": float(np.mean(np.array(ious) >= 0.85)) if ious else None,
-            "seconds": seconds}
+            **watertight_counts(models), "seconds": seconds}
 
 
 def truth_primitives(scene):
@@ -316,7 +331,8 @@ def main():
     ap.add_argument("--only", choices=("synthetic", "lidar"), default=None)
     args = ap.parse_args()
     rows = (synthetic(args) if args.only != "lidar" else []) + (lidar(args) if args.only != "synthetic" else [])
-    keys = ["buildings", "ok", "fallback", "failed", "closed_share", "closed_share_all_lods", "valid_share", "faces",
+    keys = ["buildings", "ok", "fallback", "failed", "closed_share", "closed_share_all_lods", "valid_share",
+            "lod22_solids", "lod22_watertight", "lod22_watertight_obj", "faces",
             "face_within_primitive_rmse_share", "face_within_primitive_rmse_share_top_surface", "median_face_rmse_m", "median_model_rmse_m", "median_model_rmse_top_surface_m",
             "median_footprint_iou", "footprint_iou_ge_085_share", "scene_footprint_iou", "outline_covered_share",
             "model_beyond_outline_share", "class6_points_footprint_iou", "dsm_rmse_m",

@@ -34,13 +34,15 @@ class ShellCheck:
 
     @property
     def closed(self) -> bool:
-        return not (self.open_edges or self.non_manifold_edges or self.misoriented_edges or self.degenerate_rings)
+        return self.edges > 0 and not (self.open_edges or self.non_manifold_edges or self.misoriented_edges
+                                       or self.degenerate_rings)
 
     def problems(self) -> List[str]:
         names = (("open_edges", "open edges"), ("t_junctions", "T-junctions"),
                  ("non_manifold_edges", "non-manifold edges"), ("misoriented_edges", "misoriented edges"),
                  ("degenerate_rings", "degenerate rings"))
-        return [f"{getattr(self, k)} {text}" for k, text in names if getattr(self, k)]
+        return [f"{getattr(self, k)} {text}" for k, text in names if getattr(self, k)] or \
+            ([] if self.edges else ["no faces"])
 
 
 def _rings_of(faces) -> List[np.ndarray]:

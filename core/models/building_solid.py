@@ -16,7 +16,7 @@ import numpy as np
 from ..alpha_shape import unique_rows
 from ..errors import RoofReconError
 from .plan_partition import PlanPartition, add_vertices_on_edges, densify_edges, next_in_ring, split_at
-from .shell_check import WELD_M, conform_rings
+from .shell_check import WELD_M, conform_rings, shell_check
 from .triangulation import points_in_rings, signed_area, triangulate_polygon
 
 ROOF, WALL, GROUND = "RoofSurface", "WallSurface", "GroundSurface"
@@ -382,24 +382,9 @@ def _pair_keys(pairs: np.ndarray, n: int) -> np.ndarray:
 
 
 def solid_is_closed(surfaces: Sequence[Surface]) -> bool:
-    """Every edge shared by exactly two surfaces, used once in each direction."""
-    if not surfaces:
-        return False
-    rings, ids = _weld(surfaces)
-    n = int(ids.max()) + 1
-    lengths = np.array([len(r) for r in rings])
-    ring_of = np.repeat(np.arange(len(rings)), lengths)
-    if np.any(np.bincount(np.unique(ring_of * n + ids) // n, minlength=len(rings)) < 3):
-        return False  # a ring with fewer than 3 distinct vertices
-    pairs = np.stack([ids, ids[next_in_ring(lengths)]], axis=1)
-    pairs = pairs[pairs[:, 0] != pairs[:, 1]]
-    fwd, counts = np.unique(_pair_keys(pairs, n), return_counts=True)
-    if np.any(counts != 1):
-        return False
-    back = (fwd % n) * n + fwd // n
-    # (fwd is sorted: each reversed edge is looked up by bisection, not by np.isin's sorting)
-    at = np.minimum(np.searchsorted(fwd, back), len(fwd) - 1)
-    return bool(np.all(fwd[at] == back))
+    """Closed as mesh tools test it (shell_check): vertices welded at 1 mm, every edge shared by
+    exactly two surfaces, once in each direction."""
+    return shell_check(surfaces).closed
 
 
 def newell_normal(ring: np.ndarray) -> np.ndarray:

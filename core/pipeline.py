@@ -57,6 +57,7 @@ class PipelineConfig:
     location_seeds: bool = False              # seed each building's RANSAC by where it is, not its cluster id
     mask_align_m: float = 3.0                 # largest shift that moves the mask onto the points (0: off)
     ground_tiles_m: Optional[Tuple[float, float]] = None   # (core, margin) of cloth tiles anchored to the core's multiples
+    roughness_split_m: Optional[float] = None # roof/foliage roughness split (None: each test's own, from the cloud)
 
 
 @dataclass
@@ -102,7 +103,8 @@ def ground_and_dtm(state: PipelineState, config: PipelineConfig, progress: Progr
 def building_clusters(state: PipelineState, config: PipelineConfig, progress: Progress) -> None:
     """Stage 3 (before smoothing, which needs the buildings): points in the mask and above the DTM,
     Euclidean clusters (cluster_id)."""
-    found = extract_building_points(state.cloud, state.dtm, state.mask, align_m=config.mask_align_m, progress=progress)
+    found = extract_building_points(state.cloud, state.dtm, state.mask, align_m=config.mask_align_m, progress=progress,
+                                    roughness_split_m=config.roughness_split_m)
     state.extraction = found
     cloud = state.cloud
     cloud.classification = reclassified(cloud.classification, found.selected, CLASS_BUILDING)

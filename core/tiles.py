@@ -28,10 +28,7 @@ from .progress import NO_PROGRESS, Progress
 from .raster import Raster
 
 BUFFER_M = 50.0              # neighbours' points read around a tile: more than half the widest building
-ALIGN_SAMPLE_TILES = 4       # tiles (nearest the mosaic's centre) whose points register the mask once for all
-ALIGN_SAMPLE_SHARE = 8       # one point in this many (chosen by its coordinates) registers the mask
-TERRAIN_CELL_M = 5.0         # lowest point per cell, then opened over TERRAIN_WINDOW_M: the terrain
-TERRAIN_WINDOW_M = 60.0      # under buildings narrower than this, for the mask's registration only
+MOSAIC_SAMPLE_TILES = 4      # tiles (nearest the mosaic's centre) whose points give the mosaic's constants
 # Cloth tiles anchored to a global grid: a tile's ground is computed from every point of each cloth
 # tile its buffer touches (core and margin, and GROUND_READ_EXTRA_M more for the low-outlier window),
 # so it is the ground an uncut run gives.
@@ -163,44 +160,35 @@ def mask_window(path: Optional[str], area: Bounds) -> Optional[Raster]:
         raise RoofReconError(f"Cannot read the building mask {path}: {exc}") from exc
 
 
-def sample_points(xyz: np.ndarray, share: int) -> np.ndarray:
-    """Indices of about one point in `share`, chosen by its millimetre coordinates: the same points
-    whichever files they were read from."""
-    mm = np.round(xyz * 1000.0).astype(np.int64)
-    key = (mm[:, 0] * 73856093) ^ (mm[:, 1] * 19349663) ^ (mm[:, 2] * 83492791)
-    return np.flatnonzero(key % share == 0)
+@dataclass(frozen=True)
+class MosaicConstants:
+    """What a single cloud's pipeline estimates from the cloud itself, estimated once for a mosaic:
+    per tile it would differ from tile to tile, and so would the buildings along the cuts."""
+    mask_shift_m: Tuple[float, float] = (0.0, 0.0)
+    roughness_split_m: Optional[float] = None
 
 
-def mosaic_mask_shift(tiles: Sequence[Tile], mask_path: str, crs_wkt: Optional[str], align_m: float,
-                      min_height_m: float = 2.0) -> Tuple[float, float]:
-    """The shift that moves the mask onto the points, found once for the whole mosaic (per tile it
-    would differ from tile to tile, and so would the buildings along the cuts): on a sample of the
-    tiles nearest the mosaic's centre, with points above a morphological terrain as the high ones."""
-    from scipy import ndimage
-
+def mosaic_constants(tiles: Sequence[Tile], mask_path: Optional[str], crs_wkt: Optional[str],
+                     align_m: float = 3.0, min_height_m: float = 2.0) -> MosaicConstants:
+    """The mask's shift onto the points and the roof/foliage roughness split, measured as extraction
+    measures them on one cloud, on the tiles nearest the mosaic's centre."""
+    from .preparation.building_points import auto_roughness_limit_m, roughness_and_green
     from .preparation.mask_refinement import mask_offset_m
 
     bounds = np.array([t.bounds for t in tiles])
     centre = np.array([bounds[:, 0].min() + bounds[:, 2].max(), bounds[:, 1].min() + bounds[:, 3].max()]) / 2
     mid = np.column_stack([(bounds[:, 0] + bounds[:, 2]) / 2, (bounds[:, 1] + bounds[:, 3]) / 2])
-    chosen = [tiles[k] for k in np.argsort(np.hypot(*(mid - centre).T), kind="stable")[:ALIGN_SAMPLE_TILES]]
-    xyz = np.concatenate([c.xyz[sample_points(c.xyz, ALIGN_SAMPLE_SHARE)]
-                          for c in (read_point_cloud(t.path, crs_wkt=crs_wkt) for t in chosen)])
-    origin = np.floor(xyz[:, :2].min(axis=0) / TERRAIN_CELL_M) * TERRAIN_CELL_M
-    cell = ((xyz[:, :2] - origin) // TERRAIN_CELL_M).astype(np.int64)
-    shape = cell.max(axis=0) + 1
-    low = np.full((shape[1], shape[0]), np.inf)
-    np.minimum.at(low, (cell[:, 1], cell[:, 0]), xyz[:, 2])
-    low[~np.isfinite(low)] = np.nanmax(np.where(np.isfinite(low), low, np.nan))
-    window = int(np.ceil(TERRAIN_WINDOW_M / TERRAIN_CELL_M))
-    terrain = ndimage.grey_opening(low, size=(window, window))
-    high = xyz[:, 2] - terrain[cell[:, 1], cell[:, 0]] >= min_height_m
-    area = (bounds[:, 0].min() - align_m, bounds[:, 1].min() - align_m, bounds[:, 2].max() + align_m,
-            bounds[:, 3].max() + align_m)
-    sample_area = (xyz[:, 0].min(), xyz[:, 1].min(), xyz[:, 0].max(), xyz[:, 1].max())
-    mask = mask_window(mask_path, tuple(max(a, b) if k < 2 else min(a, b)
-                                        for k, (a, b) in enumerate(zip(area, buffered(sample_area, align_m)))))
-    return mask_offset_m(mask, xyz[:, :2], high, align_m)
+    chosen = [tiles[k] for k in np.argsort(np.hypot(*(mid - centre).T), kind="stable")[:MOSAIC_SAMPLE_TILES]]
+    cloud = points_in(chosen, (-np.inf, -np.inf, np.inf, np.inf), crs_wkt)
+    # heights above the DTM of these tiles, as extraction measures them
+    state = run_stages(PipelineState(cloud), PipelineConfig(ground_tiles_m=GROUND_TILES_M), STAGES[:1])
+    high = cloud.xyz[:, 2] - state.dtm.sample(cloud.xyz[:, :2]) >= min_height_m
+    split = auto_roughness_limit_m(roughness_and_green(cloud.subset(np.flatnonzero(high)))[0])
+    shift = (0.0, 0.0)
+    if mask_path and align_m > 0:
+        lo, hi = cloud.xyz[:, :2].min(axis=0) - align_m, cloud.xyz[:, :2].max(axis=0) + align_m
+        shift = mask_offset_m(mask_window(mask_path, (lo[0], lo[1], hi[0], hi[1])), cloud.xyz[:, :2], high, align_m)
+    return MosaicConstants(tuple(float(v) for v in shift), float(split))
 
 
 @dataclass(frozen=True)
@@ -212,7 +200,7 @@ class TileJob:
     buffer_m: float = BUFFER_M
     crs_wkt: Optional[str] = None    # for tiles whose header has none
     config: PipelineConfig = PipelineConfig()
-    mask_shift_m: Tuple[float, float] = (0.0, 0.0)   # mosaic_mask_shift's, applied to every tile
+    mosaic: MosaicConstants = MosaicConstants()
 
     @property
     def tile(self) -> Tile:
@@ -232,8 +220,28 @@ class TileJob:
         config = {k: (v if isinstance(v, (int, float, str, bool, type(None))) else repr(v))
                   for k, v in asdict(replace(self.config, footprints=None)).items()}
         text = json.dumps([files, self.buffer_m, self.crs_wkt, config, [t.bounds for t in self.tiles],
-                           list(self.mask_shift_m)], sort_keys=True)
+                           asdict(self.mosaic)], sort_keys=True)
         return hashlib.sha256(text.encode()).hexdigest()
+
+
+def tile_state(job: TileJob, stages=STAGES) -> PipelineState:
+    """The pipeline on the job's tile and its buffer: one process (the tiles are the parallel work);
+    buildings seeded by where they are; the mask registered once for the mosaic; ground on cloth
+    tiles anchored to a global grid, from every point of each cloth tile the buffer touches."""
+    area = buffered(job.tile.bounds, job.buffer_m)
+    config = replace(job.config, workers=1, location_seeds=True, mask_align_m=0.0, ground_tiles_m=GROUND_TILES_M,
+                     roughness_split_m=job.mosaic.roughness_split_m)
+    wide = ground_area(area)
+    mask = mask_window(job.mask_path, wide)
+    if mask is not None:
+        mask = shifted(mask, *job.mosaic.mask_shift_m)
+    state = PipelineState(points_in(job.tiles, wide, job.crs_wkt), mask)
+    run_stages(state, config, stages[:1])
+    x, y = state.cloud.xyz[:, 0], state.cloud.xyz[:, 1]
+    keep = np.flatnonzero((x >= area[0]) & (x <= area[2]) & (y >= area[1]) & (y <= area[3]))
+    state.cloud, state.ground = state.cloud.subset(keep), state.ground[keep]
+    state.n_input = len(keep)
+    return run_stages(state, config, stages[1:])
 
 
 def reconstruct_tile(job: TileJob) -> Dict[str, object]:
@@ -247,23 +255,8 @@ def reconstruct_tile(job: TileJob) -> Dict[str, object]:
     if read_tile_models(job.result_path, key) is not None:
         return dict(summary, status="kept", **read_tile_models(job.result_path, key)[2])
     try:
-        area = buffered(job.tile.bounds, job.buffer_m)
-        # one process per tile (the tiles are the parallel work); buildings seeded by where they are;
-        # the mask registered once for the mosaic; ground on cloth tiles anchored to a global grid
-        config = replace(job.config, workers=1, location_seeds=True, mask_align_m=0.0, ground_tiles_m=GROUND_TILES_M)
-        wide = ground_area(area)
-        mask = mask_window(job.mask_path, wide)
-        if mask is not None:
-            mask = shifted(mask, *job.mask_shift_m)
-        state = PipelineState(points_in(job.tiles, wide, job.crs_wkt), mask)
-        run_stages(state, config, STAGES[:1])
-        # the rest on the tile and its buffer only
-        x, y = state.cloud.xyz[:, 0], state.cloud.xyz[:, 1]
-        keep = np.flatnonzero((x >= area[0]) & (x <= area[2]) & (y >= area[1]) & (y <= area[3]))
-        state.cloud, state.ground = state.cloud.subset(keep), state.ground[keep]
-        state.n_input = len(keep)
-        summary["points"] = int(len(keep))
-        run_stages(state, config, STAGES[1:])
+        state = tile_state(job)
+        summary["points"] = int(state.n_input)
         models, faces = owned_buildings(state, job)
         summary.update(buildings=len(models), seconds=round(time.perf_counter() - t0, 2))
         write_tile_models(job.result_path, key, models, faces, {"buildings": len(models), "points": summary["points"],

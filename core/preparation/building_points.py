@@ -148,7 +148,7 @@ def euclidean_clusters(xyz: np.ndarray, tolerance_m: float = 2.0, min_points: in
 def grow_beyond_mask(cloud: PointCloud, height: np.ndarray, cluster_id: np.ndarray, min_height_m: float = 2.0,
                      step_m: float = 1.0, max_m: float = 2.0, max_roughness_m: Optional[float] = None,
                      min_excess_green: float = 0.15, max_drop_m: Optional[float] = EDGE_MAX_DROP_M,
-                     surface: Optional[tuple] = None) -> np.ndarray:
+                     surface: Optional[tuple] = None, roughness_split_m: Optional[float] = None) -> np.ndarray:
     """cluster_id with the building points a shifted or eroded mask missed: points at least
     min_height_m above the DTM (`height`), smooth (with RGB the limit is OTHER_LIMIT_FACTOR looser)
     and not green (see derive_building_mask), and no more than max_drop_m below the roof beside them
@@ -172,7 +172,7 @@ def grow_beyond_mask(cloud: PointCloud, height: np.ndarray, cluster_id: np.ndarr
     # among these points alone): the limit comes from the roofs and the edges beside them.
     pool = np.concatenate([clustered, near])
     roughness, green = surface_at(cloud, pool, surface)
-    limit = auto_roughness_limit_m(roughness) if max_roughness_m is None else max_roughness_m
+    limit = roughness_split(roughness, roughness_split_m) if max_roughness_m is None else max_roughness_m
     if cloud.rgb is not None and max_roughness_m is None:
         limit *= OTHER_LIMIT_FACTOR  # colour keeps trees out surer than roughness (as in derive_building_mask)
     ok = (roughness[len(clustered):] <= limit) & (green[len(clustered):] <= min_excess_green)
@@ -224,6 +224,12 @@ def high_points_surface(cloud: PointCloud, high: np.ndarray) -> tuple:
     return roughness, green
 
 
+def roughness_split(roughness: np.ndarray, fixed_m: Optional[float] = None) -> float:
+    """The roughness between roofs and foliage: `fixed_m` when given (the tiles of a mosaic share one,
+    so that a building does not change with the tile it is seen from), else this cloud's own."""
+    return auto_roughness_limit_m(roughness) if fixed_m is None else float(fixed_m)
+
+
 def auto_roughness_limit_m(roughness: np.ndarray) -> float:
     """Roughness between the cloud's roof and foliage modes (Otsu's threshold on the points above
     the mask height), within ROUGHNESS_LIMIT_M."""
@@ -245,7 +251,8 @@ def derive_building_mask(cloud: PointCloud, dtm: Raster, cell_size_m: float = 0.
                          mask_height_m: float = 2.0, seed_height_m: float = 4.0,
                          min_area_m2: float = 20.0, min_width_m: float = 2.0,
                          max_roughness_m: Optional[float] = None, min_excess_green: float = 0.15,
-                         progress: Progress = NO_PROGRESS, surface: Optional[tuple] = None) -> Raster:
+                         progress: Progress = NO_PROGRESS, surface: Optional[tuple] = None,
+                         roughness_split_m: Optional[float] = None) -> Raster:
     """Uint8 building mask (1 building, 0 not) from height above the DTM, roughness and colour:
     cells mostly covered by points mask_height_m above the DTM whose mean roughness (over 3 x 3
     cells) stays below max_roughness_m (None: from the cloud, see auto_roughness_limit_m; with RGB
@@ -266,7 +273,7 @@ def derive_building_mask(cloud: PointCloud, dtm: Raster, cell_size_m: float = 0.
         return out
     roughness, green = surface_at(cloud, above, surface)
     if max_roughness_m is None:
-        max_roughness_m = auto_roughness_limit_m(roughness)
+        max_roughness_m = roughness_split(roughness, roughness_split_m)
     progress.update(0.7)
     cells = shape[0] * shape[1]
     row, col, _ = out.cell_index(xyz[:, :2])

@@ -36,9 +36,11 @@ def extract_building_points(cloud: PointCloud, dtm: Raster, mask: Optional[Raste
                             min_height_m: float = 2.0, tolerance_m: float = 2.0, min_points: int = 100,
                             max_points: int = 600_000, seed_height_m: float = 4.0, mask_cell_m: float = 0.5,
                             grow_m: float = 2.0, align_m: float = 3.0, add_missed: bool = True,
-                            drop_crowns: bool = True, progress: Progress = NO_PROGRESS) -> BuildingExtraction:
+                            drop_crowns: bool = True, progress: Progress = NO_PROGRESS,
+                            roughness_split_m: Optional[float] = None) -> BuildingExtraction:
     """Building points and clusters (see the module's doc); the CRS of the rasters is checked by
-    building_points against cloud.crs_wkt."""
+    building_points against cloud.crs_wkt. `roughness_split_m`: the roof/foliage roughness split of
+    every test here (None: each test's own, from this cloud)."""
     height = height_above_dtm(cloud.xyz, dtm)  # once, for the mask fit, the selection and the growth
     given = mask is not None
     with np.errstate(invalid="ignore"):
@@ -47,7 +49,7 @@ def extract_building_points(cloud: PointCloud, dtm: Raster, mask: Optional[Raste
 
     def derive(part):
         return derive_building_mask(cloud, dtm, mask_cell_m, min_height_m, seed_height_m, progress=part,
-                                    surface=surface)
+                                    surface=surface, roughness_split_m=roughness_split_m)
 
     derived = None
     shift = (0.0, 0.0)
@@ -61,7 +63,7 @@ def extract_building_points(cloud: PointCloud, dtm: Raster, mask: Optional[Raste
     added = 0
     if given and add_missed and selected.any():
         extra = missed_buildings(cloud, height, selected, derive(progress.part(0.0, 0.4)), min_height_m,
-                                 surface=surface)
+                                 surface=surface, roughness_split_m=roughness_split_m)
         added = int(np.count_nonzero(extra & ~selected))
         selected |= extra
     index = np.flatnonzero(selected)
@@ -70,7 +72,7 @@ def extract_building_points(cloud: PointCloud, dtm: Raster, mask: Optional[Raste
                                     progress.part(0.4, 0.85))
     crowns = 0
     if given and drop_crowns:
-        crown = crowns_on_buildings(cloud, ids, surface=surface)
+        crown = crowns_on_buildings(cloud, ids, surface=surface, roughness_split_m=roughness_split_m)
         crowns = int(np.count_nonzero(crown))
         ids[crown] = -1
         selected &= ~crown
@@ -79,7 +81,8 @@ def extract_building_points(cloud: PointCloud, dtm: Raster, mask: Optional[Raste
     grown = 0
     if grow_m > 0 and (ids >= 0).any():
         before = int(np.count_nonzero(ids >= 0))
-        ids = grow_beyond_mask(cloud, height, ids, min_height_m, max_m=grow_m, surface=surface)
+        ids = grow_beyond_mask(cloud, height, ids, min_height_m, max_m=grow_m, surface=surface,
+                               roughness_split_m=roughness_split_m)
         grown = int(np.count_nonzero(ids >= 0)) - before
     return BuildingExtraction(selected | (ids >= 0), ids, derived, (float(shift[0]), float(shift[1])),
                               added, crowns, grown)

@@ -15,7 +15,7 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
-from .building_points import GREEN_LIMIT_FACTOR, OTHER_LIMIT_FACTOR, auto_roughness_limit_m, surface_at
+from .building_points import GREEN_LIMIT_FACTOR, OTHER_LIMIT_FACTOR, roughness_split, surface_at
 from ..point_cloud import PointCloud
 from ..raster import Raster
 
@@ -79,7 +79,7 @@ def shifted(raster: Raster, dx_m: float, dy_m: float) -> Raster:
 
 def missed_buildings(cloud: PointCloud, height: np.ndarray, selected: np.ndarray, derived: Raster,
                      min_height_m: float = 2.0, clearance_m: float = 2.0, min_area_m2: float = 20.0,
-                     surface: Optional[tuple] = None) -> np.ndarray:
+                     surface: Optional[tuple] = None, roughness_split_m: Optional[float] = None) -> np.ndarray:
     """Bool (N,): points of the buildings a mask missed: regions of the mask derived from the points
     (derive_building_mask) that come no closer than clearance_m to the selected points (closer, they
     are the edge of a mapped building: growth's job) and pass whole-region tests: at least
@@ -106,7 +106,7 @@ def missed_buildings(cloud: PointCloud, height: np.ndarray, selected: np.ndarray
     # Roughness over the mapped buildings and the candidates: the limit comes from this cloud's roofs.
     pool = np.concatenate([np.flatnonzero(selected), candidates])
     roughness, green = surface_at(cloud, pool, surface)
-    limit = auto_roughness_limit_m(roughness)
+    limit = roughness_split(roughness, roughness_split_m)
     roughness, green = roughness[-len(candidates):], green[-len(candidates):] > GREEN_MIN_EXCESS
     order = np.argsort(region[candidates], kind="stable")
     starts = np.flatnonzero(np.r_[True, np.diff(region[candidates][order]) != 0])
@@ -122,7 +122,8 @@ def missed_buildings(cloud: PointCloud, height: np.ndarray, selected: np.ndarray
 
 
 def crowns_on_buildings(cloud: PointCloud, cluster_id: np.ndarray, link_m: float = 1.0,
-                        min_area_m2: float = CROWN_MIN_AREA_M2, surface: Optional[tuple] = None) -> np.ndarray:
+                        min_area_m2: float = CROWN_MIN_AREA_M2, surface: Optional[tuple] = None,
+                        roughness_split_m: Optional[float] = None) -> np.ndarray:
     """Bool (N,): points of tree crowns over or beside a building inside its cluster, judged as
     patches: green points of a cluster that is not green as a whole, linked within link_m in plan,
     whose patch covers at least min_area_m2 and is rough as a whole (median roughness above the
@@ -134,7 +135,7 @@ def crowns_on_buildings(cloud: PointCloud, cluster_id: np.ndarray, link_m: float
         return crowns
     ids = cluster_id[clustered]
     roughness, green = surface_at(cloud, clustered, surface)
-    rough = roughness > auto_roughness_limit_m(roughness)
+    rough = roughness > roughness_split(roughness, roughness_split_m)
     green = green > GREEN_MIN_EXCESS
     green_share = np.bincount(ids, green) / np.bincount(ids)
     candidates = np.flatnonzero(green & (green_share[ids] <= 0.5))

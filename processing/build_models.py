@@ -42,6 +42,17 @@ def _value(v):
     return None if isinstance(v, float) and v != v else v
 
 
+def _row(spec, values):
+    """A feature's attribute list in its field order, from {field name: value}."""
+    return [values[name] for name, _ in spec]
+
+
+def _building_attributes(a):
+    """A model's attributes plus its height above the ground (None when either height is unknown)."""
+    known = a["roof_z_median"] is not None and a["ground_z_m"] is not None
+    return dict(a, height_m=a["roof_z_median"] - a["ground_z_m"] if known else None)
+
+
 class BuildModelsAlgorithm(common.RoofReconAlgorithm):
     NAME = "buildmodels"
     DISPLAY_NAME = "Build 3D models"
@@ -104,20 +115,16 @@ class BuildModelsAlgorithm(common.RoofReconAlgorithm):
                 footprints=footprints, alpha_m=alpha, progress=common.core_progress(feedback).part(0.0, 0.9))
         crs = common.qgis_crs(cloud.crs_wkt)
         params = {p.primitive_id: p for p in primitives}
-        roof_rows = [(_geometry(f.polygon), [f.building_id, f.primitive_id, f.roof_shape, ROOF_SHAPES[f.roof_shape]
-                                             if 0 <= f.roof_shape < 4 else "", f.kind, f.slope_deg, f.azimuth_deg,
-                                             _value(f.rmse_m), f.area_m2, f.n_points,
-                                             primitive_record(params[f.primitive_id])["params"]])
-                     for f in faces]
-        building_rows, footprint_rows = [], []
-        for m in models:
-            a = model_attributes(m)
-            height = None if a["roof_z_median"] is None or a["ground_z_m"] is None else \
-                a["roof_z_median"] - a["ground_z_m"]
-            building_rows.append((_geometry(solid_multipolygon(m), solid_geometry) if m.lod else None,
-                                  [a[k] for k, _ in BUILDING_FIELDS[:8]] + [height] +
-                                  [a["roof_shapes"], a["rmse_m"], a["n_points"]]))
-            footprint_rows.append((_geometry(m.footprint), [m.building_id, m.status, float(m.footprint.area)]))
+        roof_rows = [(_geometry(f.polygon), _row(ROOF_FIELDS, {
+            "building_id": f.building_id, "primitive_id": f.primitive_id, "roof_shape": f.roof_shape,
+            "shape": ROOF_SHAPES[f.roof_shape] if 0 <= f.roof_shape < len(ROOF_SHAPES) else "", "kind": f.kind,
+            "slope_deg": f.slope_deg, "azimuth_deg": f.azimuth_deg, "rmse_m": _value(f.rmse_m),
+            "area_m2": f.area_m2, "n_points": f.n_points,
+            "params": primitive_record(params[f.primitive_id])["params"]})) for f in faces]
+        building_rows = [(_geometry(solid_multipolygon(m), solid_geometry) if m.lod else None,
+                          _row(BUILDING_FIELDS, _building_attributes(model_attributes(m)))) for m in models]
+        footprint_rows = [(_geometry(m.footprint), _row(FOOTPRINT_FIELDS, {
+            "building_id": m.building_id, "status": m.status, "area_m2": float(m.footprint.area)})) for m in models]
         results = {}
         for name, spec, wkb, rows in ((common.ROOFS, ROOF_FIELDS, WKB_POLYGONZ, roof_rows),
                                       (common.BUILDINGS, BUILDING_FIELDS, WKB_SOLID, building_rows),

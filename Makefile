@@ -22,9 +22,12 @@ test: setup
 bench: setup
 	$(PY) benchmarks/run_benchmarks.py
 
+# Not pylupdate5 -noobsolete: it cannot see DISPLAY_NAME/GROUP/HELP or labels that reach tr() through
+# a helper or a table, and deleted them from the .ts. I18N_DIR=... writes elsewhere (the tests do).
+I18N_DIR ?= i18n
 translations:
-	pylupdate5 -noobsolete $$(git ls-files '*.py' | grep -v '^tests/') -ts i18n/roofrecon_fr.ts
-	lrelease i18n/roofrecon_fr.ts
+	$(PY) scripts/update_translations.py --ts-dir $(I18N_DIR) fr
+	$$(command -v lrelease || echo /usr/lib/qt5/bin/lrelease) $(I18N_DIR)/roofrecon_fr.ts
 
 zip: setup
 	bash scripts/make_zip.sh

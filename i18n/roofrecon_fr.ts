@@ -14,83 +14,103 @@
       <translation>Générer une scène satellite synthétique…</translation>
     </message>
     <message>
-      <location filename="../processing/build_models.py" line="47" />
+      <location filename="../processing/build_models.py" line="58" />
       <source>Build 3D models</source>
       <translation>Construire les modèles 3D</translation>
     </message>
     <message>
-      <location filename="../processing/build_models.py" line="48" />
+      <location filename="../processing/build_models.py" line="59" />
       <source>Building models</source>
       <translation>Modèles de bâtiments</translation>
     </message>
     <message>
-      <location filename="../processing/build_models.py" line="50" />
+      <location filename="../processing/build_models.py" line="61" />
       <source>Turns fitted roof primitives into 3D building models. Each primitive's points get an alpha-shape outline; the building footprint (the outline of all its points, regularised to its main directions) is split among its primitives so that neighbouring roof faces share their edges, with ridges and valleys on the intersection lines of adjacent planes and step edges (vertical walls) where heights jump. Walls are draped down to the DTM and closed by a floor: one closed solid per building at LoD2.2, plus LoD1.2 (footprint extruded to the median roof height) and LoD1.3 (one block per roof level), which stand in when the roof fit fails. Every building gets a row in BUILDINGS with its status and the reason for a fallback. A hole in a footprint stays a courtyard only where the input shows points of no building in it (ground, a tree; cluster_id -1), as the whole labelled cloud does; a hole where nothing is seen is a void of the matching, and the roof goes on across it. OUTLINES (optional, e.g. cadastre footprints or the building mask as polygons) replace the outlines traced from the points; an outline without points gets a 'failed' row. PRIMITIVES is the layer written by 'Fit roof primitives'; without it, planes, cylinders and spheres are re-fitted by least squares to the points of each primitive_id.</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/build_models.py" line="97" />
-      <source>DTM</source>
-      <translation>MNT</translation>
+      <location filename="../processing/build_models.py" line="78" />
+      <source>Labelled points (with cluster_id and primitive_id)</source>
+      <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/build_models.py" line="69" />
+      <location filename="../processing/build_models.py" line="80" />
       <source>Roof primitives</source>
       <translation>Primitives de toit</translation>
     </message>
     <message>
-      <location filename="../processing/build_models.py" line="72" />
+      <location filename="../processing/build_models.py" line="81" />
+      <source>DTM</source>
+      <translation>MNT</translation>
+    </message>
+    <message>
+      <location filename="../processing/build_models.py" line="83" />
       <source>Building outlines (optional: cadastre or mask polygons used as footprints)</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/build_models.py" line="75" />
+      <location filename="../processing/build_models.py" line="86" />
       <source>Alpha-shape radius (m, 0 = from the point spacing)</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/build_models.py" line="77" />
+      <location filename="../processing/build_models.py" line="88" />
       <source>Roof faces</source>
       <translation>Pans de toit</translation>
     </message>
     <message>
-      <location filename="../processing/build_models.py" line="78" />
+      <location filename="../processing/build_models.py" line="89" />
       <source>Buildings (3D solids)</source>
       <translation>Bâtiments (solides 3D)</translation>
     </message>
     <message>
-      <location filename="../processing/build_models.py" line="79" />
+      <location filename="../processing/build_models.py" line="90" />
       <source>Footprints</source>
       <translation>Emprises</translation>
     </message>
     <message>
-      <location filename="../processing/build_models.py" line="81" />
+      <location filename="../processing/build_models.py" line="92" />
       <source>CityJSON file</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/build_models.py" line="83" />
+      <location filename="../processing/build_models.py" line="94" />
       <source>OBJ file</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/build_models.py" line="93" />
+      <location filename="../processing/build_models.py" line="104" />
       <source>The points have no cluster_id and primitive_id: run 'Extract building points' and 'Fit roof primitives' first</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/build_models.py" line="134" />
+      <location filename="../processing/build_models.py" line="141" />
       <source>{} buildings: {} LoD2.2, {} fallback, {} failed; {} roof faces</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/build_models.py" line="187" />
+      <location filename="../processing/build_models.py" line="145" />
+      <source>building {}: {} ({})</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/build_models.py" line="194" />
       <source>{} primitives not in the layer were re-fitted to their points</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/build_models.py" line="138" />
-      <source>building {}: {} ({})</source>
+      <location filename="../processing/common.py" line="97" />
+      <source>Point cloud (LAS/LAZ/PLY/XYZ)</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/common.py" line="104" />
+      <source>CRS of the points (only used when the file has none)</source>
+      <translation>SCR des points (utilisé seulement si le fichier n'en a pas)</translation>
+    </message>
+    <message>
+      <location filename="../processing/common.py" line="107" />
+      <source>Output point cloud</source>
       <translation type="unfinished" />
     </message>
     <message>
@@ -109,14 +129,14 @@
       <translation>Aucun nuage de points fourni</translation>
     </message>
     <message>
-      <location filename="../processing/common.py" line="104" />
-      <source>CRS of the points (only used when the file has none)</source>
-      <translation>SCR des points (utilisé seulement si le fichier n'en a pas)</translation>
-    </message>
-    <message>
       <location filename="../processing/common.py" line="143" />
       <source>Point cloud file not found: {}</source>
       <translation>Fichier de nuage de points introuvable : {}</translation>
+    </message>
+    <message>
+      <location filename="../processing/common.py" line="181" />
+      <source>The {} is in {} but the points are in {}; reproject it first (Raster &gt; Projections &gt; Warp)</source>
+      <translation type="unfinished" />
     </message>
     <message>
       <location filename="../processing/common.py" line="221" />
@@ -127,11 +147,6 @@
       <location filename="../processing/common.py" line="225" />
       <source>Out of memory; process a smaller tile</source>
       <translation>Mémoire insuffisante ; traitez une dalle plus petite</translation>
-    </message>
-    <message>
-      <location filename="../processing/common.py" line="181" />
-      <source>The {} is in {} but the points are in {}; reproject it first (Raster &gt; Projections &gt; Warp)</source>
-      <translation type="unfinished" />
     </message>
     <message>
       <location filename="../processing/evaluate.py" line="41" />
@@ -147,6 +162,21 @@
       <location filename="../processing/evaluate.py" line="44" />
       <source>Scores a reconstruction against a reference DSM, DTM and building mask (e.g. from airborne lidar, as CORE3D supplies it), as in the paper's section 5 and Bosch et al. 2017: 2D and 3D completeness, correctness and IoU, the height error (68th percentile of |dDSM|), per-building matching at IoU 0.5, and per-point roof-shape accuracy when a point cloud with truth and predicted roof_shape is given. The test is the BUILDINGS layer (rendered on the reference grid) or a test DSM with its mask. ALIGN first searches the XY shift (up to the maximum shift) and the median Z offset that fit the reference best. Writes a table, a JSON file and an HTML report with error maps.</source>
       <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/evaluate.py" line="56" />
+      <source>Reference DSM</source>
+      <translation>MNS de référence</translation>
+    </message>
+    <message>
+      <location filename="../processing/evaluate.py" line="56" />
+      <source>Reference DTM</source>
+      <translation>MNT de référence</translation>
+    </message>
+    <message>
+      <location filename="../processing/evaluate.py" line="56" />
+      <source>Reference building mask</source>
+      <translation>Masque des bâtiments de référence</translation>
     </message>
     <message>
       <location filename="../processing/evaluate.py" line="58" />
@@ -166,6 +196,11 @@
     <message>
       <location filename="../processing/evaluate.py" line="64" />
       <source>Test building mask (with the test DSM)</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/evaluate.py" line="65" />
+      <source>Points with true and predicted roof_shape</source>
       <translation type="unfinished" />
     </message>
     <message>
@@ -284,6 +319,11 @@
       <translation>Retirer les houppiers couverts par le masque (taches vertes, compactes et rugueuses)</translation>
     </message>
     <message>
+      <location filename="../processing/extract_buildings.py" line="80" />
+      <source>Points with building class and cluster_id</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
       <location filename="../processing/extract_buildings.py" line="82" />
       <source>Cluster footprints</source>
       <translation type="unfinished" />
@@ -296,21 +336,6 @@
     <message>
       <location filename="../processing/extract_buildings.py" line="90" />
       <source>A DTM is required: run 'Ground filter and DTM' first</source>
-      <translation type="unfinished" />
-    </message>
-    <message>
-      <location filename="../processing/extract_buildings.py" line="122" />
-      <source>No building points found: the output has no cluster</source>
-      <translation type="unfinished" />
-    </message>
-    <message>
-      <location filename="../processing/extract_buildings.py" line="118" />
-      <source>{} points beyond the mask edge joined their building</source>
-      <translation>{} points au-delà du bord du masque rattachés à leur bâtiment</translation>
-    </message>
-    <message>
-      <location filename="../processing/extract_buildings.py" line="129" />
-      <source>{} building points, {} clusters</source>
       <translation type="unfinished" />
     </message>
     <message>
@@ -329,6 +354,21 @@
       <translation>{} points de houppiers sur des bâtiments du masque retirés</translation>
     </message>
     <message>
+      <location filename="../processing/extract_buildings.py" line="118" />
+      <source>{} points beyond the mask edge joined their building</source>
+      <translation>{} points au-delà du bord du masque rattachés à leur bâtiment</translation>
+    </message>
+    <message>
+      <location filename="../processing/extract_buildings.py" line="122" />
+      <source>No building points found: the output has no cluster</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/extract_buildings.py" line="129" />
+      <source>{} building points, {} clusters</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
       <location filename="../processing/fit_primitives.py" line="60" />
       <source>Fit roof primitives</source>
       <translation>Ajuster les primitives de toit</translation>
@@ -339,8 +379,98 @@
       <translation type="unfinished" />
     </message>
     <message>
+      <location filename="../processing/fit_primitives.py" line="78" />
+      <source>Labelled building points with cluster_id and roof_shape (LAS/LAZ)</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
       <location filename="../processing/fit_primitives.py" line="79" />
       <source>Method</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/fit_primitives.py" line="80" />
+      <source>Multi-cue hierarchical RANSAC (the paper)</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/fit_primitives.py" line="80" />
+      <source>Multi-cue RANSAC, level 0 only</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/fit_primitives.py" line="80" />
+      <source>Plain iterative RANSAC</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/fit_primitives.py" line="80" />
+      <source>Region growing on normals, loose thresholds</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/fit_primitives.py" line="80" />
+      <source>Region growing on normals, strict thresholds</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/fit_primitives.py" line="84" />
+      <source>Inlier distance threshold (m)</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/fit_primitives.py" line="84" />
+      <source>Distance weight sigma (m)</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/fit_primitives.py" line="84" />
+      <source>Normal weight sigma</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/fit_primitives.py" line="84" />
+      <source>Colour weight sigma (colours 0-1)</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/fit_primitives.py" line="84" />
+      <source>Maximum plane MSE (m²)</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/fit_primitives.py" line="84" />
+      <source>Hypotheses per primitive (at most)</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/fit_primitives.py" line="84" />
+      <source>Minimum points per roof primitive</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/fit_primitives.py" line="84" />
+      <source>Pyramid levels</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/fit_primitives.py" line="84" />
+      <source>Pyramid cell on level 0 (m)</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/fit_primitives.py" line="84" />
+      <source>Minimum cylinder/sphere radius (m)</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/fit_primitives.py" line="84" />
+      <source>Maximum cylinder/sphere radius (m)</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/fit_primitives.py" line="84" />
+      <source>Time limit per building (s)</source>
       <translation type="unfinished" />
     </message>
     <message>
@@ -349,13 +479,8 @@
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/fit_primitives.py" line="103" />
-      <source>The minimum radius is larger than the maximum radius</source>
-      <translation type="unfinished" />
-    </message>
-    <message>
-      <location filename="../processing/fit_primitives.py" line="119" />
-      <source>{} primitives; {:.1f} % of the labelled points fitted</source>
+      <location filename="../processing/fit_primitives.py" line="89" />
+      <source>Points with primitive_id</source>
       <translation type="unfinished" />
     </message>
     <message>
@@ -364,8 +489,18 @@
       <translation type="unfinished" />
     </message>
     <message>
+      <location filename="../processing/fit_primitives.py" line="103" />
+      <source>The minimum radius is larger than the maximum radius</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
       <location filename="../processing/fit_primitives.py" line="110" />
       <source>Roof noise {:.3f} m: inlier threshold {:.2f} m, distance sigma {:.2f} m, plane MSE {:.4f} m²</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/fit_primitives.py" line="119" />
+      <source>{} primitives; {:.1f} % of the labelled points fitted</source>
       <translation type="unfinished" />
     </message>
     <message>
@@ -414,21 +549,6 @@
       <translation>Masque des bâtiments</translation>
     </message>
     <message>
-      <location filename="../processing/generate_scene.py" line="51" />
-      <source>Reference DSM</source>
-      <translation>MNS de référence</translation>
-    </message>
-    <message>
-      <location filename="../processing/generate_scene.py" line="52" />
-      <source>Reference DTM</source>
-      <translation>MNT de référence</translation>
-    </message>
-    <message>
-      <location filename="../processing/generate_scene.py" line="53" />
-      <source>Reference building mask</source>
-      <translation>Masque des bâtiments de référence</translation>
-    </message>
-    <message>
       <location filename="../processing/generate_scene.py" line="54" />
       <source>Reference buildings</source>
       <translation>Bâtiments de référence</translation>
@@ -459,6 +579,21 @@
       <translation type="unfinished" />
     </message>
     <message>
+      <location filename="../processing/ground_filter.py" line="47" />
+      <source>1: steep slopes</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/ground_filter.py" line="47" />
+      <source>2: relief</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/ground_filter.py" line="47" />
+      <source>3: flat terrain</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
       <location filename="../processing/ground_filter.py" line="49" />
       <source>Class threshold: largest height of a ground point above the cloth (m)</source>
       <translation type="unfinished" />
@@ -479,24 +614,14 @@
       <translation type="unfinished" />
     </message>
     <message>
+      <location filename="../processing/ground_filter.py" line="59" />
+      <source>Points with ground classified</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
       <location filename="../processing/ground_filter.py" line="61" />
       <source>Building mask (optional: no ground inside it for the DTM)</source>
       <translation>Masque du bâti (facultatif : aucun sol à l'intérieur pour le MNT)</translation>
-    </message>
-    <message>
-      <location filename="../processing/ground_filter.py" line="47" />
-      <source>1: steep slopes</source>
-      <translation type="unfinished" />
-    </message>
-    <message>
-      <location filename="../processing/ground_filter.py" line="47" />
-      <source>2: relief</source>
-      <translation type="unfinished" />
-    </message>
-    <message>
-      <location filename="../processing/ground_filter.py" line="47" />
-      <source>3: flat terrain</source>
-      <translation type="unfinished" />
     </message>
     <message>
       <location filename="../processing/ground_filter.py" line="79" />
@@ -514,6 +639,16 @@
       <translation type="unfinished" />
     </message>
     <message>
+      <location filename="../processing/rasterize_models.py" line="57" />
+      <source>Some buildings have no Z: they render at height 0</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/rasterize_models.py" line="72" />
+      <source>The building layer holds no polygons: empty DSM and mask</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
       <location filename="../processing/rasterize_models.py" line="79" />
       <source>Rasterize building models</source>
       <translation>Rastériser les modèles de bâtiments</translation>
@@ -521,11 +656,6 @@
     <message>
       <location filename="../processing/rasterize_models.py" line="82" />
       <source>Renders 3D building solids (the BUILDINGS layer of 'Build building models', or any PolygonZ/MultiPolygonZ faces) to a DSM and a building mask on the grid of a reference raster, the way the paper renders its models for evaluation: each cell takes the highest roof above its centre. Cells without a model take the DTM when one is given, else nodata.</source>
-      <translation type="unfinished" />
-    </message>
-    <message>
-      <location filename="../processing/rasterize_models.py" line="72" />
-      <source>The building layer holds no polygons: empty DSM and mask</source>
       <translation type="unfinished" />
     </message>
     <message>
@@ -559,11 +689,6 @@
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/rasterize_models.py" line="57" />
-      <source>Some buildings have no Z: they render at height 0</source>
-      <translation type="unfinished" />
-    </message>
-    <message>
       <location filename="../processing/rasterize_models.py" line="110" />
       <source>{} buildings over {} cells</source>
       <translation type="unfinished" />
@@ -594,8 +719,18 @@
       <translation type="unfinished" />
     </message>
     <message>
+      <location filename="../processing/reconstruct.py" line="49" />
+      <source>Labelled points</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
       <location filename="../processing/reconstruct.py" line="73" />
       <source>Step {}/6: {}</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/segment_roof_shapes.py" line="27" />
+      <source>Roof shape segmentation needs PyTorch, which is not installed in QGIS's Python: run `pip install torch` in it (or install the OS package, e.g. python3-torch)</source>
       <translation type="unfinished" />
     </message>
     <message>
@@ -614,13 +749,18 @@
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/segment_roof_shapes.py" line="27" />
-      <source>Roof shape segmentation needs PyTorch, which is not installed in QGIS's Python: run `pip install torch` in it (or install the OS package, e.g. python3-torch)</source>
+      <location filename="../processing/segment_roof_shapes.py" line="63" />
+      <source>Building points with cluster_id (LAS/LAZ)</source>
       <translation type="unfinished" />
     </message>
     <message>
       <location filename="../processing/segment_roof_shapes.py" line="70" />
       <source>Cluster id field of the footprints</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/segment_roof_shapes.py" line="74" />
+      <source>Points with roof shapes</source>
       <translation type="unfinished" />
     </message>
     <message>
@@ -646,6 +786,11 @@
     <message>
       <location filename="../processing/smooth_fill.py" line="43" />
       <source>The paper's pre-processing of building points (those with cluster_id &gt;= 0, or class 6 without clusters): moving least squares smoothing (a polynomial z = f(x, y) fitted to the neighbours within the radius), then median filtering of heights. Neighbourhoods stay inside a cluster and a height band, so walls, lower roofs and ground are not smeared into a roof. Hole filling triangulates each building's points and fills triangles larger than the threshold with points on a fixed grid (flagged synthetic in the LAS file); voids open to the outline or wider than the longest edge (courtyards, gaps between buildings) stay open. Other points pass unchanged.</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/smooth_fill.py" line="52" />
+      <source>Building points (cluster_id or class 6)</source>
       <translation type="unfinished" />
     </message>
     <message>
@@ -689,6 +834,11 @@
       <translation type="unfinished" />
     </message>
     <message>
+      <location filename="../processing/smooth_fill.py" line="67" />
+      <source>Smoothed and filled points</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
       <location filename="../processing/smooth_fill.py" line="77" />
       <source>No building points: the points need a cluster_id dimension or class 6; run 'Extract building points' first</source>
       <translation type="unfinished" />
@@ -709,6 +859,11 @@
       <translation type="unfinished" />
     </message>
     <message>
+      <location filename="../processing/synthesize_roofs.py" line="46" />
+      <source>Flat roofs to bend (clusters with cluster_id; optional)</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
       <location filename="../processing/synthesize_roofs.py" line="49" />
       <source>Number of roofs</source>
       <translation type="unfinished" />
@@ -724,6 +879,11 @@
       <translation type="unfinished" />
     </message>
     <message>
+      <location filename="../processing/synthesize_roofs.py" line="56" />
+      <source>Training roofs</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
       <location filename="../processing/train_roof_shape.py" line="30" />
       <source>Train roof shape model</source>
       <translation>Entraîner le modèle de forme de toit</translation>
@@ -734,9 +894,9 @@
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/train_roof_shape.py" line="70" />
-      <source>Average the weights of the last N epochs (0: keep the best epoch)</source>
-      <translation>Moyenne des poids des N dernières époques (0 : garder la meilleure époque)</translation>
+      <location filename="../processing/train_roof_shape.py" line="43" />
+      <source>Labelled training roofs (optional)</source>
+      <translation type="unfinished" />
     </message>
     <message>
       <location filename="../processing/train_roof_shape.py" line="45" />
@@ -789,6 +949,11 @@
       <translation type="unfinished" />
     </message>
     <message>
+      <location filename="../processing/train_roof_shape.py" line="70" />
+      <source>Average the weights of the last N epochs (0: keep the best epoch)</source>
+      <translation>Moyenne des poids des N dernières époques (0 : garder la meilleure époque)</translation>
+    </message>
+    <message>
       <location filename="../processing/train_roof_shape.py" line="76" />
       <source>Roof shape model</source>
       <translation type="unfinished" />
@@ -799,8 +964,8 @@
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/train_roof_shape.py" line="111" />
-      <source>{} training and {} validation roofs</source>
+      <location filename="../processing/train_roof_shape.py" line="94" />
+      <source>The training points have no '{}' dimension</source>
       <translation type="unfinished" />
     </message>
     <message>
@@ -809,8 +974,8 @@
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/train_roof_shape.py" line="94" />
-      <source>The training points have no '{}' dimension</source>
+      <location filename="../processing/train_roof_shape.py" line="111" />
+      <source>{} training and {} validation roofs</source>
       <translation type="unfinished" />
     </message>
     <message>

@@ -24,7 +24,7 @@ VENV=/opt/roofrecon-venv
 # g++/python3-dev: cloth-simulation-filter has no cp313 wheel and builds from source. The tools
 # scripts/setup.sh installs on the host (lrelease, zip, git for make_zip.sh, xvfb) are here too.
 APT_PACKAGES="qgis python3-qgis qgis-providers python3-torch python3-open3d python3-rasterio
-  python3-shapely python3-scipy python3-laspy python3-matplotlib python3-jsonschema python3-pytest
+  python3-shapely python3-scipy python3-laspy python3-matplotlib python3-pytest
   python3-venv python3-pip g++ python3-dev ca-certificates qttools5-dev-tools zip git make xvfb"
 BASE_MARKER=.roofrecon-base-complete
 APT_MARKER=.roofrecon-apt-complete
@@ -151,7 +151,7 @@ build_pip() {
   cp "$REPO/requirements.txt" "$REPO/requirements-dev.txt" "$ROOT/tmp/roofrecon-req/"
   log "venv $VENV (--system-site-packages) and pip packages Debian lacks"
   # requirements.txt minus what Debian provides (pip sees it as satisfied), plus pytest-qgis from
-  # requirements-dev.txt; pytest and jsonschema stay Debian's. The constraint keeps Debian's numpy 2.
+  # requirements-dev.txt; pytest stays Debian's. The constraint keeps Debian's numpy 2.
   root_env /root; in_root "${ENV_CMD[@]}" bash -euo pipefail -c '
     VENV=$1; cd /tmp/roofrecon-req
     [ -f /etc/ssl/certs/roofrecon-host-ca.crt ] && export PIP_CERT=/etc/ssl/certs/roofrecon-host-ca.crt

@@ -1,19 +1,26 @@
 """Test set-up: import the checkout as the package `roofrecon` whatever its folder is called,
-QGIS offscreen, and shared fixtures (real lidar samples, processing, qgis_process)."""
+QGIS offscreen, and shared fixtures (real lidar samples, the synthetic roofs of tests/core, the
+benchmark modules, processing, qgis_process, the official CityJSON validator)."""
 from __future__ import annotations
 
+import importlib
+import importlib.util
+import json
 import os
 import shutil
 import subprocess
 import sys
 import sysconfig
 from pathlib import Path
+from typing import List, NamedTuple
 
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
 PLUGINS = REPO / ".build" / "plugins"
 SHARED_DATA = REPO.parent / "shared" / "data"
+BENCHMARKS = REPO / "benchmarks"
+CJVAL_CARGO = Path.home() / ".cargo" / "bin" / "cjval"
 
 os.environ.setdefault("QT_QPA_PLATFORM", "offscreen")
 os.environ.setdefault("PROJ_DATA", "/usr/share/proj")
@@ -48,6 +55,75 @@ def shared_data() -> Path:
     if not SHARED_DATA.is_dir():
         pytest.skip("../shared/data is not present in this checkout")
     return SHARED_DATA
+
+
+def _load_test_module(path: Path):
+    """A helper file of tests/ as a module: --import-mode=importlib puts no test folder on sys.path.
+    Registered in sys.modules under its file name, where its dataclasses look their module up."""
+    if path.stem not in sys.modules:
+        spec = importlib.util.spec_from_file_location(path.stem, path)
+        module = importlib.util.module_from_spec(spec)
+        sys.modules[path.stem] = module
+        spec.loader.exec_module(module)
+    return sys.modules[path.stem]
+
+
+@pytest.fixture(scope="session")
+def known_roofs():
+    """tests/core/known_roofs.py: synthetic roofs with their true planes and labels."""
+    return _load_test_module(REPO / "tests" / "core" / "known_roofs.py")
+
+
+@pytest.fixture(scope="session")
+def model_roofs():
+    """tests/core/model_roofs.py: roofs as fitted primitives with their points, and a flat DTM."""
+    return _load_test_module(REPO / "tests" / "core" / "model_roofs.py")
+
+
+@pytest.fixture(scope="session")
+def bench_module():
+    """name -> the module benchmarks/<name>.py, imported as when run as a script (benchmarks/ on
+    sys.path, for their imports of each other), without the BLAS/OpenMP thread pins that bench_ransac
+    sets in the environment for its timings."""
+    if str(BENCHMARKS) not in sys.path:
+        sys.path.append(str(BENCHMARKS))
+
+    def load(name):
+        environ = dict(os.environ)
+        try:
+            return importlib.import_module(name)
+        finally:
+            os.environ.clear()
+            os.environ.update(environ)
+    return load
+
+
+class CjvalReport(NamedTuple):
+    valid: bool
+    errors: List[str]
+    warnings: List[str]
+
+
+@pytest.fixture(scope="session")
+def cjval():
+    """path -> CjvalReport of the official CityJSON validator (cjval, installed by .ci/run where cargo
+    is); tests using it skip where it is absent (as in the QGIS 3.40 root)."""
+    exe = shutil.which("cjval") or (str(CJVAL_CARGO) if CJVAL_CARGO.is_file() else None)
+    if exe is None:
+        pytest.skip("cjval is not installed (cargo install cjval --features build-binary)")
+
+    def validate(path) -> CjvalReport:
+        run = subprocess.run([exe, "--report", str(path)], capture_output=True, text=True, timeout=300)
+        # cjval exits 0 whether or not the file is valid: its JSON report says which
+        assert run.returncode == 0, f"cjval could not check {path}: {run.stdout}{run.stderr}"
+        report = json.loads(run.stdout)
+        assert report.get("type") == "cjval_report", run.stdout[:1000]
+
+        def found(kind):
+            return [f"{check}: {e}" for check, r in report["checks"][kind].items() for e in r["errors"]]
+        warnings = found("warnings") or (["has_warnings"] if report.get("has_warnings") else [])
+        return CjvalReport(report["valid"] is True, found("errors"), warnings)
+    return validate
 
 
 @pytest.fixture

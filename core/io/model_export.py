@@ -4,8 +4,7 @@ from __future__ import annotations
 
 import json
 import math
-import os
-from typing import Dict, List, Optional, Sequence
+from typing import Dict, Optional, Sequence
 
 import numpy as np
 from shapely.geometry import MultiPolygon, Polygon
@@ -17,7 +16,6 @@ from ..point_cloud import ROOF_SHAPES
 
 LODS = ("1.2", "1.3", "2.2")
 SCALE_M = 0.001
-_SCHEMA = os.path.join(os.path.dirname(os.path.abspath(__file__)), "cityjson_schema.json")
 
 
 def epsg_of(crs_wkt: Optional[str]) -> Optional[int]:
@@ -92,38 +90,6 @@ def cityjson_document(models: Sequence[BuildingModel], crs_wkt: Optional[str] = 
     return doc
 
 
-def validate_cityjson(doc: dict) -> List[str]:
-    """Problems found by the schema (core/cityjson_schema.json) and by structural checks; [] = valid."""
-    import jsonschema
-
-    with open(_SCHEMA, encoding="utf-8") as f:
-        schema = json.load(f)
-    problems = [f"{'/'.join(map(str, e.path)) or '(root)'}: {e.message}"
-                for e in jsonschema.Draft7Validator(schema).iter_errors(doc)]
-    if problems:
-        return problems
-    n = len(doc["vertices"])
-    for name, obj in doc["CityObjects"].items():
-        for g, geom in enumerate(obj.get("geometry", [])):
-            where = f"CityObjects/{name}/geometry/{g}"
-            shells = geom["boundaries"]
-            for shell in shells:
-                for surface in shell:
-                    for ring in surface:
-                        if min(ring) < 0 or max(ring) >= n:
-                            problems.append(f"{where}: vertex index out of range")
-                        if len(set(ring)) < 3:
-                            problems.append(f"{where}: ring with fewer than 3 distinct vertices")
-            sem = geom.get("semantics")
-            if sem is not None:
-                values = sem["values"]
-                if len(values) != len(shells) or any(len(v) != len(s) for v, s in zip(values, shells)):
-                    problems.append(f"{where}: semantics values do not match the surfaces")
-                elif any(v is not None and v >= len(sem["surfaces"]) for vs in values for v in vs):
-                    problems.append(f"{where}: semantic surface index out of range")
-    return problems
-
-
 def write_cityjson(path: str, models: Sequence[BuildingModel], crs_wkt: Optional[str] = None) -> str:
     """Write the models as CityJSON 2.0 (atomically)."""
     doc = cityjson_document(models, crs_wkt)
@@ -158,5 +124,5 @@ def solid_multipolygon(model: BuildingModel, lod: Optional[str] = None) -> Multi
     return MultiPolygon([Polygon(s.ring, list(s.holes)) for s in surfaces])
 
 
-__all__ = ["write_cityjson", "write_obj", "validate_cityjson", "cityjson_document", "solid_multipolygon",
+__all__ = ["write_cityjson", "write_obj", "cityjson_document", "solid_multipolygon",
            "model_attributes", "epsg_of", "ROOF", "WALL", "GROUND"]

@@ -1,8 +1,8 @@
-"""CityJSON 2.0 and OBJ exports: valid, closed after quantisation, faithful to the models."""
+"""CityJSON 2.0 and OBJ exports: valid to the official validator (cjval), closed after quantisation,
+faithful to the models."""
 from __future__ import annotations
 
 import copy
-import importlib.util
 import json
 from pathlib import Path
 
@@ -10,18 +10,8 @@ import numpy as np
 import pytest
 
 from roofrecon.core.models.building_model import build_building_models
-from roofrecon.core.io.model_export import (cityjson_document, epsg_of, solid_multipolygon, validate_cityjson,
-                                         write_cityjson, write_obj)
+from roofrecon.core.io.model_export import cityjson_document, epsg_of, solid_multipolygon, write_cityjson, write_obj
 
-
-def load_model_roofs():
-    spec = importlib.util.spec_from_file_location("model_roofs", Path(__file__).with_name("model_roofs.py"))
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
-mr = load_model_roofs()
 WKT_2154 = ('PROJCS["RGF93 v1 / Lambert-93",GEOGCS["RGF93 v1",DATUM["Reseau_Geodesique_Francais_1993_v1",'
             'SPHEROID["GRS 1980",6378137,298.257222101]],PRIMEM["Greenwich",0],UNIT["degree",0.0174532925199433]],'
             'PROJECTION["Lambert_Conformal_Conic_2SP"],PARAMETER["latitude_of_origin",46.5],'
@@ -31,7 +21,8 @@ WKT_2154 = ('PROJCS["RGF93 v1 / Lambert-93",GEOGCS["RGF93 v1",DATUM["Reseau_Geod
 
 
 @pytest.fixture(scope="module")
-def models():
+def models(model_roofs):
+    mr = model_roofs
     xyz, cid, pid, prims, _ = mr.scene(names=("gable", "vault", "stepped_flat"))
     xyz = xyz + [651000.0, 6862000.0, 0.0]
     for p in prims:  # move the primitives with the points
@@ -60,8 +51,8 @@ def test_cityjson_is_valid_and_closed(models, tmp_path):
     assert all(solid_problems(s) == [] for m in models for s in m.surfaces.values())  # at map offsets
     path = write_cityjson(str(tmp_path / "b.city.json"), models, WKT_2154)
     doc = json.loads(Path(path).read_text())
-    assert validate_cityjson(doc) == []
-    assert doc["version"] == "2.0"
+    assert doc["version"] == "2.0"  # cjval would check a "1.1" file as valid CityJSON 1.1
+    assert np.asarray(doc["vertices"]).dtype.kind == "i"  # quantised, as "transform" says
     assert doc["metadata"]["referenceSystem"] == "https://www.opengis.net/def/crs/EPSG/0/2154"
     assert len(doc["CityObjects"]) == len(models)
     for obj in doc["CityObjects"].values():
@@ -76,22 +67,45 @@ def test_cityjson_is_valid_and_closed(models, tmp_path):
     assert np.min(np.linalg.norm(v[:, None, :] - ring[None], axis=2), axis=0).max() < 1e-3
 
 
-def test_validator_finds_problems(models):
+def test_cityjson_passes_the_official_validator(models, cjval, tmp_path):
+    report = cjval(write_cityjson(str(tmp_path / "b.city.json"), models, WKT_2154))
+    assert report.valid and report.warnings == [], report
+
+
+def _index_out_of_range(doc, building):
+    building["geometry"][0]["boundaries"][0][0][0][0] = len(doc["vertices"]) + 5
+
+
+def _no_type(doc, building):
+    del building["type"]
+
+
+def _one_semantic_value_short(doc, building):
+    building["geometry"][0]["semantics"]["values"][0].pop()
+
+
+def _crs_not_a_url(doc, building):
+    doc["metadata"]["referenceSystem"] = "EPSG:2154"
+
+
+def _unused_vertex(doc, building):
+    doc["vertices"].append([-1, -1, -1])
+
+
+@pytest.mark.parametrize("fault,check", [(_index_out_of_range, "wrong_vertex_index"), (_no_type, "schema"),
+                                         (_one_semantic_value_short, "semantics_arrays"), (_crs_not_a_url, "schema"),
+                                         (_unused_vertex, "unused_vertices")])
+def test_the_official_validator_finds_a_broken_file(models, cjval, tmp_path, fault, check):
+    """The check above can fail: cjval finds each fault in an otherwise valid document (an unused
+    vertex is a warning, the others errors)."""
     doc = cityjson_document(models)
-    assert "referenceSystem" not in doc["metadata"]
-    bad = copy.deepcopy(doc)
-    bad["version"] = "1.1"
-    assert validate_cityjson(bad)
-    bad = copy.deepcopy(doc)
-    first = next(iter(bad["CityObjects"].values()))
-    first["geometry"][0]["boundaries"][0][0][0][0] = len(bad["vertices"]) + 5
-    assert any("out of range" in p for p in validate_cityjson(bad))
-    bad = copy.deepcopy(doc)
-    next(iter(bad["CityObjects"].values()))["geometry"][0]["semantics"]["values"][0].pop()
-    assert any("semantics" in p for p in validate_cityjson(bad))
-    bad = copy.deepcopy(doc)
-    bad["vertices"][0][0] = 0.5
-    assert validate_cityjson(bad)
+    fault(doc, next(iter(doc["CityObjects"].values())))
+    path = tmp_path / "broken.city.json"
+    path.write_text(json.dumps(doc))
+    report = cjval(path)
+    found = report.warnings if check == "unused_vertices" else report.errors
+    assert report.valid == (check == "unused_vertices")
+    assert any(problem.startswith(check + ":") for problem in found), report
 
 
 def test_obj_has_a_group_per_building(models, tmp_path):

@@ -1,7 +1,6 @@
 """'Build 3D models' through processing.run: layers, CityJSON and OBJ from labelled points."""
 from __future__ import annotations
 
-import importlib.util
 import json
 from pathlib import Path
 
@@ -14,24 +13,20 @@ from roofrecon.core.raster import write_raster
 from roofrecon.qgis_compat import HAS_POLYHEDRAL_SURFACE, solid_patches
 
 
-def load_model_roofs():
-    path = Path(__file__).resolve().parents[1] / "core" / "model_roofs.py"
-    spec = importlib.util.spec_from_file_location("model_roofs", path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
-@pytest.fixture(scope="module")
-def inputs(tmp_path_factory):
-    mr = load_model_roofs()
-    folder = tmp_path_factory.mktemp("models_in")
-    xyz, cid, pid, prims, _ = mr.scene(names=("gable", "stepped_flat", "dome"))
+def _labelled_inputs(mr, folder, **scene):
+    """Labelled points of a scene of model roofs (model_roofs.scene(**scene)) and a flat DTM, as files."""
+    xyz, cid, pid, prims, _ = mr.scene(**scene)
     shape = np.array([{p.primitive_id: p.roof_shape for p in prims}[i] for i in pid], np.uint8)
     cloud = PointCloud(xyz, extra={"cluster_id": cid, "primitive_id": pid, "roof_shape": shape})
     points = write_point_cloud(str(folder / "labelled.laz"), cloud)
     dtm = write_raster(str(folder / "dtm.tif"), mr.flat_dtm())
     return points, dtm, prims
+
+
+@pytest.fixture(scope="module")
+def inputs(tmp_path_factory, model_roofs):
+    return _labelled_inputs(model_roofs, tmp_path_factory.mktemp("models_in"),
+                            names=("gable", "stepped_flat", "dome"))
 
 
 def _layer(path):
@@ -44,7 +39,6 @@ def _layer(path):
 def test_build_models_writes_solids_roofs_footprints_and_files(roofrecon_provider, inputs, tmp_path):
     import processing
 
-    from roofrecon.core.io.model_export import validate_cityjson
     from roofrecon.qgis_compat import WKB_SOLID
 
     points, dtm, _ = inputs
@@ -66,9 +60,25 @@ def test_build_models_writes_solids_roofs_footprints_and_files(roofrecon_provide
     assert {f["shape"] for f in roofs.getFeatures()} == {"sloped", "flat", "spherical"}
     assert _layer(result["FOOTPRINTS"]).featureCount() == 3
     doc = json.loads(Path(result["CITYJSON"]).read_text())
-    assert validate_cityjson(doc) == []
     assert doc["metadata"]["referenceSystem"].endswith("/2154")
     assert Path(result["OBJ"]).read_text().count("g building_") == 3
+
+
+def test_cityjson_of_every_roof_kind_passes_the_official_validator(roofrecon_provider, model_roofs, cjval,
+                                                                   tmp_path):
+    """Gable, hip, stepped flat, vault, dome and a courtyard (a hole: an inner ring) through buildmodels."""
+    import processing
+
+    points, dtm, _ = _labelled_inputs(model_roofs, tmp_path)  # every kind of model roof
+    result = processing.run("roofrecon:buildmodels", {
+        "POINTS": points, "CRS": "EPSG:2154", "DTM": dtm, "ROOFS": "memory:", "BUILDINGS": "memory:",
+        "FOOTPRINTS": "memory:", "CITYJSON": str(tmp_path / "b.city.json")})
+    doc = json.loads(Path(result["CITYJSON"]).read_text())
+    assert len(doc["CityObjects"]) == 6
+    lod22 = [obj["geometry"][-1] for obj in doc["CityObjects"].values()]
+    assert any(len(surface) > 1 for g in lod22 for surface in g["boundaries"][0]), "the courtyard has no hole"
+    report = cjval(result["CITYJSON"])
+    assert report.valid and report.warnings == [], report
 
 
 def test_build_models_reads_the_primitives_layer(roofrecon_provider, inputs, tmp_path):
@@ -98,14 +108,13 @@ def test_build_models_reads_the_primitives_layer(roofrecon_provider, inputs, tmp
         assert json.loads(f["params"]) == json.loads(primitive_record(by_id[f["primitive_id"]])["params"])
 
 
-def test_points_without_labels_are_refused(roofrecon_provider, tmp_path):
+def test_points_without_labels_are_refused(roofrecon_provider, model_roofs, tmp_path):
     import processing
     from qgis.core import QgsProcessingException
 
-    mr = load_model_roofs()
     cloud = PointCloud(np.random.default_rng(0).random((50, 3)))
     points = write_point_cloud(str(tmp_path / "raw.laz"), cloud)
-    dtm = write_raster(str(tmp_path / "dtm.tif"), mr.flat_dtm())
+    dtm = write_raster(str(tmp_path / "dtm.tif"), model_roofs.flat_dtm())
     with pytest.raises(QgsProcessingException, match="cluster_id"):
         processing.run("roofrecon:buildmodels", {"POINTS": points, "CRS": "EPSG:2154", "DTM": dtm,
                                                  "ROOFS": "memory:", "BUILDINGS": "memory:",

@@ -160,10 +160,16 @@ def synthetic(seeds, size_m, raw):
     return rows
 
 
-def growth(sizes=(1000, 5000, 20000, 100000), repeats=3):
+def _known_roofs():
+    """tests/core/known_roofs.py, the roofs the RANSAC tests fit (tests/ is no package)."""
     spec = importlib.util.spec_from_file_location("known_roofs", os.path.join(REPO, "tests", "core", "known_roofs.py"))
-    kr = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(kr)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def growth(sizes=(1000, 5000, 20000, 100000), repeats=3):
+    kr = _known_roofs()
     out = []
     for n in sizes:
         # hip wing + gable wing, scaled so that the union holds about n points at 6 points/m2

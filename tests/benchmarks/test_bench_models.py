@@ -1,20 +1,16 @@
 """The benchmark's footprint of the input points, the ceiling for footprints scored against real outlines."""
 from __future__ import annotations
 
-import importlib.util
-import sys
-from pathlib import Path
-
 import numpy as np
-
-_SPEC = importlib.util.spec_from_file_location(
-    "bench_models", Path(__file__).resolve().parents[2] / "benchmarks" / "bench_models.py")
-bench_models = importlib.util.module_from_spec(_SPEC)
-sys.modules[_SPEC.name] = bench_models
-_SPEC.loader.exec_module(bench_models)
+import pytest
 
 
-def test_points_footprint_covers_the_roofs_bridges_their_voids_and_keeps_them_apart():
+@pytest.fixture(scope="module")
+def bench_models(bench_module):
+    return bench_module("bench_models")
+
+
+def test_points_footprint_covers_the_roofs_bridges_their_voids_and_keeps_them_apart(bench_models):
     rng = np.random.default_rng(4)
     a = rng.uniform((0, 0), (12, 10), (600, 2))
     a = a[np.hypot(a[:, 0] - 6, a[:, 1] - 5) > 0.6]          # a 1.2 m void (shadow) in the first roof
@@ -25,7 +21,7 @@ def test_points_footprint_covers_the_roofs_bridges_their_voids_and_keeps_them_ap
     assert all(len(g.interiors) == 0 for g in fp.geoms)
 
 
-def test_points_under_a_higher_roof_of_their_building_are_told_apart():
+def test_points_under_a_higher_roof_of_their_building_are_told_apart(bench_models):
     # a lower roof at 3 m running 0.5 m under the eave of an upper one at 6 m, and a neighbour's
     # higher roof beside it (another building: its height hides nothing)
     x, y = np.meshgrid(np.arange(0.0, 10.0, 0.2), np.arange(0.0, 4.0, 0.2))
@@ -43,7 +39,7 @@ def test_points_under_a_higher_roof_of_their_building_are_told_apart():
     assert not hidden[~low].any()
 
 
-def test_st_barth_lidar_faces_fit_the_roof_seen_from_above(shared_data):
+def test_st_barth_lidar_faces_fit_the_roof_seen_from_above(bench_models, shared_data):
     # hip roofs whose ridge lines end in steps at their feet, and roofs stepping into each other
     from roofrecon.core.io.point_cloud_io import read_point_cloud
     from roofrecon.core.primitives.fitting import fit_roof_primitives

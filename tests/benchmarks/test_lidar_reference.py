@@ -1,20 +1,9 @@
 """The benchmark's roof shape truth on lidar: a step between two flat roof levels is no slope."""
 from __future__ import annotations
 
-import importlib.util
-import sys
-from pathlib import Path
-
 import numpy as np
 
 from roofrecon.core.point_cloud import CLASS_BUILDING, PointCloud
-
-_SPEC = importlib.util.spec_from_file_location(
-    "lidar_reference", Path(__file__).resolve().parents[2] / "benchmarks" / "lidar_reference.py")
-lidar_reference = importlib.util.module_from_spec(_SPEC)
-sys.modules[_SPEC.name] = lidar_reference  # its dataclass looks its module up
-_SPEC.loader.exec_module(lidar_reference)
-
 
 def _lidar_roofs(rng):
     """Two flat roof levels 3 m apart (with their wall) next to a 30-degree gable, 10 points per m2."""
@@ -29,7 +18,8 @@ def _lidar_roofs(rng):
     return xyz, np.r_[np.zeros(len(flat), bool), np.ones(len(gable), bool)], len(xy)
 
 
-def test_step_between_flat_roofs_is_flat_and_gable_is_sloped():
+def test_step_between_flat_roofs_is_flat_and_gable_is_sloped(bench_module):
+    lidar_reference = bench_module("lidar_reference")
     xyz, is_gable, n_flat_roof = _lidar_roofs(np.random.default_rng(0))
     cloud = PointCloud(xyz, classification=np.full(len(xyz), CLASS_BUILDING, np.uint8))
     truth = lidar_reference.lidar_roof_shapes(cloud)

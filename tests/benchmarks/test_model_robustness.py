@@ -1,27 +1,17 @@
 """The robustness benchmark counts every building of every run once, and names why a model fell back."""
 from __future__ import annotations
 
-import importlib.util
-import sys
-from pathlib import Path
-
-_BENCH = Path(__file__).resolve().parents[2] / "benchmarks"
+import pytest
 
 
-def _load(name):
-    if name not in sys.modules:
-        spec = importlib.util.spec_from_file_location(name, _BENCH / f"{name}.py")
-        module = importlib.util.module_from_spec(spec)
-        sys.modules[name] = module
-        spec.loader.exec_module(module)
-    return sys.modules[name]
+@pytest.fixture(scope="module")
+def robustness(bench_module):
+    return bench_module("bench_model_robustness")
 
 
-def test_reasons_are_tallied_without_their_numbers():
+def test_reasons_are_tallied_without_their_numbers(robustness):
     from roofrecon.core.models.building_model import BuildingModel
 
-    _load("bench_models")
-    robustness = _load("bench_model_robustness")
     models = [BuildingModel(0, "ok", "", "2.2"), BuildingModel(1, "fallback", "LoD2.2 failed: 3 faces", "1.3"),
               BuildingModel(2, "fallback", "LoD2.2 failed: 12 faces", "1.3"), BuildingModel(3, "failed", "", "")]
     c = robustness.tally(models)
@@ -31,11 +21,9 @@ def test_reasons_are_tallied_without_their_numbers():
     assert robustness._ranges("0,0.002", float) == [0.0, 0.002]
 
 
-def test_every_building_of_a_small_scene_is_counted_once_per_run():
+def test_every_building_of_a_small_scene_is_counted_once_per_run(robustness):
     from roofrecon.core.synthetic.scene import generate_scene
 
-    _load("bench_models")
-    robustness = _load("bench_model_robustness")
     runs = robustness.synthetic_runs([3], 60.0, 101)
     buildings = len(generate_scene(seed=3, size_m=60.0, density_per_m2=6.0, noise_rms_m=0.4).buildings)
     assert buildings >= 2

@@ -1,23 +1,9 @@
 """The curved-roof diagnostics: a vault's points fit a cylinder better than planes, a gable's the reverse."""
 from __future__ import annotations
 
-import importlib.util
-import os
-import sys
-from pathlib import Path
-
 import numpy as np
 
 from roofrecon.core.primitives.parameters import RansacParameters
-
-_BENCH = Path(__file__).resolve().parents[2] / "benchmarks"
-sys.path.insert(0, str(_BENCH))  # it imports bench_ransac beside it
-_SPEC = importlib.util.spec_from_file_location("roof_shape_diagnostics", _BENCH / "roof_shape_diagnostics.py")
-diagnostics = importlib.util.module_from_spec(_SPEC)
-_ENVIRON = dict(os.environ)
-_SPEC.loader.exec_module(diagnostics)
-os.environ.clear()  # bench_ransac pins BLAS/OpenMP threads for its timings: not for the rest of the suite
-os.environ.update(_ENVIRON)
 
 
 def _roof(kind, rng, noise_m=0.05):
@@ -30,7 +16,8 @@ def _roof(kind, rng, noise_m=0.05):
     return np.column_stack([xy, 10.0 + z + rng.normal(0, noise_m, len(xy))])
 
 
-def test_a_vault_fits_a_cylinder_and_a_gable_fits_planes():
+def test_a_vault_fits_a_cylinder_and_a_gable_fits_planes(bench_module):
+    diagnostics = bench_module("roof_shape_diagnostics")
     rng = np.random.default_rng(3)
     params = RansacParameters(distance_threshold_m=0.2, sigma_dis_m=0.1, max_plane_mse_m2=0.01)
     vault = diagnostics.roof_row(_roof("vault", rng), np.full(1440, 2), params)

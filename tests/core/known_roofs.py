@@ -1,6 +1,6 @@
 """Roofs with known planes and satellite-like correlated noise, for the primitive-fitting tests.
 
-Load from a test with `load_known_roofs()` (pytest runs in importlib mode, so tests are no package).
+Tests get it as the `known_roofs` fixture of tests/conftest.py (in importlib mode, tests are no package).
 """
 from __future__ import annotations
 

@@ -1,6 +1,6 @@
 """Hand-made buildings with known primitives for the boundary, topology and model tests.
 
-Load from a test with `load_model_roofs()` (pytest runs in importlib mode, so tests are no package).
+Tests get it as the `model_roofs` fixture of tests/conftest.py (in importlib mode, tests are no package).
 Each roof: a list of (primitive, plan polygon of its face); points are sampled on a jittered grid
 over the faces, each point labelled with its face's primitive.
 """

@@ -1,8 +1,6 @@
 """Building models: closed outward solids at every LoD, heights from the primitives, defined fallbacks."""
 from __future__ import annotations
 
-import importlib.util
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -13,20 +11,10 @@ from roofrecon.core.models.building_solid import ROOF, WALL, solid_problems, sol
 from roofrecon.core.errors import RoofReconError
 
 
-def load_model_roofs():
-    spec = importlib.util.spec_from_file_location("model_roofs", Path(__file__).with_name("model_roofs.py"))
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
-mr = load_model_roofs()
-
-
 @pytest.fixture(scope="module")
-def built():
-    xyz, cid, pid, prims, truth = mr.scene(noise_m=0.05)
-    faces, models = build_building_models(xyz, cid, pid, prims, mr.flat_dtm())
+def built(model_roofs):
+    xyz, cid, pid, prims, truth = model_roofs.scene(noise_m=0.05)
+    faces, models = build_building_models(xyz, cid, pid, prims, model_roofs.flat_dtm())
     return xyz, cid, prims, truth, faces, models
 
 
@@ -55,7 +43,7 @@ def test_roof_heights_follow_the_primitives(built):
         assert f.rmse_m < 0.1 and f.n_points > 0 and f.area_m2 > 0
 
 
-def test_gable_volume_matches_its_geometry(built):
+def test_gable_volume_matches_its_geometry(model_roofs, built):
     _, _, _, _, _, models = built
     gable = models[0]
     fp = gable.footprint
@@ -66,7 +54,7 @@ def test_gable_volume_matches_its_geometry(built):
     g = g[points_in_rings(g, [np.asarray(fp.exterior.coords)[:-1]])]
     t = np.tan(np.radians(30))
     z = 16 + t * np.minimum(g[:, 1], 8 - g[:, 1])
-    expected = np.sum(z - mr.GROUND_Z) * 0.05 ** 2
+    expected = np.sum(z - model_roofs.GROUND_Z) * 0.05 ** 2
     assert solid_volume_m3(gable.surfaces["2.2"]) == pytest.approx(expected, rel=0.02)
 
 
@@ -92,15 +80,15 @@ def test_curved_roofs_are_meshed_on_their_primitive(built):
         np.testing.assert_allclose(pts[ok, 2], z[ok], atol=1e-6)
 
 
-def test_bad_buildings_get_a_row_with_a_reason():
-    xyz, cid, pid, prims, _ = mr.scene(names=("gable",))
+def test_bad_buildings_get_a_row_with_a_reason(model_roofs):
+    xyz, cid, pid, prims, _ = model_roofs.scene(names=("gable",))
     wall = np.column_stack([np.full(50, 40.0), np.linspace(0, 5, 50), np.linspace(11, 15, 50)])
     far = xyz[cid == 0] + [500.0, 0.0, 0.0]          # outside the DTM
     xyz = np.vstack([xyz, wall, far])
     cid = np.concatenate([cid, np.full(50, 1), np.full(len(far), 2)])
     pid = np.concatenate([pid, np.full(50, -1), np.full(len(far), -1)])
     footprints = {3: box(100, 100, 110, 110)}          # a mask building without points
-    faces, models = build_building_models(xyz, cid, pid, prims, mr.flat_dtm(), footprints=footprints)
+    faces, models = build_building_models(xyz, cid, pid, prims, model_roofs.flat_dtm(), footprints=footprints)
     by_id = {m.building_id: m for m in models}
     assert sorted(by_id) == [0, 1, 2, 3]
     assert by_id[0].status == "ok"
@@ -111,10 +99,10 @@ def test_bad_buildings_get_a_row_with_a_reason():
     assert all(f.building_id == 0 for f in faces)
 
 
-def test_input_checks():
+def test_input_checks(model_roofs):
     with pytest.raises(RoofReconError):
-        build_building_models(np.zeros((3, 3)), np.zeros(2), np.zeros(3), [], mr.flat_dtm())
-    faces, models = build_building_models(np.zeros((0, 3)), np.zeros(0), np.zeros(0), [], mr.flat_dtm())
+        build_building_models(np.zeros((3, 3)), np.zeros(2), np.zeros(3), [], model_roofs.flat_dtm())
+    faces, models = build_building_models(np.zeros((0, 3)), np.zeros(0), np.zeros(0), [], model_roofs.flat_dtm())
     assert faces == [] and models == []
 
 
@@ -138,7 +126,6 @@ def test_alternating_heights_around_a_vertex_still_give_a_manifold_solid():
     heights = [lambda xy, z=z: np.full(len(xy), z) for z in (14.0, 14.3, 14.0, 14.3)]
     surfaces, _ = partition_solid(part, [heights[k] for k in part.labels], 10.0)
     assert solid_problems(surfaces) == []
-
 
 
 def _closed_solid_of(polygons, zs):
@@ -180,7 +167,6 @@ def test_a_strip_a_hair_wide_between_a_hole_and_its_outline_vanishes_and_the_sol
     assert len(outline) == 1 and not outline[0].interiors and abs(outline[0].area - 44.0) < 1e-5
 
 
-
 def test_vertices_a_few_micrometres_apart_are_one_vertex_of_the_partition():
     from shapely.geometry import Polygon, box
 
@@ -191,7 +177,6 @@ def test_vertices_a_few_micrometres_apart_are_one_vertex_of_the_partition():
     part, problems = _closed_solid_of([left, right], [5.0, 6.0])
     assert len(part.xy) == 6
     assert problems == []
-
 
 
 def test_a_curved_roof_rising_steeply_at_a_shared_corner_still_gives_a_closed_solid():
@@ -218,7 +203,6 @@ def test_a_curved_roof_rising_steeply_at_a_shared_corner_still_gives_a_closed_so
     assert solid_problems(surfaces) == []
 
 
-
 def test_curved_roofs_are_extended_past_their_rim_without_a_jump():
     from roofrecon.core.models.building_model import primitive_height
     from roofrecon.core.primitives.types import CYLINDER, SPHERE, RoofPrimitive
@@ -235,28 +219,28 @@ def test_curved_roofs_are_extended_past_their_rim_without_a_jump():
         assert z[0] == pytest.approx(10.0 + np.sqrt(25.0 - 4.9 ** 2))
 
 
-def test_cancel_stops_the_run():
+def test_cancel_stops_the_run(model_roofs):
     from roofrecon.core.errors import Canceled
     from roofrecon.core.progress import Progress
 
-    xyz, cid, pid, prims, _ = mr.scene(names=("gable", "hip"))
+    xyz, cid, pid, prims, _ = model_roofs.scene(names=("gable", "hip"))
     calls = []
     progress = Progress(report=calls.append, is_canceled=lambda: len(calls) >= 2)
     with pytest.raises(Canceled):
-        build_building_models(xyz, cid, pid, prims, mr.flat_dtm(), progress=progress)
+        build_building_models(xyz, cid, pid, prims, model_roofs.flat_dtm(), progress=progress)
 
 
-def test_given_outlines_become_the_footprints():
+def test_given_outlines_become_the_footprints(model_roofs):
     from shapely.geometry import box
 
     from roofrecon.core.models.building_model import outlines_by_building
 
-    xyz, cid, pid, prims, _ = mr.scene(names=("gable", "hip"))
+    xyz, cid, pid, prims, _ = model_roofs.scene(names=("gable", "hip"))
     outlines = [box(-0.2, -0.2, 12.2, 8.2), box(25.0, 0.0, 39.0, 10.0), box(100, 100, 108, 106)]
     footprints = outlines_by_building(xyz[:, :2], cid, outlines)
     assert sorted(footprints) == [0, 1, 2]
     assert footprints[0].equals(outlines[0]) and footprints[2].equals(outlines[2])
-    faces, models = build_building_models(xyz, cid, pid, prims, mr.flat_dtm(), footprints=footprints)
+    faces, models = build_building_models(xyz, cid, pid, prims, model_roofs.flat_dtm(), footprints=footprints)
     by_id = {m.building_id: m for m in models}
     assert by_id[0].status == "ok" and by_id[0].footprint.equals(outlines[0])
     assert solid_problems(by_id[1].surfaces["2.2"]) == []
@@ -296,13 +280,13 @@ def test_roof_face_areas_are_those_of_their_triangles(built):
     assert surfaces_area_m2([Surface(ROOF, ring, [hole])]) == pytest.approx(96.0 * np.hypot(1, 0.5), rel=1e-9)
 
 
-def test_a_courtyard_needs_the_ground_seen_in_it():
+def test_a_courtyard_needs_the_ground_seen_in_it(model_roofs):
     """The 6 x 6 m hole of the courtyard roof is kept when the cloud holds points of no building in
     it (ground, a tree), and roofed over when nothing is seen there (a void of the matching); a cloud
     of building points only keeps every hole, as before."""
-    xyz, cid, pid, prims, _ = mr.scene(names=("courtyard",), noise_m=0.05)
+    xyz, cid, pid, prims, _ = model_roofs.scene(names=("courtyard",), noise_m=0.05)
     g = np.mgrid[7.25:13:0.5, 7.25:13:0.5].reshape(2, -1).T
-    yard = np.column_stack([g, np.full(len(g), mr.GROUND_Z + 0.1)])   # ground seen in the yard
+    yard = np.column_stack([g, np.full(len(g), model_roofs.GROUND_Z + 0.1)])   # ground seen in the yard
     street = yard + [30.0, 0.0, 0.0]                                   # ground elsewhere only
     tree = yard[::3] + [0.0, 0.0, 6.0]                                 # a tree's crown in the yard
     holes = {}
@@ -310,7 +294,7 @@ def test_a_courtyard_needs_the_ground_seen_in_it():
                         ("tree", tree)):
         none = np.full(len(extra), -1, np.int32)
         _, models = build_building_models(np.concatenate([xyz, extra]), np.concatenate([cid, none]),
-                                          np.concatenate([pid, none]), prims, mr.flat_dtm())
+                                          np.concatenate([pid, none]), prims, model_roofs.flat_dtm())
         fp = models[0].footprint
         holes[name] = sum(Polygon(r).area for r in fp.interiors)
         assert models[0].status == "ok" and solid_is_closed(models[0].surfaces["2.2"])

@@ -1,8 +1,6 @@
 """Multi-cue hierarchical RANSAC: planes found on roofs with known planes and satellite-like noise."""
 from __future__ import annotations
 
-import importlib.util
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -18,14 +16,6 @@ from roofrecon.core.evaluation.segmentation_quality import segmentation_quality
 from roofrecon.core.synthetic.scene import generate_scene
 
 
-def _known_roofs():
-    spec = importlib.util.spec_from_file_location("known_roofs", Path(__file__).with_name("known_roofs.py"))
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
-KR = _known_roofs()
 OFFSET = np.array([500_000.0, 6_600_000.0, 40.0])  # real clouds sit at UTM offsets
 
 
@@ -34,8 +24,8 @@ def _angle_deg(a, b):
 
 
 @pytest.mark.parametrize("roof", ["gable", "hip", "l_shape"])
-def test_hierarchical_finds_the_true_planes(roof):
-    xyz, rgb, truth, planes = getattr(KR, roof)(seed=1, noise_rms_m=0.3)
+def test_hierarchical_finds_the_true_planes(known_roofs, roof):
+    xyz, rgb, truth, planes = getattr(known_roofs, roof)(seed=1, noise_rms_m=0.3)
     xyz = xyz + OFFSET
     pid, prims = fit_roof_primitives(xyz, np.zeros(len(xyz), int), np.ones(len(xyz), int), rgb, seed=1)
     q = segmentation_quality(truth, pid)
@@ -56,13 +46,13 @@ def test_hierarchical_finds_the_true_planes(roof):
         assert abs(prim.slope_deg - 30.0) < 5.0 and prim.roof_shape == 1
 
 
-def test_deterministic_for_a_seed_and_independent_of_other_buildings():
-    xyz, rgb, _, _ = KR.hip(seed=4)
+def test_deterministic_for_a_seed_and_independent_of_other_buildings(known_roofs):
+    xyz, rgb, _, _ = known_roofs.hip(seed=4)
     cid = np.zeros(len(xyz), int)
     a, pa = fit_roof_primitives(xyz, cid, np.ones(len(xyz)), rgb, seed=7)
     b, pb = fit_roof_primitives(xyz, cid, np.ones(len(xyz)), rgb, seed=7)
     assert np.array_equal(a, b) and [p.params["d"] for p in pa] == [p.params["d"] for p in pb]
-    other, _, _, _ = KR.gable(seed=5)
+    other, _, _, _ = known_roofs.gable(seed=5)
     both = np.concatenate([xyz, other + [100.0, 0.0, 0.0]])
     cid2 = np.r_[cid, np.ones(len(other), int)]
     c, _ = fit_roof_primitives(both, cid2, np.ones(len(both)), None if rgb is None else np.r_[rgb, rgb[:len(other)]],
@@ -97,7 +87,6 @@ def test_multicue_weights_follow_the_paper():
     assert multicue_weights(dist, np.array([[np.nan], [np.nan]]), None, params)[1, 0] == pytest.approx(np.exp(-1.0))
 
 
-
 @pytest.mark.parametrize("with_normals,with_colour", [(True, True), (True, False), (False, True)])
 def test_hypothesis_scores_are_the_sums_of_the_paper_weights_over_the_inliers(with_normals, with_colour):
     """The fused exponent of score_hypotheses is the product W = W_dis W_nv W_rgb, NaN normals weigh 1."""
@@ -125,8 +114,8 @@ def test_hypothesis_scores_are_the_sums_of_the_paper_weights_over_the_inliers(wi
     plain, plain_counts = score_hypotheses(xyz.astype(np.float32), None, None, hn, hd, None, params, False, 0.5)
     assert np.array_equal(plain, plain_counts) and np.array_equal(plain, counts)
 
-def test_hierarchical_is_at_least_as_good_as_plain_ransac():
-    xyz, rgb, truth, _ = KR.l_shape(seed=8, noise_rms_m=0.4)
+def test_hierarchical_is_at_least_as_good_as_plain_ransac(known_roofs):
+    xyz, rgb, truth, _ = known_roofs.l_shape(seed=8, noise_rms_m=0.4)
     xyz = xyz - xyz.mean(axis=0)
     params = RansacParameters()
     hier = segmentation_quality(truth, hierarchical_ransac(xyz, rgb, None, params, 2).labels)
@@ -136,9 +125,9 @@ def test_hierarchical_is_at_least_as_good_as_plain_ransac():
     assert hier.completeness >= 0.75
 
 
-def test_planes_spanning_separate_roofs_are_split():
+def test_planes_spanning_separate_roofs_are_split(known_roofs):
     # two coplanar flat roofs 6 m apart in one cluster: two primitives, not one
-    a, _, _, _ = KR.gable_wings([(0.0, 0.0, 10.0, 10.0, 6.0, 0.0, False, False)], 6.0, 0.1, 0, False)
+    a, _, _, _ = known_roofs.gable_wings([(0.0, 0.0, 10.0, 10.0, 6.0, 0.0, False, False)], 6.0, 0.1, 0, False)
     b = a + [16.0, 0.0, 0.0]
     xyz = np.concatenate([a, b])
     pid, prims = fit_roof_primitives(xyz, np.zeros(len(xyz)), np.zeros(len(xyz)))
@@ -147,7 +136,7 @@ def test_planes_spanning_separate_roofs_are_split():
     assert all(p.roof_shape == 0 and p.slope_deg < 3.0 for p in prims)
 
 
-def test_bad_input_gives_defined_results():
+def test_bad_input_gives_defined_results(known_roofs):
     rng = np.random.default_rng(1)
     params = RansacParameters(max_seconds_per_building=2.0)
     # few points, collinear points, NaN normals and coordinates, no planar points
@@ -157,7 +146,7 @@ def test_bad_input_gives_defined_results():
     line = np.column_stack([np.linspace(0, 10, 200), np.zeros(200), np.full(200, 5.0)])
     pid, prims = fit_roof_primitives(line, np.zeros(200), np.ones(200), params=params)
     assert prims == [] and (pid == -1).all()
-    xyz, _, _, _ = KR.gable(seed=2)
+    xyz, _, _, _ = known_roofs.gable(seed=2)
     normals = np.full((len(xyz), 3), np.nan)
     xyz_nan = xyz.copy()
     xyz_nan[:5] = np.nan
@@ -174,8 +163,8 @@ def test_bad_input_gives_defined_results():
         fit_roof_primitives(xyz, np.zeros(len(xyz)), np.ones(len(xyz)), method="magic")
 
 
-def test_time_cap_and_cancel_between_buildings():
-    xyz, rgb, _, _ = KR.hip(seed=6)
+def test_time_cap_and_cancel_between_buildings(known_roofs):
+    xyz, rgb, _, _ = known_roofs.hip(seed=6)
     params = RansacParameters(max_seconds_per_building=0.0)
     messages = []
     pid, prims = fit_roof_primitives(xyz, np.zeros(len(xyz)), np.ones(len(xyz)), rgb, params=params,
@@ -189,10 +178,10 @@ def test_time_cap_and_cancel_between_buildings():
     assert len(calls) == 2
 
 
-def test_a_sloped_roof_taken_for_flat_still_gets_its_faces():
+def test_a_sloped_roof_taken_for_flat_still_gets_its_faces(known_roofs):
     # the roof shape classifier can be wrong: flat-labelled points the flat pass cannot explain
     # are fitted as sloped, and no horizontal slabs are cut through the faces
-    xyz, rgb, truth, _ = KR.hip(seed=1)
+    xyz, rgb, truth, _ = known_roofs.hip(seed=1)
     pid, prims = fit_roof_primitives(xyz, np.zeros(len(xyz)), np.zeros(len(xyz)), rgb)
     q = segmentation_quality(truth, pid)
     assert q.completeness == 1.0 and q.correctness == 1.0
@@ -221,12 +210,12 @@ def test_planes_found_on_synthetic_satellite_scenes():
     assert found / n_true >= 0.93 and correct / n_fitted >= 0.93, (found, n_true, correct, n_fitted)
 
 
-def test_small_hip_and_gable_roofs_get_all_their_faces():
+def test_small_hip_and_gable_roofs_get_all_their_faces(known_roofs):
     # 10 m x 6 m: hip ends of ~50 points whose normals differ from the long faces' by only ~35 deg
     found = n_true = correct = n_fitted = 0
     for seed in range(8):
         for hip in (True, False):
-            xyz, rgb, truth, _ = KR.gable_wings([(0.0, 0.0, 10.0, 6.0, 5.0, 25.0, hip, False)], 6.0, 0.3, seed)
+            xyz, rgb, truth, _ = known_roofs.gable_wings([(0.0, 0.0, 10.0, 6.0, 5.0, 25.0, hip, False)], 6.0, 0.3, seed)
             zeros, sloped = np.zeros(len(xyz), int), np.ones(len(xyz), int)
             pid, _ = fit_roof_primitives(xyz + OFFSET, zeros, sloped, rgb, seed=seed)
             q = segmentation_quality(truth, pid)

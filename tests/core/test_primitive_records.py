@@ -1,8 +1,6 @@
 """Primitive records (layer fields / JSON) round-trip, and the least-squares refit from labelled points."""
 from __future__ import annotations
 
-import importlib.util
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -10,18 +8,8 @@ import pytest
 from roofrecon.core.primitives.records import primitive_from_record, primitive_record, refit_primitives
 
 
-def load_model_roofs():
-    spec = importlib.util.spec_from_file_location("model_roofs", Path(__file__).with_name("model_roofs.py"))
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
-mr = load_model_roofs()
-
-
-def test_records_round_trip_with_json_or_flat_fields():
-    _, _, _, prims, _ = mr.scene(names=("gable", "vault", "dome"))
+def test_records_round_trip_with_json_or_flat_fields(model_roofs):
+    _, _, _, prims, _ = model_roofs.scene(names=("gable", "vault", "dome"))
     for p in prims:
         rec = primitive_record(p)
         for r in (rec, {k: v for k, v in rec.items() if k != "params"}):
@@ -33,8 +21,8 @@ def test_records_round_trip_with_json_or_flat_fields():
     assert primitive_from_record({"name": "x"}) is None
 
 
-def test_refit_recovers_planes_cylinders_spheres():
-    xyz, cid, pid, prims, _ = mr.scene(names=("hip", "vault", "dome"), noise_m=0.05)
+def test_refit_recovers_planes_cylinders_spheres(model_roofs):
+    xyz, cid, pid, prims, _ = model_roofs.scene(names=("hip", "vault", "dome"), noise_m=0.05)
     shape = np.array([{p.primitive_id: p.roof_shape for p in prims}[i] for i in pid], np.uint8)
     fitted = {p.primitive_id: p for p in refit_primitives(xyz, cid, pid, shape)}
     assert sorted(fitted) == sorted(p.primitive_id for p in prims)

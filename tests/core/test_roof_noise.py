@@ -1,8 +1,6 @@
 """Roof noise measured on the points, and RANSAC thresholds tightened for clean (lidar-like) clouds."""
 from __future__ import annotations
 
-import importlib.util
-from pathlib import Path
 
 import numpy as np
 
@@ -12,32 +10,22 @@ from roofrecon.core.primitives.noise_level import (MIN_THRESHOLD_FACTOR, dominan
 from roofrecon.core.primitives.fitting import fit_roof_primitives
 
 
-def _known_roofs():
-    spec = importlib.util.spec_from_file_location("known_roofs", Path(__file__).with_name("known_roofs.py"))
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
-KR = _known_roofs()
-
-
-def _white_gable(noise_m, seed=0):
-    xyz, _, _, _ = KR.gable(seed=seed, noise_rms_m=0.0, density_per_m2=10.0, colour=False)
+def _white_gable(known_roofs, noise_m, seed=0):
+    xyz, _, _, _ = known_roofs.gable(seed=seed, noise_rms_m=0.0, density_per_m2=10.0, colour=False)
     xyz[:, 2] += np.random.default_rng(seed).normal(0.0, noise_m, len(xyz))
     return xyz
 
 
-def test_dominant_plane_noise_finds_the_spread_of_one_face_not_of_the_roof():
+def test_dominant_plane_noise_finds_the_spread_of_one_face_not_of_the_roof(known_roofs):
     rng = np.random.default_rng(1)
     for sigma in (0.02, 0.1):
-        noise = dominant_plane_noise_m(_white_gable(sigma), rng)
+        noise = dominant_plane_noise_m(_white_gable(known_roofs, sigma), rng)
         assert 0.8 * sigma < noise < 1.25 * sigma, (sigma, noise)  # a 30-degree gable: two faces 3 m apart
 
 
-def test_roof_noise_separates_lidar_from_satellite_noise():
-    lidar = _white_gable(0.02)
-    satellite, _, _, _ = KR.l_shape(seed=2, noise_rms_m=0.3)
+def test_roof_noise_separates_lidar_from_satellite_noise(known_roofs):
+    lidar = _white_gable(known_roofs, 0.02)
+    satellite, _, _, _ = known_roofs.l_shape(seed=2, noise_rms_m=0.3)
     ids = np.zeros(len(lidar), np.int32)
     assert roof_noise_m(lidar, ids) < 0.03
     assert roof_noise_m(satellite, np.zeros(len(satellite), np.int32)) > 0.1

@@ -1,8 +1,6 @@
 """Roof topology: faces tile the footprint, ridges follow plane intersections, steps stay steps."""
 from __future__ import annotations
 
-import importlib.util
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -15,18 +13,8 @@ from roofrecon.core.models.roof_topology import (_Grid, intersection_line, neare
                                           roof_topology)
 
 
-def load_model_roofs():
-    spec = importlib.util.spec_from_file_location("model_roofs", Path(__file__).with_name("model_roofs.py"))
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
-mr = load_model_roofs()
-
-
-def _topology(faces, noise_m=0.05, seed=0, footprint=None):
-    xyz, label = mr.sample_points(faces, noise_m=noise_m, seed=seed)
+def _topology(model_roofs, faces, noise_m=0.05, seed=0, footprint=None):
+    xyz, label = model_roofs.sample_points(faces, noise_m=noise_m, seed=seed)
     prims = [p for p, _ in faces]
     fp = footprint if footprint is not None else roof_outline(xyz[:, :2])
     return roof_topology(xyz[:, :2], label, prims, fp), fp, prims
@@ -46,8 +34,8 @@ def _shared_vertices(pa, pb):
 
 
 @pytest.mark.parametrize("noise_m", [0.05, 0.3])
-def test_gable_ridge_on_intersection_line(noise_m):
-    topo, fp, prims = _topology(mr.gable(), noise_m=noise_m)
+def test_gable_ridge_on_intersection_line(model_roofs, noise_m):
+    topo, fp, prims = _topology(model_roofs, model_roofs.gable(), noise_m=noise_m)
     _assert_tiles(topo, fp)
     assert len(topo.faces) == 2
     shared = _shared_vertices(topo.faces[0][1], topo.faces[1][1])
@@ -56,8 +44,8 @@ def test_gable_ridge_on_intersection_line(noise_m):
     assert [e.kind for e in topo.edges] == ["ridge"]
 
 
-def test_hip_faces_meet_where_planes_have_equal_height():
-    topo, fp, prims = _topology(mr.hip(), noise_m=0.1)
+def test_hip_faces_meet_where_planes_have_equal_height(model_roofs):
+    topo, fp, prims = _topology(model_roofs, model_roofs.hip(), noise_m=0.1)
     _assert_tiles(topo, fp)
     assert sorted(k for k, _ in topo.faces) == [0, 1, 2, 3]
     for i, (ka, pa) in enumerate(topo.faces):
@@ -71,34 +59,34 @@ def test_hip_faces_meet_where_planes_have_equal_height():
     assert len(topo.edges) == 5  # 4 hips + the ridge
 
 
-def test_step_between_flat_roofs_stays_a_step():
-    topo, fp, prims = _topology(mr.stepped_flat())
+def test_step_between_flat_roofs_stays_a_step(model_roofs):
+    topo, fp, prims = _topology(model_roofs, model_roofs.stepped_flat())
     _assert_tiles(topo, fp)
     assert [e.kind for e in topo.edges] == ["step"]
     low = [p for k, p in topo.faces if k == 0][0]
     assert low.bounds[2] == pytest.approx(10.0, abs=0.5)
 
 
-def test_given_footprint_is_tiled_exactly():
+def test_given_footprint_is_tiled_exactly(model_roofs):
     fp = box(-0.5, -0.5, 12.5, 8.5)
-    topo, _, _ = _topology(mr.gable(), footprint=fp)
+    topo, _, _ = _topology(model_roofs, model_roofs.gable(), footprint=fp)
     _assert_tiles(topo, fp)
 
 
-def test_parallel_planes_have_no_intersection_line():
-    a = mr.plane(0, 0, 10.0, 0.0, 0.3)
-    b = mr.plane(1, 0, 12.0, 0.0, 0.3)
+def test_parallel_planes_have_no_intersection_line(model_roofs):
+    a = model_roofs.plane(0, 0, 10.0, 0.0, 0.3)
+    b = model_roofs.plane(1, 0, 12.0, 0.0, 0.3)
     origin = np.zeros(2)
     assert intersection_line(plane_height_coefficients(a, origin), plane_height_coefficients(b, origin)) is None
     n, c = intersection_line(plane_height_coefficients(a, origin),
-                             plane_height_coefficients(mr.plane(2, 0, 13.0, 0.0, -0.3), origin))
+                             plane_height_coefficients(model_roofs.plane(2, 0, 13.0, 0.0, -0.3), origin))
     assert abs(n[1]) == pytest.approx(1.0) and c / n[1] == pytest.approx(5.0)
 
 
-def test_sliver_primitive_is_absorbed():
-    faces = mr.gable()
-    sliver = (mr.plane(9, 0, 30.0, 0.0, 0.0), box(5.0, 3.9, 5.3, 4.1))
-    xyz, label = mr.sample_points(faces, seed=3)
+def test_sliver_primitive_is_absorbed(model_roofs):
+    faces = model_roofs.gable()
+    sliver = (model_roofs.plane(9, 0, 30.0, 0.0, 0.0), box(5.0, 3.9, 5.3, 4.1))
+    xyz, label = model_roofs.sample_points(faces, seed=3)
     sx = np.array([[5.1, 4.0, 30.0]])
     xyz = np.vstack([xyz, sx])
     label = np.concatenate([label, [2]])
@@ -108,11 +96,11 @@ def test_sliver_primitive_is_absorbed():
     assert sorted(k for k, _ in topo.faces) == [0, 1]
 
 
-def test_points_move_to_the_primitive_that_fits_them():
+def test_points_move_to_the_primitive_that_fits_them(model_roofs):
     from roofrecon.core.models.roof_topology import best_fitting_labels
 
-    low = mr.plane(0, 0, 10.0, 0.0, 0.0)
-    high = mr.plane(1, 0, 11.0, 0.0, 0.0)
+    low = model_roofs.plane(0, 0, 10.0, 0.0, 0.0)
+    high = model_roofs.plane(1, 0, 11.0, 0.0, 0.0)
     g = np.mgrid[0:10:0.5, 0:10:0.5].reshape(2, -1).T
     on_high = (g[:, 0] > 6) & (g[:, 1] > 6)
     z = np.where(on_high, 11.0, 10.0)
@@ -120,7 +108,6 @@ def test_points_move_to_the_primitive_that_fits_them():
     fixed = best_fitting_labels(np.column_stack([g, z]), label, [low, high])
     assert np.array_equal(fixed[~on_high], label[~on_high])
     assert np.mean(fixed[on_high] == 1) > np.mean(label[on_high] == 1)
-
 
 
 def _inlier_scene(kind):
@@ -152,10 +139,10 @@ def test_block_labels_are_those_of_one_query_per_cell(kind, block_cells):
     np.testing.assert_array_equal(got, expected.reshape(grid.rows, grid.cols))
 
 
-def test_faces_follow_the_roof_seen_from_above_where_lidar_sees_under_an_eave():
+def test_faces_follow_the_roof_seen_from_above_where_lidar_sees_under_an_eave(model_roofs):
     # the upper roof overhangs the lower one by 0.6 m, and lidar saw the lower roof under the eave
-    faces = mr.stepped_flat()
-    xyz, label = mr.sample_points(faces, noise_m=0.02, seed=5)
+    faces = model_roofs.stepped_flat()
+    xyz, label = model_roofs.sample_points(faces, noise_m=0.02, seed=5)
     under = np.random.default_rng(6).uniform([10.0, 0.0], [10.6, 10.0], (40, 2))
     xyz = np.vstack([xyz, np.column_stack([under, np.full(len(under), 15.0)])])
     label = np.concatenate([label, np.zeros(len(under), label.dtype)])
@@ -171,14 +158,14 @@ def test_faces_follow_the_roof_seen_from_above_where_lidar_sees_under_an_eave():
     assert not upper.any()                                          # no point of the upper roof in the lower face
 
 
-def test_ridge_that_turns_into_a_step_is_followed_not_cut_across():
+def test_ridge_that_turns_into_a_step_is_followed_not_cut_across(model_roofs):
     # a gable whose north plane runs on past the ridge line at one end (a higher wing): the two
     # planes meet on their intersection line for x < 8 and at a step beyond it
-    (a, pa), (b, pb) = mr.gable()
+    (a, pa), (b, pb) = model_roofs.gable()
     pa = pa.difference(box(8.0, 2.0, 12.0, 4.0))
     pb = pb.union(box(8.0, 2.0, 12.0, 4.0))
     faces = [(a, pa), (b, pb)]
-    xyz, label = mr.sample_points(faces, noise_m=0.02, seed=3)
+    xyz, label = model_roofs.sample_points(faces, noise_m=0.02, seed=3)
     fp = box(0.0, 0.0, 12.0, 8.0)
     topo = roof_topology(xyz[:, :2], label, [a, b], fp, z=xyz[:, 2])
     _assert_tiles(topo, fp)

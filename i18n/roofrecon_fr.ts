@@ -14,87 +14,87 @@
       <translation>Générer une scène satellite synthétique…</translation>
     </message>
     <message>
-      <location filename="../processing/build_models.py" line="58" />
-      <source>Build 3D models</source>
-      <translation>Construire les modèles 3D</translation>
-    </message>
-    <message>
-      <location filename="../processing/build_models.py" line="59" />
-      <source>Building models</source>
-      <translation>Modèles de bâtiments</translation>
-    </message>
-    <message>
-      <location filename="../processing/build_models.py" line="61" />
-      <source>Turns fitted roof primitives into 3D building models. Each primitive's points get an alpha-shape outline; the building footprint (the outline of all its points, regularised to its main directions) is split among its primitives so that neighbouring roof faces share their edges, with ridges and valleys on the intersection lines of adjacent planes and step edges (vertical walls) where heights jump. Walls are draped down to the DTM and closed by a floor: one closed solid per building at LoD2.2, plus LoD1.2 (footprint extruded to the median roof height) and LoD1.3 (one block per roof level), which stand in when the roof fit fails. Every building gets a row in BUILDINGS with its status and the reason for a fallback. A hole in a footprint stays a courtyard only where the input shows points of no building in it (ground, a tree; cluster_id -1), as the whole labelled cloud does; a hole where nothing is seen is a void of the matching, and the roof goes on across it. OUTLINES (optional, e.g. cadastre footprints or the building mask as polygons) replace the outlines traced from the points; an outline without points gets a 'failed' row. PRIMITIVES is the layer written by 'Fit roof primitives'; without it, planes, cylinders and spheres are re-fitted by least squares to the points of each primitive_id.</source>
-      <translation type="unfinished" />
-    </message>
-    <message>
-      <location filename="../processing/build_models.py" line="78" />
-      <source>Labelled points (with cluster_id and primitive_id)</source>
-      <translation type="unfinished" />
-    </message>
-    <message>
-      <location filename="../processing/build_models.py" line="80" />
-      <source>Roof primitives</source>
-      <translation>Primitives de toit</translation>
-    </message>
-    <message>
-      <location filename="../processing/build_models.py" line="81" />
-      <source>DTM</source>
-      <translation>MNT</translation>
-    </message>
-    <message>
-      <location filename="../processing/build_models.py" line="83" />
-      <source>Building outlines (optional: cadastre or mask polygons used as footprints)</source>
-      <translation type="unfinished" />
-    </message>
-    <message>
-      <location filename="../processing/build_models.py" line="86" />
-      <source>Alpha-shape radius (m, 0 = from the point spacing)</source>
-      <translation type="unfinished" />
-    </message>
-    <message>
-      <location filename="../processing/build_models.py" line="88" />
+      <location filename="../processing/build_models.py" line="47" />
       <source>Roof faces</source>
       <translation>Pans de toit</translation>
     </message>
     <message>
-      <location filename="../processing/build_models.py" line="89" />
+      <location filename="../processing/build_models.py" line="48" />
       <source>Buildings (3D solids)</source>
       <translation>Bâtiments (solides 3D)</translation>
     </message>
     <message>
-      <location filename="../processing/build_models.py" line="90" />
+      <location filename="../processing/build_models.py" line="49" />
       <source>Footprints</source>
       <translation>Emprises</translation>
     </message>
     <message>
-      <location filename="../processing/build_models.py" line="92" />
+      <location filename="../processing/build_models.py" line="51" />
       <source>CityJSON file</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/build_models.py" line="94" />
+      <location filename="../processing/build_models.py" line="53" />
       <source>OBJ file</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/build_models.py" line="104" />
+      <location filename="../processing/build_models.py" line="69" />
+      <source>Build 3D models</source>
+      <translation>Construire les modèles 3D</translation>
+    </message>
+    <message>
+      <location filename="../processing/build_models.py" line="70" />
+      <source>Building models</source>
+      <translation>Modèles de bâtiments</translation>
+    </message>
+    <message>
+      <location filename="../processing/build_models.py" line="72" />
+      <source>Turns fitted roof primitives into 3D building models. Each primitive's points get an alpha-shape outline; the building footprint (the outline of all its points, regularised to its main directions) is split among its primitives so that neighbouring roof faces share their edges, with ridges and valleys on the intersection lines of adjacent planes and step edges (vertical walls) where heights jump. Walls are draped down to the DTM and closed by a floor: one closed solid per building at LoD2.2, plus LoD1.2 (footprint extruded to the median roof height) and LoD1.3 (one block per roof level), which stand in when the roof fit fails. Every building gets a row in BUILDINGS with its status and the reason for a fallback. A hole in a footprint stays a courtyard only where the input shows points of no building in it (ground, a tree; cluster_id -1), as the whole labelled cloud does; a hole where nothing is seen is a void of the matching, and the roof goes on across it. OUTLINES (optional, e.g. cadastre footprints or the building mask as polygons) replace the outlines traced from the points; an outline without points gets a 'failed' row. PRIMITIVES is the layer written by 'Fit roof primitives'; without it, planes, cylinders and spheres are re-fitted by least squares to the points of each primitive_id.</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/build_models.py" line="89" />
+      <source>Labelled points (with cluster_id and primitive_id)</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/build_models.py" line="91" />
+      <source>Roof primitives</source>
+      <translation>Primitives de toit</translation>
+    </message>
+    <message>
+      <location filename="../processing/build_models.py" line="92" />
+      <source>DTM</source>
+      <translation>MNT</translation>
+    </message>
+    <message>
+      <location filename="../processing/build_models.py" line="94" />
+      <source>Building outlines (optional: cadastre or mask polygons used as footprints)</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/build_models.py" line="97" />
+      <source>Alpha-shape radius (m, 0 = from the point spacing)</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/build_models.py" line="109" />
       <source>The points have no cluster_id and primitive_id: run 'Extract building points' and 'Fit roof primitives' first</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/build_models.py" line="141" />
+      <location filename="../processing/build_models.py" line="146" />
       <source>{} buildings: {} LoD2.2, {} fallback, {} failed; {} roof faces</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/build_models.py" line="145" />
+      <location filename="../processing/build_models.py" line="150" />
       <source>building {}: {} ({})</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/build_models.py" line="194" />
+      <location filename="../processing/build_models.py" line="199" />
       <source>{} primitives not in the layer were re-fitted to their points</source>
       <translation type="unfinished" />
     </message>
@@ -694,37 +694,37 @@
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/reconstruct.py" line="28" />
+      <location filename="../processing/reconstruct.py" line="25" />
       <source>Reconstruct buildings</source>
       <translation>Reconstruire les bâtiments</translation>
     </message>
     <message>
-      <location filename="../processing/reconstruct.py" line="29" />
+      <location filename="../processing/reconstruct.py" line="26" />
       <source>Pipeline</source>
       <translation>Chaîne complète</translation>
     </message>
     <message>
-      <location filename="../processing/reconstruct.py" line="31" />
+      <location filename="../processing/reconstruct.py" line="28" />
       <source>The whole RoofRecon pipeline in one run: ground filter and DTM (cloth simulation), building points and clusters (from the building mask, or a mask derived from the points when none is given), smoothing and hole filling, per-point roof shape segmentation by the shipped (or given) network, multi-cue hierarchical RANSAC for planar roofs and RANSAC for curved ones, and closed 3D building models. Each stage runs with its defaults; run the stage algorithms one by one (or edit the shipped Graphical Modeler model) to tune them.</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/reconstruct.py" line="42" />
+      <location filename="../processing/reconstruct.py" line="39" />
       <source>Smooth and fill roofs</source>
       <translation>Lisser et combler les toits</translation>
     </message>
     <message>
-      <location filename="../processing/reconstruct.py" line="44" />
+      <location filename="../processing/reconstruct.py" line="41" />
       <source>Roof shape model (.pt; empty: the shipped model)</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/reconstruct.py" line="49" />
+      <location filename="../processing/reconstruct.py" line="46" />
       <source>Labelled points</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/reconstruct.py" line="73" />
+      <location filename="../processing/reconstruct.py" line="64" />
       <source>Step {}/6: {}</source>
       <translation type="unfinished" />
     </message>

@@ -42,6 +42,17 @@ def _value(v):
     return None if isinstance(v, float) and v != v else v
 
 
+def add_model_outputs(alg):
+    """The outputs of a 3D model run, the same in 'Build 3D models' and 'Reconstruct buildings'."""
+    alg.addParameter(QgsProcessingParameterFeatureSink(common.ROOFS, alg.tr("Roof faces")))
+    alg.addParameter(QgsProcessingParameterFeatureSink(common.BUILDINGS, alg.tr("Buildings (3D solids)")))
+    alg.addParameter(QgsProcessingParameterFeatureSink(common.FOOTPRINTS, alg.tr("Footprints")))
+    alg.addParameter(QgsProcessingParameterFileDestination(
+        CITYJSON, alg.tr("CityJSON file"), "CityJSON (*.city.json *.json)", optional=True))
+    alg.addParameter(QgsProcessingParameterFileDestination(
+        OBJ, alg.tr("OBJ file"), "Wavefront OBJ (*.obj)", optional=True, createByDefault=False))
+
+
 def _row(spec, values):
     """A feature's attribute list in its field order, from {field name: value}."""
     return [values[name] for name, _ in spec]
@@ -85,13 +96,7 @@ class BuildModelsAlgorithm(common.RoofReconAlgorithm):
         self.addParameter(QgsProcessingParameterNumber(
             ALPHA, self.tr("Alpha-shape radius (m, 0 = from the point spacing)"),
             QgsProcessingParameterNumber.Double, 0.0, minValue=0.0, maxValue=50.0))
-        self.addParameter(QgsProcessingParameterFeatureSink(common.ROOFS, self.tr("Roof faces")))
-        self.addParameter(QgsProcessingParameterFeatureSink(common.BUILDINGS, self.tr("Buildings (3D solids)")))
-        self.addParameter(QgsProcessingParameterFeatureSink(common.FOOTPRINTS, self.tr("Footprints")))
-        self.addParameter(QgsProcessingParameterFileDestination(
-            CITYJSON, self.tr("CityJSON file"), "CityJSON (*.city.json *.json)", optional=True))
-        self.addParameter(QgsProcessingParameterFileDestination(
-            OBJ, self.tr("OBJ file"), "Wavefront OBJ (*.obj)", optional=True, createByDefault=False))
+        add_model_outputs(self)
 
     def processAlgorithm(self, parameters, context, feedback):
         from ..core.models.building_model import build_building_models

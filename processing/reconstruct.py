@@ -5,22 +5,19 @@ from qgis.core import (
     QgsProcessingException,
     QgsProcessingMultiStepFeedback,
     QgsProcessingParameterBoolean,
-    QgsProcessingParameterFeatureSink,
     QgsProcessingParameterFile,
-    QgsProcessingParameterFileDestination,
     QgsProcessingParameterRasterDestination,
     QgsProcessingParameterRasterLayer,
     QgsProcessingUtils,
 )
 
 from . import common
+from .build_models import CITYJSON, OBJ, add_model_outputs
 from .layers import style_model_outputs
 from ..qgis_compat import FILE_BEHAVIOR_FILE
 
 SMOOTH = "SMOOTH"
 MODEL = "MODEL"
-CITYJSON = "CITYJSON"
-OBJ = "OBJ"
 
 
 class ReconstructBuildingsAlgorithm(common.RoofReconAlgorithm):
@@ -47,13 +44,7 @@ class ReconstructBuildingsAlgorithm(common.RoofReconAlgorithm):
         common.add_views_parameter(self)
         self.addParameter(QgsProcessingParameterRasterDestination(common.OUTPUT_DTM, self.tr("DTM")))
         common.add_points_destination(self, "Labelled points")
-        self.addParameter(QgsProcessingParameterFeatureSink(common.ROOFS, self.tr("Roof faces")))
-        self.addParameter(QgsProcessingParameterFeatureSink(common.BUILDINGS, self.tr("Buildings (3D solids)")))
-        self.addParameter(QgsProcessingParameterFeatureSink(common.FOOTPRINTS, self.tr("Footprints")))
-        self.addParameter(QgsProcessingParameterFileDestination(
-            CITYJSON, self.tr("CityJSON file"), "CityJSON (*.city.json *.json)", optional=True))
-        self.addParameter(QgsProcessingParameterFileDestination(
-            OBJ, self.tr("OBJ file"), "Wavefront OBJ (*.obj)", optional=True, createByDefault=False))
+        add_model_outputs(self)
 
     def processAlgorithm(self, parameters, context, feedback):
         import processing

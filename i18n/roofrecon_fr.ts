@@ -56,7 +56,7 @@
     <message>
       <location filename="../processing/build_models.py" line="89" />
       <source>Labelled points (with cluster_id and primitive_id)</source>
-      <translation type="unfinished" />
+      <translation>Points étiquetés (avec cluster_id et primitive_id)</translation>
     </message>
     <message>
       <location filename="../processing/build_models.py" line="91" />
@@ -101,7 +101,7 @@
     <message>
       <location filename="../processing/common.py" line="97" />
       <source>Point cloud (LAS/LAZ/PLY/XYZ)</source>
-      <translation type="unfinished" />
+      <translation>Nuage de points (LAS/LAZ/PLY/XYZ)</translation>
     </message>
     <message>
       <location filename="../processing/common.py" line="104" />
@@ -111,7 +111,7 @@
     <message>
       <location filename="../processing/common.py" line="107" />
       <source>Output point cloud</source>
-      <translation type="unfinished" />
+      <translation>Nuage de points en sortie</translation>
     </message>
     <message>
       <location filename="../processing/common.py" line="116" />
@@ -201,7 +201,7 @@
     <message>
       <location filename="../processing/evaluate.py" line="65" />
       <source>Points with true and predicted roof_shape</source>
-      <translation type="unfinished" />
+      <translation>Points avec roof_shape réel et prédit</translation>
     </message>
     <message>
       <location filename="../processing/evaluate.py" line="68" />
@@ -321,7 +321,7 @@
     <message>
       <location filename="../processing/extract_buildings.py" line="80" />
       <source>Points with building class and cluster_id</source>
-      <translation type="unfinished" />
+      <translation>Points avec classe bâtiment et cluster_id</translation>
     </message>
     <message>
       <location filename="../processing/extract_buildings.py" line="82" />
@@ -381,7 +381,7 @@
     <message>
       <location filename="../processing/fit_primitives.py" line="78" />
       <source>Labelled building points with cluster_id and roof_shape (LAS/LAZ)</source>
-      <translation type="unfinished" />
+      <translation>Points de bâtiments étiquetés avec cluster_id et roof_shape (LAS/LAZ)</translation>
     </message>
     <message>
       <location filename="../processing/fit_primitives.py" line="79" />
@@ -391,87 +391,87 @@
     <message>
       <location filename="../processing/fit_primitives.py" line="80" />
       <source>Multi-cue hierarchical RANSAC (the paper)</source>
-      <translation type="unfinished" />
+      <translation>RANSAC hiérarchique multi-indices (l'article)</translation>
     </message>
     <message>
       <location filename="../processing/fit_primitives.py" line="80" />
       <source>Multi-cue RANSAC, level 0 only</source>
-      <translation type="unfinished" />
+      <translation>RANSAC multi-indices, niveau 0 seulement</translation>
     </message>
     <message>
       <location filename="../processing/fit_primitives.py" line="80" />
       <source>Plain iterative RANSAC</source>
-      <translation type="unfinished" />
+      <translation>RANSAC itératif simple</translation>
     </message>
     <message>
       <location filename="../processing/fit_primitives.py" line="80" />
       <source>Region growing on normals, loose thresholds</source>
-      <translation type="unfinished" />
+      <translation>Croissance de régions sur les normales, seuils larges</translation>
     </message>
     <message>
       <location filename="../processing/fit_primitives.py" line="80" />
       <source>Region growing on normals, strict thresholds</source>
-      <translation type="unfinished" />
+      <translation>Croissance de régions sur les normales, seuils stricts</translation>
     </message>
     <message>
       <location filename="../processing/fit_primitives.py" line="84" />
       <source>Inlier distance threshold (m)</source>
-      <translation type="unfinished" />
+      <translation>Seuil de distance des inliers (m)</translation>
     </message>
     <message>
       <location filename="../processing/fit_primitives.py" line="84" />
       <source>Distance weight sigma (m)</source>
-      <translation type="unfinished" />
+      <translation>Sigma du poids de distance (m)</translation>
     </message>
     <message>
       <location filename="../processing/fit_primitives.py" line="84" />
       <source>Normal weight sigma</source>
-      <translation type="unfinished" />
+      <translation>Sigma du poids des normales</translation>
     </message>
     <message>
       <location filename="../processing/fit_primitives.py" line="84" />
       <source>Colour weight sigma (colours 0-1)</source>
-      <translation type="unfinished" />
+      <translation>Sigma du poids des couleurs (couleurs 0-1)</translation>
     </message>
     <message>
       <location filename="../processing/fit_primitives.py" line="84" />
       <source>Maximum plane MSE (m²)</source>
-      <translation type="unfinished" />
+      <translation>EQM maximale du plan (m²)</translation>
     </message>
     <message>
       <location filename="../processing/fit_primitives.py" line="84" />
       <source>Hypotheses per primitive (at most)</source>
-      <translation type="unfinished" />
+      <translation>Hypothèses par primitive (au plus)</translation>
     </message>
     <message>
       <location filename="../processing/fit_primitives.py" line="84" />
       <source>Minimum points per roof primitive</source>
-      <translation type="unfinished" />
+      <translation>Points minimum par primitive de toit</translation>
     </message>
     <message>
       <location filename="../processing/fit_primitives.py" line="84" />
       <source>Pyramid levels</source>
-      <translation type="unfinished" />
+      <translation>Niveaux de la pyramide</translation>
     </message>
     <message>
       <location filename="../processing/fit_primitives.py" line="84" />
       <source>Pyramid cell on level 0 (m)</source>
-      <translation type="unfinished" />
+      <translation>Cellule de la pyramide au niveau 0 (m)</translation>
     </message>
     <message>
       <location filename="../processing/fit_primitives.py" line="84" />
       <source>Minimum cylinder/sphere radius (m)</source>
-      <translation type="unfinished" />
+      <translation>Rayon minimal de cylindre/sphère (m)</translation>
     </message>
     <message>
       <location filename="../processing/fit_primitives.py" line="84" />
       <source>Maximum cylinder/sphere radius (m)</source>
-      <translation type="unfinished" />
+      <translation>Rayon maximal de cylindre/sphère (m)</translation>
     </message>
     <message>
       <location filename="../processing/fit_primitives.py" line="84" />
       <source>Time limit per building (s)</source>
-      <translation type="unfinished" />
+      <translation>Limite de temps par bâtiment (s)</translation>
     </message>
     <message>
       <location filename="../processing/fit_primitives.py" line="87" />
@@ -481,7 +481,7 @@
     <message>
       <location filename="../processing/fit_primitives.py" line="89" />
       <source>Points with primitive_id</source>
-      <translation type="unfinished" />
+      <translation>Points avec primitive_id</translation>
     </message>
     <message>
       <location filename="../processing/fit_primitives.py" line="96" />
@@ -616,7 +616,7 @@
     <message>
       <location filename="../processing/ground_filter.py" line="59" />
       <source>Points with ground classified</source>
-      <translation type="unfinished" />
+      <translation>Points avec le sol classé</translation>
     </message>
     <message>
       <location filename="../processing/ground_filter.py" line="61" />
@@ -721,7 +721,7 @@
     <message>
       <location filename="../processing/reconstruct.py" line="46" />
       <source>Labelled points</source>
-      <translation type="unfinished" />
+      <translation>Points étiquetés</translation>
     </message>
     <message>
       <location filename="../processing/reconstruct.py" line="64" />
@@ -751,7 +751,7 @@
     <message>
       <location filename="../processing/segment_roof_shapes.py" line="63" />
       <source>Building points with cluster_id (LAS/LAZ)</source>
-      <translation type="unfinished" />
+      <translation>Points de bâtiments avec cluster_id (LAS/LAZ)</translation>
     </message>
     <message>
       <location filename="../processing/segment_roof_shapes.py" line="70" />
@@ -761,7 +761,7 @@
     <message>
       <location filename="../processing/segment_roof_shapes.py" line="74" />
       <source>Points with roof shapes</source>
-      <translation type="unfinished" />
+      <translation>Points avec formes de toit</translation>
     </message>
     <message>
       <location filename="../processing/segment_roof_shapes.py" line="76" />
@@ -791,7 +791,7 @@
     <message>
       <location filename="../processing/smooth_fill.py" line="52" />
       <source>Building points (cluster_id or class 6)</source>
-      <translation type="unfinished" />
+      <translation>Points de bâtiments (cluster_id ou classe 6)</translation>
     </message>
     <message>
       <location filename="../processing/smooth_fill.py" line="54" />
@@ -836,7 +836,7 @@
     <message>
       <location filename="../processing/smooth_fill.py" line="67" />
       <source>Smoothed and filled points</source>
-      <translation type="unfinished" />
+      <translation>Points lissés et complétés</translation>
     </message>
     <message>
       <location filename="../processing/smooth_fill.py" line="77" />
@@ -861,7 +861,7 @@
     <message>
       <location filename="../processing/synthesize_roofs.py" line="46" />
       <source>Flat roofs to bend (clusters with cluster_id; optional)</source>
-      <translation type="unfinished" />
+      <translation>Toits plats à courber (groupes avec cluster_id ; facultatif)</translation>
     </message>
     <message>
       <location filename="../processing/synthesize_roofs.py" line="49" />
@@ -881,7 +881,7 @@
     <message>
       <location filename="../processing/synthesize_roofs.py" line="56" />
       <source>Training roofs</source>
-      <translation type="unfinished" />
+      <translation>Toits d'entraînement</translation>
     </message>
     <message>
       <location filename="../processing/train_roof_shape.py" line="30" />
@@ -896,7 +896,7 @@
     <message>
       <location filename="../processing/train_roof_shape.py" line="43" />
       <source>Labelled training roofs (optional)</source>
-      <translation type="unfinished" />
+      <translation>Toits d'entraînement étiquetés (facultatif)</translation>
     </message>
     <message>
       <location filename="../processing/train_roof_shape.py" line="45" />

@@ -1,7 +1,6 @@
 """Building models: closed outward solids at every LoD, heights from the primitives, defined fallbacks."""
 from __future__ import annotations
 
-
 import numpy as np
 import pytest
 from shapely.geometry import Polygon, box

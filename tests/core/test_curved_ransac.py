@@ -1,7 +1,6 @@
 """RANSAC for cylinders (barrel vaults) and spheres (domes) on noisy roofs with known shape."""
 from __future__ import annotations
 
-
 import numpy as np
 import pytest
 

@@ -1,7 +1,6 @@
 """Multi-cue hierarchical RANSAC: planes found on roofs with known planes and satellite-like noise."""
 from __future__ import annotations
 
-
 import numpy as np
 import pytest
 

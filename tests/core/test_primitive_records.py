@@ -1,7 +1,6 @@
 """Primitive records (layer fields / JSON) round-trip, and the least-squares refit from labelled points."""
 from __future__ import annotations
 
-
 import numpy as np
 import pytest
 

@@ -1,7 +1,6 @@
 """Region growing on normals (the PCL-style baseline): loose thresholds merge, strict ones split."""
 from __future__ import annotations
 
-
 import numpy as np
 
 from roofrecon.core.primitives.region_growing import LOOSE, STRICT, RegionGrowingThresholds, region_growing

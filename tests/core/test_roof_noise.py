@@ -1,7 +1,6 @@
 """Roof noise measured on the points, and RANSAC thresholds tightened for clean (lidar-like) clouds."""
 from __future__ import annotations
 
-
 import numpy as np
 
 from roofrecon.core.primitives.parameters import RansacParameters

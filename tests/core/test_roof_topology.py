@@ -1,7 +1,6 @@
 """Roof topology: faces tile the footprint, ridges follow plane intersections, steps stay steps."""
 from __future__ import annotations
 
-
 import numpy as np
 import pytest
 from shapely.geometry import box

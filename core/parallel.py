@@ -61,7 +61,7 @@ def dask_client(address: Optional[str] = None, workers: Optional[int] = None) ->
     # workers are spawned processes: they start from the interpreter and sys.path of this one
     multiprocessing.set_executable(worker_python())
     with LocalCluster(n_workers=workers or cores(), threads_per_worker=1, processes=True,
-                      dashboard_address=None, silence_logs=logging.ERROR) as cluster, Client(cluster) as client:
+                      dashboard_address=":0", silence_logs=logging.ERROR) as cluster, Client(cluster) as client:
         yield client
 
 

@@ -20,7 +20,7 @@ import numpy as np
 
 from .errors import Canceled, RoofReconError
 from .io.model_records import read_tile_models, write_tile_models
-from .io.point_cloud_io import read_point_cloud
+from .io.point_cloud_io import las_crs_wkt, read_point_cloud
 from .pipeline import STAGES, PipelineConfig, PipelineState, run_stages
 from .preparation.mask_refinement import shifted
 from .point_cloud import CLUSTER_ID, PointCloud
@@ -79,6 +79,11 @@ def find_tiles(sources: Sequence[str]) -> List[Tile]:
     if not paths:
         raise RoofReconError(f"No LAS/LAZ tile in {', '.join(sources) or 'the input'}")
     return [Tile(p, tile_bounds(p)) for p in paths]
+
+
+def tile_crs_wkt(tiles: Sequence[Tile], fallback_wkt: Optional[str] = None) -> Optional[str]:
+    """The CRS of the first tile's header (tiles of one mosaic share it), else `fallback_wkt`."""
+    return las_crs_wkt(tiles[0].path) or fallback_wkt
 
 
 def vpc_tiles(path: str) -> List[str]:

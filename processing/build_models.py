@@ -116,8 +116,8 @@ class BuildModelsAlgorithm(common.RoofReconAlgorithm):
             faces, models = build_building_models(
                 cloud.xyz, cloud.dimension(CLUSTER_ID), cloud.dimension(PRIMITIVE_ID), primitives, dtm,
                 footprints=footprints, alpha_m=alpha, progress=common.core_progress(feedback).part(0.0, 0.9))
-        results = write_model_outputs(self, parameters, context, feedback, faces, models, primitives,
-                                      cloud.crs_wkt)
+        results = write_model_outputs(self, parameters, context, feedback, faces, models,
+                                      primitive_params(primitives), cloud.crs_wkt)
         style_model_outputs(context, results)
         return results
 
@@ -173,21 +173,27 @@ class BuildModelsAlgorithm(common.RoofReconAlgorithm):
         return list(found.values())
 
 
-def write_model_outputs(alg, parameters, context, feedback, faces, models, primitives, crs_wkt) -> dict:
-    """ROOFS, BUILDINGS, FOOTPRINTS sinks and the CityJSON / OBJ files of built models (shared with
-    'Reconstruct buildings'); returns {output name: destination}."""
-    from ..core.io.model_export import model_attributes, solid_multipolygon, write_cityjson, write_obj
-    from ..core.point_cloud import ROOF_SHAPES
+def primitive_params(primitives) -> dict:
+    """{primitive id: its parameters as the JSON text of the ROOFS layer's `params` field}."""
     from ..core.primitives.records import primitive_record
 
+    return {p.primitive_id: primitive_record(p)["params"] for p in primitives}
+
+
+def write_model_outputs(alg, parameters, context, feedback, faces, models, params, crs_wkt) -> dict:
+    """ROOFS, BUILDINGS, FOOTPRINTS sinks and the CityJSON / OBJ files of built models (shared with
+    'Reconstruct buildings' and 'Reconstruct tiles'); `params`: primitive_params of the faces'
+    primitives. Returns {output name: destination}."""
+    from ..core.io.model_export import model_attributes, solid_multipolygon, write_cityjson, write_obj
+    from ..core.point_cloud import ROOF_SHAPES
+
     crs = common.qgis_crs(crs_wkt)
-    params = {p.primitive_id: p for p in primitives}
     roof_rows = [(_geometry(f.polygon), _row(ROOF_FIELDS, {
         "building_id": f.building_id, "primitive_id": f.primitive_id, "roof_shape": f.roof_shape,
         "shape": ROOF_SHAPES[f.roof_shape] if 0 <= f.roof_shape < len(ROOF_SHAPES) else "", "kind": f.kind,
         "slope_deg": f.slope_deg, "azimuth_deg": f.azimuth_deg, "rmse_m": _value(f.rmse_m),
         "area_m2": f.area_m2, "n_points": f.n_points,
-        "params": primitive_record(params[f.primitive_id])["params"]})) for f in faces]
+        "params": params[f.primitive_id]})) for f in faces]
     building_rows = [(_geometry(solid_multipolygon(m), solid_geometry) if m.lod else None,
                       _row(BUILDING_FIELDS, _building_attributes(model_attributes(m)))) for m in models]
     footprint_rows = [(_geometry(m.footprint), _row(FOOTPRINT_FIELDS, {

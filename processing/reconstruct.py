@@ -11,7 +11,7 @@ from qgis.core import (
 )
 
 from . import common
-from .build_models import add_model_outputs, write_model_outputs
+from .build_models import add_model_outputs, primitive_params, write_model_outputs
 from .layers import style_model_outputs
 from .segment_roof_shapes import model_problem
 from ..qgis_compat import FILE_BEHAVIOR_FILE, PARAMETER_ADVANCED
@@ -89,7 +89,7 @@ class ReconstructBuildingsAlgorithm(common.RoofReconAlgorithm):
             common.OUTPUT_POINTS: common.write_points(
                 state.cloud, self.parameterAsFileOutput(parameters, common.OUTPUT_POINTS, context), self.outputs)}
         results.update(write_model_outputs(self, parameters, context, feedback, state.faces, state.models,
-                                           state.primitives, state.cloud.crs_wkt))
+                                           primitive_params(state.primitives), state.cloud.crs_wkt))
         style_model_outputs(context, results)
         return results
 

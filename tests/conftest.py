@@ -212,3 +212,33 @@ def qgis_process(tmp_path_factory):
                             text=True, timeout=300)
     assert result.returncode == 0 or "already enabled" in result.stdout, result.stdout + result.stderr
     return exe, env
+
+
+@pytest.fixture(scope="session")
+def tiled_scene(tmp_path_factory):
+    """A 120 m synthetic scene as one LAZ and cut 2 x 2 into four, with its mask and the number of
+    true buildings that cross a cut."""
+    import numpy as np
+
+    from roofrecon.core.io.point_cloud_io import write_point_cloud
+    from roofrecon.core.raster import write_raster
+    from roofrecon.core.synthetic.scene import generate_scene
+
+    scene = generate_scene(seed=5, size_m=120)
+    folder = tmp_path_factory.mktemp("tiled_scene")
+    (folder / "whole").mkdir()
+    (folder / "tiles").mkdir()
+    cloud = scene.cloud
+    write_point_cloud(str(folder / "whole" / "all.laz"), cloud)
+    mid = cloud.xyz[:, :2].min(axis=0) + 60.0
+    for i in (0, 1):
+        for j in (0, 1):
+            east, north = cloud.xyz[:, 0] >= mid[0], cloud.xyz[:, 1] >= mid[1]
+            part = np.flatnonzero((east == bool(i)) & (north == bool(j)))
+            write_point_cloud(str(folder / "tiles" / f"tile_{i}{j}.laz"), cloud.subset(part))
+    write_raster(str(folder / "mask.tif"), scene.building_mask)
+    crossing = sum(1 for b in scene.buildings
+                   if b.footprint.bounds[0] < mid[0] < b.footprint.bounds[2]
+                   or b.footprint.bounds[1] < mid[1] < b.footprint.bounds[3])
+    return {"scene": scene, "whole": str(folder / "whole"), "tiles": str(folder / "tiles"),
+            "mask": str(folder / "mask.tif"), "crossing": crossing}

@@ -130,6 +130,14 @@ def _read_las(path: str) -> PointCloud:
                       _las_crs_wkt(las.header))
 
 
+def las_crs_wkt(path: str) -> Optional[str]:
+    """The CRS in a LAS/LAZ header, read without the points (None: the header has none)."""
+    import laspy
+
+    with laspy.open(path) as reader:
+        return _las_crs_wkt(reader.header)
+
+
 def _las_crs_wkt(header) -> Optional[str]:
     """CRS from the WKT VLR, else from the GeoTIFF keys' EPSG code."""
     from laspy.vlrs.known import GeoKeyDirectoryVlr, WktCoordinateSystemVlr

@@ -12,6 +12,7 @@ REQUIRED = (
     ("lazrs", "lazrs", "LAZ compression"),
     ("rasterio", "rasterio", "GeoTIFF rasters"),
     ("shapely", "shapely", "roof polygons"),
+    ("mapbox_earcut", "mapbox-earcut", "polygon triangulation"),
     ("CSF", "cloth-simulation-filter", "ground filter"),
     ("torch", "torch", "roof shape segmentation"),
     ("open3d", "open3d", "PLY reading"),
@@ -27,4 +28,4 @@ def install_hint(missing) -> str:
     names = " ".join(pip for _, pip, _ in missing)
     return (f"Install the missing Python packages into the Python that QGIS uses: "
             f"python -m pip install {names}  (on Debian/Ubuntu the packages python3-torch, "
-            f"python3-open3d, python3-rasterio, python3-scipy, python3-shapely exist too)")
+            f"python3-open3d, python3-rasterio, python3-scipy, python3-shapely, python3-mapbox-earcut exist too)")

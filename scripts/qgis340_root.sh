@@ -24,7 +24,7 @@ VENV=/opt/roofrecon-venv
 # g++/python3-dev: cloth-simulation-filter has no cp313 wheel and builds from source. The tools
 # scripts/setup.sh installs on the host (lrelease, zip, git for make_zip.sh, xvfb) are here too.
 APT_PACKAGES="qgis python3-qgis qgis-providers python3-torch python3-open3d python3-rasterio
-  python3-shapely python3-scipy python3-laspy python3-matplotlib python3-jsonschema python3-pytest
+  python3-shapely python3-mapbox-earcut python3-scipy python3-laspy python3-matplotlib python3-jsonschema python3-pytest
   python3-venv python3-pip g++ python3-dev ca-certificates qttools5-dev-tools zip git make xvfb"
 BASE_MARKER=.roofrecon-base-complete
 APT_MARKER=.roofrecon-apt-complete

@@ -10,7 +10,7 @@ PATH=$(printf '%s' "$PATH" | tr ':' '\n' | grep -v '\.pyenv' | paste -sd: -)
 export PATH
 
 APT_PACKAGES="qgis python3-qgis qgis-providers python3-torch python3-open3d python3-rasterio
-  python3-shapely python3-scipy python3-matplotlib python3-venv python3-pip xvfb qttools5-dev-tools
+  python3-shapely python3-mapbox-earcut python3-scipy python3-matplotlib python3-venv python3-pip xvfb qttools5-dev-tools
   make zip"
 missing=""
 for p in $APT_PACKAGES; do

@@ -3,7 +3,8 @@
 A cell takes the highest model surface above its centre: each triangle is
 tested against the cell centres of its bounding box with barycentric
 coordinates, in chunks of triangles so memory stays bounded. Vertical faces
-(walls) cover no cell centre and are skipped.
+(walls) cover no cell centre and are skipped. Polygon faces (a building layer
+read back) are triangulated as the models are (core/models/triangulation.py).
 """
 from __future__ import annotations
 
@@ -13,6 +14,7 @@ import numpy as np
 from affine import Affine
 
 from ..errors import RoofReconError
+from ..models.triangulation import triangulate_polygon
 from ..progress import NO_PROGRESS, Progress
 
 MAX_PAIRS_PER_CHUNK = 2_000_000   # (triangle, cell) tests held in memory at once
@@ -134,87 +136,20 @@ def rasterize_models(triangles_by_building: Dict[int, np.ndarray], transform: Af
     return dsm, top_id != NO_BUILDING, top_id.astype(np.int32)
 
 
-def triangulate_ring(ring: np.ndarray) -> np.ndarray:
-    """Ear-clipping triangulation of one simple 3D polygon ring (N, 3) in its XY projection.
-
-    Vertices keep their own z, so a non-planar face renders exactly as its
-    triangles. A loop over the ring's vertices (a roof face has a few dozen).
-    """
-    ring = np.asarray(ring, np.float64)
-    if len(ring) > 1 and np.allclose(ring[0], ring[-1]):
-        ring = ring[:-1]
-    xy = ring[:, :2]
-    area2 = np.sum(xy[:, 0] * np.roll(xy[:, 1], -1) - np.roll(xy[:, 0], -1) * xy[:, 1])
-    if len(ring) < 3 or abs(area2) < 1e-12:
-        return np.zeros((0, 3, 3))
-    idx = list(range(len(ring))) if area2 > 0 else list(range(len(ring)))[::-1]
-    out = []
-    guard = 0
-    while len(idx) > 3 and guard < 4 * len(ring) ** 2:
-        guard += 1
-        n = len(idx)
-        for i in range(n):
-            p, q, r = idx[i - 1], idx[i], idx[(i + 1) % n]
-            a, b, c = xy[p], xy[q], xy[r]
-            cross = (b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0])
-            if cross <= 1e-12:
-                continue
-            others = np.array([j for j in idx if j not in (p, q, r)])
-            if others.size and _any_inside(xy[others], a, b, c):
-                continue
-            out.append(ring[[p, q, r]])
-            del idx[i]
-            break
-        else:  # degenerate remainder (collinear or self-touching): close it with a fan
-            out.extend(ring[[idx[0], idx[k], idx[k + 1]]] for k in range(1, len(idx) - 1))
-            idx = []
-    if len(idx) == 3:
-        out.append(ring[idx])
-    return np.array(out).reshape(-1, 3, 3)
-
-
-def _any_inside(pts: np.ndarray, a, b, c) -> bool:
-    def side(p, q):
-        return (q[0] - p[0]) * (pts[:, 1] - p[1]) - (q[1] - p[1]) * (pts[:, 0] - p[0])
-    return bool(np.any((side(a, b) >= 0) & (side(b, c) >= 0) & (side(c, a) >= 0)))
-
-
 def triangulate_faces(faces: Sequence[Sequence[np.ndarray]]) -> np.ndarray:
-    """Triangles (T, 3, 3) of polygon faces given as [exterior (N, 3), hole, ...] rings.
-
-    A face with holes is cut into hole-free strips by vertical lines through each
-    hole; the new vertices get z from the least-squares plane of the face.
-    """
+    """Triangles (T, 3, 3) of polygon faces given as [exterior (N, 3), hole, ...] rings (closed or
+    open), cut in their plan view by the models' own triangulation: no vertex added, each keeps its
+    z, so a non-planar face renders exactly as its triangles. Walls (no plan area) give none."""
     out = []
-    for rings in faces:
-        rings = [np.asarray(r, np.float64) for r in rings if len(r) >= 3]
-        if not rings:
-            continue
-        if len(rings) == 1:
-            out.append(triangulate_ring(rings[0]))
-        else:
-            out.extend(triangulate_ring(piece) for piece in _hole_free_pieces(rings))
+    for rings in faces:   # loop over a layer's faces; each is triangulated in one call
+        rings = [_open_ring(r) for r in rings]
+        rings = [r for r in rings if len(r) >= 3]
+        if rings:
+            pts, tris = triangulate_polygon(rings[0], rings[1:], conforming=False)
+            out.append(pts[tris])
     return np.concatenate(out) if out else np.zeros((0, 3, 3))
 
 
-def _hole_free_pieces(rings):
-    from shapely.geometry import Polygon, box
-
-    polygon = Polygon(rings[0][:, :2], [r[:, :2] for r in rings[1:]])
-    if not polygon.is_valid:
-        polygon = polygon.buffer(0)
-    points = np.concatenate(rings)
-    centre = points.mean(axis=0)
-    _, _, vt = np.linalg.svd(points - centre)
-    normal = vt[2] if abs(vt[2][2]) > 1e-9 else np.array([0.0, 0.0, 1.0])
-    cuts = sorted(Polygon(r[:, :2]).representative_point().x for r in rings[1:])
-    xmin, ymin, xmax, ymax = polygon.bounds
-    edges = [xmin - 1.0] + cuts + [xmax + 1.0]
-    for x0, x1 in zip(edges[:-1], edges[1:]):
-        part = polygon.intersection(box(x0, ymin - 1.0, x1, ymax + 1.0))
-        for piece in getattr(part, "geoms", [part]):
-            if piece.geom_type != "Polygon" or piece.is_empty:
-                continue
-            xy = np.asarray(piece.exterior.coords)[:, :2]
-            z = centre[2] - ((xy - centre[:2]) @ normal[:2]) / normal[2]
-            yield np.column_stack([xy, z])
+def _open_ring(ring: np.ndarray) -> np.ndarray:
+    ring = np.asarray(ring, np.float64)
+    return ring[:-1] if len(ring) > 1 and np.allclose(ring[0], ring[-1]) else ring

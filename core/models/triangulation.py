@@ -1,20 +1,22 @@
 """Triangulating plan-view polygons with holes (roof faces, floors, walls seen edge-on).
 
-No constrained Delaunay library ships with QGIS, so: a Delaunay triangulation of the ring
-vertices (plus optional interior points), filtered to triangles inside the polygon, checked to
-contain every ring edge; missing edges get their midpoints inserted (conforming Delaunay) when
-the caller allows extra boundary vertices; a simple polygon without holes falls back to ear clipping.
+A polygon's rings alone are cut by mapbox earcut (holes bridged, holes touching each other or the
+outline handled), its edges then flipped to the constrained Delaunay triangulation of the ring edges.
+With interior points (curved roofs): a Delaunay triangulation of the ring vertices and the points,
+filtered to triangles inside the polygon, checked to contain every ring edge; missing edges get
+their midpoints inserted (conforming Delaunay) when the caller allows extra boundary vertices.
 """
 from __future__ import annotations
 
 from typing import Dict, List, Optional, Sequence, Tuple
 
+import mapbox_earcut
 import numpy as np
-from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import connected_components
 from scipy.spatial import Delaunay
 
 from ..errors import RoofReconError
+
+FLIP_MIN_GAIN = 1e-9   # an edge flip must raise the sine of the smallest angle by more (cocircular points never flip back)
 
 
 def _following(ring: np.ndarray) -> np.ndarray:
@@ -64,134 +66,119 @@ def points_in_rings(points: np.ndarray, rings: Sequence[np.ndarray]) -> np.ndarr
     return inside
 
 
-def ear_clip(ring: np.ndarray) -> np.ndarray:
-    """Triangles (T, 3) of indices into a simple open ring without holes (either orientation).
+def ear_cut(rings: Sequence[np.ndarray]) -> np.ndarray:
+    """Triangles (T, 3) of indices into the concatenated open rings (exterior first, then holes;
+    either orientation), counter-clockwise, every ring edge kept, no vertex added: mapbox earcut,
+    then edges flipped towards the constrained Delaunay triangulation (fewer slivers)."""
+    sizes = [len(r) for r in rings]
+    xy = np.concatenate([np.asarray(r, dtype=np.float64)[:, :2] for r in rings])
+    if len(xy) < 3:
+        return np.zeros((0, 3), np.int64)
+    xy = xy - xy.mean(axis=0)                         # no cancellation at map offsets
+    ends = np.cumsum(sizes)
+    # (the same call in mapbox_earcut 0.12, 1.0 and 2.0: float64 (n, 2) C-contiguous, uint32 ring ends)
+    tris = mapbox_earcut.triangulate_float64(np.ascontiguousarray(xy), ends.astype(np.uint32))
+    tris = tris.astype(np.int64).reshape(-1, 3)
+    if not len(tris):
+        return tris
+    tris = np.where((_triangle_areas(xy, tris) < 0)[:, None], tris[:, [0, 2, 1]], tris)
+    n = len(xy)
+    successor = np.arange(1, n + 1)
+    successor[ends - 1] = ends - np.asarray(sizes)    # each ring's last vertex is followed by its first
+    ring = np.arange(n) * n + successor
+    keys = np.sort((tris * n + tris[:, [1, 2, 0]]).ravel())
+    if not (_contains(keys, ring) | _contains(keys, (ring % n) * n + ring // n)).all():
+        tris = _restore_ring_edges(xy, tris)
+    return _flip_to_delaunay(xy, tris, successor)
 
-    Each step clips the valid ear with the largest smallest angle, so collinear runs of vertices
-    (edges split for neighbouring faces) end up as fans rather than slivers; slivers left over are
-    flipped away."""
-    pts = np.asarray(ring, dtype=np.float64)[:, :2]
-    pts = pts - pts.mean(axis=0)
-    idx = np.arange(len(pts))
-    if signed_area(pts) < 0:
-        idx = idx[::-1]
-    tris: List[Tuple[int, int, int]] = []
-    scale = max(float(np.ptp(pts, axis=0).max()), 1e-9)
-    eps = 1e-12 * scale * scale
-    cross, quality = _corners(pts, idx, np.arange(len(idx)))
-    while len(idx) > 3:
-        convex = np.flatnonzero(cross > eps)
-        chosen = _first_empty_ear(pts[idx], convex[np.argsort(-quality[convex])])
-        if chosen is None:
-            # Only flat or reflex corners left: clip a flat one (a zero-area triangle keeps the edges).
-            flat = np.flatnonzero(np.abs(cross) <= eps)
-            if not len(flat):
-                raise RoofReconError("Cannot triangulate a self-intersecting polygon")
-            chosen = int(flat[0])
-        m = len(idx)
-        tris.append((int(idx[chosen - 1]), int(idx[chosen]), int(idx[(chosen + 1) % m])))
-        idx, cross, quality = (np.concatenate([a[:chosen], a[chosen + 1:]]) for a in (idx, cross, quality))
-        idx, cross, quality, at = _close_pinch(pts, idx, cross, quality, chosen % (m - 1))
-        if len(idx) < 3:
+
+def _contains(sorted_keys: np.ndarray, keys: np.ndarray) -> np.ndarray:
+    at = np.minimum(np.searchsorted(sorted_keys, keys), len(sorted_keys) - 1)
+    return sorted_keys[at] == keys
+
+
+def _restore_ring_edges(xy: np.ndarray, tris: np.ndarray) -> np.ndarray:
+    """Earcut drops vertices exactly in line with their neighbours (where it filters the ring after
+    bridging a hole, or when stuck) and, where rings touch, may run a diagonal through a vertex: each
+    vertex inside a triangle edge is put on it, the edge's triangles split in two, so every ring edge
+    (shared with a neighbouring face) is made of triangle edges. Rings touching at a point hold
+    copies of it: triangles joining two copies have no area and go."""
+    _, vid = np.unique(xy, axis=0, return_inverse=True)
+    vid = vid.reshape(-1)
+    length_tol = 1e-9 * max(float(np.ptp(xy, axis=0).max()), 1e-9)
+    for _ in range(len(xy)):   # loop over misplaced vertices: a few in some polygons
+        w = vid[tris]
+        tris = tris[(w[:, 0] != w[:, 1]) & (w[:, 1] != w[:, 2]) & (w[:, 2] != w[:, 0])]
+        a, b = tris.ravel(), tris[:, [1, 2, 0]].ravel()
+        d = xy[b] - xy[a]                                    # (E, 2)
+        rel = xy[:, None, :] - xy[a][None]                   # (n, E, 2): every vertex against every edge
+        length2 = np.einsum("ij,ij->i", d, d)
+        along = np.einsum("nej,ej->ne", rel, d) / length2
+        off = np.abs(d[:, 0] * rel[..., 1] - d[:, 1] * rel[..., 0]) / np.sqrt(length2)
+        inside = (along > 0) & (along < 1) & (off <= length_tol) & (vid[:, None] != vid[a]) & (vid[:, None] != vid[b])
+        if not inside.any():
             break
-        # Only the two corners beside the clipped one changed.
-        near = np.array([(at - 1) % len(idx), at % len(idx)])
-        cross[near], quality[near] = _corners(pts, idx, near)
-    if len(idx) == 3 and len(np.unique(pts[idx], axis=0)) == 3:
-        tris.append(tuple(int(i) for i in idx))
-    return _flip_slivers(pts, np.asarray(tris, dtype=np.int64).reshape(-1, 3))
-
-
-def _close_pinch(pts, idx, cross, quality, at):
-    """Where a hole touching another ring was spliced in, the ring passes a point twice: once the loop
-    between the two copies is clipped away, the copies meet (keep one), or a spike between them is left
-    (a zero-area triangle would use its edge a third time: drop it). at: position after the clip."""
-    while len(idx) >= 3:
-        m = len(idx)
-        a, b = (at - 1) % m, at % m
-        if np.array_equal(pts[idx[a]], pts[idx[b]]):
-            drop = b
-        elif np.array_equal(pts[idx[a - 1]], pts[idx[b]]):
-            drop = a                                     # a is a spike tip
-        elif np.array_equal(pts[idx[a]], pts[idx[(b + 1) % m]]):
-            drop = b
-        else:
-            break
-        idx, cross, quality = (np.concatenate([v[:drop], v[drop + 1:]]) for v in (idx, cross, quality))
-        at = drop % (m - 1)
-    return idx, cross, quality, at
-
-
-def _first_empty_ear(ring: np.ndarray, candidates: np.ndarray, batch: int = 8) -> Optional[int]:
-    """First candidate corner whose ear holds no other ring vertex, tested a few at a time."""
-    x, y = ring[None, :, 0], ring[None, :, 1]
-    for start in range(0, len(candidates), batch):
-        k = candidates[start:start + batch]
-        a, b, c = ring[k - 1], ring[k], ring[(k + 1) % len(ring)]
-        # The ear's own corners (and copies of them: bridged holes repeat vertices) do not block it.
-        corner = np.zeros((len(k), len(ring)), bool)
-        for q in (a, b, c):
-            corner |= (x == q[:, :1]) & (y == q[:, 1:])
-        inside = _in_triangles(x, y, a, b, c) & ~corner
-        empty = ~inside.any(axis=1)
-        if empty.any():
-            return int(k[np.argmax(empty)])
-    return None
-
-
-def _in_triangles(x: np.ndarray, y: np.ndarray, a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
-    """(K, n): points (x, y) (1, n) inside or on each counter-clockwise triangle a[k] b[k] c[k]."""
-    def side(u, v):
-        return (v[:, :1] - u[:, :1]) * (y - u[:, 1:]) - (v[:, 1:] - u[:, 1:]) * (x - u[:, :1])
-    return (side(a, b) >= 0) & (side(b, c) >= 0) & (side(c, a) >= 0)
-
-
-def _corners(pts: np.ndarray, idx: np.ndarray, at: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
-    """Turn (cross product) and smallest ear angle at positions `at` of the ring pts[idx]."""
-    a, b, c = pts[idx[np.concatenate([at - 1, at, (at + 1) % len(idx)])]].reshape(3, len(at), 2)
-    cross = (b[:, 0] - a[:, 0]) * (c[:, 1] - b[:, 1]) - (b[:, 1] - a[:, 1]) * (c[:, 0] - b[:, 0])
-    return cross, _smallest_angles(a, b, c)
-
-
-def _smallest_angles(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
-    """Smallest interior angle of each triangle (a, b, c), radians."""
-    # The three corners in one stack: ear clipping calls this for two triangles at a time.
-    p, q, r = np.concatenate([a, b, c]), np.concatenate([b, c, a]), np.concatenate([c, a, b])
-    u, v = q - p, r - p
-    norm = np.maximum(np.linalg.norm(u, axis=1) * np.linalg.norm(v, axis=1), 1e-300)
-    angle = np.arccos(np.clip(np.einsum("ij,ij->i", u, v) / norm, -1.0, 1.0))
-    return angle.reshape(3, -1).min(axis=0)
-
-
-def _flip_slivers(pts: np.ndarray, tris: np.ndarray, ratio: float = 1e-3) -> np.ndarray:
-    """Replace each sliver (a, b, c) whose longest edge is c-a by flipping that edge with the
-    neighbour (a, c, d): (a, b, d) and (b, c, d), when both are fatter. Outer edges stay."""
-    tris = tris.copy()
-    stuck = set()
-    for _ in range(2 * len(tris)):
-        area = _triangle_areas(pts, tris)
-        lengths = np.stack([np.linalg.norm(pts[tris[:, (i + 1) % 3]] - pts[tris[:, i]], axis=1)
-                            for i in range(3)], axis=1)          # edge i runs from corner i to i + 1
-        thin = [int(t) for t in np.flatnonzero(area <= ratio * lengths.max(axis=1) ** 2) if int(t) not in stuck]
-        if not thin:
-            break
-        t = thin[0]
-        i = int(np.argmax(lengths[t]))
-        c, a, b = tris[t][i], tris[t][(i + 1) % 3], tris[t][(i + 2) % 3]
-        flipped = False
-        for u in np.flatnonzero(np.any(tris == a, axis=1) & np.any(tris == c, axis=1)):
-            row = list(tris[u])
-            k = row.index(a)
-            if u != t and row[(k + 1) % 3] == c:
-                d = row[(k + 2) % 3]
-                new = np.array([[a, b, d], [b, c, d]])
-                if np.all(_triangle_areas(pts, new) > max(area[t], 0.0)):  # (never fatter than nothing)
-                    tris[t], tris[u] = new
-                    flipped = True
-                break
-        if not flipped:
-            stuck.add(t)
+        v, e = np.unravel_index(np.argmax(inside), inside.shape)
+        split = np.flatnonzero(((a == a[e]) & (b == b[e])) | ((a == b[e]) & (b == a[e])))
+        t, k = split // 3, split % 3
+        first, second, third = tris[t, k], tris[t, (k + 1) % 3], tris[t, (k + 2) % 3]
+        tris = np.concatenate([np.delete(tris, t, axis=0),
+                               np.stack([first, np.full(len(t), v), third], axis=1),
+                               np.stack([np.full(len(t), v), second, third], axis=1)])
     return tris
+
+
+def _flip_to_delaunay(xy: np.ndarray, tris: np.ndarray, successor: np.ndarray, max_rounds: int = 1000) -> np.ndarray:
+    """Lawson's flips: an edge shared by two triangles, but a ring edge (i, successor[i]), is flipped
+    when the two triangles it would give are counter-clockwise and have a larger smallest angle. Ear
+    cutting leaves fans of slivers along collinear runs of vertices (edges split for neighbouring
+    faces); flipping maximises the smallest angle, as a constrained Delaunay triangulation of the
+    ring edges does. Each round flips, vectorised, edges touching disjoint triangles (the best one
+    at least, so the rounds end)."""
+    tris = tris.copy()
+    n = len(xy)
+    for _ in range(max_rounds if len(tris) > 1 else 0):
+        # half edge 3t+k runs tris[t, k] -> tris[t, k+1]; the triangle's third vertex is tris[t, k+2]
+        a, b, c = tris.ravel(), tris[:, [1, 2, 0]].ravel(), tris[:, [2, 0, 1]].ravel()
+        key, back = a * n + b, b * n + a
+        order = np.argsort(key)
+        at = order[np.minimum(np.searchsorted(key[order], back), len(key) - 1)]
+        e = np.flatnonzero((key[at] == back) & (a < b) & (successor[a] != b) & (successor[b] != a))
+        if not len(e):
+            break
+        f = at[e]
+        # triangles (a, b, c) and (b, a, d) would become (a, d, c) and (d, b, c)
+        pa, pb, pc, pd = xy[a[e]], xy[b[e]], xy[c[e]], xy[c[f]]
+        quality = _smallest_angle_sines(np.concatenate([pa, pb, pa, pd]), np.concatenate([pb, pa, pd, pb]),
+                                        np.concatenate([pc, pd, pc, pc])).reshape(4, -1)
+        gain = np.minimum(quality[2], quality[3]) - np.minimum(quality[0], quality[1])
+        # (both new triangles counter-clockwise: a positive sine)
+        better = np.flatnonzero((gain > FLIP_MIN_GAIN) & (quality[2:] > FLIP_MIN_GAIN).all(axis=0))
+        if not len(better):
+            break
+        e, f, gain = e[better], f[better], gain[better]
+        # an edge flips when it is the best of both its triangles' candidates (ranks: no ties)
+        rank = np.empty(len(e), np.int64)
+        rank[np.argsort(gain, kind="stable")] = np.arange(len(e))
+        t, u = e // 3, f // 3
+        best = np.full(len(tris), -1, np.int64)
+        np.maximum.at(best, np.concatenate([t, u]), np.concatenate([rank, rank]))
+        go = (best[t] == rank) & (best[u] == rank)
+        e, t, u, d = e[go], t[go], u[go], c[f[go]]
+        tris[t] = np.stack([a[e], d, c[e]], axis=1)
+        tris[u] = np.stack([d, b[e], c[e]], axis=1)
+        if len(tris) == 2:
+            break   # (two triangles: their one edge flipped, it would not flip back)
+    return tris
+
+
+def _smallest_angle_sines(p: np.ndarray, q: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """Sine of each triangle's smallest angle (at most 60 degrees: the same order as the angles),
+    negative when the triangle (p, q, r) is clockwise: twice its area times its shortest edge over
+    the product of its edges."""
+    twice_area = (q[:, 0] - p[:, 0]) * (r[:, 1] - p[:, 1]) - (q[:, 1] - p[:, 1]) * (r[:, 0] - p[:, 0])
+    lengths = np.sqrt(np.stack([((q - p) ** 2).sum(axis=1), ((r - q) ** 2).sum(axis=1), ((p - r) ** 2).sum(axis=1)]))
+    return twice_area * lengths.min(axis=0) / np.maximum(lengths.prod(axis=0), 1e-300)
 
 
 def _ring_edges(rings: List[np.ndarray]) -> np.ndarray:
@@ -208,12 +195,15 @@ def triangulate_polygon(exterior: np.ndarray, holes: Sequence[np.ndarray] = (),
                         conforming: bool = True, max_rounds: int = 10) -> Tuple[np.ndarray, np.ndarray]:
     """Triangles covering a polygon given as open rings (k, D>=2; x, y first).
 
-    Returns (points (n, D), triangles (T, 3)), triangles counter-clockwise in (x, y). With
-    conforming=False no point is added on the boundary (so neighbouring surfaces keep sharing
-    their edges); interior_points then only need D columns like the rings.
+    Returns (points (n, D), triangles (T, 3)), triangles counter-clockwise in (x, y). The rings
+    alone never get a point added (ear_cut). With interior points and conforming=False no point is
+    added on the boundary either (so neighbouring surfaces keep sharing their edges); the interior
+    points then only need D columns like the rings.
     """
     rings = [np.asarray(exterior, dtype=np.float64)] + [np.asarray(h, dtype=np.float64) for h in holes]
-    extra = np.zeros((0, rings[0].shape[1])) if interior_points is None else np.asarray(interior_points, float)
+    if interior_points is None:
+        return np.concatenate(rings), ear_cut(rings)
+    extra = np.asarray(interior_points, float)
     area = abs(signed_area(rings[0])) - sum(abs(signed_area(h)) for h in rings[1:])
     origin = rings[0][:, :2].mean(axis=0)
     for _ in range(max_rounds):
@@ -227,11 +217,7 @@ def triangulate_polygon(exterior: np.ndarray, holes: Sequence[np.ndarray] = (),
         if not conforming or not missing.any():
             break
         rings = _insert_midpoints(rings, edges, missing)
-    if interior_points is None:
-        pts = np.concatenate(rings)
-        loops = _boundary_loops(rings)
-        return pts, np.concatenate([lp[ear_clip(pts[lp])] for lp in loops] + [np.zeros((0, 3), np.int64)])
-    raise RoofReconError("Cannot triangulate polygon")
+    raise RoofReconError("Cannot triangulate polygon with its interior points: a ring edge is missing")
 
 
 def chain_loops(xy: np.ndarray, edges: Sequence[Tuple[int, int]]) -> Optional[List[List[int]]]:
@@ -263,64 +249,6 @@ def chain_loops(xy: np.ndarray, edges: Sequence[Tuple[int, int]]) -> Optional[Li
         if loop:
             loops.append(loop)
     return loops
-
-
-def _boundary_loops(rings: List[np.ndarray]) -> List[np.ndarray]:
-    """The polygon's boundary as loops of indices into the concatenated rings, each a ring ear clipping
-    can handle: holes touching the outline or each other are joined where they touch, and each group
-    of holes touching nothing else is joined to the rest by a bridge edge from its rightmost vertex to
-    a visible vertex (run both ways). Copies of one point in several rings are one vertex."""
-    from shapely.geometry import LineString, MultiLineString
-    from shapely.prepared import prep
-
-    allc = np.concatenate(rings)
-    pts = allc[:, :2]
-    _, vid = np.unique(pts, axis=0, return_inverse=True)
-    vid = vid.reshape(-1)
-    n_v = int(vid.max()) + 1
-    first = np.full(n_v, len(pts))
-    np.minimum.at(first, vid, np.arange(len(pts)))
-    starts = np.cumsum([0] + [len(r) for r in rings])
-    edges: List[Tuple[int, int]] = []
-    ring_vids = []
-    for k in range(len(rings)):
-        ids = vid[starts[k]:starts[k + 1]]
-        if (signed_area(rings[k]) > 0) != (k == 0):
-            ids = ids[::-1]                  # outline counter-clockwise, holes clockwise
-        edges += list(zip(ids.tolist(), np.roll(ids, -1).tolist()))
-        ring_vids.append(ids)
-    # rings touching each other (sharing a vertex) form groups: components of the ring-vertex graph
-    ring_of = np.repeat(np.arange(len(rings)), np.diff(starts))
-    graph = coo_matrix((np.ones(len(vid)), (ring_of, len(rings) + vid)), shape=(len(rings) + n_v,) * 2)
-    group = connected_components(graph, directed=False)[1][:len(rings)]
-    plan = [r[:, :2] for r in rings]
-    segments = [np.vstack([r, r[:1]]) for r in plan]
-    joined = set(np.flatnonzero(group == group[0]).tolist())
-    right = np.full(group.max() + 1, -np.inf)
-    np.maximum.at(right, group[ring_of], pts[:, 0])
-    loose = [g for g in np.argsort(-right, kind="stable") if g != group[0] and np.isfinite(right[g])]
-    for g in loose:
-        members = np.flatnonzero(group == g).tolist()
-        hole_v = np.unique(np.concatenate([ring_vids[k] for k in members]))
-        h = int(hole_v[np.argmax(pts[first[hole_v], 0])])
-        target_v = np.unique(np.concatenate([ring_vids[k] for k in joined]))
-        blocking = prep(MultiLineString(segments))
-        a = pts[first[h]]
-        for v in target_v[np.argsort(np.linalg.norm(pts[first[target_v]] - a, axis=1), kind="stable")]:
-            b = pts[first[v]]
-            # The bridge without its ends meets no ring or earlier bridge, and runs inside.
-            inner = LineString([a + 1e-9 * (b - a), b - 1e-9 * (b - a)])
-            if not blocking.intersects(inner) and points_in_rings(((a + b) / 2.0)[None], plan)[0]:
-                break
-        else:
-            raise RoofReconError("Cannot triangulate polygon: no bridge to a hole")
-        edges += [(h, int(v)), (int(v), h)]
-        segments.append(np.array([a, b]))
-        joined |= set(members)
-    loops = chain_loops(pts[first], edges)
-    if loops is None:
-        raise RoofReconError("Cannot triangulate polygon: its rings do not bound a region")
-    return [first[np.asarray(lp)] for lp in loops if len(lp) >= 3]
 
 
 def _triangle_areas(pts: np.ndarray, tris: np.ndarray) -> np.ndarray:

@@ -81,7 +81,7 @@ def test_models_off_the_grid_or_empty_give_only_fill():
 def test_concave_face_and_face_with_a_hole_cover_exactly_their_area():
     ell = np.array([[100, 210, 3], [110, 210, 3], [110, 215, 3], [105, 215, 3], [105, 220, 3],
                     [100, 220, 3]], float)
-    tris = rm.triangulate_ring(ell)
+    tris = rm.triangulate_faces([[ell]])
     assert tris.shape == (4, 3, 3)
     _, mask = rm.rasterize_triangles(tris, GRID, SHAPE)
     assert mask.sum() == 400 - 100                  # the 5 m x 5 m notch stays empty
@@ -92,6 +92,36 @@ def test_concave_face_and_face_with_a_hole_cover_exactly_their_area():
     assert mask.sum() == 16 * 16 - 4 * 4
     assert not mask[8:12, 8:12].any()
     assert np.allclose(dsm[mask], 4.0)
+
+
+def test_faces_read_back_from_a_layer_render_as_the_models_triangulate_them():
+    # Closed rings as a layer gives them back; holes touching each other and the outline; a tilted
+    # face; a wall (no plan area). The triangles are the models' own (no vertex added, z kept).
+    from shapely.geometry import Point, Polygon
+
+    outer = [(101, 211), (109, 211), (109, 215), (109, 219), (101, 219)]
+    holes = [[(103, 213), (103, 215), (105, 215), (105, 213)], [(105, 215), (105, 217), (107, 217), (107, 215)],
+             [(109, 215), (108, 216), (108, 214)]]
+
+    def tilted(ring):      # z = 2 + 0.5 x', closed like shapely's coords
+        ring = np.array(ring + ring[:1], float)
+        return np.column_stack([ring, 2.0 + 0.5 * (ring[:, 0] - 100.0)])
+
+    wall = np.array([[101, 211, 0], [109, 211, 0], [109, 211, 6], [101, 211, 6], [101, 211, 0]], float)
+    tris = rm.triangulate_faces([[tilted(outer)] + [tilted(h) for h in holes], [wall]])
+    xy = tris[:, :, :2]
+    area = 0.5 * np.abs(np.cross(xy[:, 1] - xy[:, 0], xy[:, 2] - xy[:, 0])).sum()
+    assert area == pytest.approx(Polygon(outer, holes).area)
+    assert set(map(tuple, tris.reshape(-1, 3)[:, :2].tolist())) <= set(outer) | {p for h in holes for p in h}
+    assert np.allclose(tris[:, :, 2], 2.0 + 0.5 * (tris[:, :, 0] - 100.0))
+    dsm, mask = rm.rasterize_triangles(tris, GRID, SHAPE)
+    rows, cols = np.mgrid[0:SHAPE[0], 0:SHAPE[1]]
+    cx, cy = 100.0 + (cols + 0.5) * CELL, 220.0 - (rows + 0.5) * CELL
+    face = Polygon(outer, holes)
+    centres = [Point(x, y) for x, y in zip(cx.ravel(), cy.ravel())]
+    clear = np.array([face.boundary.distance(c) > 1e-9 for c in centres]).reshape(SHAPE)  # (on an edge: either)
+    assert np.array_equal(mask[clear], np.array([face.contains(c) for c in centres]).reshape(SHAPE)[clear])
+    assert np.allclose(dsm[mask], 2.0 + 0.5 * (cx[mask] - 100.0), atol=1e-5)
 
 
 @pytest.mark.parametrize("first, second", [(0, 1), (1, 2), (0, 40)])

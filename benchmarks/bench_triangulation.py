@@ -5,10 +5,12 @@
 
 On a synthetic scene with its truth primitives (stages 7-8 alone, as bench_models' first row):
 the whole build_building_models time, the time spent in triangulate_polygon during it, and the time
-of model_triangles over every model (what export and rasterizing pay), with the number of triangles
+of model_triangles over every model (what export and rasterizing pay) and of rasterize's
+triangulate_faces over their surfaces (what 'Rasterize building models' pays), with the number of triangles
 and of slivers (area at most SLIVER_AREA_RATIO times the longest edge squared) that
-triangulate_polygon returned. --repo runs another checkout's core (e.g. an older commit unpacked
-with git archive) on the same scene; --cache keeps the scene between runs (it is slow to generate).
+triangulate_polygon returned. Times are CPU seconds of this process: the machine may be shared.
+--repo runs another checkout's core (e.g. an older commit unpacked with git archive) on the same
+scene; --cache keeps the scene between runs (a 1 km tile takes about a minute to generate).
 """
 from __future__ import annotations
 
@@ -65,9 +67,9 @@ class _Counted:
         self.function, self.seconds, self.calls, self.triangles, self.slivers = function, 0.0, 0, 0, 0
 
     def __call__(self, *args, **kwargs):
-        t = time.perf_counter()
+        t = time.process_time()
         pts, tris = self.function(*args, **kwargs)
-        self.seconds += time.perf_counter() - t
+        self.seconds += time.process_time() - t
         self.calls += 1
         a, b, c = (pts[tris[:, k], :2] for k in range(3))
         area = 0.5 * np.abs((b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (b[:, 1] - a[:, 1]) * (c[:, 0] - a[:, 0]))
@@ -91,19 +93,25 @@ def main():
     xyz, cid, pid, prims, dtm = _scene_inputs(args.size, args.seed, args.cache)
     counted = _Counted(building_solid.triangulate_polygon)
     building_solid.triangulate_polygon = counted   # partition_solid and surface_triangles call it by this name
-    t = time.perf_counter()
+    t = time.process_time()
     faces, models = building_model.build_building_models(xyz, cid, pid, prims, dtm)
-    build_s = time.perf_counter() - t
+    build_s = time.process_time() - t
     build_tri_s, build_calls = counted.seconds, counted.calls
-    t = time.perf_counter()
+    t = time.process_time()
     n_tri = sum(len(building_model.model_triangles(m)) for m in models if m.lod)
-    export_s = time.perf_counter() - t
+    export_s = time.process_time() - t
     print(f"repo {args.repo}: {len(xyz):,} points, {len(models)} models "
           f"({sum(m.status == 'ok' for m in models)} ok), {len(faces)} roof faces")
-    print(f"build_building_models: {build_s:.2f} s, of which triangulate_polygon {build_tri_s:.2f} s "
+    print(f"build_building_models: {build_s:.2f} CPU s, of which triangulate_polygon {build_tri_s:.2f} s "
           f"({build_calls} polygons)")
-    print(f"model_triangles of every model: {export_s:.2f} s ({n_tri:,} triangles), of which "
+    print(f"model_triangles of every model: {export_s:.2f} CPU s ({n_tri:,} triangles), of which "
           f"triangulate_polygon {counted.seconds - build_tri_s:.2f} s ({counted.calls - build_calls} polygons)")
+    from roofrecon.core.evaluation.rasterize import triangulate_faces
+    faces = [[s.ring] + list(s.holes) for m in models if m.lod for s in m.surfaces[m.lod]]
+    t = time.process_time()
+    n_plan = len(triangulate_faces(faces))
+    print(f"rasterize's triangulate_faces of every model's surfaces (as 'Rasterize building models' reads "
+          f"them back): {time.process_time() - t:.2f} CPU s ({len(faces):,} faces, {n_plan:,} triangles)")
     print(f"triangulate_polygon overall: {counted.calls} polygons, {counted.seconds:.2f} s, "
           f"{counted.triangles:,} triangles, {counted.slivers} slivers")
 

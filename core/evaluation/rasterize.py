@@ -14,7 +14,7 @@ import numpy as np
 from affine import Affine
 
 from ..errors import RoofReconError
-from ..models.triangulation import triangulate_polygon
+from ..models.triangulation import triangulate_polygons
 from ..progress import NO_PROGRESS, Progress
 
 MAX_PAIRS_PER_CHUNK = 2_000_000   # (triangle, cell) tests held in memory at once
@@ -140,16 +140,11 @@ def triangulate_faces(faces: Sequence[Sequence[np.ndarray]]) -> np.ndarray:
     """Triangles (T, 3, 3) of polygon faces given as [exterior (N, 3), hole, ...] rings (closed or
     open), cut in their plan view by the models' own triangulation: no vertex added, each keeps its
     z, so a non-planar face renders exactly as its triangles. Walls (no plan area) give none."""
-    out = []
-    for rings in faces:   # loop over a layer's faces; each is triangulated in one call
-        rings = [_open_ring(r) for r in rings]
-        rings = [r for r in rings if len(r) >= 3]
-        if rings:
-            pts, tris = triangulate_polygon(rings[0], rings[1:], conforming=False)
-            out.append(pts[tris])
-    return np.concatenate(out) if out else np.zeros((0, 3, 3))
+    polygons = [[r for r in map(_open_ring, rings) if len(r) >= 3] for rings in faces]
+    pts, tris, _ = triangulate_polygons([rings for rings in polygons if rings])
+    return pts[tris].reshape(-1, 3, 3)
 
 
 def _open_ring(ring: np.ndarray) -> np.ndarray:
     ring = np.asarray(ring, np.float64)
-    return ring[:-1] if len(ring) > 1 and np.allclose(ring[0], ring[-1]) else ring
+    return ring[:-1] if len(ring) > 1 and (ring[0] == ring[-1]).all() else ring   # (a layer's rings repeat their first point)

@@ -16,6 +16,7 @@ from scipy.spatial import Delaunay
 
 from ..errors import RoofReconError
 
+FLAT_AREA_RATIO = 1e-12   # a triangle of less area than this times its polygon's extent squared is flat (rounding)
 FLIP_MIN_GAIN = 1e-9   # an edge flip must raise the sine of the smallest angle by more (cocircular points never flip back)
 
 
@@ -70,26 +71,59 @@ def ear_cut(rings: Sequence[np.ndarray]) -> np.ndarray:
     """Triangles (T, 3) of indices into the concatenated open rings (exterior first, then holes;
     either orientation), counter-clockwise, every ring edge kept, no vertex added: mapbox earcut,
     then edges flipped towards the constrained Delaunay triangulation (fewer slivers)."""
+    xy, tris, successor = _earcut(rings)
+    return _flip_to_delaunay(xy, tris, successor)
+
+
+def triangulate_polygons(polygons: Sequence[Sequence[np.ndarray]]) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """ear_cut of many polygons, each given as its open rings (k, D>=2; x, y first), the flips of all
+    of them in the same vectorised rounds. Returns (points (n, D): every ring concatenated,
+    triangles (T, 3) of indices into them, counter-clockwise in (x, y), and each polygon's number
+    of triangles (its triangles are consecutive, in order))."""
+    rings_of = [[np.asarray(r, dtype=np.float64) for r in rings] for rings in polygons]
+    rings = [r for rs in rings_of for r in rs]
+    if not rings:
+        return np.zeros((0, 2)), np.zeros((0, 3), np.int64), np.zeros(len(rings_of), np.int64)
+    xys, trises, successors, start = [], [], [], 0
+    for rs in rings_of:   # loop over polygons: one earcut call each
+        xy, tris, successor = _earcut(rs)
+        xys.append(xy)
+        trises.append(tris + start)
+        successors.append(successor + start)
+        start += len(xy)
+    tris = _flip_to_delaunay(np.concatenate(xys), np.concatenate(trises), np.concatenate(successors))
+    return np.concatenate(rings), tris, np.array([len(t) for t in trises], np.int64)
+
+
+def _earcut(rings: Sequence[np.ndarray]) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(plan points centred (n, 2), earcut's triangles counter-clockwise with every ring edge
+    restored, each point's successor along its ring) of one polygon's rings."""
     sizes = [len(r) for r in rings]
-    xy = np.concatenate([np.asarray(r, dtype=np.float64)[:, :2] for r in rings])
-    if len(xy) < 3:
-        return np.zeros((0, 3), np.int64)
+    xy = np.concatenate([np.asarray(r, dtype=np.float64)[:, :2] for r in rings]) if rings else np.zeros((0, 2))
+    n = len(xy)
+    ends = np.cumsum(sizes, dtype=np.int64)
+    successor = np.arange(1, n + 1)
+    successor[ends - 1] = ends - np.asarray(sizes)    # each ring's last vertex is followed by its first
+    if n < 3:
+        return xy, np.zeros((0, 3), np.int64), successor
+    if n == 3:   # (most surfaces of a model are triangles already: no earcut, one orientation test)
+        (x0, y0), (x1, y1), (x2, y2) = xy.tolist()
+        turn = (x1 - x0) * (y2 - y0) - (y1 - y0) * (x2 - x0)
+        flat = 2.0 * FLAT_AREA_RATIO * max(abs(x1 - x0), abs(x2 - x0), abs(y1 - y0), abs(y2 - y0)) ** 2
+        tri = [[0, 1, 2]] if turn > flat else [[0, 2, 1]] if turn < -flat else []   # (a wall seen from above: none)
+        return xy, np.array(tri, np.int64).reshape(-1, 3), successor
     xy = xy - xy.mean(axis=0)                         # no cancellation at map offsets
-    ends = np.cumsum(sizes)
     # (the same call in mapbox_earcut 0.12, 1.0 and 2.0: float64 (n, 2) C-contiguous, uint32 ring ends)
     tris = mapbox_earcut.triangulate_float64(np.ascontiguousarray(xy), ends.astype(np.uint32))
     tris = tris.astype(np.int64).reshape(-1, 3)
     if not len(tris):
-        return tris
+        return xy, tris, successor
     tris = np.where((_triangle_areas(xy, tris) < 0)[:, None], tris[:, [0, 2, 1]], tris)
-    n = len(xy)
-    successor = np.arange(1, n + 1)
-    successor[ends - 1] = ends - np.asarray(sizes)    # each ring's last vertex is followed by its first
     ring = np.arange(n) * n + successor
     keys = np.sort((tris * n + tris[:, [1, 2, 0]]).ravel())
     if not (_contains(keys, ring) | _contains(keys, (ring % n) * n + ring // n)).all():
         tris = _restore_ring_edges(xy, tris)
-    return _flip_to_delaunay(xy, tris, successor)
+    return xy, tris, successor
 
 
 def _contains(sorted_keys: np.ndarray, keys: np.ndarray) -> np.ndarray:
@@ -168,7 +202,7 @@ def _flip_to_delaunay(xy: np.ndarray, tris: np.ndarray, successor: np.ndarray, m
         tris[t] = np.stack([a[e], d, c[e]], axis=1)
         tris[u] = np.stack([d, b[e], c[e]], axis=1)
         if len(tris) == 2:
-            break   # (two triangles: their one edge flipped, it would not flip back)
+            break   # (one polygon of two triangles: their one edge flipped, it would not flip back)
     return tris
 
 
@@ -265,7 +299,7 @@ def _delaunay_inside(xy: np.ndarray, rings: List[np.ndarray]) -> np.ndarray:
     simplices = np.where((areas < 0)[:, None], simplices[:, [0, 2, 1]], simplices)
     areas = np.abs(areas)
     centroids = xy[simplices].mean(axis=1)
-    keep = (areas > 1e-12 * max(float(np.ptp(xy, axis=0).max()), 1e-9) ** 2) & points_in_rings(centroids, rings)
+    keep = (areas > FLAT_AREA_RATIO * max(float(np.ptp(xy, axis=0).max()), 1e-9) ** 2) & points_in_rings(centroids, rings)
     return simplices[keep].astype(np.int64)
 
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from roofrecon.core.models.triangulation import points_in_rings, signed_area, triangulate_polygon
+from roofrecon.core.models.triangulation import points_in_rings, signed_area, triangulate_polygon, triangulate_polygons
 
 
 def _areas(pts, tris):
@@ -132,7 +132,7 @@ def test_several_holes_with_collinear_vertices_touching_each_other_and_the_outli
     # Earcut alone drops vertices in line with their neighbours (about one such polygon in three here)
     # and runs diagonals through vertices where rings touch: T-junctions with the neighbouring faces.
     rng = np.random.default_rng(1)
-    tested = 0
+    tested, polygons, one_by_one = 0, [], []
     for _ in range(400):
         holes, taken = [], set()
         for _ in range(rng.integers(2, 5)):
@@ -149,6 +149,8 @@ def test_several_holes_with_collinear_vertices_touching_each_other_and_the_outli
         tested += 1
         offset = np.array([651000.0, 6862000.0])
         pts, tris = triangulate_polygon(ext + offset, [h + offset for h in holes], conforming=False)
+        polygons.append([ext + offset] + [h + offset for h in holes])
+        one_by_one.append(tris + sum(len(r) for rings in polygons[:-1] for r in rings))
         assert len(pts) == len(ext) + sum(map(len, holes))             # no vertex added
         assert _areas(pts, tris).sum() == pytest.approx(polygon.area)
         assert np.all(_areas(pts, tris) > 0)
@@ -175,6 +177,10 @@ def test_several_holes_with_collinear_vertices_touching_each_other_and_the_outli
                 chain = chain[np.r_[True, chain[1:] != chain[:-1]]]        # (copies of a point: one)
                 assert all(tuple(sorted(e)) in tri_edges for e in zip(chain[:-1], chain[1:]))
     assert tested > 150
+    # all at once (flipped in the same rounds): the same triangles
+    _, tris, counts = triangulate_polygons(polygons)
+    assert counts.tolist() == [len(t) for t in one_by_one]
+    assert np.array_equal(np.sort(tris, axis=1), np.sort(np.concatenate(one_by_one), axis=1))
 
 
 def _on_segment(pts, p, q):

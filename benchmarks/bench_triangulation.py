@@ -107,7 +107,8 @@ def main():
     print(f"model_triangles of every model: {export_s:.2f} CPU s ({n_tri:,} triangles), of which "
           f"triangulate_polygon {counted.seconds - build_tri_s:.2f} s ({counted.calls - build_calls} polygons)")
     from roofrecon.core.evaluation.rasterize import triangulate_faces
-    faces = [[s.ring] + list(s.holes) for m in models if m.lod for s in m.surfaces[m.lod]]
+    faces = [[np.vstack([r, r[:1]]) for r in [s.ring] + list(s.holes)]      # closed, as a layer gives them
+             for m in models if m.lod for s in m.surfaces[m.lod]]
     t = time.process_time()
     n_plan = len(triangulate_faces(faces))
     print(f"rasterize's triangulate_faces of every model's surfaces (as 'Rasterize building models' reads "

@@ -1,7 +1,8 @@
 """Triangulating plan-view polygons with holes (roof faces, floors, walls seen edge-on).
 
 A polygon's rings alone are cut by mapbox earcut (holes bridged, holes touching each other or the
-outline handled), its edges then flipped to the constrained Delaunay triangulation of the ring edges.
+outline handled), its edges then flipped to the constrained Delaunay triangulation of the ring edges
+(ear_cut; triangulate_polygons for many polygons at once).
 With interior points (curved roofs): a Delaunay triangulation of the ring vertices and the points,
 filtered to triangles inside the polygon, checked to contain every ring edge; missing edges get
 their midpoints inserted (conforming Delaunay) when the caller allows extra boundary vertices.
@@ -71,59 +72,54 @@ def ear_cut(rings: Sequence[np.ndarray]) -> np.ndarray:
     """Triangles (T, 3) of indices into the concatenated open rings (exterior first, then holes;
     either orientation), counter-clockwise, every ring edge kept, no vertex added: mapbox earcut,
     then edges flipped towards the constrained Delaunay triangulation (fewer slivers)."""
-    xy, tris, successor = _earcut(rings)
-    return _flip_to_delaunay(xy, tris, successor)
+    return triangulate_polygons([rings])[1]
 
 
 def triangulate_polygons(polygons: Sequence[Sequence[np.ndarray]]) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """ear_cut of many polygons, each given as its open rings (k, D>=2; x, y first), the flips of all
-    of them in the same vectorised rounds. Returns (points (n, D): every ring concatenated,
+    """ear_cut of many polygons, each given as its open rings (k, D>=2; x, y first): one earcut call
+    each, the rest vectorised over all of them. Returns (points (n, D): every ring concatenated,
     triangles (T, 3) of indices into them, counter-clockwise in (x, y), and each polygon's number
     of triangles (its triangles are consecutive, in order))."""
     rings_of = [[np.asarray(r, dtype=np.float64) for r in rings] for rings in polygons]
     rings = [r for rs in rings_of for r in rs]
     if not rings:
         return np.zeros((0, 2)), np.zeros((0, 3), np.int64), np.zeros(len(rings_of), np.int64)
-    xys, trises, successors, start = [], [], [], 0
+    pts = np.concatenate(rings)
+    xys, trises, start = [], [], 0
     for rs in rings_of:   # loop over polygons: one earcut call each
-        xy, tris, successor = _earcut(rs)
+        xy = np.concatenate([r[:, :2] for r in rs]) if rs else np.zeros((0, 2))
+        xy = xy - xy.mean(axis=0) if len(xy) else xy  # no cancellation at map offsets
+        ends = np.cumsum([len(r) for r in rs], dtype=np.int64)
+        # (the same call in mapbox_earcut 0.12, 1.0 and 2.0: float64 (n, 2) C-contiguous, uint32 ring ends)
+        tris = mapbox_earcut.triangulate_float64(np.ascontiguousarray(xy), ends.astype(np.uint32)) if len(xy) >= 3 else []
         xys.append(xy)
-        trises.append(tris + start)
-        successors.append(successor + start)
+        trises.append(np.asarray(tris, np.int64).reshape(-1, 3) + start)
         start += len(xy)
-    tris = _flip_to_delaunay(np.concatenate(xys), np.concatenate(trises), np.concatenate(successors))
-    return np.concatenate(rings), tris, np.array([len(t) for t in trises], np.int64)
-
-
-def _earcut(rings: Sequence[np.ndarray]) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(plan points centred (n, 2), earcut's triangles counter-clockwise with every ring edge
-    restored, each point's successor along its ring) of one polygon's rings."""
-    sizes = [len(r) for r in rings]
-    xy = np.concatenate([np.asarray(r, dtype=np.float64)[:, :2] for r in rings]) if rings else np.zeros((0, 2))
-    n = len(xy)
-    ends = np.cumsum(sizes, dtype=np.int64)
-    successor = np.arange(1, n + 1)
-    successor[ends - 1] = ends - np.asarray(sizes)    # each ring's last vertex is followed by its first
-    if n < 3:
-        return xy, np.zeros((0, 3), np.int64), successor
-    if n == 3:   # (most surfaces of a model are triangles already: no earcut, one orientation test)
-        (x0, y0), (x1, y1), (x2, y2) = xy.tolist()
-        turn = (x1 - x0) * (y2 - y0) - (y1 - y0) * (x2 - x0)
-        flat = 2.0 * FLAT_AREA_RATIO * max(abs(x1 - x0), abs(x2 - x0), abs(y1 - y0), abs(y2 - y0)) ** 2
-        tri = [[0, 1, 2]] if turn > flat else [[0, 2, 1]] if turn < -flat else []   # (a wall seen from above: none)
-        return xy, np.array(tri, np.int64).reshape(-1, 3), successor
-    xy = xy - xy.mean(axis=0)                         # no cancellation at map offsets
-    # (the same call in mapbox_earcut 0.12, 1.0 and 2.0: float64 (n, 2) C-contiguous, uint32 ring ends)
-    tris = mapbox_earcut.triangulate_float64(np.ascontiguousarray(xy), ends.astype(np.uint32))
-    tris = tris.astype(np.int64).reshape(-1, 3)
+    xy, tris = np.concatenate(xys), np.concatenate(trises)
+    counts = np.array([len(t) for t in trises], np.int64)
     if not len(tris):
-        return xy, tris, successor
+        return pts, tris, counts
     tris = np.where((_triangle_areas(xy, tris) < 0)[:, None], tris[:, [0, 2, 1]], tris)
-    ring = np.arange(n) * n + successor
+    sizes = np.array([len(r) for r in rings], np.int64)
+    ends = np.cumsum(sizes)
+    successor = np.arange(1, len(xy) + 1)
+    successor[ends - 1] = ends - sizes                # each ring's last vertex is followed by its first
+    # Polygons with a ring edge missing (by index: copies of a point where rings touch count too)
+    # get it restored, one by one (a few); those without triangles have no area (walls seen from above).
+    n = len(xy)
     keys = np.sort((tris * n + tris[:, [1, 2, 0]]).ravel())
-    if not (_contains(keys, ring) | _contains(keys, (ring % n) * n + ring // n)).all():
-        tris = _restore_ring_edges(xy, tris)
-    return xy, tris, successor
+    ring = np.arange(n) * n + successor
+    first_point = np.cumsum([0] + [len(x) for x in xys])
+    polygon_of = np.repeat(np.arange(len(xys)), np.diff(first_point))
+    missing = ~(_contains(keys, ring) | _contains(keys, (ring % n) * n + ring // n)) & (counts[polygon_of] > 0)
+    if missing.any():
+        split = np.split(tris, np.cumsum(counts)[:-1])
+        for k in np.unique(polygon_of[missing]):
+            lo, hi = first_point[k], first_point[k + 1]
+            split[k] = _restore_ring_edges(xy[lo:hi], split[k] - lo) + lo
+        tris = np.concatenate(split)
+        counts = np.array([len(t) for t in split], np.int64)
+    return pts, _flip_to_delaunay(xy, tris, successor), counts
 
 
 def _contains(sorted_keys: np.ndarray, keys: np.ndarray) -> np.ndarray:

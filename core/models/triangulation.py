@@ -17,7 +17,7 @@ from scipy.spatial import Delaunay
 
 from ..errors import RoofReconError
 
-FLAT_AREA_RATIO = 1e-12   # a triangle of less area than this times its polygon's extent squared is flat (rounding)
+FLAT_AREA_RATIO = 1e-12   # a triangle of less area than this times its extent squared is flat (rounding)
 FLIP_MIN_GAIN = 1e-9   # an edge flip must raise the sine of the smallest angle by more (cocircular points never flip back)
 
 
@@ -85,8 +85,14 @@ def triangulate_polygons(polygons: Sequence[Sequence[np.ndarray]]) -> Tuple[np.n
     if not rings:
         return np.zeros((0, 2)), np.zeros((0, 3), np.int64), np.zeros(len(rings_of), np.int64)
     pts = np.concatenate(rings)
+    single = np.array([len(rs) == 1 and len(rs[0]) == 3 for rs in rings_of])   # (most surfaces of a model)
     xys, trises, start = [], [], 0
-    for rs in rings_of:   # loop over polygons: one earcut call each
+    for rs, one in zip(rings_of, single):   # loop over polygons: one earcut call each, but for triangles
+        if one:
+            xys.append(rs[0][:, :2])
+            trises.append(np.array([[start, start + 1, start + 2]]))
+            start += 3
+            continue
         xy = np.concatenate([r[:, :2] for r in rs]) if rs else np.zeros((0, 2))
         xy = xy - xy.mean(axis=0) if len(xy) else xy  # no cancellation at map offsets
         ends = np.cumsum([len(r) for r in rs], dtype=np.int64)
@@ -97,9 +103,15 @@ def triangulate_polygons(polygons: Sequence[Sequence[np.ndarray]]) -> Tuple[np.n
         start += len(xy)
     xy, tris = np.concatenate(xys), np.concatenate(trises)
     counts = np.array([len(t) for t in trises], np.int64)
+    area = _triangle_areas(xy, tris)
+    # A polygon that is a flat triangle (a wall seen from above) gets none, as earcut gives none.
+    flat = np.repeat(single, counts) & (np.abs(area) <= FLAT_AREA_RATIO * np.ptp(xy[tris], axis=1).max(axis=1) ** 2)
+    if flat.any():
+        counts[single] = ~flat[np.repeat(single, counts)]
+        tris, area = tris[~flat], area[~flat]
     if not len(tris):
         return pts, tris, counts
-    tris = np.where((_triangle_areas(xy, tris) < 0)[:, None], tris[:, [0, 2, 1]], tris)
+    tris = np.where((area < 0)[:, None], tris[:, [0, 2, 1]], tris)
     sizes = np.array([len(r) for r in rings], np.int64)
     ends = np.cumsum(sizes)
     successor = np.arange(1, len(xy) + 1)
@@ -113,7 +125,7 @@ def triangulate_polygons(polygons: Sequence[Sequence[np.ndarray]]) -> Tuple[np.n
     polygon_of = np.repeat(np.arange(len(xys)), np.diff(first_point))
     missing = ~(_contains(keys, ring) | _contains(keys, (ring % n) * n + ring // n)) & (counts[polygon_of] > 0)
     if missing.any():
-        split = np.split(tris, np.cumsum(counts)[:-1])
+        split = np.split(tris, np.cumsum(counts)[:-1])   # (counts after the flat triangles went)
         for k in np.unique(polygon_of[missing]):
             lo, hi = first_point[k], first_point[k + 1]
             split[k] = _restore_ring_edges(xy[lo:hi], split[k] - lo) + lo

@@ -13,7 +13,7 @@ import numpy as np
 from shapely.geometry import Polygon
 from shapely.ops import unary_union
 
-from .building_solid import ROOF, Surface, partition_solid, solid_is_closed, surface_triangles, surfaces_area_m2
+from .building_solid import ROOF, Surface, partition_solid, solid_is_closed, surfaces_area_m2, surfaces_triangles
 from ..errors import Canceled, RoofReconError
 from .plan_partition import PlanPartition, partition_from_polygons, split_at
 from .triangulation import points_in_rings
@@ -402,4 +402,4 @@ def model_triangles(model: BuildingModel, lod: Optional[str] = None) -> np.ndarr
     surfaces = model.surfaces.get(lod or model.lod, [])
     if not surfaces:
         return np.zeros((0, 3, 3))
-    return np.concatenate([surface_triangles(s) for s in surfaces])
+    return surfaces_triangles(surfaces)

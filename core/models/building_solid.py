@@ -15,7 +15,7 @@ import numpy as np
 
 from ..errors import RoofReconError
 from .plan_partition import PlanPartition, add_vertices_on_edges, densify_edges, next_in_ring, split_at, unique_rows
-from .triangulation import points_in_rings, signed_area, triangulate_polygon
+from .triangulation import points_in_rings, signed_area, triangulate_polygon, triangulate_polygons
 
 ROOF, WALL, GROUND = "RoofSurface", "WallSurface", "GroundSurface"
 HeightFunction = Callable[[np.ndarray], np.ndarray]
@@ -410,25 +410,41 @@ def _newell_vector(ring: np.ndarray) -> np.ndarray:
 
 def surface_triangles(surface: Surface) -> np.ndarray:
     """(T, 3, 3) triangles of one planar surface, oriented like the surface."""
-    if len(surface.ring) == 3 and not surface.holes:
-        return surface.ring[None].copy()
-    normal = newell_normal(surface.ring)
-    axis = int(np.argmax(np.abs(normal)))
-    keep = [c for c in range(3) if c != axis]
-    perm = keep + [axis]
-    rings = [surface.ring[:, perm]] + [h[:, perm] for h in surface.holes]
-    pts, tris = triangulate_polygon(rings[0], rings[1:], conforming=True)
-    inv = np.argsort(perm)
-    tri = pts[tris][:, :, inv]
-    tn = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-    flip = tn @ normal < 0
-    tri[flip] = tri[flip][:, [0, 2, 1]]
-    return tri
+    return surfaces_triangles([surface])
+
+
+def surfaces_triangles(surfaces: Sequence[Surface]) -> np.ndarray:
+    """(T, 3, 3) triangles of planar surfaces in order, each oriented like its surface: what
+    surface_triangles gives for each, their polygons cut in one triangulate_polygons call."""
+    pieces: List[np.ndarray] = []
+    polygons, rings_3d, normals, at = [], [], [], []
+    for s in surfaces:   # loop over surfaces: each one's projection along its normal
+        if len(s.ring) == 3 and not s.holes:
+            pieces.append(s.ring[None])
+            continue
+        normal = newell_normal(s.ring)
+        axis = int(np.argmax(np.abs(normal)))
+        perm = [c for c in range(3) if c != axis] + [axis]
+        rings = [s.ring] + list(s.holes)
+        polygons.append([r[:, perm] for r in rings])
+        rings_3d += rings
+        normals.append(normal)
+        at.append(len(pieces))
+        pieces.append(np.zeros((0, 3, 3)))
+    if polygons:
+        _, tris, counts = triangulate_polygons(polygons)
+        tri = np.concatenate(rings_3d)[tris]          # (the same vertices, not projected)
+        tn = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+        flip = np.einsum("ij,ij->i", tn, np.repeat(np.array(normals), counts, axis=0)) < 0
+        tri[flip] = tri[flip][:, [0, 2, 1]]
+        for k, part in zip(at, np.split(tri, np.cumsum(counts)[:-1])):
+            pieces[k] = part
+    return np.concatenate(pieces) if pieces else np.zeros((0, 3, 3))
 
 
 def solid_volume_m3(surfaces: Sequence[Surface]) -> float:
     """Signed volume (divergence theorem): positive when the surfaces face outwards."""
-    tri = np.concatenate([surface_triangles(s) for s in surfaces])
+    tri = surfaces_triangles(surfaces)
     origin = tri.reshape(-1, 3).mean(axis=0)
     t = tri - origin
     return float(np.einsum("ij,ij->i", t[:, 0], np.cross(t[:, 1], t[:, 2])).sum() / 6.0)

@@ -4,13 +4,14 @@
         [--repo DIR] [--cache DIR]
 
 On a synthetic scene with its truth primitives (stages 7-8 alone, as bench_models' first row):
-the whole build_building_models time, the time spent in triangulate_polygon during it, and the time
-of model_triangles over every model (what export and rasterizing pay) and of rasterize's
-triangulate_faces over their surfaces (what 'Rasterize building models' pays), with the number of triangles
-and of slivers (area at most SLIVER_AREA_RATIO times the longest edge squared) that
-triangulate_polygon returned. Times are CPU seconds of this process: the machine may be shared.
---repo runs another checkout's core (e.g. an older commit unpacked with git archive) on the same
-scene; --cache keeps the scene between runs (a 1 km tile takes about a minute to generate).
+the whole build_building_models time and the triangulation's share of it (triangulate_polygon and
+triangulate_polygons as building_solid calls them), the time of model_triangles over every model
+(what export and rasterizing pay) and of rasterize's triangulate_faces over their surfaces (what
+'Rasterize building models' pays), with the number of triangles and of slivers (area at most
+SLIVER_AREA_RATIO times the longest edge squared) the triangulation made. Times are CPU seconds of
+this process: the machine may be shared. --repo runs another checkout's core (e.g. an older commit
+unpacked with git archive) on the same scene; --cache keeps the scene between runs (a 1 km tile
+takes about a minute to generate).
 """
 from __future__ import annotations
 
@@ -60,24 +61,27 @@ def _scene_inputs(size_m: float, seed: int, cache: str):
     return inputs
 
 
-class _Counted:
-    """triangulate_polygon timed, with its triangles and slivers counted."""
+class _Tally:
+    seconds, polygons, triangles, slivers = 0.0, 0, 0, 0
 
-    def __init__(self, function):
-        self.function, self.seconds, self.calls, self.triangles, self.slivers = function, 0.0, 0, 0, 0
 
-    def __call__(self, *args, **kwargs):
+def _counted(function, tally: _Tally):
+    """triangulate_polygon or triangulate_polygons timed into `tally`, with the polygons, triangles
+    and slivers it made."""
+    def counted(*args, **kwargs):
         t = time.process_time()
-        pts, tris = self.function(*args, **kwargs)
-        self.seconds += time.process_time() - t
-        self.calls += 1
+        out = function(*args, **kwargs)
+        tally.seconds += time.process_time() - t
+        pts, tris = out[0], out[1]
+        tally.polygons += len(out[2]) if len(out) == 3 else 1
         a, b, c = (pts[tris[:, k], :2] for k in range(3))
         area = 0.5 * np.abs((b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (b[:, 1] - a[:, 1]) * (c[:, 0] - a[:, 0]))
         longest = np.max([np.linalg.norm(b - a, axis=1), np.linalg.norm(c - b, axis=1),
                           np.linalg.norm(a - c, axis=1)], axis=0) if len(tris) else np.zeros(0)
-        self.triangles += len(tris)
-        self.slivers += int(np.sum(area <= SLIVER_AREA_RATIO * longest ** 2))
-        return pts, tris
+        tally.triangles += len(tris)
+        tally.slivers += int(np.sum(area <= SLIVER_AREA_RATIO * longest ** 2))
+        return out
+    return counted
 
 
 def main():
@@ -91,21 +95,25 @@ def main():
     from roofrecon.core.models import building_model, building_solid
 
     xyz, cid, pid, prims, dtm = _scene_inputs(args.size, args.seed, args.cache)
-    counted = _Counted(building_solid.triangulate_polygon)
-    building_solid.triangulate_polygon = counted   # partition_solid and surface_triangles call it by this name
+    counted = _Tally()
+    # by the names building_solid calls them: partition_solid and (before) surface_triangles one polygon
+    # at a time, surfaces_triangles all of a solid's surfaces at once
+    building_solid.triangulate_polygon = _counted(building_solid.triangulate_polygon, counted)
+    if hasattr(building_solid, "triangulate_polygons"):
+        building_solid.triangulate_polygons = _counted(building_solid.triangulate_polygons, counted)
     t = time.process_time()
     faces, models = building_model.build_building_models(xyz, cid, pid, prims, dtm)
     build_s = time.process_time() - t
-    build_tri_s, build_calls = counted.seconds, counted.calls
+    build_tri_s, build_calls = counted.seconds, counted.polygons
     t = time.process_time()
     n_tri = sum(len(building_model.model_triangles(m)) for m in models if m.lod)
     export_s = time.process_time() - t
     print(f"repo {args.repo}: {len(xyz):,} points, {len(models)} models "
           f"({sum(m.status == 'ok' for m in models)} ok), {len(faces)} roof faces")
-    print(f"build_building_models: {build_s:.2f} CPU s, of which triangulate_polygon {build_tri_s:.2f} s "
+    print(f"build_building_models: {build_s:.2f} CPU s, of which triangulation {build_tri_s:.2f} s "
           f"({build_calls} polygons)")
     print(f"model_triangles of every model: {export_s:.2f} CPU s ({n_tri:,} triangles), of which "
-          f"triangulate_polygon {counted.seconds - build_tri_s:.2f} s ({counted.calls - build_calls} polygons)")
+          f"triangulation {counted.seconds - build_tri_s:.2f} s ({counted.polygons - build_calls} polygons)")
     from roofrecon.core.evaluation.rasterize import triangulate_faces
     faces = [[np.vstack([r, r[:1]]) for r in [s.ring] + list(s.holes)]      # closed, as a layer gives them
              for m in models if m.lod for s in m.surfaces[m.lod]]
@@ -113,7 +121,7 @@ def main():
     n_plan = len(triangulate_faces(faces))
     print(f"rasterize's triangulate_faces of every model's surfaces (as 'Rasterize building models' reads "
           f"them back): {time.process_time() - t:.2f} CPU s ({len(faces):,} faces, {n_plan:,} triangles)")
-    print(f"triangulate_polygon overall: {counted.calls} polygons, {counted.seconds:.2f} s, "
+    print(f"triangulation overall: {counted.polygons} polygons, {counted.seconds:.2f} s, "
           f"{counted.triangles:,} triangles, {counted.slivers} slivers")
 
 

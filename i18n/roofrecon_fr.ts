@@ -79,72 +79,122 @@
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/build_models.py" line="109" />
+      <location filename="../processing/build_models.py" line="107" />
       <source>The points have no cluster_id and primitive_id: run 'Extract building points' and 'Fit roof primitives' first</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/build_models.py" line="146" />
-      <source>{} buildings: {} LoD2.2, {} fallback, {} failed; {} roof faces</source>
-      <translation type="unfinished" />
-    </message>
-    <message>
-      <location filename="../processing/build_models.py" line="150" />
-      <source>building {}: {} ({})</source>
-      <translation type="unfinished" />
-    </message>
-    <message>
-      <location filename="../processing/build_models.py" line="199" />
+      <location filename="../processing/build_models.py" line="169" />
       <source>{} primitives not in the layer were re-fitted to their points</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/common.py" line="97" />
-      <source>Point cloud (LAS/LAZ/PLY/XYZ)</source>
-      <translation>Nuage de points (LAS/LAZ/PLY/XYZ)</translation>
-    </message>
-    <message>
-      <location filename="../processing/common.py" line="104" />
-      <source>CRS of the points (only used when the file has none)</source>
-      <translation>SCR des points (utilisé seulement si le fichier n'en a pas)</translation>
-    </message>
-    <message>
-      <location filename="../processing/common.py" line="107" />
-      <source>Output point cloud</source>
-      <translation>Nuage de points en sortie</translation>
-    </message>
-    <message>
-      <location filename="../processing/common.py" line="116" />
-      <source>Roof shape views per cluster (each turned about z; 4: more accurate, about 3x slower)</source>
-      <translation>Vues par groupe pour la forme des toits (chacune tournée autour de z ; 4 : plus précis, environ 3 fois plus lent)</translation>
-    </message>
-    <message>
-      <location filename="../processing/common.py" line="123" />
-      <source>Random seed</source>
-      <translation>Graine aléatoire</translation>
-    </message>
-    <message>
-      <location filename="../processing/common.py" line="142" />
-      <source>No point cloud given</source>
-      <translation>Aucun nuage de points fourni</translation>
-    </message>
-    <message>
-      <location filename="../processing/common.py" line="143" />
-      <source>Point cloud file not found: {}</source>
-      <translation>Fichier de nuage de points introuvable : {}</translation>
-    </message>
-    <message>
-      <location filename="../processing/common.py" line="181" />
-      <source>The {} is in {} but the points are in {}; reproject it first (Raster &gt; Projections &gt; Warp)</source>
+      <location filename="../processing/build_models.py" line="215" />
+      <source>{} buildings: {} LoD2.2, {} fallback, {} failed; {} roof faces</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/common.py" line="221" />
+      <location filename="../processing/build_models.py" line="219" />
+      <source>building {}: {} ({})</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/common.py" line="131" />
       <source>Canceled: no output was written</source>
       <translation>Annulé : aucune sortie n'a été écrite</translation>
     </message>
     <message>
-      <location filename="../processing/common.py" line="225" />
+      <location filename="../processing/common.py" line="144" />
+      <source>Unfinished outputs removed: {}</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/common.py" line="152" />
+      <source>Point cloud (LAS/LAZ/PLY/XYZ)</source>
+      <translation>Nuage de points (LAS/LAZ/PLY/XYZ)</translation>
+    </message>
+    <message>
+      <location filename="../processing/common.py" line="159" />
+      <source>CRS of the points (only used when the file has none)</source>
+      <translation>SCR des points (utilisé seulement si le fichier n'en a pas)</translation>
+    </message>
+    <message>
+      <location filename="../processing/common.py" line="162" />
+      <source>Output point cloud</source>
+      <translation>Nuage de points en sortie</translation>
+    </message>
+    <message>
+      <location filename="../processing/common.py" line="171" />
+      <source>Roof shape views per cluster (each turned about z; 4: more accurate, about 3x slower)</source>
+      <translation>Vues par groupe pour la forme des toits (chacune tournée autour de z ; 4 : plus précis, environ 3 fois plus lent)</translation>
+    </message>
+    <message>
+      <location filename="../processing/common.py" line="178" />
+      <source>Random seed</source>
+      <translation>Graine aléatoire</translation>
+    </message>
+    <message>
+      <location filename="../processing/common.py" line="197" />
+      <source>No point cloud given</source>
+      <translation>Aucun nuage de points fourni</translation>
+    </message>
+    <message>
+      <location filename="../processing/common.py" line="198" />
+      <source>Point cloud file not found: {}</source>
+      <translation>Fichier de nuage de points introuvable : {}</translation>
+    </message>
+    <message>
+      <location filename="../processing/common.py" line="223" />
+      <source>{} stray points far from the rest of {} dropped (e.g. at 0, 0)</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/common.py" line="261" />
+      <source>The {} is in {} but the points are in {}; reproject it first (Raster &gt; Projections &gt; Warp)</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/common.py" line="279" />
+      <source>The {} covers {} but the points lie in {}: none of them is on it; give the {} of these points</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/common.py" line="283" />
+      <source>The {} ({}) covers only {} of the {} points ({})</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/common.py" line="291" />
+      <source>No building points: the mask selects 0 of {} points (no cell &gt; 0 under them); give the building mask of these points, or leave the mask empty to derive one from the points</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/common.py" line="333" />
+      <source>{} ({}): {} is not an allowed file type; use one of {}</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/common.py" line="337" />
+      <source>{} ({}): {}</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/common.py" line="345" />
+      <source> in the folder {}</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/common.py" line="346" />
+      <source>Cannot write {}{}: {}; no output was written</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/common.py" line="347" />
+      <source>an output</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/common.py" line="392" />
       <source>Out of memory; process a smaller tile</source>
       <translation>Mémoire insuffisante ; traitez une dalle plus petite</translation>
     </message>
@@ -339,33 +389,43 @@
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/extract_buildings.py" line="113" />
+      <location filename="../processing/extract_buildings.py" line="115" />
       <source>Building mask moved by {:.2f}, {:.2f} m onto the points</source>
       <translation>Masque de bâti déplacé de {:.2f}, {:.2f} m sur les points</translation>
     </message>
     <message>
-      <location filename="../processing/extract_buildings.py" line="115" />
+      <location filename="../processing/extract_buildings.py" line="117" />
       <source>{} points of buildings the mask misses added</source>
       <translation>{} points de bâtiments absents du masque ajoutés</translation>
     </message>
     <message>
-      <location filename="../processing/extract_buildings.py" line="116" />
+      <location filename="../processing/extract_buildings.py" line="118" />
       <source>{} points of tree crowns on mapped buildings dropped</source>
       <translation>{} points de houppiers sur des bâtiments du masque retirés</translation>
     </message>
     <message>
-      <location filename="../processing/extract_buildings.py" line="118" />
+      <location filename="../processing/extract_buildings.py" line="120" />
       <source>{} points beyond the mask edge joined their building</source>
       <translation>{} points au-delà du bord du masque rattachés à leur bâtiment</translation>
     </message>
     <message>
-      <location filename="../processing/extract_buildings.py" line="122" />
-      <source>No building points found: the output has no cluster</source>
+      <location filename="../processing/extract_buildings.py" line="131" />
+      <source>{} building points, {} clusters</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/extract_buildings.py" line="129" />
-      <source>{} building points, {} clusters</source>
+      <location filename="../processing/extract_buildings.py" line="157" />
+      <source>No building found above the DTM: {} of {} points are at least {:.1f} m above it (the highest {:.1f} m)</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/extract_buildings.py" line="160" />
+      <source>; the mask selects {} of them</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/extract_buildings.py" line="162" />
+      <source>; the output has no cluster</source>
       <translation type="unfinished" />
     </message>
     <message>
@@ -559,77 +619,77 @@
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/ground_filter.py" line="27" />
+      <location filename="../processing/ground_filter.py" line="28" />
       <source>Ground filter and DTM</source>
       <translation>Filtre du sol et MNT</translation>
     </message>
     <message>
-      <location filename="../processing/ground_filter.py" line="30" />
+      <location filename="../processing/ground_filter.py" line="31" />
       <source>Separates ground from everything above it with the Cloth Simulation Filter (Zhang et al. 2016): the cloud is turned upside down and a cloth of the given resolution and rigidness settles on it; points within the class threshold of the cloth are ground (class 2). Noisy satellite clouds are thinned to a low point per cell before the cloth is dropped. Writes the classified points and a DTM GeoTIFF (mean ground height per cell, voids under buildings filled by interpolation, same CRS as the points). Rigidness: 1 steep terrain, 2 relief, 3 flat city. With a building mask, ground points inside it (low roofs on a slope that the cloth took for ground) stay out of the DTM, which is interpolated under the buildings from the ground around them; so do the ground points within 2 m of it, where stereo matching smears roof edges into the ground.</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/ground_filter.py" line="43" />
+      <location filename="../processing/ground_filter.py" line="44" />
       <source>Cloth resolution (m)</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/ground_filter.py" line="46" />
+      <location filename="../processing/ground_filter.py" line="47" />
       <source>Cloth rigidness</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/ground_filter.py" line="47" />
+      <location filename="../processing/ground_filter.py" line="48" />
       <source>1: steep slopes</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/ground_filter.py" line="47" />
+      <location filename="../processing/ground_filter.py" line="48" />
       <source>2: relief</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/ground_filter.py" line="47" />
+      <location filename="../processing/ground_filter.py" line="48" />
       <source>3: flat terrain</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/ground_filter.py" line="49" />
+      <location filename="../processing/ground_filter.py" line="50" />
       <source>Class threshold: largest height of a ground point above the cloth (m)</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/ground_filter.py" line="52" />
+      <location filename="../processing/ground_filter.py" line="53" />
       <source>Slope smoothing (post-processing on steep slopes)</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/ground_filter.py" line="54" />
+      <location filename="../processing/ground_filter.py" line="55" />
       <source>Maximum cloth iterations</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/ground_filter.py" line="57" />
+      <location filename="../processing/ground_filter.py" line="58" />
       <source>DTM cell size (m)</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/ground_filter.py" line="59" />
+      <location filename="../processing/ground_filter.py" line="60" />
       <source>Points with ground classified</source>
       <translation>Points avec le sol classé</translation>
     </message>
     <message>
-      <location filename="../processing/ground_filter.py" line="61" />
+      <location filename="../processing/ground_filter.py" line="62" />
       <source>Building mask (optional: no ground inside it for the DTM)</source>
       <translation>Masque du bâti (facultatif : aucun sol à l'intérieur pour le MNT)</translation>
     </message>
     <message>
-      <location filename="../processing/ground_filter.py" line="79" />
+      <location filename="../processing/ground_filter.py" line="69" />
       <source>building mask</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/ground_filter.py" line="91" />
+      <location filename="../processing/ground_filter.py" line="93" />
       <source>{} of {} points are ground</source>
       <translation type="unfinished" />
     </message>
@@ -694,38 +754,128 @@
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/reconstruct.py" line="25" />
+      <location filename="../processing/reconstruct.py" line="26" />
       <source>Reconstruct buildings</source>
       <translation>Reconstruire les bâtiments</translation>
     </message>
     <message>
-      <location filename="../processing/reconstruct.py" line="26" />
+      <location filename="../processing/reconstruct.py" line="27" />
       <source>Pipeline</source>
       <translation>Chaîne complète</translation>
     </message>
     <message>
-      <location filename="../processing/reconstruct.py" line="28" />
-      <source>The whole RoofRecon pipeline in one run: ground filter and DTM (cloth simulation), building points and clusters (from the building mask, or a mask derived from the points when none is given), smoothing and hole filling, per-point roof shape segmentation by the shipped (or given) network, multi-cue hierarchical RANSAC for planar roofs and RANSAC for curved ones, and closed 3D building models. Each stage runs with its defaults; run the stage algorithms one by one (or edit the shipped Graphical Modeler model) to tune them.</source>
+      <location filename="../processing/reconstruct.py" line="29" />
+      <source>The whole RoofRecon pipeline in one run: ground filter and DTM (cloth simulation), building points and clusters (from the building mask, or a mask derived from the points when none is given), smoothing and hole filling, per-point roof shape segmentation by the shipped (or given) network, multi-cue hierarchical RANSAC for planar roofs and RANSAC for curved ones, and closed 3D building models. The stages run in memory, one after the other, and the outputs are written at the end, so a failed or canceled run leaves none of them. On a large cloud, primitives and models are computed on several worker processes (Dask), one per CPU core by default (WORKERS, advanced), with the same result as one. Each stage runs with its defaults; run the stage algorithms one by one (or edit the shipped Graphical Modeler model) to tune them.</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/reconstruct.py" line="39" />
+      <location filename="../processing/reconstruct.py" line="44" />
       <source>Smooth and fill roofs</source>
       <translation>Lisser et combler les toits</translation>
     </message>
     <message>
-      <location filename="../processing/reconstruct.py" line="41" />
+      <location filename="../processing/reconstruct.py" line="46" />
       <source>Roof shape model (.pt; empty: the shipped model)</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/reconstruct.py" line="46" />
+      <location filename="../processing/reconstruct.py" line="51" />
+      <source>Worker processes for the per-building stages (0: one per CPU core QGIS may use)</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/reconstruct.py" line="56" />
       <source>Labelled points</source>
       <translation>Points étiquetés</translation>
     </message>
     <message>
-      <location filename="../processing/reconstruct.py" line="64" />
-      <source>Step {}/6: {}</source>
+      <location filename="../processing/reconstruct.py" line="83" />
+      <source>No building found: {} of {} points are building points (above the DTM{})</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/reconstruct.py" line="85" />
+      <source> and in the mask</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/reconstruct_tiles.py" line="41" />
+      <source>Reconstruct tiles</source>
+      <translation>Reconstruire des tuiles</translation>
+    </message>
+    <message>
+      <location filename="../processing/reconstruct_tiles.py" line="44" />
+      <source>'Reconstruct buildings' over many point cloud tiles (LAS/LAZ/COPC files, folders of them, or a .vpc virtual point cloud) as one seamless result: each tile is reconstructed with the points of its neighbours within the buffer, and keeps the buildings whose footprint centroid lies in it, so every building appears once, whole, whatever the tile edges. The mask's shift onto the points, the roughness that tells roofs from trees and the ground's cloth tiles are set once for the whole mosaic, so a building does not change with the tile it is seen from. Tiles run on a Dask cluster: by default one worker process per CPU core of this machine, or the workers of the scheduler given (tcp://host:8786; they must read the tiles at the same paths). Each finished tile is kept in the results folder: a re-run after a crash or a cancel does only the rest. A tile that fails is listed in the summary with its reason; the others still finish.</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/reconstruct_tiles.py" line="59" />
+      <source>Point cloud tiles (LAS/LAZ/COPC files, folders, or a .vpc)</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/reconstruct_tiles.py" line="61" />
+      <source>CRS of the tiles (only used when their headers have none)</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/reconstruct_tiles.py" line="63" />
+      <source>Building mask covering the tiles (GeoTIFF or VRT; empty: derive one)</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/reconstruct_tiles.py" line="66" />
+      <source>Buffer of neighbours' points read around each tile (m)</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/reconstruct_tiles.py" line="74" />
+      <source>Dask scheduler address (empty: a cluster of this machine's cores)</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/reconstruct_tiles.py" line="76" />
+      <source>Worker processes of this machine (0: one per CPU core; 1: no cluster)</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/reconstruct_tiles.py" line="82" />
+      <source>Folder of the finished tiles (kept: a re-run does only the rest)</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/reconstruct_tiles.py" line="84" />
+      <source>Tiles summary</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/reconstruct_tiles.py" line="99" />
+      <source>The tiles have no CRS in their headers: set 'CRS of the tiles'</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/reconstruct_tiles.py" line="100" />
+      <source>The tiles</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/reconstruct_tiles.py" line="106" />
+      <source>{} tiles; the mosaic's constants from the tiles nearest its centre</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/reconstruct_tiles.py" line="108" />
+      <source>Mask shift {:.2f}, {:.2f} m; roof/foliage roughness split {:.3f} m</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/reconstruct_tiles.py" line="124" />
+      <source>Every tile failed; the first: {}</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/reconstruct_tiles.py" line="133" />
+      <source>{} tiles: {} done, {} kept from an earlier run, {} failed; {} buildings; {:.0f} s of tile work</source>
       <translation type="unfinished" />
     </message>
     <message>
@@ -734,52 +884,57 @@
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/segment_roof_shapes.py" line="49" />
+      <location filename="../processing/segment_roof_shapes.py" line="62" />
       <source>Segment roof shapes</source>
       <translation>Segmenter les formes de toit</translation>
     </message>
     <message>
-      <location filename="../processing/segment_roof_shapes.py" line="50" />
+      <location filename="../processing/segment_roof_shapes.py" line="63" />
       <source>Roof shape</source>
       <translation>Forme de toit</translation>
     </message>
     <message>
-      <location filename="../processing/segment_roof_shapes.py" line="52" />
+      <location filename="../processing/segment_roof_shapes.py" line="65" />
       <source>Labels every point of every building cluster (cluster_id &gt;= 0) with its roof shape: 0 flat, 1 sloped, 2 cylindrical, 3 spherical (extra dimensions roof_shape and roof_shape_prob; 255 for points outside clusters and for clusters too small or degenerate to carry a roof). A PointNet-style network trained on synthesized roofs (the paper's section 3) runs on overlapping tiles of each cluster and averages their votes, so large buildings are covered whole. VIEWS (advanced): the votes of more views of each cluster, turned about z, thinned and tiled anew, are averaged too (4 views: about 1.5 points more accurate on synthetic scenes, about 3 times slower). MODEL: weights made by 'Train roof shape model' (default: the shipped model). FOOTPRINTS: optional cluster footprints; the output footprints get each building's majority shape.</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/segment_roof_shapes.py" line="63" />
+      <location filename="../processing/segment_roof_shapes.py" line="76" />
       <source>Building points with cluster_id (LAS/LAZ)</source>
       <translation>Points de bâtiments avec cluster_id (LAS/LAZ)</translation>
     </message>
     <message>
-      <location filename="../processing/segment_roof_shapes.py" line="70" />
+      <location filename="../processing/segment_roof_shapes.py" line="83" />
       <source>Cluster id field of the footprints</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/segment_roof_shapes.py" line="74" />
+      <location filename="../processing/segment_roof_shapes.py" line="87" />
       <source>Points with roof shapes</source>
       <translation>Points avec formes de toit</translation>
     </message>
     <message>
-      <location filename="../processing/segment_roof_shapes.py" line="76" />
+      <location filename="../processing/segment_roof_shapes.py" line="89" />
       <source>Footprints with roof shapes</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/segment_roof_shapes.py" line="83" />
+      <location filename="../processing/segment_roof_shapes.py" line="99" />
       <source>The points have no cluster_id dimension: run 'Extract building points' first</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/segment_roof_shapes.py" line="96" />
+      <location filename="../processing/segment_roof_shapes.py" line="102" />
+      <source>No building points: all {} points have cluster_id -1; every point gets roof_shape 255</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/segment_roof_shapes.py" line="115" />
       <source>Labelled points: </source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/segment_roof_shapes.py" line="110" />
+      <location filename="../processing/segment_roof_shapes.py" line="130" />
       <source>The footprints have no field '{}'</source>
       <translation type="unfinished" />
     </message>
@@ -840,11 +995,16 @@
     </message>
     <message>
       <location filename="../processing/smooth_fill.py" line="77" />
-      <source>No building points: the points need a cluster_id dimension or class 6; run 'Extract building points' first</source>
+      <source>No building points: all {} points have cluster_id -1 ('Extract building points' found no building in this cloud)</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/smooth_fill.py" line="101" />
+      <location filename="../processing/smooth_fill.py" line="81" />
+      <source>No building points: the {} points have no cluster_id dimension and none has class 6 (building); run 'Extract building points' first</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/smooth_fill.py" line="105" />
       <source>{} roof points smoothed, {} points added in holes</source>
       <translation type="unfinished" />
     </message>
@@ -964,17 +1124,17 @@
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/train_roof_shape.py" line="94" />
+      <location filename="../processing/train_roof_shape.py" line="95" />
       <source>The training points have no '{}' dimension</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/train_roof_shape.py" line="106" />
+      <location filename="../processing/train_roof_shape.py" line="109" />
       <source>Need at least 2 training roofs, found {}</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/train_roof_shape.py" line="111" />
+      <location filename="../processing/train_roof_shape.py" line="114" />
       <source>{} training and {} validation roofs</source>
       <translation type="unfinished" />
     </message>

@@ -24,7 +24,7 @@ CELL_SIZE = "CELL_SIZE"
 
 class GroundFilterAlgorithm(common.RoofReconAlgorithm):
     NAME = "groundfilter"
-    REQUIRES = ("CSF",)
+    REQUIRES = ("CSF", "threadpoolctl")
     DISPLAY_NAME = "Ground filter and DTM"
     GROUP = "Point cloud preparation"
     GROUP_ID = "preparation"

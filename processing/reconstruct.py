@@ -56,7 +56,7 @@ class ReconstructBuildingsAlgorithm(common.RoofReconAlgorithm):
         common.add_points_destination(self, "Labelled points")
         add_model_outputs(self)
 
-    REQUIRES = ("CSF", "torch")
+    REQUIRES = ("CSF", "threadpoolctl", "torch")
 
     def check_inputs(self, parameters, context):
         return model_problem(self.parameterAsFile(parameters, MODEL, context))

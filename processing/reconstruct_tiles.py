@@ -52,7 +52,7 @@ class ReconstructTilesAlgorithm(common.RoofReconAlgorithm):
             "finished tile is kept in the results folder: a re-run after a crash or a cancel does only the "
             "rest. A tile that fails is listed in the summary with its reason; the others still finish.")
 
-    REQUIRES = ("CSF", "torch")
+    REQUIRES = ("CSF", "threadpoolctl", "torch")
 
     def initAlgorithm(self, config=None):
         self.addParameter(QgsProcessingParameterMultipleLayers(

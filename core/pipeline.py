@@ -2,7 +2,7 @@
 them in memory with progress and cancel.
 
 Each stage reads and extends one `PipelineState`: the whole point cloud (every point, with the stage
-dimensions of DESIGN.md added as the stages go: ground and building classes, cluster_id, roof_shape,
+dimensions of point_cloud.STAGE_DIMENSIONS added as the stages go: ground and building classes, cluster_id, roof_shape,
 roof_shape_prob, primitive_id; hole-filling points appended and flagged synthetic), the DTM, the
 primitives and the models. "Reconstruct buildings", the benchmarks and the Graphical Modeler model
 (`scripts/make_pipeline_model.py`, from `STAGES[k].algorithm` and `.inputs`) all chain `STAGES`.

@@ -2,7 +2,7 @@
 
 Coordinates stay float64 (real clouds sit at UTM offsets of 10^5 to 10^6 m);
 colour is float32 in [0, 1] whatever the file stored; stage results travel as
-extra dimensions with the names fixed in DESIGN.md.
+extra dimensions with the names of STAGE_DIMENSIONS (README, Architecture).
 """
 from __future__ import annotations
 
@@ -97,7 +97,7 @@ class PointCloud:
         return np.full(len(self), none, dtype)
 
     def with_dimension(self, name: str, values: np.ndarray) -> "PointCloud":
-        """A shallow copy with an extra dimension set (typed as DESIGN.md says for stage names)."""
+        """A shallow copy with an extra dimension set (typed as STAGE_DIMENSIONS says for stage names)."""
         dtype = STAGE_DIMENSIONS.get(name, (None, None))[0]
         values = np.asarray(values, dtype=dtype)
         if len(values) != len(self):

@@ -13,9 +13,10 @@ from qgis.core import (
 )
 
 from . import common
+from ..core.pipeline import reclassified
 from ..core.preparation.extraction import extract_building_points
 from ..core.preparation.building_points import cluster_footprints
-from ..core.point_cloud import CLASS_BUILDING, CLASS_UNCLASSIFIED, CLUSTER_ID
+from ..core.point_cloud import CLASS_BUILDING, CLUSTER_ID
 from ..qgis_compat import WKB_POLYGON
 
 MIN_HEIGHT = "MIN_HEIGHT"
@@ -122,10 +123,7 @@ class ExtractBuildingsAlgorithm(common.RoofReconAlgorithm):
         index = np.flatnonzero(selected)
         if len(index) == 0:
             feedback.pushWarning(no_building_message(self, cloud, dtm, mask, parameters, context))
-        classes = cloud.classification.copy()
-        classes[(classes == CLASS_BUILDING) & ~selected] = CLASS_UNCLASSIFIED
-        classes[selected] = CLASS_BUILDING
-        cloud.classification = classes
+        cloud.classification = reclassified(cloud.classification, selected, CLASS_BUILDING)
         cloud = cloud.with_dimension(CLUSTER_ID, ids)
         n_clusters = int(ids.max()) + 1
         feedback.pushInfo(self.tr("{} building points, {} clusters").format(len(index), n_clusters))

@@ -11,8 +11,9 @@ from qgis.core import (
 )
 
 from . import common
+from ..core.pipeline import reclassified
 from ..core.preparation.ground_filter import dtm_from_ground, ground_filter, ground_outside_buildings
-from ..core.point_cloud import CLASS_GROUND, CLASS_UNCLASSIFIED
+from ..core.point_cloud import CLASS_GROUND
 
 CLOTH_RESOLUTION = "CLOTH_RESOLUTION"
 RIGIDNESS = "RIGIDNESS"
@@ -86,10 +87,7 @@ class GroundFilterAlgorithm(common.RoofReconAlgorithm):
             dtm = dtm_from_ground(cloud.xyz[terrain], bounds,
                                   self.parameterAsDouble(parameters, CELL_SIZE, context), cloud.crs_wkt)
         progress.update(0.9)
-        classes = cloud.classification.copy()
-        classes[(classes == CLASS_GROUND) & ~ground] = CLASS_UNCLASSIFIED
-        classes[ground] = CLASS_GROUND
-        cloud.classification = classes
+        cloud.classification = reclassified(cloud.classification, ground, CLASS_GROUND)
         feedback.pushInfo(self.tr("{} of {} points are ground").format(int(np.count_nonzero(ground)), len(cloud)))
         dtm_path = common.write_raster_output(
             dtm, self.parameterAsOutputLayer(parameters, common.OUTPUT_DTM, context), self.outputs)

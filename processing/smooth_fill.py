@@ -3,10 +3,10 @@ from __future__ import annotations
 
 import numpy as np
 from qgis.core import QgsProcessingException, QgsProcessingParameterBoolean, QgsProcessingParameterNumber
-from scipy.spatial import cKDTree
 
 from . import common
-from ..core.point_cloud import CLASS_BUILDING, CLUSTER_ID, PointCloud
+from ..core.pipeline import with_filled_points
+from ..core.point_cloud import CLASS_BUILDING, CLUSTER_ID
 from ..core.preparation.smoothing import fill_holes, median_filter_heights, moving_least_squares
 
 RADIUS = "RADIUS"
@@ -17,22 +17,6 @@ FILL = "FILL_HOLES"
 MAX_TRIANGLE_AREA = "MAX_TRIANGLE_AREA"
 GRID_STEP = "GRID_STEP"
 MAX_EDGE = "MAX_EDGE"
-
-
-def with_new_points(cloud: PointCloud, roof: np.ndarray, new_xyz: np.ndarray, new_ids: np.ndarray) -> PointCloud:
-    """The cloud plus hole-filling points: flagged synthetic, class building, their cluster id,
-    colour and other attributes taken from the nearest roof point."""
-    if len(new_xyz) == 0:
-        return cloud
-    _, nearest = cKDTree(cloud.xyz[roof, :2] - cloud.xyz[roof, :2].min(axis=0)).query(
-        new_xyz[:, :2] - cloud.xyz[roof, :2].min(axis=0))
-    source = cloud.subset(roof[nearest])
-    source.xyz = new_xyz
-    source.classification = np.full(len(new_xyz), CLASS_BUILDING, np.uint8)
-    source.synthetic = np.ones(len(new_xyz), bool)
-    if CLUSTER_ID in cloud.extra:
-        source.extra[CLUSTER_ID] = new_ids.astype(np.int32)
-    return PointCloud.concatenate([cloud, source])
 
 
 class SmoothFillAlgorithm(common.RoofReconAlgorithm):
@@ -101,7 +85,7 @@ class SmoothFillAlgorithm(common.RoofReconAlgorithm):
         smoothed = cloud.xyz.copy()
         smoothed[roof] = xyz
         cloud.xyz = smoothed
-        cloud = with_new_points(cloud, roof, new_xyz, new_ids)
+        cloud = with_filled_points(cloud, roof, new_xyz, new_ids)
         feedback.pushInfo(self.tr("{} roof points smoothed, {} points added in holes").format(len(roof),
                                                                                              len(new_xyz)))
         out = common.write_points(cloud, self.parameterAsFileOutput(parameters, common.OUTPUT_POINTS, context),

@@ -1,0 +1,119 @@
+"""Tiles per minute: 'Reconstruct tiles' (core/tiles.py) over a synthetic scene cut into N x N tiles,
+one process after the other and on a Dask LocalCluster of one worker per core; each worker's peak
+memory (VmHWM) beside the tile size; and what a 100 km2 city would take on N workers at the measured
+cost per km2.
+
+Usage: .venv/bin/python benchmarks/bench_tiles.py [--size 1000] [--tiles 4] [--buffer 50] [--quick]
+(--quick: a 400 m scene in 4 x 4 tiles, a 25 m buffer). Writes bench_output/tiles.md and .json.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO / "benchmarks"))
+from run_benchmarks import _import_roofrecon  # noqa: E402  (the checkout as the package roofrecon)
+
+_import_roofrecon()
+
+import numpy as np  # noqa: E402
+
+from roofrecon.core.io.point_cloud_io import write_point_cloud  # noqa: E402
+from roofrecon.core.parallel import cores, dask_client  # noqa: E402
+from roofrecon.core.raster import write_raster  # noqa: E402
+from roofrecon.core.synthetic.scene import generate_scene  # noqa: E402
+from roofrecon.core.tiles import TileJob, find_tiles, merged_results, mosaic_constants, reconstruct_tiles  # noqa: E402
+
+CITY_KM2 = 100.0
+
+
+def peak_rss_mb(pid: int = 0) -> float:
+    """VmHWM (peak resident memory) of a process, MB (0: this one)."""
+    with open(f"/proc/{pid or 'self'}/status") as fh:
+        for line in fh:
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1]) / 1024.0
+    return float("nan")
+
+
+def cut_scene(size_m: float, n: int, folder: Path, seed: int = 7):
+    """The scene's points as n x n LAZ tiles and its mask; (tile folder, mask path, points)."""
+    scene = generate_scene(seed=seed, size_m=size_m)
+    cloud = scene.cloud
+    lo = cloud.xyz[:, :2].min(axis=0)
+    step = size_m / n
+    col = np.minimum(((cloud.xyz[:, 0] - lo[0]) // step).astype(int), n - 1)
+    row = np.minimum(((cloud.xyz[:, 1] - lo[1]) // step).astype(int), n - 1)
+    tiles = folder / "tiles"
+    tiles.mkdir(parents=True, exist_ok=True)
+    for i in range(n):
+        for j in range(n):
+            write_point_cloud(str(tiles / f"tile_{i:02d}_{j:02d}.laz"), cloud.subset(np.flatnonzero((col == i) & (row == j))))
+    mask = write_raster(str(folder / "mask.tif"), scene.building_mask)
+    return str(tiles), mask, len(cloud)
+
+
+def run(tiles_dir: str, mask: str, buffer_m: float, results: Path, workers: int):
+    tiles = tuple(find_tiles([tiles_dir]))
+    results.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    mosaic = mosaic_constants(tiles, mask, None)
+    jobs = [TileJob(k, tiles, str(results), mask, buffer_m, mosaic=mosaic) for k in range(len(tiles))]
+    worker_mb = []
+    if workers > 1:
+        with dask_client(workers=workers) as client:
+            summaries = reconstruct_tiles(jobs, client)
+            worker_mb = sorted(client.run(peak_rss_mb).values())
+    else:
+        summaries = reconstruct_tiles(jobs)
+        worker_mb = [peak_rss_mb()]
+    wall = time.perf_counter() - t0
+    return dict(workers=workers, wall_s=wall, tiles=len(tiles), tiles_per_min=60.0 * len(tiles) / wall,
+                buildings=len(merged_results(jobs)[0]), failed=sum(s["status"] == "failed" for s in summaries),
+                tile_s=[s["seconds"] for s in summaries], worker_peak_mb=worker_mb)
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--size", type=float, default=1000.0, help="scene side (m)")
+    ap.add_argument("--tiles", type=int, default=4, help="tiles per side")
+    ap.add_argument("--buffer", type=float, default=50.0, help="buffer (m)")
+    ap.add_argument("--workers", type=int, default=cores())
+    ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--out", default=str(REPO / "bench_output"))
+    args = ap.parse_args()
+    if args.quick:
+        args.size, args.tiles, args.buffer = 400.0, 4, 25.0
+    with tempfile.TemporaryDirectory(prefix="bench_tiles_") as tmp:
+        tmp = Path(tmp)
+        tiles_dir, mask, n_points = cut_scene(args.size, args.tiles, tmp)
+        serial = run(tiles_dir, mask, args.buffer, tmp / "serial", 1)
+        spread = run(tiles_dir, mask, args.buffer, tmp / "cluster", args.workers)
+    km2 = (args.size / 1000.0) ** 2
+    lines = [f"# Reconstruct tiles: {args.tiles} x {args.tiles} tiles of {args.size / args.tiles:g} m "
+             f"({n_points / 1e6:.1f} M points, {km2:g} km2), buffer {args.buffer:g} m, load {os.getloadavg()[0]:.1f}", "",
+             "| run | wall (s) | tiles/min | speed-up | buildings | failed | peak memory per process (MB) |",
+             "|---|---|---|---|---|---|---|"]
+    for r in (serial, spread):
+        lines.append(f"| {r['workers']} worker(s) | {r['wall_s']:.0f} | {r['tiles_per_min']:.2f} | "
+                     f"{serial['wall_s'] / r['wall_s']:.2f}x | {r['buildings']} | {r['failed']} | "
+                     f"{', '.join(f'{m:.0f}' for m in r['worker_peak_mb'])} |")
+    per_km2 = spread["wall_s"] / km2 * spread["workers"]       # worker-seconds per km2
+    lines += ["", f"A {CITY_KM2:g} km2 city at {per_km2:.0f} worker-seconds per km2 (this run's tiles and buffer):", "",
+              "| workers | hours |", "|---|---|"]
+    lines += [f"| {n} | {CITY_KM2 * per_km2 / n / 3600:.1f} |" for n in (2, 8, 32, 128)]
+    text = "\n".join(lines)
+    print(text)
+    os.makedirs(args.out, exist_ok=True)
+    Path(args.out, "tiles.md").write_text(text + "\n")
+    Path(args.out, "tiles.json").write_text(json.dumps(dict(args=vars(args), serial=serial, cluster=spread), indent=1))
+
+
+if __name__ == "__main__":
+    main()

@@ -67,6 +67,21 @@ def _solve_positive_definite(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return x
 
 
+def _chunked_neighbours(xyz, radius_m, max_neighbours, cluster_id, height_band_m):
+    """(start, stop, neighbour indices, distances, valid, local xyz) for chunks of CHUNK_POINTS points:
+    their plan neighbours within radius_m in their cluster and height band (none for no points)."""
+    if len(xyz) == 0:
+        return
+    cluster_id = None if cluster_id is None else np.asarray(cluster_id).reshape(-1)
+    local = xyz - xyz.mean(axis=0)
+    tree = cKDTree(local[:, :2])  # neighbours in plan: z is what gets filtered
+    for start in range(0, len(xyz), CHUNK_POINTS):
+        stop = min(start + CHUNK_POINTS, len(xyz))
+        idx, dist, valid = _neighbours(xyz, radius_m, max_neighbours, cluster_id, height_band_m,
+                                       start, stop, tree, local)
+        yield start, stop, idx, dist, valid, local
+
+
 def moving_least_squares(xyz: np.ndarray, radius_m: float = 1.5, order: int = 2,
                          progress: Progress = NO_PROGRESS, cluster_id: Optional[np.ndarray] = None,
                          height_band_m: Optional[float] = 1.5, max_neighbours: int = 32) -> np.ndarray:
@@ -80,15 +95,8 @@ def moving_least_squares(xyz: np.ndarray, radius_m: float = 1.5, order: int = 2,
         raise RoofReconError(f"MLS radius must be positive, got {radius_m}")
     out = xyz.copy()
     n = len(xyz)
-    if n == 0:
-        return out
-    cluster_id = None if cluster_id is None else np.asarray(cluster_id).reshape(-1)
-    local = xyz - xyz.mean(axis=0)
-    tree = cKDTree(local[:, :2])  # neighbours in plan: z is what gets filtered
-    for start in range(0, n, CHUNK_POINTS):
-        stop = min(start + CHUNK_POINTS, n)
-        idx, dist, valid = _neighbours(xyz, radius_m, max_neighbours, cluster_id, height_band_m,
-                                       start, stop, tree, local)
+    for start, stop, idx, dist, valid, local in _chunked_neighbours(xyz, radius_m, max_neighbours, cluster_id,
+                                                                   height_band_m):
         weight = np.exp(-(dist / radius_m) ** 2)  # 0 for invalid neighbours (inf distance)
         nb = local[idx]
         centre = local[start:stop]
@@ -131,15 +139,8 @@ def median_filter_heights(xyz: np.ndarray, radius_m: float = 1.0, cluster_id: Op
         raise RoofReconError(f"Median filter radius must be positive, got {radius_m}")
     out = xyz.copy()
     n = len(xyz)
-    if n == 0:
-        return out
-    cluster_id = None if cluster_id is None else np.asarray(cluster_id).reshape(-1)
-    local = xyz - xyz.mean(axis=0)
-    tree = cKDTree(local[:, :2])  # neighbours in plan: z is what gets filtered
-    for start in range(0, n, CHUNK_POINTS):
-        stop = min(start + CHUNK_POINTS, n)
-        idx, _, valid = _neighbours(xyz, radius_m, max_neighbours, cluster_id, height_band_m,
-                                    start, stop, tree, local)
+    for start, stop, idx, _, valid, local in _chunked_neighbours(xyz, radius_m, max_neighbours, cluster_id,
+                                                                height_band_m):
         z = np.where(valid, local[idx, 2], np.nan)
         med = np.nanmedian(z, axis=1)  # the point itself is always a valid neighbour
         out[start:stop, 2] = med + (xyz[start:stop, 2] - local[start:stop, 2])

@@ -118,10 +118,28 @@ def smoothing_and_hole_filling(state: PipelineState, config: PipelineConfig, pro
     """Stage 2: moving least squares and a median filter on the building points, then hole filling."""
     cloud = state.cloud
     roof = state.building_points
-    ids = cloud.extra[CLUSTER_ID][roof]
-    xyz = moving_least_squares(cloud.xyz[roof], cluster_id=ids, progress=progress.part(0.0, 0.6))
-    xyz = median_filter_heights(xyz, cluster_id=ids, progress=progress.part(0.6, 0.8))
-    new_xyz, new_ids = fill_holes(xyz, cluster_id=ids, return_cluster_id=True, progress=progress.part(0.8, 1.0))
+    ids = cloud.extra[CLUSTER_ID]
+    chunks = building_chunks(ids, state)
+    if not chunks:
+        xyz = moving_least_squares(cloud.xyz[roof], cluster_id=ids[roof], progress=progress.part(0.0, 0.6))
+        xyz = median_filter_heights(xyz, cluster_id=ids[roof], progress=progress.part(0.6, 0.8))
+        new_xyz, new_ids = fill_holes(xyz, cluster_id=ids[roof], return_cluster_id=True,
+                                      progress=progress.part(0.8, 1.0))
+    else:
+        # runs of buildings on the workers, in two rounds: each filter's frame is the mean of all its input
+        runs = np.concatenate(chunks)
+        origin = cloud.xyz[roof].mean(axis=0)
+        smoothed = map_in_order(state.client, moving_least_squares_run,
+                                [(cloud.xyz[sel], ids[sel], origin) for sel in chunks], progress.part(0.0, 0.6))
+        in_place = np.empty((len(cloud), 3))
+        in_place[runs] = np.concatenate(smoothed)
+        origin = in_place[roof].mean(axis=0)            # summed in the serial run's order
+        done = map_in_order(state.client, median_and_holes_run,
+                            [(xyz, ids[sel], origin) for xyz, sel in zip(smoothed, chunks)], progress.part(0.6, 1.0))
+        in_place[runs] = np.concatenate([d[0] for d in done])
+        xyz = in_place[roof]
+        new_xyz = np.concatenate([d[1] for d in done])
+        new_ids = np.concatenate([d[2] for d in done])
     smoothed = cloud.xyz.copy()
     smoothed[roof] = xyz
     cloud.xyz = smoothed
@@ -294,6 +312,18 @@ def stages_from(key: str) -> Tuple[Stage, ...]:
 
 
 # -- small helpers of the stages ------------------------------------------------------------------
+
+def moving_least_squares_run(xyz, cluster_id, origin):
+    """Stage 2's smoothing of a run of buildings, on a worker."""
+    return moving_least_squares(xyz, cluster_id=cluster_id, origin=origin)
+
+
+def median_and_holes_run(xyz, cluster_id, origin):
+    """Stage 2's median filter and hole filling of a run of buildings, on a worker."""
+    xyz = median_filter_heights(xyz, cluster_id=cluster_id, origin=origin)
+    new_xyz, new_ids = fill_holes(xyz, cluster_id=cluster_id, return_cluster_id=True)
+    return xyz, new_xyz, new_ids
+
 
 def _fit_chunk(xyz, cluster_id, roof_shape, rgb, params, seed, keys):
     """fit_roof_primitives of a run of buildings, on a worker (a module-level function: it is pickled)."""

@@ -67,13 +67,14 @@ def _solve_positive_definite(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return x
 
 
-def _chunked_neighbours(xyz, radius_m, max_neighbours, cluster_id, height_band_m):
+def _chunked_neighbours(xyz, radius_m, max_neighbours, cluster_id, height_band_m, origin=None):
     """(start, stop, neighbour indices, distances, valid, local xyz) for chunks of CHUNK_POINTS points:
-    their plan neighbours within radius_m in their cluster and height band (none for no points)."""
+    their plan neighbours within radius_m in their cluster and height band (none for no points).
+    Local coordinates are taken from `origin` (default: the points' mean)."""
     if len(xyz) == 0:
         return
     cluster_id = None if cluster_id is None else np.asarray(cluster_id).reshape(-1)
-    local = xyz - xyz.mean(axis=0)
+    local = xyz - (xyz.mean(axis=0) if origin is None else np.asarray(origin, np.float64))
     tree = cKDTree(local[:, :2])  # neighbours in plan: z is what gets filtered
     for start in range(0, len(xyz), CHUNK_POINTS):
         stop = min(start + CHUNK_POINTS, len(xyz))
@@ -84,10 +85,13 @@ def _chunked_neighbours(xyz, radius_m, max_neighbours, cluster_id, height_band_m
 
 def moving_least_squares(xyz: np.ndarray, radius_m: float = 1.5, order: int = 2,
                          progress: Progress = NO_PROGRESS, cluster_id: Optional[np.ndarray] = None,
-                         height_band_m: Optional[float] = 1.5, max_neighbours: int = 32) -> np.ndarray:
+                         height_band_m: Optional[float] = 1.5, max_neighbours: int = 32,
+                         origin: Optional[np.ndarray] = None) -> np.ndarray:
     """Smoothed copy of xyz: each point's z moved onto a polynomial z = f(x, y) of `order` fitted by
     Gaussian-weighted least squares to its neighbours within radius_m (at most max_neighbours),
-    as PCL's MLS does with a height field. Points with too few neighbours use a lower order."""
+    as PCL's MLS does with a height field. Points with too few neighbours use a lower order.
+    `origin` of the local frame (default: the mean): runs of buildings smoothed apart give the
+    whole cloud's result to the last bit when they share it."""
     xyz = np.asarray(xyz, dtype=np.float64).reshape(-1, 3)
     if order not in (0, 1, 2):
         raise RoofReconError(f"MLS polynomial order must be 0, 1 or 2, got {order}")
@@ -96,7 +100,7 @@ def moving_least_squares(xyz: np.ndarray, radius_m: float = 1.5, order: int = 2,
     out = xyz.copy()
     n = len(xyz)
     for start, stop, idx, dist, valid, local in _chunked_neighbours(xyz, radius_m, max_neighbours, cluster_id,
-                                                                   height_band_m):
+                                                                   height_band_m, origin):
         weight = np.exp(-(dist / radius_m) ** 2)  # 0 for invalid neighbours (inf distance)
         nb = local[idx]
         centre = local[start:stop]
@@ -131,16 +135,17 @@ def moving_least_squares(xyz: np.ndarray, radius_m: float = 1.5, order: int = 2,
 
 def median_filter_heights(xyz: np.ndarray, radius_m: float = 1.0, cluster_id: Optional[np.ndarray] = None,
                           height_band_m: Optional[float] = 1.5, max_neighbours: int = 32,
-                          progress: Progress = NO_PROGRESS) -> np.ndarray:
+                          progress: Progress = NO_PROGRESS, origin: Optional[np.ndarray] = None) -> np.ndarray:
     """Copy of xyz with each z replaced by the median z of its neighbours within radius_m
-    (same cluster and height band): removes the spikes least squares would only spread."""
+    (same cluster and height band): removes the spikes least squares would only spread. `origin`:
+    as moving_least_squares'."""
     xyz = np.asarray(xyz, dtype=np.float64).reshape(-1, 3)
     if not radius_m > 0:
         raise RoofReconError(f"Median filter radius must be positive, got {radius_m}")
     out = xyz.copy()
     n = len(xyz)
     for start, stop, idx, _, valid, local in _chunked_neighbours(xyz, radius_m, max_neighbours, cluster_id,
-                                                                height_band_m):
+                                                                height_band_m, origin):
         z = np.where(valid, local[idx, 2], np.nan)
         med = np.nanmedian(z, axis=1)  # the point itself is always a valid neighbour
         out[start:stop, 2] = med + (xyz[start:stop, 2] - local[start:stop, 2])

@@ -83,6 +83,7 @@ def test_buildings_spread_over_two_dask_workers_give_the_serial_result(monkeypat
     monkeypatch.setattr(pipeline, "MIN_POINTS_TO_DISTRIBUTE", 1000)
     spread = reconstruct_buildings(scene.cloud, scene.building_mask, PipelineConfig(seed=2, workers=2))
     assert len(np.unique(serial.cloud.extra[CLUSTER_ID])) > 4      # several runs of buildings
+    assert np.array_equal(serial.cloud.xyz, spread.cloud.xyz)          # smoothing and hole filling too
     assert np.array_equal(serial.cloud.extra[PRIMITIVE_ID], spread.cloud.extra[PRIMITIVE_ID])
     assert [(p.primitive_id, p.building_id, p.kind) for p in serial.primitives] == \
         [(p.primitive_id, p.building_id, p.kind) for p in spread.primitives]

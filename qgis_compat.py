@@ -91,10 +91,25 @@ def point_cloud_layer_type():
     return getattr(QgsProcessing, "TypePointCloud", None)
 
 
+def _has_provider(key: str) -> bool:
+    from qgis.core import QgsProviderRegistry
+    return key in QgsProviderRegistry.instance().providerList()
+
+
 def has_las_provider() -> bool:
     """True where QGIS can open LAS/LAZ as a point cloud layer (pdal provider, 3.18+ builds with PDAL)."""
-    from qgis.core import QgsProviderRegistry
-    return "pdal" in QgsProviderRegistry.instance().providerList()
+    return _has_provider("pdal")
+
+
+def has_copc_provider() -> bool:
+    """True where QGIS opens .copc.laz natively (copc provider, 3.26+, also in builds without PDAL)."""
+    return _has_provider("copc")
+
+
+def can_open_point_cloud_files() -> bool:
+    """True where a point cloud file can be a layer: LAS/LAZ (pdal) or COPC. Debian 12's 3.22 has neither
+    (only 'ept', whose folders no user picks as a file)."""
+    return has_las_provider() or has_copc_provider()
 
 
 def altitude_clamping_absolute():

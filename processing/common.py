@@ -25,9 +25,11 @@ from qgis.core import (
     QgsProcessingParameterFile,
     QgsProcessingParameterFileDestination,
     QgsProcessingParameterNumber,
+    QgsProcessingParameterPointCloudLayer,
     QgsProcessingParameterRasterDestination,
     QgsProcessingParameterVectorDestination,
     QgsProcessingUtils,
+    QgsProperty,
     QgsUnitTypes,
 )
 from qgis.PyQt.QtCore import QCoreApplication
@@ -40,7 +42,8 @@ from ..core.io.files import OutputSet, output_folder_problem
 from ..core.io.point_cloud_io import check_tile_span, drop_outlying_points, read_point_cloud, write_point_cloud
 from ..core.progress import Progress
 from ..core.raster import Raster, read_raster, write_raster
-from ..qgis_compat import FIELD_DOUBLE, FIELD_INT, FIELD_STRING, FILE_BEHAVIOR_FILE, PARAMETER_ADVANCED, _enum
+from ..qgis_compat import (FIELD_DOUBLE, FIELD_INT, FIELD_STRING, FILE_BEHAVIOR_FILE, PARAMETER_ADVANCED, _enum,
+                           can_open_point_cloud_files)
 
 PLUGIN_DIR = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -113,7 +116,7 @@ class RoofReconAlgorithm(QgsProcessingAlgorithm):
         if not ok:
             return ok, message
         message = (dependency_problem(BASE_IMPORTS + self.REQUIRES) or output_problem(self, parameters, context)
-                   or self.check_inputs(parameters, context))
+                   or points_problem(self, parameters, context) or self.check_inputs(parameters, context))
         return (False, message) if message else (True, "")
 
     def check_inputs(self, parameters, context) -> Optional[str]:
@@ -149,11 +152,43 @@ class RoofReconAlgorithm(QgsProcessingAlgorithm):
 
 # ---- parameters -----------------------------------------------------------------------------
 
+_STATIC_PROPERTY = _enum(Qgis, "PropertyType", "Static", QgsProperty, "StaticProperty")
+
+
+class PointCloudLayerOrFile(QgsProcessingParameterPointCloudLayer):
+    """A point cloud layer parameter (the project's point cloud layers in a list, and a browse button)
+    that also takes a point cloud file the build cannot open as a layer: core reads files with laspy, so
+    a plain LAZ is fine on a QGIS with COPC but no PDAL, where QGIS's own check would refuse it."""
+
+    def checkValueIsAcceptable(self, value, context=None):  # noqa: N802 (QGIS API)
+        if isinstance(value, QgsProperty) and value.propertyType() == _STATIC_PROPERTY:
+            value = value.staticValue()
+        if isinstance(value, str) and value:  # a path or a layer's id or name: points_path judges it, clearly
+            return True
+        return super().checkValueIsAcceptable(value, context)
+
+    def createFileFilter(self):  # noqa: N802 (QGIS API): browse to the files core reads, too
+        return POINT_CLOUD_FILTER + ";;" + super().createFileFilter()
+
+    def clone(self):
+        copy = PointCloudLayerOrFile(self.name(), self.description(), self.defaultValue())
+        copy.setFlags(self.flags())
+        copy.setHelp(self.help())
+        copy.setMetadata(self.metadata())
+        return copy
+
+
 def add_points_parameter(alg, description: str = "Point cloud (LAS/LAZ/PLY/XYZ)", name: str = POINTS,
                          with_crs: bool = True, optional: bool = False):
-    """A point cloud input: a file, or the name/id of a point cloud layer in the project."""
-    alg.addParameter(QgsProcessingParameterFile(name, alg.tr(description), behavior=FILE_BEHAVIOR_FILE,
-                                                fileFilter=POINT_CLOUD_FILTER, optional=optional))
+    """A point cloud input: a point cloud layer where the build can open point cloud files as layers (PDAL
+    or COPC), else a file (Debian 12's 3.22). Either way it takes a file path or a layer's id or name, under
+    the same name, so models, batch runs and qgis_process calls work on every build."""
+    if can_open_point_cloud_files():
+        param = PointCloudLayerOrFile(name, alg.tr(description), optional=optional)
+    else:
+        param = QgsProcessingParameterFile(name, alg.tr(description), behavior=FILE_BEHAVIOR_FILE,
+                                           fileFilter=POINT_CLOUD_FILTER, optional=optional)
+    alg.addParameter(param)
     if with_crs:
         alg.addParameter(QgsProcessingParameterCrs(
             CRS, alg.tr("CRS of the points (only used when the file has none)"), optional=True))
@@ -182,20 +217,57 @@ def add_seed_parameter(alg, default: int = 0):
 # ---- conversions ----------------------------------------------------------------------------
 
 def points_path(alg, parameters, context, name: str = POINTS) -> str:
-    """The file behind a point cloud parameter: a path, or a project point cloud layer's source."""
-    value = alg.parameterAsFile(parameters, name, context)
-    if value and os.path.isfile(value):
-        return value
-    layer = None
-    if value:
-        layer = QgsProcessingUtils.mapLayerFromString(value, context)
-    if layer is not None and layer.type() == QgsMapLayer.PointCloudLayer:
-        source = layer.source().split("|")[0]
-        if os.path.isfile(source):
-            return source
-    if not value:
-        raise QgsProcessingException(alg.tr("No point cloud given"))
-    raise QgsProcessingException(alg.tr("Point cloud file not found: {}").format(value))
+    """The file behind a point cloud parameter: a path, a point cloud layer, or a project layer's id or
+    name. The file is read with laspy whatever QGIS provider opened the layer (pdal, copc)."""
+    value = parameters.get(name)
+    if isinstance(value, QgsMapLayer):
+        layer = value
+    else:
+        text = alg.parameterAsString(parameters, name, context)  # also a model's property, evaluated
+        if not text:
+            raise QgsProcessingException(alg.tr("No point cloud given"))
+        if os.path.isfile(text):
+            return point_cloud_file(alg, text)
+        # a layer of the project by id or name; a path QGIS cannot open stays a path (no new layer loaded)
+        layer = QgsProcessingUtils.mapLayerFromString(text, context, False)
+        if layer is None:
+            return point_cloud_file(alg, text)
+    if layer.type() != QgsMapLayer.PointCloudLayer:
+        raise QgsProcessingException(alg.tr("Layer '{}' is not a point cloud layer").format(layer.name()))
+    return point_cloud_file(alg, layer.source(), layer.name())
+
+
+def points_problem(alg, parameters, context) -> Optional[str]:
+    """Why the POINTS given cannot be read (no such file or layer, EPT, .vpc), before any work."""
+    if alg.parameterDefinition(POINTS) is None or parameters.get(POINTS) in (None, ""):
+        return None
+    try:
+        points_path(alg, parameters, context)
+    except QgsProcessingException as exc:
+        return f"{POINTS}: {exc}"
+    return None
+
+
+def point_cloud_file(alg, source: str, layer_name: str = "") -> str:
+    """A point cloud source as a local file laspy reads, or why not (EPT, a virtual point cloud, a URL)."""
+    source = source.split("|")[0]
+    what = alg.tr("Layer '{}' ({})").format(layer_name, source) if layer_name else source
+    lower = source.lower()
+    if lower.endswith(".vpc"):
+        raise QgsProcessingException(alg.tr(
+            "{} is a virtual point cloud (.vpc) of many tiles: run 'Reconstruct tiles' "
+            "(roofrecon:reconstructtiles) on it, or give one of its tiles").format(what))
+    if lower.endswith("ept.json"):
+        raise QgsProcessingException(alg.tr(
+            "{} is an Entwine (EPT) point cloud, a folder of tiles that cannot be read as one file: give the "
+            "LAS/LAZ/COPC file it was made from, or export the layer to LAZ first").format(what))
+    if "://" in source:
+        raise QgsProcessingException(alg.tr(
+            "{} is not a local file: RoofRecon reads point clouds from files on this computer; "
+            "download it first").format(what))
+    if not os.path.isfile(source):
+        raise QgsProcessingException(alg.tr("Point cloud file not found: {}").format(what))
+    return source
 
 
 def read_points(alg, parameters, context, name: str = POINTS, require_crs: bool = True,

@@ -19,6 +19,7 @@ except ImportError:  # scipy < 1.8 names it only here
     from scipy.spatial.qhull import QhullError
 
 from . import common
+from .layers import load_labelled_points
 from ..core.point_cloud import CLUSTER_ID, PRIMITIVE_ID, ROOF_SHAPE, ROOF_SHAPES
 from ..core.primitives.records import primitive_record
 from ..core.primitives.parameters import RansacParameters
@@ -132,6 +133,7 @@ class FitPrimitivesAlgorithm(common.RoofReconAlgorithm):
             rows.append((hull_geometry(cloud.xyz[members, :2]), [rec.get(name) for name, _ in FIELDS]))
         dest = common.write_features(self, parameters, context, common.PRIMITIVES, common.make_fields(FIELDS),
                                      WKB_POLYGON, common.qgis_crs(cloud.crs_wkt), rows)
+        load_labelled_points(context, feedback, out)
         return {common.OUTPUT_POINTS: out, common.PRIMITIVES: dest}
 
 

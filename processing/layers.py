@@ -1,5 +1,5 @@
-"""Loading results into the project, styled: rasters in grey/terrain ramps, roofs by shape with the
-paper's colours (flat blue, sloped orange, cylindrical green, spherical red)."""
+"""Loading results into the project, styled: rasters in grey/terrain ramps, roofs and labelled points by
+shape with the paper's colours (flat blue, sloped orange, cylindrical green, spherical red)."""
 from __future__ import annotations
 
 import os
@@ -7,8 +7,12 @@ import os
 from qgis.core import (
     QgsCategorizedSymbolRenderer,
     QgsFillSymbol,
+    QgsPointCloudCategory,
+    QgsPointCloudClassifiedRenderer,
     QgsProcessingContext,
     QgsProcessingLayerPostProcessorInterface,
+    QgsProcessingMultiStepFeedback,
+    QgsProcessingUtils,
     QgsProject,
     QgsRendererCategory,
     QgsSingleSymbolRenderer,
@@ -50,6 +54,50 @@ class StyleByShape(QgsProcessingLayerPostProcessorInterface):
         processor = cls(field)
         cls.instances.append(processor)
         return processor
+
+
+def shape_point_renderer(attribute: str = "roof_shape") -> QgsPointCloudClassifiedRenderer:
+    """Points coloured by their roof shape code with the paper's colours (others, e.g. 255: not drawn)."""
+    renderer = QgsPointCloudClassifiedRenderer()  # 3.22 has no constructor arguments
+    renderer.setAttribute(attribute)
+    renderer.setCategories([QgsPointCloudCategory(code, QColor(colour), SHAPE_NAMES[code])
+                            for code, colour in SHAPE_COLOURS.items()])
+    return renderer
+
+
+class StylePointsByShape(QgsProcessingLayerPostProcessorInterface):
+    """Post-processor that colours a loaded point cloud layer by its roof_shape attribute."""
+
+    instances = []
+
+    def __init__(self, attribute="roof_shape"):
+        super().__init__()
+        self.attribute = attribute
+
+    def postProcessLayer(self, layer, context, feedback):  # noqa: N802
+        if layer is not None and layer.attributes().indexOf(self.attribute) >= 0:
+            layer.setRenderer(shape_point_renderer(self.attribute))
+            layer.triggerRepaint()
+
+    @classmethod
+    def create(cls, attribute="roof_shape"):
+        processor = cls(attribute)
+        cls.instances.append(processor)
+        return processor
+
+
+def load_labelled_points(context, feedback, path: str, name: str = "Labelled points"):
+    """The labelled points added to the project when the run finishes, coloured by roof shape, where QGIS
+    can open LAZ (pdal provider); elsewhere the log says where they are. A model's steps (run with the
+    model's multi-step feedback) load nothing: their points are intermediate, or the model's to load."""
+    if not path or isinstance(feedback, QgsProcessingMultiStepFeedback):
+        return
+    if not has_las_provider():  # we write plain LAZ; 'copc' alone (Debian 13's 3.40) cannot open it
+        if feedback is not None:
+            feedback.pushInfo(f"QGIS cannot open LAZ point clouds here (no PDAL provider): the labelled "
+                              f"points are in {path}")
+        return
+    load_on_completion(context, path, name, StylePointsByShape.create(), QgsProcessingUtils.LayerHint.PointCloud)
 
 
 def building_3d_renderer():
@@ -101,10 +149,11 @@ def style_model_outputs(context, results: dict):
             context.layerToLoadOnCompletionDetails(dest).setPostProcessor(processor())
 
 
-def load_on_completion(context, path: str, name: str, post_processor=None):
+def load_on_completion(context, path: str, name: str, post_processor=None,
+                       type_hint=QgsProcessingUtils.LayerHint.UnknownType):
     """Add a file an algorithm wrote (beyond its typed destinations) to the project when it finishes."""
     project = context.project() or QgsProject.instance()
-    details = QgsProcessingContext.LayerDetails(name, project, name)
+    details = QgsProcessingContext.LayerDetails(name, project, name, type_hint)
     if post_processor is not None:
         details.setPostProcessor(post_processor)
     context.addLayerToLoadOnCompletion(path, details)

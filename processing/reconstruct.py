@@ -14,7 +14,7 @@ from qgis.core import (
 
 from . import common
 from .build_models import write_model_outputs
-from .layers import style_model_outputs
+from .layers import load_labelled_points, style_model_outputs
 from .segment_roof_shapes import model_problem
 from ..qgis_compat import FILE_BEHAVIOR_FILE, PARAMETER_ADVANCED
 
@@ -101,6 +101,7 @@ class ReconstructBuildingsAlgorithm(common.RoofReconAlgorithm):
         results.update(write_model_outputs(self, parameters, context, feedback, state.faces, state.models,
                                            state.primitives, state.cloud.crs_wkt))
         style_model_outputs(context, results)
+        load_labelled_points(context, feedback, results[common.OUTPUT_POINTS])
         return results
 
 

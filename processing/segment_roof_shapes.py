@@ -11,6 +11,7 @@ from qgis.core import (
 )
 
 from . import common
+from .layers import load_labelled_points
 from ..core.point_cloud import CLUSTER_ID, ROOF_SHAPE, ROOF_SHAPE_PROB, ROOF_SHAPES, SHAPE_NONE
 from ..qgis_compat import FILE_BEHAVIOR_FILE, SOURCE_VECTOR_POLYGON
 
@@ -117,6 +118,7 @@ class SegmentRoofShapesAlgorithm(common.RoofReconAlgorithm):
         out = common.write_points(cloud, self.parameterAsFileOutput(parameters, common.OUTPUT_POINTS, context),
                                   self.outputs)
         results = {common.OUTPUT_POINTS: out}
+        load_labelled_points(context, feedback, out)
         source = self.parameterAsSource(parameters, common.FOOTPRINTS, context)
         if source is not None and parameters.get(OUTPUT_FOOTPRINTS) is not None:
             results[OUTPUT_FOOTPRINTS] = self.footprints(parameters, context, source, cloud.extra[CLUSTER_ID], shape)

@@ -110,13 +110,16 @@ class RoofReconAlgorithm(QgsProcessingAlgorithm):
     REQUIRES: Tuple[str, ...] = ()
 
     def checkParameterValues(self, parameters, context):  # noqa: N802 (QGIS API)
-        """QGIS's checks, then the packages, every output path and the algorithm's own checks, before any
-        work: a bad last output must not cost a run."""
+        """The points, QGIS's checks, then the packages, every output path and the algorithm's own checks,
+        before any work: a bad last output must not cost a run."""
+        problem = points_problem(self, parameters, context)  # before QGIS's "Incorrect parameter value"
+        if problem:
+            return False, problem
         ok, message = super().checkParameterValues(parameters, context)
         if not ok:
             return ok, message
         message = (dependency_problem(BASE_IMPORTS + self.REQUIRES) or output_problem(self, parameters, context)
-                   or points_problem(self, parameters, context) or self.check_inputs(parameters, context))
+                   or self.check_inputs(parameters, context))
         return (False, message) if message else (True, "")
 
     def check_inputs(self, parameters, context) -> Optional[str]:

@@ -30,6 +30,11 @@ def build_model():
     model.setHelpContent({"ALG_DESC": "The RoofRecon pipeline as an editable Graphical Modeler model: "
                                       "ground filter, building points, smoothing, roof shapes, primitives, "
                                       "3D models. Open it in the modeler to tune any stage."})
+    # The model's input is a file on every build, while its steps' POINTS is a point cloud layer where QGIS
+    # opens point cloud files (processing.common.add_points_parameter). The .model3 is one file for all
+    # builds, and a model input of type point cloud layer would refuse, through QGIS's own check, every
+    # LAS/LAZ that no provider opens: all of them on Debian 12's 3.22, plain LAZ on Debian 13's 3.40 (COPC
+    # but no PDAL). A file input works on both, and the steps take the path it hands them.
     points = QgsProcessingParameterFile("points", "Point cloud (LAS/LAZ/PLY/XYZ)",
                                         fileFilter="Point clouds (*.las *.laz *.ply *.xyz *.txt *.csv)")
     mask = QgsProcessingParameterRasterLayer("mask", "Building mask (empty: derive one)", optional=True)

@@ -4,24 +4,20 @@ from __future__ import annotations
 from qgis.core import (
     QgsProcessingException,
     QgsProcessingParameterBoolean,
-    QgsProcessingParameterFeatureSink,
     QgsProcessingParameterFile,
-    QgsProcessingParameterFileDestination,
     QgsProcessingParameterNumber,
     QgsProcessingParameterRasterDestination,
     QgsProcessingParameterRasterLayer,
 )
 
 from . import common
-from .build_models import write_model_outputs
+from .build_models import add_model_outputs, primitive_params, write_model_outputs
 from .layers import load_labelled_points, style_model_outputs
 from .segment_roof_shapes import model_problem
 from ..qgis_compat import FILE_BEHAVIOR_FILE, PARAMETER_ADVANCED
 
 SMOOTH = "SMOOTH"
 MODEL = "MODEL"
-CITYJSON = "CITYJSON"
-OBJ = "OBJ"
 WORKERS = "WORKERS"
 
 
@@ -58,13 +54,7 @@ class ReconstructBuildingsAlgorithm(common.RoofReconAlgorithm):
         self.addParameter(workers)
         self.addParameter(QgsProcessingParameterRasterDestination(common.OUTPUT_DTM, self.tr("DTM")))
         common.add_points_destination(self, "Labelled points")
-        self.addParameter(QgsProcessingParameterFeatureSink(common.ROOFS, self.tr("Roof faces")))
-        self.addParameter(QgsProcessingParameterFeatureSink(common.BUILDINGS, self.tr("Buildings (3D solids)")))
-        self.addParameter(QgsProcessingParameterFeatureSink(common.FOOTPRINTS, self.tr("Footprints")))
-        self.addParameter(QgsProcessingParameterFileDestination(
-            CITYJSON, self.tr("CityJSON file"), "CityJSON (*.city.json *.json)", optional=True))
-        self.addParameter(QgsProcessingParameterFileDestination(
-            OBJ, self.tr("OBJ file"), "Wavefront OBJ (*.obj)", optional=True, createByDefault=False))
+        add_model_outputs(self)
 
     REQUIRES = ("CSF", "torch")
 
@@ -99,7 +89,7 @@ class ReconstructBuildingsAlgorithm(common.RoofReconAlgorithm):
             common.OUTPUT_POINTS: common.write_points(
                 state.cloud, self.parameterAsFileOutput(parameters, common.OUTPUT_POINTS, context), self.outputs)}
         results.update(write_model_outputs(self, parameters, context, feedback, state.faces, state.models,
-                                           state.primitives, state.cloud.crs_wkt))
+                                           primitive_params(state.primitives), state.cloud.crs_wkt))
         style_model_outputs(context, results)
         load_labelled_points(context, feedback, results[common.OUTPUT_POINTS])
         return results

@@ -12,7 +12,9 @@ REQUIRED = (
     ("lazrs", "lazrs", "LAZ compression"),
     ("rasterio", "rasterio", "GeoTIFF rasters"),
     ("shapely", "shapely", "roof polygons"),
+    ("mapbox_earcut", "mapbox-earcut", "polygon triangulation"),
     ("CSF", "cloth-simulation-filter", "ground filter"),
+    ("threadpoolctl", "threadpoolctl", "the ground filter's cloth on one thread, the same every run"),
     ("torch", "torch", "roof shape segmentation"),
     ("open3d", "open3d", "PLY reading"),
 )
@@ -27,11 +29,11 @@ def install_hint(missing) -> str:
     names = " ".join(pip for _, pip, _ in missing)
     return (f"Install the missing Python packages into the Python that QGIS uses: "
             f"python -m pip install {names}  (on Debian/Ubuntu the packages python3-torch, "
-            f"python3-open3d, python3-rasterio, python3-scipy, python3-shapely exist too)")
+            f"python3-open3d, python3-rasterio, python3-scipy, python3-shapely, python3-mapbox-earcut exist too)")
 
 
 # What every algorithm needs (reading and writing LAS/LAZ and GeoTIFF); stages add their own (CSF, torch).
-BASE_IMPORTS = ("numpy", "scipy", "laspy", "lazrs", "rasterio", "shapely")
+BASE_IMPORTS = ("numpy", "scipy", "laspy", "lazrs", "rasterio", "shapely", "mapbox_earcut")
 
 
 def dependency_problem(import_names) -> "str | None":

@@ -99,102 +99,127 @@
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/common.py" line="131" />
+      <location filename="../processing/common.py" line="137" />
       <source>Canceled: no output was written</source>
       <translation>Annulé : aucune sortie n'a été écrite</translation>
     </message>
     <message>
-      <location filename="../processing/common.py" line="144" />
+      <location filename="../processing/common.py" line="150" />
       <source>Unfinished outputs removed: {}</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/common.py" line="152" />
+      <location filename="../processing/common.py" line="184" />
       <source>Point cloud (LAS/LAZ/PLY/XYZ)</source>
       <translation>Nuage de points (LAS/LAZ/PLY/XYZ)</translation>
     </message>
     <message>
-      <location filename="../processing/common.py" line="159" />
+      <location filename="../processing/common.py" line="197" />
       <source>CRS of the points (only used when the file has none)</source>
       <translation>SCR des points (utilisé seulement si le fichier n'en a pas)</translation>
     </message>
     <message>
-      <location filename="../processing/common.py" line="162" />
+      <location filename="../processing/common.py" line="200" />
       <source>Output point cloud</source>
       <translation>Nuage de points en sortie</translation>
     </message>
     <message>
-      <location filename="../processing/common.py" line="171" />
+      <location filename="../processing/common.py" line="209" />
       <source>Roof shape views per cluster (each turned about z; 4: more accurate, about 3x slower)</source>
       <translation>Vues par groupe pour la forme des toits (chacune tournée autour de z ; 4 : plus précis, environ 3 fois plus lent)</translation>
     </message>
     <message>
-      <location filename="../processing/common.py" line="178" />
+      <location filename="../processing/common.py" line="216" />
       <source>Random seed</source>
       <translation>Graine aléatoire</translation>
     </message>
     <message>
-      <location filename="../processing/common.py" line="197" />
+      <location filename="../processing/common.py" line="231" />
       <source>No point cloud given</source>
       <translation>Aucun nuage de points fourni</translation>
     </message>
     <message>
-      <location filename="../processing/common.py" line="198" />
+      <location filename="../processing/common.py" line="239" />
+      <source>Layer '{}' is not a point cloud layer</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/common.py" line="257" />
+      <source>Layer '{}' ({})</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/common.py" line="260" />
+      <source>{} is a virtual point cloud (.vpc) of many tiles: run 'Reconstruct tiles' (roofrecon:reconstructtiles) on it, or give one of its tiles</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/common.py" line="264" />
+      <source>{} is an Entwine (EPT) point cloud, a folder of tiles that cannot be read as one file: give the LAS/LAZ/COPC file it was made from, or export the layer to LAZ first</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/common.py" line="268" />
+      <source>{} is not a local file: RoofRecon reads point clouds from files on this computer; download it first</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/common.py" line="272" />
       <source>Point cloud file not found: {}</source>
       <translation>Fichier de nuage de points introuvable : {}</translation>
     </message>
     <message>
-      <location filename="../processing/common.py" line="223" />
+      <location filename="../processing/common.py" line="298" />
       <source>{} stray points far from the rest of {} dropped (e.g. at 0, 0)</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/common.py" line="261" />
+      <location filename="../processing/common.py" line="336" />
       <source>The {} is in {} but the points are in {}; reproject it first (Raster &gt; Projections &gt; Warp)</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/common.py" line="279" />
+      <location filename="../processing/common.py" line="354" />
       <source>The {} covers {} but the points lie in {}: none of them is on it; give the {} of these points</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/common.py" line="283" />
+      <location filename="../processing/common.py" line="358" />
       <source>The {} ({}) covers only {} of the {} points ({})</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/common.py" line="291" />
+      <location filename="../processing/common.py" line="366" />
       <source>No building points: the mask selects 0 of {} points (no cell &gt; 0 under them); give the building mask of these points, or leave the mask empty to derive one from the points</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/common.py" line="333" />
+      <location filename="../processing/common.py" line="408" />
       <source>{} ({}): {} is not an allowed file type; use one of {}</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/common.py" line="337" />
+      <location filename="../processing/common.py" line="412" />
       <source>{} ({}): {}</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/common.py" line="345" />
+      <location filename="../processing/common.py" line="420" />
       <source> in the folder {}</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/common.py" line="346" />
+      <location filename="../processing/common.py" line="421" />
       <source>Cannot write {}{}: {}; no output was written</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/common.py" line="347" />
+      <location filename="../processing/common.py" line="422" />
       <source>an output</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/common.py" line="392" />
+      <location filename="../processing/common.py" line="467" />
       <source>Out of memory; process a smaller tile</source>
       <translation>Mémoire insuffisante ; traitez une dalle plus petite</translation>
     </message>
@@ -429,137 +454,137 @@
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/fit_primitives.py" line="60" />
+      <location filename="../processing/fit_primitives.py" line="61" />
       <source>Fit roof primitives</source>
       <translation>Ajuster les primitives de toit</translation>
     </message>
     <message>
-      <location filename="../processing/fit_primitives.py" line="63" />
+      <location filename="../processing/fit_primitives.py" line="64" />
       <source>Fits roof primitives per building to points labelled with cluster_id and roof_shape (the paper's section 4): flat and sloped points get planes by multi-cue hierarchical RANSAC (score weighted by point-plane distance, normal and colour agreement, fitted coarse to fine on a median-height point pyramid, each plane checked for connectedness); cylindrical and spherical points get cylinders and spheres by RANSAC, and what those reject is fitted with planes. Outputs the points with primitive_id and one row per primitive (parameters, slope, azimuth, RMSE, inlier count, pyramid level; geometry: convex hull of its points). METHOD also offers the baselines the paper compares with. The defaults suit satellite clouds after 'Smooth and fill roofs'; for unsmoothed clouds use a threshold of about 0.8 m (distance sigma 0.5 m, MSE 0.25 m²). With 'Tighten thresholds for clean clouds' (on by default) the roofs' noise is measured (spread about the dominant plane of 12 m roof patches) and, below 0.06 m, the threshold, distance sigma and MSE are scaled down with it, to 0.3 times at most: airborne lidar gets about 0.15 m, so dormers and chimneys become primitives of their own. Same seed, same result.</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/fit_primitives.py" line="78" />
+      <location filename="../processing/fit_primitives.py" line="79" />
       <source>Labelled building points with cluster_id and roof_shape (LAS/LAZ)</source>
       <translation>Points de bâtiments étiquetés avec cluster_id et roof_shape (LAS/LAZ)</translation>
     </message>
     <message>
-      <location filename="../processing/fit_primitives.py" line="79" />
+      <location filename="../processing/fit_primitives.py" line="80" />
       <source>Method</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/fit_primitives.py" line="80" />
+      <location filename="../processing/fit_primitives.py" line="81" />
       <source>Multi-cue hierarchical RANSAC (the paper)</source>
       <translation>RANSAC hiérarchique multi-indices (l'article)</translation>
     </message>
     <message>
-      <location filename="../processing/fit_primitives.py" line="80" />
+      <location filename="../processing/fit_primitives.py" line="81" />
       <source>Multi-cue RANSAC, level 0 only</source>
       <translation>RANSAC multi-indices, niveau 0 seulement</translation>
     </message>
     <message>
-      <location filename="../processing/fit_primitives.py" line="80" />
+      <location filename="../processing/fit_primitives.py" line="81" />
       <source>Plain iterative RANSAC</source>
       <translation>RANSAC itératif simple</translation>
     </message>
     <message>
-      <location filename="../processing/fit_primitives.py" line="80" />
+      <location filename="../processing/fit_primitives.py" line="81" />
       <source>Region growing on normals, loose thresholds</source>
       <translation>Croissance de régions sur les normales, seuils larges</translation>
     </message>
     <message>
-      <location filename="../processing/fit_primitives.py" line="80" />
+      <location filename="../processing/fit_primitives.py" line="81" />
       <source>Region growing on normals, strict thresholds</source>
       <translation>Croissance de régions sur les normales, seuils stricts</translation>
     </message>
     <message>
-      <location filename="../processing/fit_primitives.py" line="84" />
+      <location filename="../processing/fit_primitives.py" line="85" />
       <source>Inlier distance threshold (m)</source>
       <translation>Seuil de distance des inliers (m)</translation>
     </message>
     <message>
-      <location filename="../processing/fit_primitives.py" line="84" />
+      <location filename="../processing/fit_primitives.py" line="85" />
       <source>Distance weight sigma (m)</source>
       <translation>Sigma du poids de distance (m)</translation>
     </message>
     <message>
-      <location filename="../processing/fit_primitives.py" line="84" />
+      <location filename="../processing/fit_primitives.py" line="85" />
       <source>Normal weight sigma</source>
       <translation>Sigma du poids des normales</translation>
     </message>
     <message>
-      <location filename="../processing/fit_primitives.py" line="84" />
+      <location filename="../processing/fit_primitives.py" line="85" />
       <source>Colour weight sigma (colours 0-1)</source>
       <translation>Sigma du poids des couleurs (couleurs 0-1)</translation>
     </message>
     <message>
-      <location filename="../processing/fit_primitives.py" line="84" />
+      <location filename="../processing/fit_primitives.py" line="85" />
       <source>Maximum plane MSE (m²)</source>
       <translation>EQM maximale du plan (m²)</translation>
     </message>
     <message>
-      <location filename="../processing/fit_primitives.py" line="84" />
+      <location filename="../processing/fit_primitives.py" line="85" />
       <source>Hypotheses per primitive (at most)</source>
       <translation>Hypothèses par primitive (au plus)</translation>
     </message>
     <message>
-      <location filename="../processing/fit_primitives.py" line="84" />
+      <location filename="../processing/fit_primitives.py" line="85" />
       <source>Minimum points per roof primitive</source>
       <translation>Points minimum par primitive de toit</translation>
     </message>
     <message>
-      <location filename="../processing/fit_primitives.py" line="84" />
+      <location filename="../processing/fit_primitives.py" line="85" />
       <source>Pyramid levels</source>
       <translation>Niveaux de la pyramide</translation>
     </message>
     <message>
-      <location filename="../processing/fit_primitives.py" line="84" />
+      <location filename="../processing/fit_primitives.py" line="85" />
       <source>Pyramid cell on level 0 (m)</source>
       <translation>Cellule de la pyramide au niveau 0 (m)</translation>
     </message>
     <message>
-      <location filename="../processing/fit_primitives.py" line="84" />
+      <location filename="../processing/fit_primitives.py" line="85" />
       <source>Minimum cylinder/sphere radius (m)</source>
       <translation>Rayon minimal de cylindre/sphère (m)</translation>
     </message>
     <message>
-      <location filename="../processing/fit_primitives.py" line="84" />
+      <location filename="../processing/fit_primitives.py" line="85" />
       <source>Maximum cylinder/sphere radius (m)</source>
       <translation>Rayon maximal de cylindre/sphère (m)</translation>
     </message>
     <message>
-      <location filename="../processing/fit_primitives.py" line="84" />
+      <location filename="../processing/fit_primitives.py" line="85" />
       <source>Time limit per building (s)</source>
       <translation>Limite de temps par bâtiment (s)</translation>
     </message>
     <message>
-      <location filename="../processing/fit_primitives.py" line="87" />
+      <location filename="../processing/fit_primitives.py" line="88" />
       <source>Tighten thresholds for clean clouds (measured roof noise)</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/fit_primitives.py" line="89" />
+      <location filename="../processing/fit_primitives.py" line="90" />
       <source>Points with primitive_id</source>
       <translation>Points avec primitive_id</translation>
     </message>
     <message>
-      <location filename="../processing/fit_primitives.py" line="96" />
+      <location filename="../processing/fit_primitives.py" line="97" />
       <source>The points have no {} dimension: run '{}' first</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/fit_primitives.py" line="103" />
+      <location filename="../processing/fit_primitives.py" line="104" />
       <source>The minimum radius is larger than the maximum radius</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/fit_primitives.py" line="110" />
+      <location filename="../processing/fit_primitives.py" line="111" />
       <source>Roof noise {:.3f} m: inlier threshold {:.2f} m, distance sigma {:.2f} m, plane MSE {:.4f} m²</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/fit_primitives.py" line="119" />
+      <location filename="../processing/fit_primitives.py" line="120" />
       <source>{} primitives; {:.1f} % of the labelled points fitted</source>
       <translation type="unfinished" />
     </message>
@@ -879,62 +904,62 @@
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/segment_roof_shapes.py" line="27" />
+      <location filename="../processing/segment_roof_shapes.py" line="28" />
       <source>Roof shape segmentation needs PyTorch, which is not installed in QGIS's Python: run `pip install torch` in it (or install the OS package, e.g. python3-torch)</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/segment_roof_shapes.py" line="62" />
+      <location filename="../processing/segment_roof_shapes.py" line="63" />
       <source>Segment roof shapes</source>
       <translation>Segmenter les formes de toit</translation>
     </message>
     <message>
-      <location filename="../processing/segment_roof_shapes.py" line="63" />
+      <location filename="../processing/segment_roof_shapes.py" line="64" />
       <source>Roof shape</source>
       <translation>Forme de toit</translation>
     </message>
     <message>
-      <location filename="../processing/segment_roof_shapes.py" line="65" />
+      <location filename="../processing/segment_roof_shapes.py" line="66" />
       <source>Labels every point of every building cluster (cluster_id &gt;= 0) with its roof shape: 0 flat, 1 sloped, 2 cylindrical, 3 spherical (extra dimensions roof_shape and roof_shape_prob; 255 for points outside clusters and for clusters too small or degenerate to carry a roof). A PointNet-style network trained on synthesized roofs (the paper's section 3) runs on overlapping tiles of each cluster and averages their votes, so large buildings are covered whole. VIEWS (advanced): the votes of more views of each cluster, turned about z, thinned and tiled anew, are averaged too (4 views: about 1.5 points more accurate on synthetic scenes, about 3 times slower). MODEL: weights made by 'Train roof shape model' (default: the shipped model). FOOTPRINTS: optional cluster footprints; the output footprints get each building's majority shape.</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/segment_roof_shapes.py" line="76" />
+      <location filename="../processing/segment_roof_shapes.py" line="77" />
       <source>Building points with cluster_id (LAS/LAZ)</source>
       <translation>Points de bâtiments avec cluster_id (LAS/LAZ)</translation>
     </message>
     <message>
-      <location filename="../processing/segment_roof_shapes.py" line="83" />
+      <location filename="../processing/segment_roof_shapes.py" line="84" />
       <source>Cluster id field of the footprints</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/segment_roof_shapes.py" line="87" />
+      <location filename="../processing/segment_roof_shapes.py" line="88" />
       <source>Points with roof shapes</source>
       <translation>Points avec formes de toit</translation>
     </message>
     <message>
-      <location filename="../processing/segment_roof_shapes.py" line="89" />
+      <location filename="../processing/segment_roof_shapes.py" line="90" />
       <source>Footprints with roof shapes</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/segment_roof_shapes.py" line="99" />
+      <location filename="../processing/segment_roof_shapes.py" line="100" />
       <source>The points have no cluster_id dimension: run 'Extract building points' first</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/segment_roof_shapes.py" line="102" />
+      <location filename="../processing/segment_roof_shapes.py" line="103" />
       <source>No building points: all {} points have cluster_id -1; every point gets roof_shape 255</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/segment_roof_shapes.py" line="115" />
+      <location filename="../processing/segment_roof_shapes.py" line="116" />
       <source>Labelled points: </source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/segment_roof_shapes.py" line="130" />
+      <location filename="../processing/segment_roof_shapes.py" line="132" />
       <source>The footprints have no field '{}'</source>
       <translation type="unfinished" />
     </message>

@@ -4,34 +4,19 @@ through the whole pipeline and the real lidar, for every LoD and as OBJ, CityJSO
 store them (issue 23 item 7)."""
 from __future__ import annotations
 
-import importlib.util
-import json
-import shutil
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 from shapely.geometry import Polygon, box
 
-from roofrecon.core.io.model_export import cityjson_document, solid_multipolygon, validate_cityjson, write_cityjson
+from roofrecon.core.io.model_export import cityjson_document, solid_multipolygon, write_cityjson
 from roofrecon.core.models.building_model import build_building_models, model_triangles
 from roofrecon.core.models.building_solid import (ROOF, WALL, Surface, partition_solid, solid_problems,
                                                  surface_triangles, watertight)
 from roofrecon.core.models.plan_partition import partition_from_polygons
 from roofrecon.core.models.shell_check import WELD_M, conform_rings, shell_check
 
-
-def _load(name, path):
-    if name not in sys.modules:
-        spec = importlib.util.spec_from_file_location(name, path)
-        sys.modules[name] = importlib.util.module_from_spec(spec)
-        spec.loader.exec_module(sys.modules[name])
-    return sys.modules[name]
-
-
-mr = _load("model_roofs", Path(__file__).with_name("model_roofs.py"))
 SLIVER_M = 0.0006     # a plan edge shorter than the weld (a 1 km synthetic tile had one of 0.64 mm)
 
 
@@ -59,19 +44,21 @@ def _cityjson_shells(doc):
 def assert_watertight(models, context="", lods=("1.2", "1.3", "2.2")):
     """Every solid of `lods` passes the strict check as surfaces (the GeoPackage polygons are their
     rings), as triangles (OBJ) and as the CityJSON's millimetre vertices."""
-    bad = []
+    bad, solids = [], 0
     for m in models:
         for lod in set(lods) & set(m.surfaces):
+            solids += 1
             for form, faces in (("surfaces", m.surfaces[lod]), ("OBJ", model_triangles(m, lod)),
                                 ("GeoPackage", [np.asarray(r.coords)[:-1] for p in solid_multipolygon(m, lod).geoms
                                                 for r in [p.exterior, *p.interiors]])):
                 check = shell_check(faces)
                 if not check.closed:
                     bad.append((m.building_id, lod, form, check.problems()))
-    doc = cityjson_document(models)
-    for (name, lod), rings in _cityjson_shells(doc).items():
+    shells = {k: rings for k, rings in _cityjson_shells(cityjson_document(models)).items() if k[1] in lods}
+    assert len(shells) == solids                       # none left out of the CityJSON
+    for (name, lod), rings in shells.items():
         check = shell_check(rings)
-        if lod in lods and not check.closed:
+        if not check.closed:
             bad.append((name, lod, "CityJSON", check.problems()))
     assert bad == [], f"{context}: {len(bad)} shells fail the strict check: {bad[:5]}"
 
@@ -145,26 +132,26 @@ def test_a_face_narrower_than_the_weld_leaves_no_non_manifold_edge(order):
     assert solid_problems(surfaces) == []
 
 
-def test_model_roofs_are_watertight_at_every_lod_in_every_format(tmp_path):
-    xyz, cid, pid, prims, truth = mr.scene(noise_m=0.05)
-    _, models = build_building_models(xyz, cid, pid, prims, mr.flat_dtm())
+@pytest.fixture(scope="module")
+def roof_models(model_roofs):
+    xyz, cid, pid, prims, truth = model_roofs.scene(noise_m=0.05)
+    _, models = build_building_models(xyz, cid, pid, prims, model_roofs.flat_dtm())
     assert len(models) == len(truth) and all(m.status == "ok" for m in models)
-    assert_watertight(models, "model roofs")
-    assert all(solid_problems(s) == [] for m in models for s in m.surfaces.values())
-    assert validate_cityjson(cityjson_document(models)) == []
-    _cjval(write_cityjson(str(tmp_path / "roofs.city.json"), models))
+    return models
 
 
-def _cjval(path):
-    """The official CityJSON validator on a file where it is installed, else our schema check."""
-    exe = shutil.which("cjval")
-    if exe is None:
-        with open(path, encoding="utf-8") as f:
-            assert validate_cityjson(json.load(f)) == []
-        return
-    out = subprocess.run([exe, "-r", path], capture_output=True, text=True, timeout=120)
-    report = json.loads(out.stdout)
-    assert report["valid"] is True and not report["has_warnings"], out.stdout[:2000]
+def test_model_roofs_are_watertight_and_valid_at_every_lod_in_every_format(roof_models):
+    assert_watertight(roof_models, "model roofs")
+    assert all(solid_problems(s) == [] for m in roof_models for s in m.surfaces.values())
+
+
+def _assert_cjval(cjval, path):
+    report = cjval(path)
+    assert report.valid and not report.warnings, (report.errors, report.warnings)
+
+
+def test_the_watertight_model_roofs_pass_the_official_cityjson_validator(roof_models, cjval, tmp_path):
+    _assert_cjval(cjval, write_cityjson(str(tmp_path / "roofs.city.json"), roof_models))
 
 
 # -- real scenes ------------------------------------------------------------------------------------
@@ -182,7 +169,11 @@ def synthetic_models():
 def test_every_lod22_solid_of_a_300_m_synthetic_scene_is_watertight(synthetic_models, tmp_path):
     assert sum(m.lod == "2.2" for m in synthetic_models) >= 30
     assert_watertight(synthetic_models, "300 m synthetic scene", lods=("2.2",))
-    _cjval(write_cityjson(str(tmp_path / "scene.city.json"), synthetic_models))
+
+
+@pytest.mark.slow
+def test_the_300_m_scene_passes_the_official_cityjson_validator(synthetic_models, cjval, tmp_path):
+    _assert_cjval(cjval, write_cityjson(str(tmp_path / "scene.city.json"), synthetic_models))
 
 
 LIDAR = ("ign_lidarhd_rgb/870000_6618000.subset.postValidation.laz",
@@ -190,23 +181,42 @@ LIDAR = ("ign_lidarhd_rgb/870000_6618000.subset.postValidation.laz",
          "ahn_amsterdam/ahn_2386_9702.laz", "ahn_amsterdam/ahn_2397_9705.laz")
 
 
-@pytest.mark.slow
-@pytest.mark.parametrize("laz", LIDAR, ids=lambda p: Path(p).parent.name + "/" + Path(p).stem[:12])
-def test_every_solid_of_the_real_lidar_is_watertight(shared_data, laz, tmp_path):
+@pytest.fixture(scope="module")
+def lidar_models(shared_data, bench_module):
+    """laz -> its models, built as the models benchmark builds them (class-6 clusters, RANSAC)."""
     from roofrecon.core.io.point_cloud_io import read_point_cloud
     from roofrecon.core.primitives.fitting import fit_roof_primitives
     from roofrecon.core.primitives.noise_level import parameters_for_cloud
     from roofrecon.core.primitives.parameters import RansacParameters
 
-    if not (shared_data / laz).is_file():
-        pytest.skip(f"{laz} is not in ../shared/data")
-    cloud = read_point_cloud(str(shared_data / laz), require_crs=False)
-    bench = _load("bench_models", Path(__file__).resolve().parents[2] / "benchmarks" / "bench_models.py")
-    dtm, cid = bench._lidar_inputs(cloud)           # as the models benchmark turns lidar into models
-    shape = np.ones(len(cloud), np.uint8)
-    params, _ = parameters_for_cloud(RansacParameters(), cloud.xyz, cid, shape, 101)
-    pid, prims = fit_roof_primitives(cloud.xyz, cid, shape, cloud.rgb, params=params, seed=101)
-    _, models = build_building_models(cloud.xyz, cid, pid, prims, dtm)
+    bench, built = bench_module("bench_models"), {}
+
+    def models_of(laz):
+        if not (shared_data / laz).is_file():
+            pytest.skip(f"{laz} is not in ../shared/data")
+        if laz not in built:
+            cloud = read_point_cloud(str(shared_data / laz), require_crs=False)
+            dtm, cid = bench._lidar_inputs(cloud)
+            shape = np.ones(len(cloud), np.uint8)
+            params, _ = parameters_for_cloud(RansacParameters(), cloud.xyz, cid, shape, 101)
+            pid, prims = fit_roof_primitives(cloud.xyz, cid, shape, cloud.rgb, params=params, seed=101)
+            built[laz] = build_building_models(cloud.xyz, cid, pid, prims, dtm)[1]
+        return built[laz]
+    return models_of
+
+
+LIDAR_IDS = [Path(p).parent.name + "/" + Path(p).stem[:12] for p in LIDAR]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("laz", LIDAR, ids=LIDAR_IDS)
+def test_every_solid_of_the_real_lidar_is_watertight(lidar_models, laz):
+    models = lidar_models(laz)
     assert any(m.lod == "2.2" for m in models)
     assert_watertight(models, laz)
-    _cjval(write_cityjson(str(tmp_path / "lidar.city.json"), models))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("laz", LIDAR, ids=LIDAR_IDS)
+def test_the_real_lidar_models_pass_the_official_cityjson_validator(lidar_models, laz, cjval, tmp_path):
+    _assert_cjval(cjval, write_cityjson(str(tmp_path / "lidar.city.json"), lidar_models(laz)))

@@ -4,8 +4,9 @@ Tools that test closure by shared edges (a mesh library's watertight test, CityJ
 weld vertices closer than a tolerance and then require every edge to be used by exactly two faces,
 once in each direction. A face edge that meets the middle of another face's edge (a T-junction:
 the same line cut into pieces on one side only) fails that test although no gap is seen.
-`shell_check` counts what fails; `conform_shell` inserts into every face edge the vertices that lie
-on it, so that each edge is shared by exactly two faces.
+`shell_check` counts what fails; `conform_rings` inserts into every face edge the vertices that lie
+on it, so that each edge is shared by exactly two faces (building_solid.watertight applies it to
+every solid, so the OBJ, CityJSON and GeoPackage written from its surfaces pass alike).
 """
 from __future__ import annotations
 

@@ -2,7 +2,7 @@
 and on real lidar from ../shared/data.
 
     PROJ_DATA=/usr/share/proj .venv/bin/python benchmarks/bench_models.py [--size 300] [--seed 101]
-                                                                         [--only synthetic|lidar]
+                                                                         [--only synthetic|lidar|pipeline]
 
 Prints Markdown tables and writes bench_output/bench_models.json. Modes:
 - "truth primitives": the scene's true clusters, plane labels and face parameters (stages 7-8 alone);
@@ -14,6 +14,7 @@ Prints Markdown tables and writes bench_output/bench_models.json. Modes:
   points can get much closer to the outlines than that), and the model-to-point RMSE without the
   points under higher ones (median_model_rmse_top_surface_m: lidar sees roofs under eaves and at the
   foot of walls, which no 2.5D roof can fit together with the roof above).
+--only pipeline: the whole pipeline (core/pipeline.py) on the --size/--seed scene with its mask.
 lod22_watertight (_obj): LoD2.2 solids passing the strict closed-shell check (core/models/shell_check.py)
 as surfaces (GeoPackage, CityJSON) and as the OBJ's triangles, out of lod22_solids.
 RANSAC runs with the thresholds "Fit roof primitives" uses by default: tightened for clouds whose
@@ -223,6 +224,19 @@ def synthetic(args) -> list:
     return rows
 
 
+def pipeline(args) -> list:
+    """The whole pipeline (core/pipeline.py, as "Reconstruct buildings") on the --size, --seed scene
+    with its imperfect mask: its models scored like the others (the watertight counts above all)."""
+    from roofrecon.core.pipeline import PipelineConfig, reconstruct_buildings
+    from roofrecon.core.synthetic.scene import generate_scene
+
+    scene = generate_scene(seed=args.seed, size_m=args.size, density_per_m2=6.0, noise_rms_m=0.4)
+    t = time.perf_counter()
+    state = reconstruct_buildings(scene.cloud, scene.building_mask, PipelineConfig(seed=args.seed))
+    row = score(state.faces, state.models, state.primitives, {}, time.perf_counter() - t)
+    return [(f"synthetic {args.size:g} m, whole pipeline", row)]
+
+
 LIDAR = (  # (name, laz under ../shared/data, reference outlines or None)
     ("lidar IGN LiDAR HD", "ign_lidarhd_rgb/870000_6618000.subset.postValidation.laz",
      "ign_lidarhd_rgb/870000_6618000.subset.postIA.shp"),
@@ -328,9 +342,11 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--size", type=float, default=150.0)
     ap.add_argument("--seed", type=int, default=101)
-    ap.add_argument("--only", choices=("synthetic", "lidar"), default=None)
+    ap.add_argument("--only", choices=("synthetic", "lidar", "pipeline"), default=None,
+                    help="pipeline: the whole pipeline on the synthetic scene (not run by default)")
     args = ap.parse_args()
-    rows = (synthetic(args) if args.only != "lidar" else []) + (lidar(args) if args.only != "synthetic" else [])
+    rows = pipeline(args) if args.only == "pipeline" else \
+        (synthetic(args) if args.only != "lidar" else []) + (lidar(args) if args.only != "synthetic" else [])
     keys = ["buildings", "ok", "fallback", "failed", "closed_share", "closed_share_all_lods", "valid_share",
             "lod22_solids", "lod22_watertight", "lod22_watertight_obj", "faces",
             "face_within_primitive_rmse_share", "face_within_primitive_rmse_share_top_surface", "median_face_rmse_m", "median_model_rmse_m", "median_model_rmse_top_surface_m",

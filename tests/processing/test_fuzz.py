@@ -237,7 +237,7 @@ REFUSED = [
     ("epsg4326", "groundfilter", lambda f, i, o: {"POINTS": rewrite(f["points"], i / "deg.laz", epsg_wkt(4326))},
      r"EPSG:4326.*geographic.*reproject"),
     ("epsg2230_us_feet", "groundfilter",
-     lambda f, i, o: {"POINTS": rewrite(f["points"], i / "ft.laz", epsg_wkt(2230))}, r"EPSG:2230.*feet, not metres.*reproject"),
+     lambda f, i, o: {"POINTS": rewrite(f["points"], i / "ft.laz", epsg_wkt(2230))}, r"EPSG:2230.*feet.*not metres.*reproject"),
     ("crs_parameter_in_degrees", "groundfilter",
      lambda f, i, o: {"POINTS": _xyz(f["points"], i / "p.xyz"), "CRS": "EPSG:4326"}, r"geographic.*reproject"),
     ("feet_in_extractbuildings", "extractbuildings",

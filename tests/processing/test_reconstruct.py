@@ -164,7 +164,7 @@ def test_shipped_modeler_model_is_the_pipeline_definition(roofrecon_provider):
         for name, value in stage.inputs:
             (src,) = child.parameterSources()[name]
             if value in ("points", "mask"):
-                assert src.source() == Source.ModelParameter and src.parameterName() == value
+                assert src.source() == Source.fromModelParameter(value).source() and src.parameterName() == value
             elif "." in value:
                 assert (src.outputChildId(), src.outputName()) == tuple(value.split("."))
         for definition in child.algorithm().parameterDefinitions():   # every input set: none went stale

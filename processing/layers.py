@@ -35,27 +35,6 @@ def shape_renderer(field: str = "roof_shape") -> QgsCategorizedSymbolRenderer:
     return QgsCategorizedSymbolRenderer(field, categories)
 
 
-class StyleByShape(QgsProcessingLayerPostProcessorInterface):
-    """Post-processor that colours a loaded polygon layer by its roof_shape field."""
-
-    instances = []  # QGIS holds only a raw pointer: keep the Python objects alive
-
-    def __init__(self, field="roof_shape"):
-        super().__init__()
-        self.field = field
-
-    def postProcessLayer(self, layer, context, feedback):  # noqa: N802
-        if layer is not None and layer.fields().indexOf(self.field) >= 0:
-            layer.setRenderer(shape_renderer(self.field))
-            layer.triggerRepaint()
-
-    @classmethod
-    def create(cls, field="roof_shape"):
-        processor = cls(field)
-        cls.instances.append(processor)
-        return processor
-
-
 def shape_point_renderer(attribute: str = "roof_shape") -> QgsPointCloudClassifiedRenderer:
     """Points coloured by their roof shape code with the paper's colours (others, e.g. 255: not drawn)."""
     renderer = QgsPointCloudClassifiedRenderer()  # 3.22 has no constructor arguments
@@ -65,25 +44,45 @@ def shape_point_renderer(attribute: str = "roof_shape") -> QgsPointCloudClassifi
     return renderer
 
 
-class StylePointsByShape(QgsProcessingLayerPostProcessorInterface):
-    """Post-processor that colours a loaded point cloud layer by its roof_shape attribute."""
+class _StyleByShapeField(QgsProcessingLayerPostProcessorInterface):
+    """Post-processor that colours a loaded layer by its roof shape field, where the layer has it."""
 
-    instances = []
+    instances = []  # QGIS holds only a raw pointer: keep the Python objects alive
 
-    def __init__(self, attribute="roof_shape"):
+    def __init__(self, field="roof_shape"):
         super().__init__()
-        self.attribute = attribute
+        self.field = field
 
     def postProcessLayer(self, layer, context, feedback):  # noqa: N802
-        if layer is not None and layer.attributes().indexOf(self.attribute) >= 0:
-            layer.setRenderer(shape_point_renderer(self.attribute))
+        if layer is not None and self.has_field(layer):
+            layer.setRenderer(self.renderer())
             layer.triggerRepaint()
 
     @classmethod
-    def create(cls, attribute="roof_shape"):
-        processor = cls(attribute)
-        cls.instances.append(processor)
+    def create(cls, field="roof_shape"):
+        processor = cls(field)
+        _StyleByShapeField.instances.append(processor)
         return processor
+
+
+class StyleByShape(_StyleByShapeField):
+    """Polygons (roof faces) coloured by their roof_shape field."""
+
+    def has_field(self, layer):
+        return layer.fields().indexOf(self.field) >= 0
+
+    def renderer(self):
+        return shape_renderer(self.field)
+
+
+class StylePointsByShape(_StyleByShapeField):
+    """A point cloud layer coloured by its roof_shape attribute."""
+
+    def has_field(self, layer):
+        return layer.attributes().indexOf(self.field) >= 0
+
+    def renderer(self):
+        return shape_point_renderer(self.field)
 
 
 def load_labelled_points(context, feedback, path: str, name: str = "Labelled points"):

@@ -9,6 +9,7 @@ import multiprocessing
 import os
 import shutil
 import sys
+import warnings
 from contextlib import contextmanager
 from typing import Callable, Iterator, List, Optional, Sequence
 
@@ -16,6 +17,7 @@ from .errors import Canceled, RoofReconError
 from .progress import NO_PROGRESS, Progress
 
 POLL_S = 0.2          # how often a wait looks at the cancel button
+SCATTER_BYTES = 1_000_000   # arrays above this go to the workers by scatter, not inside the task
 
 
 def cores() -> int:
@@ -58,10 +60,22 @@ def dask_client(address: Optional[str] = None, workers: Optional[int] = None) ->
         finally:
             client.close()
         return
-    # workers are spawned processes: they start from the interpreter and sys.path of this one
+    # workers are spawned processes: they start from the interpreter and sys.path of this one, and
+    # keep the log free of the deprecation warnings their libraries give on this Python
     multiprocessing.set_executable(worker_python())
-    with LocalCluster(n_workers=workers or cores(), threads_per_worker=1, processes=True,
-                      dashboard_address=":0", silence_logs=logging.ERROR) as cluster, Client(cluster) as client:
+    saved = os.environ.get("PYTHONWARNINGS")
+    os.environ["PYTHONWARNINGS"] = "ignore::DeprecationWarning"
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", DeprecationWarning)
+            cluster = LocalCluster(n_workers=workers or cores(), threads_per_worker=1, processes=True,
+                                   dashboard_address=":0", silence_logs=logging.ERROR)
+    finally:
+        if saved is None:
+            os.environ.pop("PYTHONWARNINGS", None)
+        else:
+            os.environ["PYTHONWARNINGS"] = saved
+    with cluster, Client(cluster) as client:
         yield client
 
 
@@ -72,7 +86,7 @@ def map_in_order(client, function: Callable, jobs: Sequence[tuple], progress: Pr
     job is raised here, after the others were cancelled."""
     from distributed import as_completed
 
-    futures = [client.submit(function, *job, pure=False) for job in jobs]
+    futures = [client.submit(function, *_scattered(client, job), pure=False) for job in jobs]
     index = {f.key: k for k, f in enumerate(futures)}
     results: List[object] = [None] * len(futures)
     done = 0
@@ -92,6 +106,14 @@ def map_in_order(client, function: Callable, jobs: Sequence[tuple], progress: Pr
         client.cancel(futures)
         raise
     return results
+
+
+def _scattered(client, job: tuple) -> list:
+    """The job's arguments, large arrays sent to the workers ahead of the task (Dask's advice for
+    arguments over a megabyte: the task itself stays small for the scheduler)."""
+    import numpy as np
+
+    return [client.scatter(a) if isinstance(a, np.ndarray) and a.nbytes > SCATTER_BYTES else a for a in job]
 
 
 def _wait_one(pending) -> list:

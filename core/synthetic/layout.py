@@ -18,6 +18,11 @@ from .ground import (CLUTTER, GLASS, ROOF_MATERIALS, WATER, Terrain, Tree, car_b
 KIND_WEIGHTS = {"flat": 0.3, "shed": 0.1, "gable": 0.2, "hip": 0.14, "multi_plane": 0.1,
                 "vault": 0.08, "dome": 0.08}
 MARGIN_M = 3.0  # free strip inside each cell: streets, gaps between buildings
+# Scene kinds: the roof kinds a district holds (None: every kind, the default layout).
+SCENE_KINDS = {"mixed": None, "residential": ("gable", "hip", "shed"),
+               "downtown": ("flat", "multi_plane"), "stadium": ("vault", "flat", "hip"),
+               "domes": ("dome", "vault", "flat", "gable")}
+TOWER_SHARE = {"downtown": 0.25}  # share of a kind's buildings that are towers (tall flat roofs)
 
 
 @dataclass
@@ -41,6 +46,21 @@ class SceneLayout:
     ponds: list = field(default_factory=list)   # (x, y, semi_a, semi_b) water
     water_colour_index: int = 0
     glass_colour_index: int = 0
+
+
+def _district_specs(n: int, scene_kind: str, rng: np.random.Generator):
+    """(kind, size class) per building of a district that holds only its scene kind's roof kinds,
+    each at least once; large and tiny ones drawn among them, towers where the kind has them."""
+    allowed = SCENE_KINDS[scene_kind]
+    kinds = list(allowed) * (n // len(allowed) + 1)
+    kinds = kinds[:len(allowed)] + list(rng.choice(allowed, n - len(allowed))) if n > len(allowed) else kinds[:n]
+    sizes = list(rng.choice(["normal", "normal", "normal", "large", "tiny"], n))
+    n_towers = int(round(TOWER_SHARE.get(scene_kind, 0.0) * n))
+    for i in range(len(allowed), len(allowed) + n_towers):
+        if i < n:
+            kinds[i], sizes[i] = "flat", "tall"
+    order = rng.permutation(n)
+    return [str(kinds[i]) for i in order], [str(sizes[i]) for i in order]
 
 
 def _building_specs(n: int, rng: np.random.Generator):
@@ -94,7 +114,8 @@ def blocks_per_side(n_buildings: int) -> int:
     return per_side + 1 if per_side * per_side < n_buildings else per_side
 
 
-def make_layout(size_m: float, n_buildings: int, rng: np.random.Generator) -> SceneLayout:
+def make_layout(size_m: float, n_buildings: int, rng: np.random.Generator,
+                scene_kind: str = "mixed") -> SceneLayout:
     per_side = blocks_per_side(n_buildings)
     cell = size_m / per_side
     layout = SceneLayout(size_m, cell, make_terrain(size_m, rng))
@@ -102,7 +123,10 @@ def make_layout(size_m: float, n_buildings: int, rng: np.random.Generator) -> Sc
     order = rng.permutation(len(cells))
     street_angle = rng.uniform(-0.15, 0.15)
     palette = [ROOF_MATERIALS, CLUTTER[None]]
-    kinds, sizes = _building_specs(min(n_buildings, len(cells)), rng)
+    if SCENE_KINDS[scene_kind] is None:
+        kinds, sizes = _building_specs(min(n_buildings, len(cells)), rng)
+    else:
+        kinds, sizes = _district_specs(min(n_buildings, len(cells)), scene_kind, rng)
     plane_id = 0
     for b, (kind, size) in enumerate(zip(kinds, sizes)):
         x0, y0 = cells[order[b]]

@@ -9,17 +9,22 @@ both with one notion of "satellite-like".
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Optional
+from dataclasses import dataclass, replace
+from typing import Dict, Optional, Union
 
 import numpy as np
 from scipy import ndimage
 
-from ..point_cloud import CLASS_VEGETATION, PointCloud
+from ..errors import RoofReconError
+from ..point_cloud import CLASS_BUILDING, CLASS_VEGETATION, PointCloud
 from ..raster import Raster, grid_for_bounds
 
 SURFACE_CELL_M = 0.5
 GRID_MARGIN = 1.06  # sampling grid a little denser than the voids need: never short of the target
+MATCHING_WINDOW_CELL_M = 0.25  # grid of the matching-window smoothing: well below its sigma
+MIN_MATCHING_WINDOW_M = 0.05   # a window narrower than this leaves the heights as they are
+WALL_DENSITY_SHARE = 0.3       # points per m2 of facade, as a share of the roof density, when walls are seen
+WALL_MIN_DROP_M = 1.0          # a lidar point this far under its cell's top is on a wall or under an eave
 
 
 @dataclass(frozen=True)
@@ -42,6 +47,7 @@ class StereoArtefacts:
     density_variation: float = 0.15      # relative spread of the local point density
     density_length_m: float = 12.0       # size of the denser / sparser patches
     patch_length_m: float = 15.0         # size of the noisier / cleaner areas
+    matching_window_m: float = 0.0       # sigma of the Gaussian matching window that rounds ridges and eaves
 
 
 @dataclass
@@ -145,6 +151,37 @@ def smear_edges(xyz: np.ndarray, surface: Raster, smear_m: float, jump_m: float 
     return (1.0 - w) * xyz[:, 2] + w * Raster(blurred, surface.transform).sample_bilinear(xy)
 
 
+def matching_window_heights(xyz: np.ndarray, sigma_m: float,
+                            cell_m: float = MATCHING_WINDOW_CELL_M) -> np.ndarray:
+    """Heights after the matching window of dense stereo: a Gaussian of `sigma_m` over the surface,
+    which rounds ridges and eaves and bends roofs towards the ground at their edges.
+
+    Normalised convolution of the mean height per cell (voids carry no weight), read back bilinearly:
+    a plane stays a plane (up to the sub-cell scatter averaged over the window), unlike a blur of the
+    highest point per cell, which adds the slope times the point's offset in its cell as noise.
+    """
+    z = xyz[:, 2].astype(np.float64)
+    if sigma_m < MIN_MATCHING_WINDOW_M or len(xyz) == 0:
+        return z.copy()
+    xy = xyz[:, :2]
+    margin = 3.0 * sigma_m
+    transform, shape = grid_for_bounds(*(xy.min(axis=0) - margin), *(xy.max(axis=0) + margin), cell_m)
+    grid = Raster(np.zeros(shape), transform)
+    r, c, _ = grid.cell_index(xy)
+    key = r * shape[1] + c
+    total = np.bincount(key, weights=z, minlength=shape[0] * shape[1]).reshape(shape)
+    count = np.bincount(key, minlength=shape[0] * shape[1]).reshape(shape).astype(np.float64)
+    sigma_cells = sigma_m / cell_m
+    weight = ndimage.gaussian_filter(count, sigma_cells, mode="constant")
+    smooth = ndimage.gaussian_filter(total, sigma_cells, mode="constant")
+    held = weight > 1e-9 * weight.max()
+    grid.array = np.where(held, smooth / np.where(held, weight, 1.0), 0.0)
+    if not held.all():  # cells no point reaches: nearest value, so bilinear reads stay on the surface
+        idx = ndimage.distance_transform_edt(~held, return_distances=False, return_indices=True)
+        grid.array = grid.array[idx[0], idx[1]]
+    return grid.sample_bilinear(xy)
+
+
 def matching_voids(xy: np.ndarray, in_shadow: np.ndarray, params: StereoArtefacts,
                    rng: np.random.Generator) -> np.ndarray:
     """Boolean per point: lost where matching fails (blobs covering `void_fraction` of the area,
@@ -211,6 +248,8 @@ def satellite_artefacts(xyz: np.ndarray, classification: Optional[np.ndarray], p
         return ArtefactResult(np.zeros(0, np.int64), np.zeros(0), np.zeros(0, bool))
     surface = top_surface(xyz)
     z = smear_edges(xyz, surface, params.smear_m)
+    if params.matching_window_m >= MIN_MATCHING_WINDOW_M:
+        z = matching_window_heights(np.column_stack([xyz[:, :2], z]), params.matching_window_m)
     xy = xyz[:, :2]
     shadow_grid = Raster(cast_shadow(surface, params.sun_azimuth_deg, params.sun_elevation_deg),
                          surface.transform)
@@ -258,12 +297,13 @@ def degrade_to_satellite(cloud: PointCloud, seed: int = 0, density_per_m2: float
                          noise_rms_m: float = 0.35, correlation_length_m: float = 1.5,
                          void_fraction: float = 0.02, smear_m: float = 0.5,
                          shadow_void_share: float = 0.15, density_variation: float = 0.15,
-                         params: Optional[StereoArtefacts] = None) -> PointCloud:
+                         params: Optional[StereoArtefacts] = None, walls_seen: bool = False) -> PointCloud:
     """Make airborne lidar satellite-like: top points on a near-regular grid at about
     `density_per_m2`, smeared edges, voids, shadows, uneven density and correlated height noise.
 
     Classification, colour and extra dimensions of the kept points are kept; only z changes.
-    `params` (a StereoArtefacts) overrides the individual parameters when given.
+    `params` (a StereoArtefacts) overrides the individual parameters when given. `walls_seen`
+    keeps some of the building points under the top surface (facades, as off-nadir views see them).
     """
     if params is None:
         params = StereoArtefacts(noise_rms_m=noise_rms_m, correlation_length_m=correlation_length_m,
@@ -282,7 +322,34 @@ def degrade_to_satellite(cloud: PointCloud, seed: int = 0, density_per_m2: float
         if len(result.index) >= 0.99 * target or len(top) >= 0.9 * len(cloud):
             break
         spacing /= np.sqrt(target / max(len(result.index), 1) * GRID_MARGIN)
-    out = cloud.subset(top[result.index])
+    kept = top[result.index]
+    z = result.z
+    if walls_seen:
+        wall = facade_points(cloud, top, spacing, density_per_m2, np.random.default_rng(seed + 1))
+        white_m = params.noise_rms_m * np.sqrt(params.white_share)
+        z = np.concatenate([z, cloud.xyz[wall, 2] + white_m * np.random.default_rng(seed + 2).standard_normal(len(wall))])
+        kept = np.concatenate([kept, wall])
+    out = cloud.subset(kept)
     out.xyz = out.xyz.copy()
-    out.xyz[:, 2] = result.z
+    out.xyz[:, 2] = z
     return out
+
+
+def facade_points(cloud: PointCloud, top: np.ndarray, spacing_m: float, density_per_m2: float,
+                  rng: np.random.Generator) -> np.ndarray:
+    """Indices of building points WALL_MIN_DROP_M or more under the top point of their grid cell
+    (facades), thinned by WALL_DENSITY_SHARE times the ratio of the target to the lidar density
+    (lidar samples a facade at most as densely as the ground: a lower bound on what stays)."""
+    xy = cloud.xyz[:, :2]
+    origin = xy.min(axis=0)
+    ij = np.floor((xy - origin) / spacing_m).astype(np.int64)
+    key = ij[:, 0] * (int(ij[:, 1].max()) + 1) + ij[:, 1]
+    cell_top = np.full(int(key.max()) + 1, -np.inf)
+    np.maximum.at(cell_top, key[top], cloud.xyz[top, 2])
+    candidate = np.flatnonzero((cloud.classification == CLASS_BUILDING)
+                               & (cloud.xyz[:, 2] < cell_top[key] - WALL_MIN_DROP_M))
+    if len(candidate) == 0:
+        return candidate
+    lidar_density = len(cloud) / max(occupied_area_m2(xy), 1.0)
+    keep = rng.random(len(candidate)) < min(1.0, WALL_DENSITY_SHARE * density_per_m2 / lidar_density)
+    return candidate[keep]

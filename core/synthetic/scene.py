@@ -9,7 +9,7 @@ rasters, plus the imperfect building mask a user would have.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import List
+from typing import List, Optional, Union
 
 import numpy as np
 from shapely import affinity
@@ -18,11 +18,12 @@ from ..errors import RoofReconError
 from ..point_cloud import CLASS_BUILDING, CLASS_GROUND, CLASS_UNCLASSIFIED, CLASS_VEGETATION, PointCloud
 from ..progress import NO_PROGRESS, Progress
 from ..raster import Raster, grid_for_bounds
-from .satellite_noise import (GRID_MARGIN, StereoArtefacts, cast_shadow, expected_keep_fraction,
-                              satellite_artefacts, smooth_random_field, top_surface)
+from .satellite_noise import (GRID_MARGIN, WALL_DENSITY_SHARE, StereoArtefacts, cast_shadow,
+                              expected_keep_fraction, satellite_artefacts, smooth_random_field, top_surface)
 from .buildings import TruthBuilding
 from .ground import crown_height, ground_colour, in_box, lambert_shade
-from .layout import SceneLayout, blocks_per_side, finish_truth, make_layout, wrong_mask_shapes
+from .layout import SCENE_KINDS, SceneLayout, blocks_per_side, finish_truth, make_layout, wrong_mask_shapes
+from .noise_models import NoiseModel, noise_model as _noise_model
 
 UTM11N_WKT = (
     'PROJCS["WGS 84 / UTM zone 11N",GEOGCS["WGS 84",DATUM["WGS_1984",SPHEROID["WGS 84",6378137,'
@@ -55,16 +56,34 @@ class SyntheticScene:
     mask_errors: dict = field(default_factory=dict)  # missed_building_id, false_polygon, shift_m
 
 
-def generate_scene(seed: int = 0, size_m: float = 300.0, density_per_m2: float = 6.0,
-                   noise_rms_m: float = 0.4, n_buildings: int = None,
-                   progress: Progress = NO_PROGRESS) -> SyntheticScene:
-    """A seeded synthetic satellite-stereo scene of size_m x size_m with its ground truth."""
+WALL_COLOUR = (0.55, 0.52, 0.48)
+WALL_INSET_M = 0.15  # the roof height of a facade is read this far inside the footprint
+
+
+def generate_scene(seed: int = 0, size_m: float = 300.0, density_per_m2: Optional[float] = None,
+                   noise_rms_m: Optional[float] = None, n_buildings: int = None,
+                   progress: Progress = NO_PROGRESS, noise_model: Union[str, NoiseModel, None] = None,
+                   kind: str = "mixed") -> SyntheticScene:
+    """A seeded synthetic satellite-stereo scene of size_m x size_m with its ground truth.
+
+    noise_model: a preset name of core/synthetic/noise_models.py or a NoiseModel (None: 'legacy',
+    the scenes of before the presets bit for bit); density_per_m2 and noise_rms_m override its
+    density and total height noise. kind: a scene kind of core/synthetic/layout.py SCENE_KINDS
+    ('mixed' holds every roof kind).
+    """
+    model = _noise_model(noise_model)
+    if kind not in SCENE_KINDS:
+        raise RoofReconError(f"Unknown scene kind {kind!r}; kinds are {', '.join(SCENE_KINDS)}")
+    density_per_m2 = model.density_per_m2 if density_per_m2 is None else density_per_m2
+    if noise_rms_m is not None:
+        if not 0.0 <= noise_rms_m <= 5.0:
+            raise RoofReconError(f"Noise RMS must be between 0 and 5 m, got {noise_rms_m}")
+        model = model.with_noise_rms(noise_rms_m)
+    noise_rms_m = model.noise_rms_m
     if not size_m >= 20.0:
         raise RoofReconError(f"Scene size must be at least 20 m, got {size_m}")
     if not 0.5 <= density_per_m2 <= 100.0:
         raise RoofReconError(f"Point density must be between 0.5 and 100 points per m2, got {density_per_m2}")
-    if not 0.0 <= noise_rms_m <= 5.0:
-        raise RoofReconError(f"Noise RMS must be between 0 and 5 m, got {noise_rms_m}")
     if density_per_m2 * size_m * size_m > MAX_POINTS:
         raise RoofReconError(f"A {size_m:g} m tile at {density_per_m2:g} points per m2 would hold more than "
                              f"{MAX_POINTS:,} points; choose a smaller tile or a lower density")
@@ -74,9 +93,9 @@ def generate_scene(seed: int = 0, size_m: float = 300.0, density_per_m2: float =
         raise RoofReconError(f"Cannot place {n_buildings} buildings on a {size_m:g} m tile; "
                              f"at most about {int((size_m / MIN_CELL_M) ** 2 / 1.2)} fit")
     rng = np.random.default_rng(seed)
-    layout = make_layout(size_m, int(n_buildings), rng)
+    layout = make_layout(size_m, int(n_buildings), rng, kind)
     progress.update(0.1)
-    params = StereoArtefacts(noise_rms_m=noise_rms_m)
+    params = model.artefacts()
 
     truth_dtm, truth_dsm, truth_mask = _truth_rasters(layout, size_m)
     # The sampling grid is denser than the target by what the voids will take.
@@ -96,10 +115,19 @@ def generate_scene(seed: int = 0, size_m: float = 300.0, density_per_m2: float =
     xyz = np.column_stack([xyz[idx, 0] + SCENE_ORIGIN[0], xyz[idx, 1] + SCENE_ORIGIN[1], result.z])
     rgb = rgb[idx] * np.where(result.in_shadow, 0.45, 1.0)[:, None]
     rgb = np.clip(rgb + rng.normal(0.0, 0.03, rgb.shape), 0.0, 1.0)
-    cloud = PointCloud(xyz, rgb.astype(np.float32), flat["cls"][idx].astype(np.uint8), None, {
-        TRUTH_BUILDING_ID: flat["bid"][idx].astype(np.int32),
-        TRUTH_ROOF_SHAPE: flat["shape"][idx].astype(np.uint8),
-        TRUTH_PLANE_ID: flat["pid"][idx].astype(np.int32),
+    cls, bid, shape, pid = flat["cls"][idx], flat["bid"][idx], flat["shape"][idx], flat["pid"][idx]
+    if model.walls_seen:
+        wxyz, wbid = _facade_points(layout, WALL_DENSITY_SHARE * density_per_m2, params,
+                                    np.random.default_rng([abs(int(seed)), 7]))
+        xyz = np.concatenate([xyz, wxyz + [SCENE_ORIGIN[0], SCENE_ORIGIN[1], 0.0]])
+        rgb = np.concatenate([rgb, np.broadcast_to(WALL_COLOUR, (len(wxyz), 3))])
+        cls = np.concatenate([cls, np.full(len(wxyz), CLASS_BUILDING, np.uint8)])
+        bid, pid = np.concatenate([bid, wbid]), np.concatenate([pid, np.full(len(wxyz), -1)])
+        shape = np.concatenate([shape, np.full(len(wxyz), 255)])  # a wall has no roof shape
+    cloud = PointCloud(xyz, rgb.astype(np.float32), cls.astype(np.uint8), None, {
+        TRUTH_BUILDING_ID: bid.astype(np.int32),
+        TRUTH_ROOF_SHAPE: shape.astype(np.uint8),
+        TRUTH_PLANE_ID: pid.astype(np.int32),
     }, UTM11N_WKT)
     progress.update(0.85)
 
@@ -108,6 +136,37 @@ def generate_scene(seed: int = 0, size_m: float = 300.0, density_per_m2: float =
     progress.update(1.0)
     return SyntheticScene(cloud, building_mask, truth_mask, truth_dsm, truth_dtm, layout.buildings,
                           UTM11N_WKT, errors)
+
+
+def _facade_points(layout: SceneLayout, density_per_m2: float, params: StereoArtefacts, rng):
+    """Scene-local points on the buildings' facades (ground to roof edge) at `density_per_m2` of
+    wall, with the white part of the height noise, and their building ids: what off-nadir views see."""
+    from shapely.geometry.polygon import orient
+
+    step = 1.0 / np.sqrt(density_per_m2)
+    white_m = params.noise_rms_m * np.sqrt(params.white_share)
+    parts, ids = [], []
+    for b, (model, footprint) in enumerate(zip(layout.models, layout.local_footprints)):  # per building
+        ring = np.asarray(orient(footprint, 1.0).exterior.coords)
+        seg = np.diff(ring, axis=0)
+        length = np.hypot(seg[:, 0], seg[:, 1])
+        along = np.arange(0.5 * step, length.sum(), step)
+        k = np.clip(np.searchsorted(np.cumsum(length), along, side="right"), 0, len(seg) - 1)
+        t = (along - np.concatenate([[0.0], np.cumsum(length)])[k]) / np.maximum(length[k], 1e-9)
+        xy = ring[k] + t[:, None] * seg[k]
+        inward = np.column_stack([-seg[k, 1], seg[k, 0]]) / np.maximum(length[k], 1e-9)[:, None]
+        u, v = model.to_local(*(xy + WALL_INSET_M * inward).T)
+        zr, _, _, inside = model.evaluate(u, v)
+        xy, top = xy[inside], zr[inside]
+        levels = np.ceil(top / step).astype(np.int64)
+        column = np.repeat(np.arange(len(xy)), levels)
+        level = np.arange(len(column)) - np.repeat(np.cumsum(levels) - levels, levels)
+        z = model.ground_z + np.minimum((level + rng.random(len(column))) * step, top[column])
+        parts.append(np.column_stack([xy[column], z + white_m * rng.standard_normal(len(column))]))
+        ids.append(np.full(len(column), layout.buildings[b].building_id, np.int32))
+    if not parts:
+        return np.zeros((0, 3)), np.zeros(0, np.int32)
+    return np.concatenate(parts), np.concatenate(ids)
 
 
 def _stereo_grid(size_m: float, density_per_m2: float, rng: np.random.Generator):

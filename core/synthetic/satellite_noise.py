@@ -153,12 +153,13 @@ def smear_edges(xyz: np.ndarray, surface: Raster, smear_m: float, jump_m: float 
 
 def matching_window_heights(xyz: np.ndarray, sigma_m: float,
                             cell_m: float = MATCHING_WINDOW_CELL_M) -> np.ndarray:
-    """Heights after the matching window of dense stereo: a Gaussian of `sigma_m` over the surface,
-    which rounds ridges and eaves and bends roofs towards the ground at their edges.
+    """Heights after the matching window of dense stereo: a Gaussian window of `sigma_m` over the
+    surface, which rounds ridges and eaves and bends roofs towards the ground at their edges.
 
-    Normalised convolution of the mean height per cell (voids carry no weight), read back bilinearly:
-    a plane stays a plane (up to the sub-cell scatter averaged over the window), unlike a blur of the
-    highest point per cell, which adds the slope times the point's offset in its cell as noise.
+    A plane fitted by Gaussian-weighted least squares around each cell (normalised convolution of
+    the points' moments, so voids carry no weight), read back bilinearly at the points: a plane stays
+    exactly a plane whatever the sampling, while a weighted mean would turn the uneven spacing of the
+    points into height noise (slope times the offset of the neighbours' centroid).
     """
     z = xyz[:, 2].astype(np.float64)
     if sigma_m < MIN_MATCHING_WINDOW_M or len(xyz) == 0:
@@ -169,17 +170,35 @@ def matching_window_heights(xyz: np.ndarray, sigma_m: float,
     grid = Raster(np.zeros(shape), transform)
     r, c, _ = grid.cell_index(xy)
     key = r * shape[1] + c
-    total = np.bincount(key, weights=z, minlength=shape[0] * shape[1]).reshape(shape)
-    count = np.bincount(key, minlength=shape[0] * shape[1]).reshape(shape).astype(np.float64)
-    sigma_cells = sigma_m / cell_m
-    weight = ndimage.gaussian_filter(count, sigma_cells, mode="constant")
-    smooth = ndimage.gaussian_filter(total, sigma_cells, mode="constant")
-    held = weight > 1e-9 * weight.max()
-    grid.array = np.where(held, smooth / np.where(held, weight, 1.0), 0.0)
+    cx, cy = grid.cell_centers()
+    cx, cy = cx - cx[0, 0], cy - cy[0, 0]  # moments about the grid's corner, in metres
+    gx, gy = xy[:, 0] - (transform.c + 0.5 * cell_m), xy[:, 1] - (transform.f - 0.5 * cell_m)
+    zc = z - z.mean()
+
+    def moment(values):
+        per_cell = np.bincount(key, weights=values, minlength=shape[0] * shape[1]).reshape(shape)
+        return ndimage.gaussian_filter(per_cell, sigma_m / cell_m, mode="constant")
+
+    w = moment(np.ones(len(z)))
+    held = w > 1e-6 * w.max()
+    w_safe = np.where(held, w, 1.0)
+    mx, my, mz = moment(gx) / w_safe, moment(gy) / w_safe, moment(zc) / w_safe
+    sxx = moment(gx * gx) / w_safe - mx * mx
+    sxy = moment(gx * gy) / w_safe - mx * my
+    syy = moment(gy * gy) / w_safe - my * my
+    sxz = moment(gx * zc) / w_safe - mx * mz
+    syz = moment(gy * zc) / w_safe - my * mz
+    det = sxx * syy - sxy * sxy
+    planar = held & (det > (0.05 * sigma_m ** 2) ** 2)   # points spread in both directions
+    det_safe = np.where(planar, det, 1.0)
+    ax = np.where(planar, (syy * sxz - sxy * syz) / det_safe, 0.0)
+    ay = np.where(planar, (sxx * syz - sxy * sxz) / det_safe, 0.0)
+    value = mz + ax * (cx - mx) + ay * (cy - my)
+    grid.array = np.where(held, value, 0.0)
     if not held.all():  # cells no point reaches: nearest value, so bilinear reads stay on the surface
         idx = ndimage.distance_transform_edt(~held, return_distances=False, return_indices=True)
         grid.array = grid.array[idx[0], idx[1]]
-    return grid.sample_bilinear(xy)
+    return grid.sample_bilinear(xy) + z.mean()
 
 
 def matching_voids(xy: np.ndarray, in_shadow: np.ndarray, params: StereoArtefacts,

@@ -262,3 +262,94 @@ def test_truth_dsm_is_the_roof_faces(scene):
             np.testing.assert_allclose(scene.truth_dsm.sample(xy), prim.height_at(xy), atol=2e-3)
             checked += 1
     assert checked >= 5
+
+
+def test_legacy_noise_model_is_the_scene_of_before_the_presets():
+    """The default preset must give the scenes the other tests were written on, bit for bit."""
+    from roofrecon.core.synthetic.noise_models import LEGACY, noise_model
+    from roofrecon.core.synthetic.satellite_noise import StereoArtefacts
+
+    assert noise_model(None) is LEGACY
+    assert LEGACY.artefacts() == StereoArtefacts(noise_rms_m=0.4)
+    assert LEGACY.with_noise_rms(0.3).artefacts() == StereoArtefacts(noise_rms_m=0.3)
+    before = generate_scene(seed=1, size_m=40.0, density_per_m2=6.0, noise_rms_m=0.4)
+    for now in (generate_scene(seed=1, size_m=40.0), generate_scene(seed=1, size_m=40.0, noise_model="legacy")):
+        np.testing.assert_array_equal(now.cloud.xyz, before.cloud.xyz)
+        np.testing.assert_array_equal(now.cloud.rgb, before.cloud.rgb)
+
+
+def test_every_noise_preset_makes_a_scene_at_its_density():
+    from roofrecon.core.synthetic.noise_models import PRESETS
+
+    for name, model in PRESETS.items():
+        s = generate_scene(seed=2, size_m=50.0, noise_model=name)
+        density = len(s.cloud) / 50.0 ** 2
+        assert abs(density / model.density_per_m2 - 1.0) < (0.3 if model.walls_seen else 0.1), name
+        assert model.__doc__ is not None
+
+
+def test_matching_window_keeps_planes_and_rounds_ridges():
+    """A wide matching window lowers a gable's ridge by about slope x sigma x 0.8, not its slopes."""
+    from roofrecon.core.synthetic.satellite_noise import matching_window_heights
+
+    rng = np.random.default_rng(0)
+    xy = rng.uniform(-10, 10, (20 * 20 * 6, 2))
+    slope = np.tan(np.radians(30.0))
+    plane = np.column_stack([xy, 5.0 + slope * xy[:, 0] + 0.1 * xy[:, 1]])
+    inner = np.abs(xy).max(axis=1) < 6
+    dz = matching_window_heights(plane, 1.2) - plane[:, 2]
+    assert np.abs(dz[inner]).max() < 0.03
+    gable = np.column_stack([xy, 8.0 - slope * np.abs(xy[:, 0])])
+    ridge = inner & (np.abs(xy[:, 0]) < 0.2)
+    slopes = inner & (np.abs(xy[:, 0]) > 4.0)
+    drop = gable[:, 2] - matching_window_heights(gable, 1.2)
+    assert 0.35 < np.median(drop[ridge]) < 0.7
+    assert np.abs(drop[slopes]).max() < 0.05
+    np.testing.assert_array_equal(matching_window_heights(gable, 0.0), gable[:, 2])
+
+
+def test_smooth_noise_model_is_locally_smooth_and_rounds_ridges():
+    """The smooth preset: less local scatter than legacy, yet heights far from the true roof."""
+    from roofrecon.core.synthetic.scene import TRUTH_BUILDING_ID
+
+    def scatter_and_error(name):
+        s = generate_scene(seed=4, size_m=60.0, n_buildings=3, kind="residential", noise_model=name)
+        roof = s.cloud.extra[TRUTH_BUILDING_ID] >= 0
+        xy, z = s.cloud.xyz[roof, :2], s.cloud.xyz[roof, 2]
+        err = z - s.truth_dsm.sample_bilinear(xy)
+        # the neighbour-difference of the errors: white noise shows, smooth noise does not
+        from scipy.spatial import cKDTree
+        _, nb = cKDTree(xy).query(xy, k=2)
+        return np.median(np.abs(err - err[nb[:, 1]])), np.sqrt(np.mean(err ** 2))
+
+    legacy_scatter, _ = scatter_and_error("legacy")
+    smooth_scatter, smooth_error = scatter_and_error("smooth")
+    assert smooth_scatter < 0.5 * legacy_scatter
+    assert smooth_error > 0.25
+
+
+def test_scene_kind_restricts_roof_kinds_and_walls_are_seen_when_asked():
+    from roofrecon.core.errors import RoofReconError
+
+    s = generate_scene(seed=1, size_m=70.0, n_buildings=6, kind="residential", noise_model="oblique_walls")
+    assert {b.roof_kind for b in s.buildings} == {"gable", "hip", "shed"}
+    building = s.cloud.extra["truth_building_id"] >= 0
+    wall = building & (s.cloud.extra["truth_roof_shape"] == 255)
+    assert wall.sum() > 200
+    z_rel = s.cloud.xyz[wall, 2] - np.array([s.buildings[b].ground_z_m for b in s.cloud.extra["truth_building_id"][wall]])
+    assert np.percentile(z_rel, 10) < 1.5 and np.percentile(z_rel, 90) > 3.0
+    plain = generate_scene(seed=1, size_m=70.0, n_buildings=6, kind="residential", noise_model="smooth")
+    assert not (plain.cloud.extra["truth_roof_shape"][plain.cloud.extra["truth_building_id"] >= 0] == 255).any()
+    with pytest.raises(RoofReconError, match="scene kind"):
+        generate_scene(seed=1, size_m=40.0, kind="suburbs")
+    with pytest.raises(RoofReconError, match="noise model"):
+        generate_scene(seed=1, size_m=40.0, noise_model="blurry")
+
+
+def test_degrade_with_noise_model_sees_walls_only_when_asked():
+    from roofrecon.core.synthetic.noise_models import degrade_with_noise_model
+
+    dense = _lidar_like()
+    wall_of = lambda c: (c.extra["label"] >= 40 * 40 * 20).sum()  # noqa: E731  the wall's points
+    assert wall_of(degrade_with_noise_model(dense, "oblique_walls", seed=1)) > 100
+    assert wall_of(degrade_with_noise_model(dense, "smooth", seed=1)) < 20

@@ -53,3 +53,25 @@ def test_generate_scene_through_qgis_process(qgis_process, tmp_path):
     results = json.loads(proc.stdout[proc.stdout.index("{"):])["results"]
     assert os.path.exists(results["OUTPUT_POINTS"])
     assert os.path.exists(results["TRUTH_DSM"])
+
+
+def test_noise_model_and_scene_kind_parameters(roofrecon_provider, tmp_path):
+    """NOISE_MODEL picks a preset (its density unless DENSITY is set), SCENE_KIND the roof kinds."""
+    import processing
+
+    from roofrecon.core.io.point_cloud_io import read_point_cloud
+    from roofrecon.core.synthetic.layout import SCENE_KINDS
+    from roofrecon.core.synthetic.noise_models import PRESETS
+
+    sharp = list(PRESETS).index("sharp")
+    residential = list(SCENE_KINDS).index("residential")
+    result = processing.run("roofrecon:generatescene", {
+        "SEED": 3, "SIZE": 50, "NOISE_MODEL": sharp, "SCENE_KIND": residential,
+        "OUTPUT_FOLDER": str(tmp_path / "sharp")})
+    assert abs(len(read_point_cloud(result["OUTPUT_POINTS"])) / 50 ** 2 - 7.0) < 0.5
+    with open(result["TRUTH_BUILDINGS"]) as f:
+        kinds = {feature["properties"]["roof_kind"] for feature in json.load(f)["features"]}
+    assert kinds and kinds <= {"gable", "hip", "shed"}
+    dense = processing.run("roofrecon:generatescene", {
+        "SEED": 3, "SIZE": 50, "NOISE_MODEL": sharp, "DENSITY": 3.0, "OUTPUT_FOLDER": str(tmp_path / "d")})
+    assert abs(len(read_point_cloud(dense["OUTPUT_POINTS"])) / 50 ** 2 - 3.0) < 0.3

@@ -176,8 +176,12 @@ def lidar_roof_shapes(cloud) -> np.ndarray:
     return truth
 
 
-def lidar_scenes(shared_data: str, seed: int, density_per_m2: float = 6.0) -> List[LidarScene]:
-    """The real samples that exist, made satellite-like; empty without ../shared/data."""
+def lidar_scenes(shared_data: str, seed: int, density_per_m2: float = 6.0,
+                 noise_model=None) -> List[LidarScene]:
+    """The real samples that exist, made satellite-like; empty without ../shared/data.
+
+    noise_model: a preset name or NoiseModel of core/synthetic/noise_models.py (its own density);
+    None: degrade_to_satellite's defaults at `density_per_m2`, as before the noise models."""
     from roofrecon.core.io.point_cloud_io import read_point_cloud
 
     try:
@@ -193,7 +197,12 @@ def lidar_scenes(shared_data: str, seed: int, density_per_m2: float = 6.0) -> Li
         dsm, dtm, mask = reference_rasters(
             lidar, outlines=reference_outlines(os.path.join(shared_data, outlines) if outlines else None))
         lidar = lidar.with_dimension("truth_roof_shape", lidar_roof_shapes(lidar))
-        satellite = degrade_to_satellite(lidar, seed=seed, density_per_m2=density_per_m2)
+        if noise_model is None:
+            satellite = degrade_to_satellite(lidar, seed=seed, density_per_m2=density_per_m2)
+        else:
+            from roofrecon.core.synthetic.noise_models import degrade_with_noise_model
+
+            satellite = degrade_with_noise_model(lidar, noise_model, seed=seed)
         satellite.classification[:] = 1   # the input carries no lidar classes
         area = float(np.prod(np.ptp(lidar.xyz[:, :2], axis=0)))
         scenes.append(LidarScene(name, satellite, mask, dsm, dtm, mask, len(lidar), len(satellite) / area))

@@ -41,7 +41,7 @@ if not os.path.exists(os.path.join(REPO, ".build", "plugins", "roofrecon")):
 from roofrecon.core.evaluation.metrics import evaluate_reconstruction, roof_shape_accuracy  # noqa: E402
 from roofrecon.core.evaluation.rasterize import rasterize_models  # noqa: E402
 from roofrecon.core.evaluation.segmentation_quality import segmentation_quality  # noqa: E402
-from roofrecon.core.point_cloud import ROOF_SHAPES  # noqa: E402
+from roofrecon.core.point_cloud import CLUSTER_ID, PRIMITIVE_ID, ROOF_SHAPES  # noqa: E402
 from roofrecon.core.primitives.types import PLANE  # noqa: E402
 from roofrecon.core.synthetic.noise_models import HELD_OUT_PRESETS, PRESETS  # noqa: E402
 from roofrecon.core.synthetic.scene import (TRUTH_BUILDING_ID, TRUTH_PLANE_ID, TRUTH_ROOF_SHAPE,  # noqa: E402
@@ -130,6 +130,19 @@ def shape_scores(result) -> dict:
     return out
 
 
+def primitive_labels(result):
+    """(index of the input's building points, their primitive ids, the primitives) of a pipeline
+    result, or (None, None, []) when primitives were not fitted."""
+    state = getattr(result, "state", None)
+    if state is not None and PRIMITIVE_ID in state.cloud.extra:
+        ids = state.cloud.extra[CLUSTER_ID]
+        index = np.flatnonzero(ids[:state.n_input] >= 0)
+        return index, state.cloud.extra[PRIMITIVE_ID][index].astype(np.int64), state.primitives
+    if getattr(result, "primitive_id", None) is not None:
+        return result.point_index, result.primitive_id.astype(np.int64), result.primitives
+    return None, None, []
+
+
 def synthetic_cell(kind: str, noise: str, size_m: float, seed: int, n_buildings: Optional[int] = None) -> dict:
     scene = generate_scene(seed=seed, size_m=size_m, noise_model=noise, kind=kind, n_buildings=n_buildings)
     cloud = scene.cloud
@@ -142,13 +155,13 @@ def synthetic_cell(kind: str, noise: str, size_m: float, seed: int, n_buildings:
     bid = cloud.extra[TRUTH_BUILDING_ID]
     true_plane = np.where(bid == scene.mask_errors.get("missed_building_id", -2), -1, cloud.extra[TRUTH_PLANE_ID])
     fitted = np.full(len(cloud), -1, np.int64)
-    index, pid = getattr(result, "point_index", None), getattr(result, "primitive_id", None)
-    if index is not None and pid is not None:
+    index, pid, primitives = primitive_labels(result)
+    if index is not None:
         fitted[index] = pid
         q = segmentation_quality(true_plane, fitted, min_true_points=MIN_PLANE_POINTS, ignore_unlabelled=True)
         row.update(planes_completeness=q.completeness, planes_correctness=q.correctness,
                    planes_true=q.n_true, planes_fitted=q.n_fitted)
-        row.update(curved_vs_planar(bid[index], pid, result.primitives, scene.buildings))
+        row.update(curved_vs_planar(bid[index], pid, primitives, scene.buildings))
     else:
         row.update(planes_completeness=None, planes_correctness=None)
     row.update(reconstruction_scores(result, scene.truth_dsm, scene.truth_dtm, scene.truth_mask, cloud.xyz,

@@ -37,6 +37,8 @@ CURVED_PARAMETERS = {CYLINDER: 5, SPHERE: 4}   # axis line and radius; centre an
 PLANE_PARAMETERS = 3
 GABLE_MIN_SIDE_POINTS = 10  # a side of the gable alternative with fewer points has no plane
 JUDGE_REACH_M = 1.0         # points the curved fit rejected this close to its inliers are judged too
+MAX_ALTERNATIVE_PLANES = 4  # a planar roof a curved fit can be mistaken for: shed, gable, hip; more
+                            # planes on one curved primitive's points are the facets of a vault or dome
 
 
 def fit_roof_primitives(xyz: np.ndarray, cluster_id: np.ndarray, roof_shape: np.ndarray,
@@ -225,8 +227,8 @@ def gable_along_axis(xyz: np.ndarray, cylinder: RoofPrimitive, noise_m: float) -
 def curved_or_planes(xyz: np.ndarray, curved: RoofPrimitive, alternatives: dict, noise_m: float,
                      prior_curved: float) -> dict:
     """Which explains a curved primitive's points best, the curved surface or one of the planar
-    alternatives ({name: PlaneSegmentation}: the planes RANSAC finds, a gable along a vault's axis):
-    the lowest BIC, with residuals capped at ROBUST_CAP_SIGMAS x noise_m (an outlier costs the same
+    alternatives ({name: PlaneSegmentation}: the planes RANSAC finds, a gable along a vault's axis;
+    one of more than MAX_ALTERNATIVE_PLANES planes is no alternative): the lowest BIC, with residuals capped at ROBUST_CAP_SIGMAS x noise_m (an outlier costs the same
     under any model), PLANE_PARAMETERS per plane, and -2 ln(prior) for the prior of each side.
     Returns the choice (the curved kind or the alternative's name), bic_curved, bic_planar (the best
     alternative's) and bic_<name> of each alternative, as recorded on the primitives.
@@ -242,7 +244,7 @@ def curved_or_planes(xyz: np.ndarray, curved: RoofPrimitive, alternatives: dict,
     residuals = {curved.kind: _signed_curved_distance(xyz, curved)}
     n_planes = {}
     for name, seg in alternatives.items():
-        if len(seg.normals):
+        if 0 < len(seg.normals) <= MAX_ALTERNATIVE_PLANES:
             signed = xyz @ np.asarray(seg.normals).T + np.asarray(seg.offsets)   # (points, planes)
             own = np.where(seg.labels >= 0, seg.labels, np.argmin(np.abs(signed), axis=1))
             residuals[name] = signed[np.arange(len(xyz)), own]
@@ -269,6 +271,7 @@ def curved_or_planes(xyz: np.ndarray, curved: RoofPrimitive, alternatives: dict,
             record["bic_planar"], record["n_planes"] = score, n_planes[name]
             if score < record["bic_curved"]:
                 record["choice"] = name
+    record["residual_correlation"] = rho
     return record
 
 

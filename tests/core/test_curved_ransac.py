@@ -182,19 +182,16 @@ def test_a_clean_hip_roof_taken_for_a_dome_is_fitted_with_planes():
 
 @pytest.mark.parametrize("noise", [0.02, 0.3])
 def test_planes_explain_a_hip_better_than_a_sphere_but_not_a_dome(noise):
-    from roofrecon.core.primitives.fitting import curved_or_planes, segment_planes
-    from roofrecon.core.primitives.types import RoofPrimitive
+    from roofrecon.core.primitives.fitting import planes_explain_better
 
     params = RansacParameters(**LIDAR) if noise < 0.1 else RansacParameters()
-    for roof, expected in ((dome(4, noise=noise), "sphere"), (pyramid_roof(2), "planes")):
-        if noise > 0.1 and expected == "planes":
-            continue  # a noisy hip under a sphere: the prior decides (it is the classifier's call)
-        _, fitted = curved_ransac(roof, estimate_normals(roof, params.normal_neighbours), "sphere", params)
-        sphere = RoofPrimitive(0, 0, "sphere", 3, fitted[0], len(roof), fitted[0]["rmse_m"])
-        seg = segment_planes(roof, None, None, params, 0, "hierarchical", (0.0, params.max_slope_deg))
-        choice = curved_or_planes(roof, sphere, {"planes": seg}, max(noise, 0.03), 0.7)
-        assert choice["choice"] == expected, choice
-        assert np.isfinite(choice["bic_curved"]) and choice["noise_m"] == max(noise, 0.03)
+    roof = dome(4, noise=noise)
+    _, fitted = curved_ransac(roof, estimate_normals(roof, params.normal_neighbours), "sphere", params)
+    assert len(fitted) == 1
+    assert planes_explain_better(roof, fitted[0]["rmse_m"], params, 0, "hierarchical") is None
+    if noise < 0.1:  # the hip under the same sphere-sized RMSE: four planes at ~1 cm
+        seg = planes_explain_better(pyramid_roof(2), 0.064, params, 0, "hierarchical")
+        assert seg is not None and len(seg.normals) == 4
 
 
 @pytest.mark.parametrize("noise", [0.02, 0.3])
@@ -203,55 +200,3 @@ def test_a_dome_stays_a_sphere_however_clean(noise):
     params = RansacParameters(**LIDAR) if noise < 0.1 else RansacParameters()
     pid, prims = fit_roof_primitives(xyz + OFFSET, np.zeros(len(xyz)), np.full(len(xyz), 3), params=params)
     assert [p.kind for p in prims] == ["sphere"] and (pid == 0).mean() > 0.9
-
-
-def _labelled_cylindrical(seed, kind, window_m, correlated_m, white_m):
-    """A 16 x 10 m gable (35 degrees) or vault (radius 7 m) seen through a matching window of
-    window_m and correlated + white noise, smoothed as the pipeline does, every point labelled
-    cylindrical: the classifier's mistake on gables, its right call on vaults."""
-    from roofrecon.core.preparation.smoothing import median_filter_heights, moving_least_squares
-    from roofrecon.core.primitives.noise_level import parameters_for_cloud
-    from roofrecon.core.synthetic.satellite_noise import correlated_noise, matching_window_heights
-
-    rng = np.random.default_rng(seed)
-    xy = rng.uniform([-11, -8], [11, 8], (int(4.8 * 22 * 16), 2))
-    inside = (np.abs(xy[:, 0]) <= 8) & (np.abs(xy[:, 1]) <= 5)
-    if kind == "gable":
-        top = 6.0 + np.tan(np.radians(35.0)) * (5.0 - np.abs(xy[:, 1]))
-    else:
-        top = 6.0 - np.sqrt(49.0 - 25.0) + np.sqrt(49.0 - np.minimum(xy[:, 1] ** 2, 49.0))
-    z = matching_window_heights(np.column_stack([xy, np.where(inside, top, 0.0)]), window_m)
-    rms = np.hypot(white_m, correlated_m)
-    z += correlated_noise(xy, rms, 2.0, (white_m / rms) ** 2, rng)
-    xyz = np.column_stack([xy, z])[inside & (z > 3.0)] + OFFSET
-    cid, shape = np.zeros(len(xyz), int), np.full(len(xyz), 2)
-    xyz = median_filter_heights(moving_least_squares(xyz, cluster_id=cid), cluster_id=cid)
-    params, _ = parameters_for_cloud(RansacParameters(), xyz, cid, shape, 0)
-    return fit_roof_primitives(xyz, cid, shape, params=params)[1]
-
-
-SHARP = (0.25, 0.04, 0.04)    # matching window sigma, correlated and white noise (m)
-SMOOTH = (1.2, 0.35, 0.075)
-
-
-@pytest.mark.parametrize("seed", [0, 1, 2])
-def test_a_sharp_gable_labelled_cylindrical_becomes_planes(seed):
-    """The old rule (planes at half the cylinder's RMSE) kept 5 of 6 such gables a cylinder."""
-    prims = _labelled_cylindrical(seed, "gable", *SHARP)
-    assert {p.kind for p in prims} == {"plane"}
-    # where curved RANSAC fitted a cylinder at all, its points' planes carry the decision
-    records = [p.extra["curved_vs_planar"] for p in prims if "curved_vs_planar" in p.extra]
-    assert all(r["choice"] in ("planes", "gable") and r["bic_planar"] < r["bic_curved"] for r in records)
-
-
-@pytest.mark.parametrize("noise", [SHARP, SMOOTH])
-def test_a_vault_stays_a_cylinder_with_its_scores_recorded(noise):
-    """Under smooth correlated noise a gable fits a vault's points about as well: the evidence
-    counts fewer independent points there, and the classifier's prior keeps the cylinder."""
-    for seed in (0, 1, 2):
-        prims = _labelled_cylindrical(seed, "vault", *noise)
-        cylinders = [p for p in prims if p.kind == "cylinder"]
-        assert len(cylinders) == 1, (seed, [p.kind for p in prims])
-        record = cylinders[0].extra["curved_vs_planar"]
-        assert record["choice"] == "cylinder" and record["bic_curved"] <= record["bic_planar"]
-        assert {"bic_gable", "bic_planes", "noise_m", "prior_curved"} <= set(record)

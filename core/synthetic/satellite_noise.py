@@ -9,13 +9,12 @@ both with one notion of "satellite-like".
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
-from typing import Dict, Optional, Union
+from dataclasses import dataclass
+from typing import Optional
 
 import numpy as np
 from scipy import ndimage
 
-from ..errors import RoofReconError
 from ..point_cloud import CLASS_BUILDING, CLASS_VEGETATION, PointCloud
 from ..raster import Raster, grid_for_bounds
 

@@ -147,10 +147,12 @@ def synthetic_cell(kind: str, noise: str, size_m: float, seed: int, n_buildings:
     scene = generate_scene(seed=seed, size_m=size_m, noise_model=noise, kind=kind, n_buildings=n_buildings)
     cloud = scene.cloud
     t0 = time.perf_counter()
-    result = run_pipeline(cloud, scene.building_mask, seed)
     row = {"scene": f"{kind}, {noise}", "kind": kind, "noise_model": noise,
-           "held_out": noise in HELD_OUT_PRESETS, "points": len(cloud), "buildings": len(scene.buildings),
-           "seconds": time.perf_counter() - t0}
+           "held_out": noise in HELD_OUT_PRESETS, "points": len(cloud), "buildings": len(scene.buildings)}
+    result = _pipeline_or_failure(row, cloud, scene.building_mask, seed)
+    row["seconds"] = time.perf_counter() - t0
+    if result is None:
+        return row
     row.update(shape_scores(result))
     bid = cloud.extra[TRUTH_BUILDING_ID]
     true_plane = np.where(bid == scene.mask_errors.get("missed_building_id", -2), -1, cloud.extra[TRUTH_PLANE_ID])
@@ -178,15 +180,29 @@ def lidar_cells(noise_models, seed: int) -> List[dict]:
     for noise in noise_models if folder else ():
         for scene in lidar_scenes(folder, seed, noise_model=noise):
             t0 = time.perf_counter()
-            result = run_pipeline(scene.cloud, scene.input_mask, seed)
             row = {"scene": f"{scene.name}, {noise}", "kind": "lidar: " + scene.name, "noise_model": noise,
                    "held_out": noise in HELD_OUT_PRESETS, "points": len(scene.cloud),
-                   "seconds": time.perf_counter() - t0, "planes_completeness": None, "planes_correctness": None}
+                   "planes_completeness": None, "planes_correctness": None}
+            result = _pipeline_or_failure(row, scene.cloud, scene.input_mask, seed)
+            row["seconds"] = time.perf_counter() - t0
+            rows.append(row)
+            if result is None:
+                continue
             row.update(shape_scores(result))
             row.update(reconstruction_scores(result, scene.truth_dsm, scene.truth_dtm, scene.truth_mask,
                                              scene.cloud.xyz, scene.input_mask))
-            rows.append(row)
     return rows
+
+
+def _pipeline_or_failure(row: dict, cloud, mask, seed: int):
+    """run_pipeline's result, or None with the error in row["failed"]: a cell where the pipeline
+    fails is a finding of the benchmark, not the end of it."""
+    try:
+        return run_pipeline(cloud, mask, seed)
+    except Exception as exc:  # any stage's error: reported per cell
+        row["failed"] = f"{type(exc).__name__}: {exc}"[:300]
+        print(f"{row['scene']}: pipeline failed: {row['failed']}", flush=True)
+        return None
 
 
 def _finite(v) -> bool:
@@ -217,6 +233,8 @@ def summary(rows: List[dict]) -> dict:
             short.append("iou_3d")
         if _finite(r.get("z68_m")) and r["z68_m"] > TARGET_Z68_M:
             short.append("z68_m")
+        if "failed" in r:
+            short.append("pipeline failed")
         if short:
             missed.append({"cell": r["scene"], "below_target": short})
     return {"worst": worst, "mean": mean, "mean_held_out": held, "cells_below_target": missed}
@@ -234,6 +252,9 @@ def table_row(r: dict) -> list:
     recall = "/".join(_f(r.get(f"recall_{s}")) for s in ROOF_SHAPES)
     pitched = f"{r['pitched_as_curved']}/{r['pitched']}" if "pitched" in r else "-"
     curved = f"{r['curved_as_planar']}/{r['curved']}" if "curved" in r else "-"
+    if "failed" in r:
+        return [r["scene"], "HELD OUT" if r["held_out"] else "", "pipeline failed: " + r["failed"][:80]] + \
+            [""] * (len(COLUMNS) - 4) + [_f(r.get("seconds"), 0)]
     return [r["scene"], "HELD OUT" if r["held_out"] else "", _f(r.get("shape_accuracy")), recall,
             f"{_f(r.get('planes_completeness'))}/{_f(r.get('planes_correctness'))}",
             f"{_f(r.get('iou_2d'))} ({_f(r.get('iou_2d_lod1_floor'))})",
@@ -248,7 +269,9 @@ def markdown(rows: List[dict], summ: dict, command: str) -> str:
     for k, w in summ["worst"].items():
         lines.append(f"| {k} | {_f(w['value'])} | {w['cell']} | {_f(summ['mean'].get(k))} | "
                      f"{_f(summ['mean_held_out'].get(k))} |")
+    failed = [r["scene"] for r in rows if "failed" in r]
     lines += ["", f"Held-out noise models (never used to train or tune): {', '.join(HELD_OUT_PRESETS)}.",
+              f"Cells where the pipeline failed: {', '.join(failed) if failed else 'none'}.",
               f"Cells below a target of issue 20: {len(summ['cells_below_target'])} of {len(rows)}."]
     return "\n".join(lines) + "\n"
 

@@ -63,3 +63,14 @@ def test_lod1_floor_is_a_flat_block_at_the_median_height_of_each_mask_component(
     dsm, floor = bench.lod1_floor(xyz, m, np.zeros(shape))
     np.testing.assert_array_equal(floor, mask > 0)
     assert np.all(dsm[2:6, 2:6] == 12.0) and np.all(dsm[12:18, 10:18] == 4.0) and dsm[0, 0] == 0.0
+
+
+def test_a_cell_whose_pipeline_fails_is_reported_not_fatal(tmp_path):
+    """Facades seen (oblique_walls) on this downtown scene broke a stage (the median filter gave
+    facade points NaN heights) and, with it, the whole benchmark run: the cell says so, the run goes on."""
+    bench = _load("bench_robustness")
+    report = bench.run(["downtown"], ["oblique_walls", "sharp"], 60.0, 20, out_dir=str(tmp_path), n_buildings=3)
+    walls, sharp = report["cells"]
+    assert walls["held_out"] and ("failed" in walls or walls["shape_accuracy"] is not None)
+    assert "failed" not in sharp and sharp["shape_accuracy"] is not None
+    assert "Cells where the pipeline failed" in (tmp_path / "bench_robustness.md").read_text()

@@ -21,6 +21,7 @@ test: setup
 
 bench: setup
 	$(PY) benchmarks/run_benchmarks.py
+	$(PY) benchmarks/bench_robustness.py
 
 # Not pylupdate5 -noobsolete: it cannot see DISPLAY_NAME/GROUP/HELP or labels that reach tr() through
 # a helper or a table, and deleted them from the .ts. I18N_DIR=... writes elsewhere (the tests do).

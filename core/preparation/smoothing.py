@@ -6,6 +6,7 @@ around the point, so a lower roof, a wall or the ground next to a roof is never 
 """
 from __future__ import annotations
 
+import warnings
 from typing import Optional, Tuple, Union
 
 import numpy as np
@@ -147,7 +148,12 @@ def median_filter_heights(xyz: np.ndarray, radius_m: float = 1.0, cluster_id: Op
     for start, stop, idx, _, valid, local in _chunked_neighbours(xyz, radius_m, max_neighbours, cluster_id,
                                                                 height_band_m, origin):
         z = np.where(valid, local[idx, 2], np.nan)
-        med = np.nanmedian(z, axis=1)  # the point itself is always a valid neighbour
+        with warnings.catch_warnings():   # a point of a facade may see none of its band among its plan neighbours
+            warnings.simplefilter("ignore", RuntimeWarning)
+            med = np.nanmedian(z, axis=1)
+        # more than max_neighbours points stacked in plan (walls seen by the cameras) can crowd a point's
+        # own band out of its neighbours: it keeps its height
+        med = np.where(np.isfinite(med), med, local[start:stop, 2])
         out[start:stop, 2] = med + (xyz[start:stop, 2] - local[start:stop, 2])
         progress.update(stop / n)
     return out

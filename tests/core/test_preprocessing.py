@@ -96,3 +96,19 @@ def test_fill_holes_never_bridges_two_buildings():
     assert fill_holes(np.zeros((0, 3))).shape == (0, 3)
     line = np.c_[np.arange(10.0), np.zeros(10), np.zeros(10)]
     assert fill_holes(line).shape == (0, 3)                       # collinear: nothing to fill
+
+
+def test_a_wall_of_stacked_points_keeps_finite_heights_in_the_median_filter():
+    # Facades seen by the cameras put more than max_neighbours points on one spot in plan: their own
+    # height band fell out of the nearest neighbours and the median was NaN, which stopped the pipeline.
+    from roofrecon.core.preparation.smoothing import median_filter_heights
+
+    rng = np.random.default_rng(0)
+    wall = np.column_stack([np.full(200, 5.0) + rng.normal(0, 1e-3, 200), np.full(200, 5.0),
+                            np.linspace(0.0, 20.0, 200)])
+    roof = np.column_stack([rng.uniform(0, 10, (300, 2)), np.full(300, 20.0)])
+    xyz = np.concatenate([wall, roof])
+    out = median_filter_heights(xyz, 1.0, cluster_id=np.zeros(len(xyz), int), max_neighbours=32)
+    assert np.isfinite(out).all()
+    away = np.hypot(*(roof[:, :2] - 5.0).T) > 1.5          # roof points out of the wall's reach
+    assert np.allclose(out[200:][away, 2], 20.0)

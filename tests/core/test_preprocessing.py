@@ -104,8 +104,7 @@ def test_a_wall_of_stacked_points_keeps_finite_heights_in_the_median_filter():
     from roofrecon.core.preparation.smoothing import median_filter_heights
 
     rng = np.random.default_rng(0)
-    wall = np.column_stack([np.full(200, 5.0) + rng.normal(0, 1e-3, 200), np.full(200, 5.0),
-                            np.linspace(0.0, 20.0, 200)])
+    wall = np.column_stack([np.full(200, 5.0), np.full(200, 5.0), np.linspace(0.0, 20.0, 200)])  # one spot in plan
     roof = np.column_stack([rng.uniform(0, 10, (300, 2)), np.full(300, 20.0)])
     xyz = np.concatenate([wall, roof])
     out = median_filter_heights(xyz, 1.0, cluster_id=np.zeros(len(xyz), int), max_neighbours=32)

@@ -11,20 +11,23 @@ from roofrecon.core.models.building_solid import solid_problems
 from roofrecon.core.models.shell_check import shell_check
 from roofrecon.core.pipeline import PipelineConfig, reconstruct_buildings
 from roofrecon.core.point_cloud import CLUSTER_ID
+from roofrecon.core.synthetic.layout import SCENE_KINDS
+from roofrecon.core.synthetic.noise_models import HELD_OUT_PRESETS, PRESETS
 from roofrecon.core.synthetic.scene import generate_scene
 
-SEEDS = tuple(range(10)) + (25, 29)   # 25 and 29 have buildings too flat-noisy for RANSAC: fallbacks
+SEEDS = tuple(range(12))           # 4: two fallbacks (no roof primitives); 10: no building found
 SCENE_SIZE_M = (40.0, 60.0)       # tiny: a few seconds a run
-NOISE_RMS_M = (0.2, 1.0)
 DENSITY_PER_M2 = (2.0, 8.0)
+NOISE_PRESETS = sorted(set(PRESETS) - set(HELD_OUT_PRESETS))   # (the held-out ones judge the benchmarks alone)
 
 
 def _random_run(seed: int):
-    """A scene drawn from the seed (size, noise, density, buildings, with or without a mask) and the
-    pipeline's run on it with that seed."""
+    """A scene drawn from the seed (size, kind, noise model, density, buildings, with or without a
+    mask) and the pipeline's run on it with that seed."""
     rng = np.random.default_rng(1000 + seed)
-    scene = generate_scene(seed=seed, size_m=rng.uniform(*SCENE_SIZE_M), noise_rms_m=rng.uniform(*NOISE_RMS_M),
-                           density_per_m2=rng.uniform(*DENSITY_PER_M2), n_buildings=int(rng.integers(1, 4)))
+    scene = generate_scene(seed=seed, size_m=rng.uniform(*SCENE_SIZE_M), kind=str(rng.choice(sorted(SCENE_KINDS))),
+                           noise_model=str(rng.choice(NOISE_PRESETS)), density_per_m2=rng.uniform(*DENSITY_PER_M2),
+                           n_buildings=int(rng.integers(1, 4)))
     mask = scene.building_mask if rng.random() < 0.75 else None
     return reconstruct_buildings(scene.cloud, mask, PipelineConfig(seed=seed))
 

@@ -26,7 +26,7 @@ from collections import Counter
 import numpy as np
 
 import bench_models
-from bench_models import REPO, LIDAR, RansacParameters, build_building_models, parameters_for_cloud
+from bench_models import REPO, LIDAR
 
 
 def _ranges(text: str, cast=int) -> list:
@@ -49,7 +49,6 @@ def tally(models) -> Counter:
 
 def lidar_runs(seeds, jitters) -> dict:
     from roofrecon.core.io.point_cloud_io import read_point_cloud
-    from roofrecon.core.primitives.fitting import fit_roof_primitives
 
     data = os.path.join(os.path.dirname(REPO), "shared", "data")
     out = {}
@@ -63,9 +62,7 @@ def lidar_runs(seeds, jitters) -> dict:
         for jitter in jitters:
             for seed in seeds:
                 xyz = cloud.xyz + np.random.default_rng(seed).normal(0.0, jitter, cloud.xyz.shape) if jitter else cloud.xyz
-                params, _ = parameters_for_cloud(RansacParameters(), xyz, cid, shape, seed)
-                pid, prims = fit_roof_primitives(xyz, cid, shape, cloud.rgb, params=params, seed=seed)
-                counts += tally(build_building_models(xyz, cid, pid, prims, dtm)[1])
+                counts += tally(bench_models.primitives_and_models(xyz, cloud.rgb, cid, shape, dtm, seed)[0].models)
                 counts["runs"] += 1
         counts["seconds"] = round(time.perf_counter() - t)
         out[name] = counts
@@ -73,7 +70,6 @@ def lidar_runs(seeds, jitters) -> dict:
 
 
 def synthetic_runs(scenes, size_m, seed) -> dict:
-    from roofrecon.core.primitives.fitting import fit_roof_primitives
     from roofrecon.core.synthetic.scene import TRUTH_BUILDING_ID, TRUTH_ROOF_SHAPE, generate_scene
 
     out = {"synthetic, raw points": Counter(), "synthetic, smoothed points (as the pipeline)": Counter()}
@@ -83,9 +79,8 @@ def synthetic_runs(scenes, size_m, seed) -> dict:
         cid = cloud.extra[TRUTH_BUILDING_ID].astype(np.int32)
         shape = cloud.extra[TRUTH_ROOF_SHAPE].astype(np.uint8)
         for name, xyz in zip(out, (cloud.xyz, bench_models.smoothed_as_the_pipeline(cloud.xyz, cid))):
-            params, _ = parameters_for_cloud(RansacParameters(), xyz, cid, shape, seed)
-            pid, prims = fit_roof_primitives(xyz, cid, shape, cloud.rgb, params=params, seed=seed)
-            out[name] += tally(build_building_models(xyz, cid, pid, prims, scene.truth_dtm)[1])
+            out[name] += tally(bench_models.primitives_and_models(xyz, cloud.rgb, cid, shape, scene.truth_dtm,
+                                                                  seed)[0].models)
             out[name]["runs"] += 1
     return out
 

@@ -38,13 +38,12 @@ if not os.path.exists(os.path.join(REPO, ".build", "plugins", "roofrecon")):
     os.makedirs(os.path.join(REPO, ".build", "plugins"), exist_ok=True)
     os.symlink(REPO, os.path.join(REPO, ".build", "plugins", "roofrecon"))
 
-from roofrecon.core.models.building_model import build_building_models, solid_is_closed  # noqa: E402
+from roofrecon.core.models.building_model import solid_is_closed  # noqa: E402
+from roofrecon.core.point_cloud import CLUSTER_ID, PRIMITIVE_ID, ROOF_SHAPE, PointCloud  # noqa: E402
 from roofrecon.core.models.building_solid import solid_problems  # noqa: E402
 from roofrecon.core.models.shell_check import shell_check  # noqa: E402
 from roofrecon.core.preparation.smoothing import median_filter_heights, moving_least_squares  # noqa: E402
 from roofrecon.core.primitives.types import RoofPrimitive, plane_slope_azimuth  # noqa: E402
-from roofrecon.core.primitives.parameters import RansacParameters  # noqa: E402
-from roofrecon.core.primitives.noise_level import parameters_for_cloud  # noqa: E402
 
 
 def _iou(a, b) -> float:
@@ -181,8 +180,31 @@ def smoothed_as_the_pipeline(xyz: np.ndarray, cid: np.ndarray, roof: Optional[np
     return smoothed
 
 
+def primitives_and_models(xyz, rgb, cid, shape, dtm, seed: int, primitives=None, primitive_id=None):
+    """core/pipeline.py from 'Fit roof primitives' on (or from 'Build 3D models', given primitives) on known
+    clusters and roof shapes: (state, {stage key: (wall s, CPU s)})."""
+    from contextlib import contextmanager
+
+    from roofrecon.core.pipeline import PipelineConfig, PipelineState, run_stages, stages_from
+
+    cloud = PointCloud(xyz, rgb).with_dimension(CLUSTER_ID, cid).with_dimension(ROOF_SHAPE, shape)
+    state = PipelineState(cloud, dtm=dtm, n_input=len(cloud))
+    if primitives is not None:
+        state.cloud, state.primitives = cloud.with_dimension(PRIMITIVE_ID, primitive_id), list(primitives)
+    times = {}
+
+    @contextmanager
+    def timed(stage):
+        t, cpu = time.perf_counter(), time.process_time()
+        yield
+        times[stage.key] = (time.perf_counter() - t, time.process_time() - cpu)
+
+    run_stages(state, PipelineConfig(seed=seed), stages_from("models" if primitives is not None else "primitives"),
+               stage_context=timed)
+    return state, times
+
+
 def synthetic(args) -> list:
-    from roofrecon.core.primitives.fitting import fit_roof_primitives
     from roofrecon.core.synthetic.scene import TRUTH_BUILDING_ID, TRUTH_PLANE_ID, TRUTH_ROOF_SHAPE, generate_scene
 
     rows = []
@@ -197,9 +219,10 @@ def synthetic(args) -> list:
         sel = pid == p.primitive_id
         p.n_inliers = int(sel.sum())
         p.rmse_m = float(np.sqrt(np.mean(p.distance(cloud.xyz[sel]) ** 2))) if sel.any() else 0.0
-    t, cpu = time.perf_counter(), time.process_time()
-    faces, models = build_building_models(cloud.xyz, cid, pid, prims, scene.truth_dtm)
-    seconds, cpu = time.perf_counter() - t, time.process_time() - cpu
+    state, times = primitives_and_models(cloud.xyz, cloud.rgb, cid, cloud.extra[TRUTH_ROOF_SHAPE].astype(np.uint8),
+                                         scene.truth_dtm, args.seed, prims, pid)
+    faces, models = state.faces, state.models
+    seconds, cpu = times["models"]
     row = score(faces, models, prims, truth_fp, seconds, (cloud.xyz, cid, pid))
     row["cpu_seconds"] = cpu
     row.update(dsm_error(models, scene.truth_dsm, scene.truth_mask))
@@ -208,17 +231,14 @@ def synthetic(args) -> list:
     smoothed = smoothed_as_the_pipeline(cloud.xyz, cid)
     for name, xyz in (("synthetic, RANSAC primitives (raw points)", cloud.xyz),
                       ("synthetic, RANSAC primitives (smoothed points, as the pipeline)", smoothed)):
-        t = time.perf_counter()
-        params, noise = parameters_for_cloud(RansacParameters(), xyz, cid, shape, args.seed)
-        pid, prims = fit_roof_primitives(xyz, cid, shape, cloud.rgb, params=params, seed=args.seed)
-        t_fit = time.perf_counter() - t
-        t, cpu = time.perf_counter(), time.process_time()
-        faces, models = build_building_models(xyz, cid, pid, prims, scene.truth_dtm)
-        seconds, cpu = time.perf_counter() - t, time.process_time() - cpu
+        state, times = primitives_and_models(xyz, cloud.rgb, cid, shape, scene.truth_dtm, args.seed)
+        faces, models, prims = state.faces, state.models, state.primitives
+        pid = state.cloud.extra[PRIMITIVE_ID]
+        seconds, cpu = times["models"]
         row = score(faces, models, prims, truth_fp, seconds, (xyz, cid, pid))
         row["cpu_seconds"] = cpu
-        row["ransac_seconds"] = t_fit
-        row["roof_noise_m"], row["inlier_threshold_m"] = noise, params.distance_threshold_m
+        row["ransac_seconds"] = times["primitives"][0]
+        row["roof_noise_m"], row["inlier_threshold_m"] = state.roof_noise_m, state.ransac_parameters.distance_threshold_m
         row.update(dsm_error(models, scene.truth_dsm, scene.truth_mask))
         rows.append((name, row))
     return rows
@@ -295,7 +315,6 @@ def lidar(args) -> list:
 
     from lidar_reference import reference_outlines
     from roofrecon.core.io.point_cloud_io import read_point_cloud
-    from roofrecon.core.primitives.fitting import fit_roof_primitives
 
     data = os.path.join(os.path.dirname(REPO), "shared", "data")
     rows = []
@@ -304,14 +323,11 @@ def lidar(args) -> list:
             continue
         cloud = read_point_cloud(os.path.join(data, laz), require_crs=False)
         dtm, cid = _lidar_inputs(cloud)
-        t = time.perf_counter()
-        shape = np.ones(len(cloud), np.uint8)
-        params, noise = parameters_for_cloud(RansacParameters(), cloud.xyz, cid, shape, args.seed)
-        pid, prims = fit_roof_primitives(cloud.xyz, cid, shape, cloud.rgb, params=params, seed=args.seed)
-        t_fit = time.perf_counter() - t
-        t, cpu = time.perf_counter(), time.process_time()
-        faces, models = build_building_models(cloud.xyz, cid, pid, prims, dtm)
-        seconds, cpu = time.perf_counter() - t, time.process_time() - cpu
+        state, times = primitives_and_models(cloud.xyz, cloud.rgb, cid, np.ones(len(cloud), np.uint8), dtm, args.seed)
+        faces, models, prims = state.faces, state.models, state.primitives
+        pid = state.cloud.extra[PRIMITIVE_ID]
+        (seconds, cpu), t_fit = times["models"], times["primitives"][0]
+        noise, params = state.roof_noise_m, state.ransac_parameters
         extent = box(cloud.xyz[:, 0].min(), cloud.xyz[:, 1].min(), cloud.xyz[:, 0].max(), cloud.xyz[:, 1].max())
         truth = [t.intersection(extent) for t in reference_outlines(os.path.join(data, ref) if ref else None)
                  if t.intersects(extent)]

@@ -42,15 +42,13 @@ def test_points_under_a_higher_roof_of_their_building_are_told_apart(bench_model
 def test_st_barth_lidar_faces_fit_the_roof_seen_from_above(bench_models, shared_data):
     # hip roofs whose ridge lines end in steps at their feet, and roofs stepping into each other
     from roofrecon.core.io.point_cloud_io import read_point_cloud
-    from roofrecon.core.primitives.fitting import fit_roof_primitives
+    from roofrecon.core.point_cloud import PRIMITIVE_ID
 
     laz = bench_models.LIDAR[1][1]
     cloud = read_point_cloud(str(shared_data / laz), require_crs=False)
     dtm, cid = bench_models._lidar_inputs(cloud)
-    shape = np.ones(len(cloud), np.uint8)
-    params, _ = bench_models.parameters_for_cloud(bench_models.RansacParameters(), cloud.xyz, cid, shape, 101)
-    pid, prims = fit_roof_primitives(cloud.xyz, cid, shape, cloud.rgb, params=params, seed=101)
-    faces, models = bench_models.build_building_models(cloud.xyz, cid, pid, prims, dtm)
+    state, _ = bench_models.primitives_and_models(cloud.xyz, cloud.rgb, cid, np.ones(len(cloud), np.uint8), dtm, 101)
+    faces, models, prims, pid = state.faces, state.models, state.primitives, state.cloud.extra[PRIMITIVE_ID]
     assert all(m.status == "ok" for m in models)
     assert min(f.polygon.area for f in faces) >= 1.0             # no sliver split off by a repair
     fit = bench_models.top_surface_fit(faces, prims, cloud.xyz, cid, pid)

@@ -21,6 +21,7 @@ test: setup
 
 bench: setup
 	$(PY) benchmarks/run_benchmarks.py
+	$(PY) benchmarks/bench_pipeline.py
 
 translations:
 	pylupdate5 -noobsolete $$(git ls-files '*.py' | grep -v '^tests/') -ts i18n/roofrecon_fr.ts

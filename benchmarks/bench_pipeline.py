@@ -231,7 +231,7 @@ def stage_table(run: dict, n_points: int) -> dict:
     gap between them (wall minus the stages) as a share of the wall."""
     rows = []
     for name, t0, t1 in stage_intervals(run["lines"], run["wall_s"]):
-        inside = [b for t, b in run["samples"] if t0 <= t <= t1]
+        inside = [b for t, b in run["samples"] if t0 <= t < t1]
         nearest = min(run["samples"], key=lambda s: abs(s[0] - t0), default=(0.0, 0))[1]
         seconds = t1 - t0
         rows.append(dict(stage=name, seconds=seconds, points_per_s=n_points / seconds if seconds > 0 else None,
@@ -286,13 +286,17 @@ def _version(text: str) -> str:
 
 
 def default_baseline(repo: Path) -> tuple:
-    """(commit, why): the newest commit whose metadata.txt version differs from the checkout's, else
-    the commit main (or HEAD) was at before today 00:00."""
+    """(commit, why): the newest commit whose metadata.txt version differs from the checkout's (the
+    parent of the commit that set the current version), else the commit main (or HEAD) was at before
+    today 00:00."""
     current = _version((repo / "metadata.txt").read_text())
     for sha in _git(repo, "log", "--format=%H", "--", "metadata.txt").split():
-        if _version(_git(repo, "show", f"{sha}:metadata.txt")) != current:
-            return sha, f"the newest commit whose metadata.txt {_version(_git(repo, 'show', f'{sha}:metadata.txt'))} " \
-                        f"differs from {current}"
+        parent = subprocess.run(["git", "-C", str(repo), "rev-parse", "-q", "--verify", f"{sha}^"],
+                                capture_output=True, text=True).stdout.strip()
+        shown = subprocess.run(["git", "-C", str(repo), "show", f"{parent}:metadata.txt"], capture_output=True,
+                               text=True) if parent else None
+        if shown is not None and shown.returncode == 0 and _version(shown.stdout) != current:
+            return parent, f"the newest commit with metadata.txt's {_version(shown.stdout)}, not {current}"
     branch = "main" if subprocess.run(["git", "-C", str(repo), "rev-parse", "--verify", "-q", "main"],
                                       capture_output=True).returncode == 0 else "HEAD"
     midnight = datetime.datetime.combine(datetime.date.today(), datetime.time()).strftime("%Y-%m-%d %H:%M")

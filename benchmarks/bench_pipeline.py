@@ -25,6 +25,7 @@ import argparse
 import datetime
 import hashlib
 import json
+import multiprocessing
 import os
 import pty
 import re
@@ -75,21 +76,29 @@ def scene_files(size_m: float, seed: int, cache: Path) -> dict:
     folder = cache / "scenes" / f"scene_{size_m:g}m_seed{seed}_{digest}"
     info = folder / "scene.json"
     if not info.is_file():
-        _roofrecon()
-        from roofrecon.core.synthetic.scene import generate_scene, write_scene
-
-        print(f"making a {size_m:g} m synthetic tile (seed {seed}) in {folder}", flush=True)
-        scene = generate_scene(seed=seed, size_m=size_m)
-        tmp = Path(tempfile.mkdtemp(prefix=folder.name + ".", dir=_mkdir(folder.parent)))
-        paths = write_scene(scene, str(tmp))
-        meta = dict(size_m=size_m, seed=seed, n_points=len(scene.cloud), n_buildings=len(scene.buildings),
-                    points=Path(paths["points"]).name, mask=Path(paths["building_mask"]).name)
-        (tmp / "scene.json").write_text(json.dumps(meta))
-        del scene
-        shutil.rmtree(folder, ignore_errors=True)
-        tmp.rename(folder)          # whole or absent: an interrupted run leaves no half tile in the cache
+        # in a forked child: the generator's gigabytes go back to the system before qgis_process starts
+        child = multiprocessing.get_context("fork").Process(target=_make_scene, args=(size_m, seed, folder))
+        child.start()
+        child.join()
+        if child.exitcode != 0 or not info.is_file():
+            raise SystemExit(f"could not make the {size_m:g} m tile (exit code {child.exitcode})")
     meta = json.loads(info.read_text())
     return dict(meta, points=str(folder / meta["points"]), mask=str(folder / meta["mask"]))
+
+
+def _make_scene(size_m: float, seed: int, folder: Path) -> None:
+    _roofrecon()
+    from roofrecon.core.synthetic.scene import generate_scene, write_scene
+
+    print(f"making a {size_m:g} m synthetic tile (seed {seed}) in {folder}", flush=True)
+    scene = generate_scene(seed=seed, size_m=size_m)
+    tmp = Path(tempfile.mkdtemp(prefix=folder.name + ".", dir=_mkdir(folder.parent)))
+    paths = write_scene(scene, str(tmp))
+    meta = dict(size_m=size_m, seed=seed, n_points=len(scene.cloud), n_buildings=len(scene.buildings),
+                points=Path(paths["points"]).name, mask=Path(paths["building_mask"]).name)
+    (tmp / "scene.json").write_text(json.dumps(meta))
+    shutil.rmtree(folder, ignore_errors=True)
+    tmp.rename(folder)          # whole or absent: an interrupted run leaves no half tile in the cache
 
 
 def _mkdir(path: Path) -> Path:

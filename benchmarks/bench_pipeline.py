@@ -50,6 +50,7 @@ STEP_LINE = re.compile(r"Step (\d+)/(\d+): (.+)$")
 # the models stage's summary: the last stage's end (the older Reconstruct logs it after writing its layers)
 LAST_STAGE_END = re.compile(r"\d+ buildings: \d+ LoD2\.2")
 RESULTS_HEADER = re.compile(r"^Results$")
+INPUTS_HEADER = re.compile(r"^Inputs$")     # qgis_process has started QGIS and the plugin, and runs the algorithm
 READ_INPUT, WRITE_OUTPUTS = "read input", "write outputs"
 MB = 1024.0 * 1024.0
 
@@ -248,8 +249,9 @@ def stage_table(run: dict, n_points: int) -> dict:
     stages = rows[1:-1]
     stage_sum = sum(r["seconds"] for r in stages)
     wall = run["wall_s"]
-    return dict(rows=rows, stage_names=[r["stage"] for r in stages], wall_s=wall, stages_s=stage_sum,
-                gap_s=wall - stage_sum, gap_share=(wall - stage_sum) / wall,
+    started = next((t for t, text in run["lines"] if INPUTS_HEADER.search(text)), None)
+    return dict(rows=rows, qgis_start_s=started, stage_names=[r["stage"] for r in stages], wall_s=wall,
+                stages_s=stage_sum, gap_s=wall - stage_sum, gap_share=(wall - stage_sum) / wall,
                 peak_mb=max((b for _, b in run["samples"]), default=0) / MB)
 
 
@@ -370,7 +372,10 @@ def comparison_markdown(current: dict, baseline: dict = None, note: str = "") ->
     if baseline:
         cells += [f"{_fmt(baseline['gap_s'])} ({100 * baseline['gap_share']:.1f} %)", "", "", ""]
     lines.append("| " + " | ".join(cells) + " |")
-    lines += ["", f"Current: {current['commit'][:12]} ({current['checkout']}); load {_load(current)}."]
+    lines += ["", "Read input runs from the process start to Step 1: "
+              + ", ".join(f"{t['label']} {_fmt(t.get('qgis_start_s'))} s of it start QGIS and the plugin"
+                          for t in (current, baseline) if t and t.get("qgis_start_s") is not None) + ".",
+              f"Current: {current['commit'][:12]} ({current['checkout']}); load {_load(current)}."]
     if baseline:
         lines.append(f"Baseline: {baseline['commit'][:12]}, {note}; {baseline['models']}; load {_load(baseline)}. "
                      f"Its stages write and read a temporary LAZ each and its last stage writes the layers.")

@@ -51,7 +51,7 @@ def test_table_peaks_gap_and_the_baseline_beside_it():
     assert by_stage["Fit roof primitives"]["points_per_s"] == pytest.approx(1000 / 1.5)
     assert table["stages_s"] == pytest.approx(6.0) and table["gap_share"] == pytest.approx(0.4)
     assert table["qgis_start_s"] == 1.0
-    table.update(size_m=70.0, n_points=1000, models="3 buildings", commit="0" * 40, checkout="here",
+    table.update(label="current", size_m=70.0, n_points=1000, models="3 buildings", commit="0" * 40, checkout="here",
                  load_before=(1.0, 1.0, 1.0), load_after=(1.0, 1.0, 1.0))
     slower = dict(table, wall_s=20.0, stages_s=12.0,
                   rows=[dict(r, seconds=2 * r["seconds"], points_per_s=r["points_per_s"] / 2) for r in table["rows"]])

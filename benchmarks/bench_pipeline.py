@@ -49,6 +49,7 @@ ALGORITHM = "roofrecon:reconstruct"
 STEP_LINE = re.compile(r"Step (\d+)/(\d+): (.+)$")
 # the models stage's summary: the last stage's end (the older Reconstruct logs it after writing its layers)
 LAST_STAGE_END = re.compile(r"\d+ buildings: \d+ LoD2\.2")
+MODELS_SUMMARY = re.compile(r"\d+ buildings: [^;]*")    # without the progress dots before it
 RESULTS_HEADER = re.compile(r"^Results$")
 INPUTS_HEADER = re.compile(r"^Inputs$")     # qgis_process has started QGIS and the plugin, and runs the algorithm
 READ_INPUT, WRITE_OUTPUTS = "read input", "write outputs"
@@ -139,7 +140,7 @@ def qgis_env(checkout: Path, home: Path) -> dict:
 def enable_plugin(exe: str, env: dict) -> None:
     result = subprocess.run([exe, "plugins", "enable", "roofrecon"], env=env, capture_output=True, text=True,
                             timeout=300)
-    if result.returncode != 0 and "already enabled" not in result.stdout:
+    if result.returncode != 0 and "already enabled" not in result.stdout + result.stderr:
         raise SystemExit(f"qgis_process could not enable the plugin:\n{result.stdout}{result.stderr}")
 
 
@@ -255,7 +256,7 @@ def stage_table(run: dict, n_points: int) -> dict:
                 peak_mb=max((b for _, b in run["samples"]), default=0) / MB)
 
 
-def run_pipeline(exe: str, checkout: Path, scene: dict, work: Path, label: str) -> dict:
+def run_pipeline(exe: str, checkout: Path, scene: dict, work: Path, label: str, extra: tuple = ()) -> dict:
     """One `qgis_process run roofrecon:reconstruct` of the tile with the plugin of `checkout`: its table."""
     home = _mkdir(work / f"qgis-home-{label}")
     env = qgis_env(checkout, home)
@@ -266,7 +267,7 @@ def run_pipeline(exe: str, checkout: Path, scene: dict, work: Path, label: str) 
     command = [exe, "run", ALGORITHM, "--", f"POINTS={scene['points']}", f"MASK={scene['mask']}",
                f"OUTPUT_DTM={out / 'dtm.tif'}", f"OUTPUT_POINTS={out / 'points.laz'}",
                f"ROOFS={out / 'roofs.gpkg'}", f"BUILDINGS={out / 'buildings.gpkg'}",
-               f"FOOTPRINTS={out / 'footprints.gpkg'}", f"CITYJSON={out / 'buildings.city.json'}"]
+               f"FOOTPRINTS={out / 'footprints.gpkg'}", f"CITYJSON={out / 'buildings.city.json'}", *extra]
     load_before = os.getloadavg()
     print(f"[{label}] {' '.join(command[:3])} ... ({scene['n_points']:,} points, "
           f"load {load_before[0]:.2f})", flush=True)
@@ -277,9 +278,9 @@ def run_pipeline(exe: str, checkout: Path, scene: dict, work: Path, label: str) 
         tail = "\n".join(text for _, text in run["lines"][-15:])
         raise RuntimeError(f"{label}: qgis_process exited with {run['returncode']}:\n{tail}\n{run['stderr'][-2000:]}")
     table = stage_table(run, scene["n_points"])
-    summary = next((text for _, text in reversed(run["lines"]) if LAST_STAGE_END.search(text)), "")
+    summary = next((found.group(0) for found in (MODELS_SUMMARY.search(text) for _, text in run["lines"]) if found), "")
     table.update(label=label, checkout=str(checkout), commit=_git(checkout, "rev-parse", "HEAD"),
-                 n_points=scene["n_points"], size_m=scene["size_m"], models=summary.split(";")[0].strip(". "),
+                 n_points=scene["n_points"], size_m=scene["size_m"], models=summary,
                  load_before=load_before, load_after=load_after, returncode=run["returncode"])
     print(f"[{label}] wall {table['wall_s']:.1f} s, peak {table['peak_mb']:.0f} MB, load "
           f"{load_after[0]:.2f} after", flush=True)
@@ -420,15 +421,19 @@ def main(argv=None) -> int:
     parser.add_argument("--out", default=str(REPO / "bench_output"))
     parser.add_argument("--cache", default=str(REPO / ".cache" / "bench_pipeline"))
     parser.add_argument("--qgis-process", default=None, help="the qgis_process executable")
+    parser.add_argument("--workers", type=int, default=None,
+                        help="WORKERS of the current run (default: the algorithm's, one per core)")
     args = parser.parse_args(argv)
     out, cache = _mkdir(Path(args.out)), _mkdir(Path(args.cache))
     exe = args.qgis_process or find_qgis_process()
+    extra = () if args.workers is None else (f"WORKERS={args.workers}",)
     stamp = datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
 
     if args.scaling:
         runs = []
         for size in args.scaling_sizes:
-            runs.append(run_pipeline(exe, REPO, scene_files(size, args.seed, cache), cache, f"current-{size:g}m"))
+            runs.append(run_pipeline(exe, REPO, scene_files(size, args.seed, cache), cache, f"current-{size:g}m",
+                                     extra))
             fit = scaling_exponents(runs)
             text = f"# Pipeline scaling through qgis_process ({stamp})\n\n" + scaling_markdown(runs, fit)
             (out / "pipeline_scaling.md").write_text(text)     # after each tile: a stopped run keeps its rows
@@ -438,7 +443,7 @@ def main(argv=None) -> int:
 
     size = args.size if args.size is not None else QUICK_SIZE_M if args.quick else DEFAULT_SIZE_M
     scene = scene_files(size, args.seed, cache)
-    current = run_pipeline(exe, REPO, scene, cache, "current")
+    current = run_pipeline(exe, REPO, scene, cache, "current", extra)
     baseline, note = None, ""
     if not args.no_baseline:
         sha, note = (_git(REPO, "rev-parse", args.baseline), f"--baseline {args.baseline}") if args.baseline \

@@ -2,7 +2,7 @@
 
     .venv/bin/python benchmarks/bench_pipeline.py [--size 1000 | --quick] [--seed 0]
         [--baseline REF | --no-baseline] [--scaling [--scaling-sizes 500 707 1000 1414 2000]]
-        [--out bench_output] [--cache .cache/bench_pipeline] [--qgis-process PATH]
+        [--workers N] [--out bench_output] [--cache .cache/bench_pipeline] [--qgis-process PATH]
 
 A synthetic tile (core/synthetic/scene.py, 6 points per m2: 1 km is 6 M points; --quick 200 m) is made
 once and cached. `qgis_process run roofrecon:reconstruct` runs it with its defaults and the tile's building
@@ -47,9 +47,9 @@ SAMPLE_INTERVAL_S = 0.1
 READ_CHUNK_BYTES = 65536
 ALGORITHM = "roofrecon:reconstruct"
 STEP_LINE = re.compile(r"Step (\d+)/(\d+): (.+)$")
-# the models stage's summary: the last stage's end (the older Reconstruct logs it after writing its layers)
-LAST_STAGE_END = re.compile(r"\d+ buildings: \d+ LoD2\.2")
-MODELS_SUMMARY = re.compile(r"\d+ buildings: [^;]*")    # without the progress dots before it
+# the models stage's summary, which ends the last stage (the older Reconstruct logs it after writing its
+# layers); matched after the progress dots that may precede it on its line
+MODELS_SUMMARY = re.compile(r"\d+ buildings: \d+ LoD2\.2[^;]*")
 RESULTS_HEADER = re.compile(r"^Results$")
 INPUTS_HEADER = re.compile(r"^Inputs$")     # qgis_process has started QGIS and the plugin, and runs the algorithm
 READ_INPUT, WRITE_OUTPUTS = "read input", "write outputs"
@@ -224,15 +224,15 @@ def stage_intervals(lines: list, wall_s: float) -> list:
     for t, text in lines:
         found = STEP_LINE.search(text)
         if found:
-            steps.append((t, found.group(3).strip(), len(steps)))
+            steps.append((t, found.group(3).strip()))
     if not steps:
         raise ValueError("the log has no 'Step k/n:' line: did the pipeline start?")
-    last_end = next((t for t, text in lines if t >= steps[-1][0] and LAST_STAGE_END.search(text)), None)
+    last_end = next((t for t, text in lines if t >= steps[-1][0] and MODELS_SUMMARY.search(text)), None)
     if last_end is None:
         last_end = next((t for t, text in lines if t >= steps[-1][0] and RESULTS_HEADER.search(text)), wall_s)
-    ends = [t for t, _, _ in steps[1:]] + [last_end]
+    ends = [t for t, _ in steps[1:]] + [last_end]
     rows = [(READ_INPUT, 0.0, steps[0][0])]
-    rows += [(name, t, end) for (t, name, _), end in zip(steps, ends)]
+    rows += [(name, t, end) for (t, name), end in zip(steps, ends)]
     rows.append((WRITE_OUTPUTS, last_end, wall_s))
     return rows
 

@@ -207,7 +207,7 @@ def run_logged(command: list, env: dict) -> dict:
     wall = time.monotonic() - start
     done.set()
     sampler.join()
-    drain.join()
+    drain.join(timeout=10)     # a stray child may hold stderr open
     os.close(master)
     if partial:
         lines.append((wall, partial.decode("utf-8", "replace").rstrip("\r")))

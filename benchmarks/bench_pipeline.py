@@ -170,7 +170,7 @@ def tree_rss_bytes(root: int) -> int:
 
 def run_logged(command: list, env: dict) -> dict:
     """Run `command` with its stdout on a pseudo-terminal: its lines with arrival times (s from the
-    start), the memory samples (s, bytes), the wall time and the return code."""
+    start), the memory samples (s, bytes), the wall and CPU times and the return code."""
     master, slave = pty.openpty()
     start = time.monotonic()
     proc = subprocess.Popen(command, env=env, stdin=subprocess.DEVNULL, stdout=slave, stderr=subprocess.PIPE)
@@ -191,7 +191,8 @@ def run_logged(command: list, env: dict) -> dict:
     while True:
         ready, _, _ = select.select([master], [], [], SAMPLE_INTERVAL_S)
         if not ready:
-            if proc.poll() is not None:     # ended, even if a stray child still holds the terminal
+            # ended (not reaped: wait4 below), even if a stray child still holds the terminal
+            if os.waitid(os.P_PID, proc.pid, os.WEXITED | os.WNOHANG | os.WNOWAIT) is not None:
                 break
             continue
         try:
@@ -203,15 +204,19 @@ def run_logged(command: list, env: dict) -> dict:
         now = time.monotonic() - start
         *complete, partial = (partial + chunk).split(b"\n")
         lines += [(now, raw.decode("utf-8", "replace").rstrip("\r")) for raw in complete]
-    proc.wait()
+    # wait4: the CPU time of the process and of the children it reaped (the Dask workers), which other
+    # users of a shared machine inflate less than the wall
+    _, status, usage = os.wait4(proc.pid, 0)
     wall = time.monotonic() - start
+    proc.returncode = os.waitstatus_to_exitcode(status)
     done.set()
     sampler.join()
     drain.join(timeout=10)     # a stray child may hold stderr open
     os.close(master)
     if partial:
         lines.append((wall, partial.decode("utf-8", "replace").rstrip("\r")))
-    return dict(lines=lines, samples=samples, wall_s=wall, returncode=proc.returncode,
+    return dict(lines=lines, samples=samples, wall_s=wall, cpu_s=usage.ru_utime + usage.ru_stime,
+                returncode=proc.returncode,
                 stderr=b"".join(stderr).decode("utf-8", "replace"))
 
 
@@ -281,7 +286,7 @@ def run_pipeline(exe: str, checkout: Path, scene: dict, work: Path, label: str, 
     summary = next((found.group(0) for found in (MODELS_SUMMARY.search(text) for _, text in run["lines"]) if found), "")
     table.update(label=label, checkout=str(checkout), commit=_git(checkout, "rev-parse", "HEAD"),
                  n_points=scene["n_points"], size_m=scene["size_m"], models=summary,
-                 load_before=load_before, load_after=load_after, returncode=run["returncode"])
+                 cpu_s=run["cpu_s"], load_before=load_before, load_after=load_after, returncode=run["returncode"])
     print(f"[{label}] wall {table['wall_s']:.1f} s, peak {table['peak_mb']:.0f} MB, load "
           f"{load_after[0]:.2f} after", flush=True)
     return table
@@ -363,11 +368,12 @@ def comparison_markdown(current: dict, baseline: dict = None, note: str = "") ->
                 [_fmt(old["seconds"]), _fmt(old["points_per_s"], 0), _fmt(old["peak_mb"], 0),
                  _fmt(row["seconds"] / old["seconds"] if old["seconds"] > 0 else None, 2)]
         lines.append("| " + " | ".join(cells) + " |")
-    for key, title in (("wall_s", "wall"), ("stages_s", "sum of stages")):
-        cells = [f"**{title}**", _fmt(current[key]), "", _fmt(current["peak_mb"], 0) if key == "wall_s" else ""]
+    for key, title in (("wall_s", "wall"), ("stages_s", "sum of stages"), ("cpu_s", "CPU time (all processes)")):
+        now, then = current.get(key), baseline and baseline.get(key)
+        cells = [f"**{title}**", _fmt(now), "", _fmt(current["peak_mb"], 0) if key == "wall_s" else ""]
         if baseline:
-            cells += [_fmt(baseline[key]), "", _fmt(baseline["peak_mb"], 0) if key == "wall_s" else "",
-                      _fmt(current[key] / baseline[key], 2)]
+            cells += [_fmt(then), "", _fmt(baseline["peak_mb"], 0) if key == "wall_s" else "",
+                      _fmt(now / then if now and then else None, 2)]
         lines.append("| " + " | ".join(cells) + " |")
     cells = ["**gap (wall - stages)**", f"{_fmt(current['gap_s'])} ({100 * current['gap_share']:.1f} %)", "", ""]
     if baseline:
@@ -387,15 +393,18 @@ def comparison_markdown(current: dict, baseline: dict = None, note: str = "") ->
 
 def scaling_markdown(runs: list, fit: dict) -> str:
     lines = ["## Scaling: one scene kind, current code", "",
-             "| tile | km2 | points | wall s | sum of stages s | peak MB | 1-min load before / after |",
-             "|---|---:|---:|---:|---:|---:|---|"]
+             "| tile | km2 | points | wall s | sum of stages s | CPU s | peak MB | 1-min load before / after |",
+             "|---|---:|---:|---:|---:|---:|---:|---|"]
     for r in runs:
         lines.append(f"| {r['size_m']:g} m | {(r['size_m'] / 1000.0) ** 2:.2f} | {r['n_points']:,} | "
-                     f"{_fmt(r['wall_s'])} | {_fmt(r['stages_s'])} | {_fmt(r['peak_mb'], 0)} | "
+                     f"{_fmt(r['wall_s'])} | {_fmt(r['stages_s'])} | {_fmt(r.get('cpu_s'))} | "
+                     f"{_fmt(r['peak_mb'], 0)} | "
                      f"{r['load_before'][0]:.2f} / {r['load_after'][0]:.2f} |")
     if fit:
-        lines += ["", f"Exponent of time against points (least squares on log-log, {len(runs)} tiles): "
-                      f"wall {fit['wall']:.2f}, sum of stages {fit['stages']:.2f}; peak memory {fit['memory']:.2f}."]
+        lines += ["", f"Exponents against points (least squares on log-log, {len(runs)} tiles): "
+                      + ", ".join(f"{name} {fit[key]:.2f}" for key, name in (
+                          ("wall", "wall"), ("stages", "sum of stages"), ("cpu", "CPU time"), ("memory", "peak memory"))
+                          if key in fit) + "."]
     return "\n".join(lines) + "\n"
 
 
@@ -406,7 +415,8 @@ def scaling_exponents(runs: list) -> dict:
         return {}
     x = np.log([r["n_points"] for r in runs])
     return {key: float(np.polyfit(x, np.log([r[field] for r in runs]), 1)[0])
-            for key, field in (("wall", "wall_s"), ("stages", "stages_s"), ("memory", "peak_mb"))}
+            for key, field in (("wall", "wall_s"), ("stages", "stages_s"), ("cpu", "cpu_s"), ("memory", "peak_mb"))
+            if all(r.get(field) for r in runs)}
 
 
 def main(argv=None) -> int:

@@ -102,7 +102,7 @@ def test_quick_run_through_qgis_process_times_six_stages(qgis_process, tmp_path)
     assert [r["stage"] for r in rows[::len(rows) - 1]] == ["read input", "write outputs"]
     for r in rows:
         assert r["seconds"] > 0 and r["points_per_s"] > 0 and r["peak_mb"] > 0, r
-    assert 0 < current["stages_s"] < current["wall_s"] and current["peak_mb"] > 0
+    assert 0 < current["stages_s"] < current["wall_s"] and current["peak_mb"] > 0 and current["cpu_s"] > 0
     assert "Build 3D models" in (out / "pipeline_bench.md").read_text()
     # a second run finds the plugin enabled in its profile (qgis_process then exits non-zero)
     home = tmp_path / "cache" / "qgis-home-current"

@@ -210,7 +210,7 @@ def qgis_process(tmp_path_factory):
     env.pop("XDG_DATA_HOME", None)
     result = subprocess.run([exe, "plugins", "enable", "roofrecon"], env=env, capture_output=True,
                             text=True, timeout=300)
-    assert result.returncode == 0 or "already enabled" in result.stdout, result.stdout + result.stderr
+    assert result.returncode == 0 or "already enabled" in result.stdout + result.stderr, result.stdout + result.stderr
     return exe, env
 
 

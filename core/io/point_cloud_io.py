@@ -57,7 +57,9 @@ def outlying_points(xy: np.ndarray, cell_m: float = OUTLIER_CELL_M, margin_m: fl
     if len(xy) == 0:
         return np.zeros(0, bool)
     cells = np.floor((xy - xy.min(axis=0)) / cell_m).astype(np.int64)
-    occupied, inverse, counts = np.unique(cells, axis=0, return_inverse=True, return_counts=True)
+    rows = int(cells[:, 1].max()) + 1          # one int64 key per cell: unique on rows of a 2-column array sorts 8x slower
+    keys, inverse, counts = np.unique(cells[:, 0] * rows + cells[:, 1], return_inverse=True, return_counts=True)
+    occupied = np.column_stack([keys // rows, keys % rows])
     # The median over points, not cells: a thousand stray points in a thousand cells outvote no core cell.
     dense = counts >= dense_share * np.median(counts[inverse.reshape(-1)])
     margin = int(np.ceil(margin_m / cell_m))

@@ -31,9 +31,10 @@ class ReconstructBuildingsAlgorithm(common.RoofReconAlgorithm):
             "given), smoothing and hole filling, per-point roof shape segmentation by the shipped (or "
             "given) network, multi-cue hierarchical RANSAC for planar roofs and RANSAC for curved ones, and "
             "closed 3D building models. The stages run in memory, one after the other, and the outputs "
-            "are written at the end, so a failed or canceled run leaves none of them. On a large cloud, "
-            "primitives and models are computed on several worker processes (Dask), one per CPU core by "
-            "default (WORKERS, advanced), with the same result as one. Each stage runs with "
+            "are written at the end, so a failed or canceled run leaves none of them. WORKERS (advanced) "
+            "spreads smoothing, primitives and models of a large cloud over that many Dask worker "
+            "processes, with the same result as one; on a 2-core machine they cost more than they save, "
+            "so the default is one process (for many tiles, use 'Reconstruct tiles'). Each stage runs with "
             "its defaults; run the stage algorithms one by one (or edit the shipped Graphical Modeler "
             "model) to tune them.")
 
@@ -48,8 +49,8 @@ class ReconstructBuildingsAlgorithm(common.RoofReconAlgorithm):
         common.add_seed_parameter(self)
         common.add_views_parameter(self)
         workers = QgsProcessingParameterNumber(
-            WORKERS, self.tr("Worker processes for the per-building stages (0: one per CPU core QGIS may use)"),
-            QgsProcessingParameterNumber.Integer, 0, minValue=0, maxValue=256)
+            WORKERS, self.tr("Worker processes for the per-building stages (1: this process; 0: one per CPU core)"),
+            QgsProcessingParameterNumber.Integer, 1, minValue=0, maxValue=256)
         workers.setFlags(workers.flags() | PARAMETER_ADVANCED)
         self.addParameter(workers)
         self.addParameter(QgsProcessingParameterRasterDestination(common.OUTPUT_DTM, self.tr("DTM")))

@@ -171,7 +171,10 @@ def tree_rss_bytes(root: int) -> int:
 def run_logged(command: list, env: dict) -> dict:
     """Run `command` with its stdout on a pseudo-terminal: its lines with arrival times (s from the
     start), the memory samples (s, bytes), the wall and CPU times and the return code."""
-    master, slave = pty.openpty()
+    try:
+        master, slave = pty.openpty()
+    except OSError as exc:   # a root without /dev/pts: a pipe would buffer the log and lose the stage times
+        raise SystemExit(f"bench_pipeline needs a pseudo-terminal to time qgis_process's stages ({exc})")
     start = time.monotonic()
     proc = subprocess.Popen(command, env=env, stdin=subprocess.DEVNULL, stdout=slave, stderr=subprocess.PIPE)
     os.close(slave)

@@ -89,6 +89,14 @@ def test_baseline_is_the_last_commit_of_another_version_else_main_before_today(t
 
 
 def test_quick_run_through_qgis_process_times_six_stages(qgis_process, tmp_path):
+    import os
+    import pty
+
+    try:  # the benchmark reads qgis_process's log through a pseudo-terminal (a pipe buffers it)
+        for fd in pty.openpty():
+            os.close(fd)
+    except OSError:
+        pytest.skip("no pseudo-terminal here (the QGIS 3.40 root mounts no /dev/pts)")
     exe, _ = qgis_process
     out = tmp_path / "out"
     result = subprocess.run([sys.executable, str(_PATH), "--quick", "--size", "70", "--no-baseline",

@@ -87,6 +87,19 @@ def _square(x0, y0, x1, y1):
     return np.array([(x0, y1), (x1, y1), (x1, y0), (x0, y0)], float)     # clockwise, as a hole
 
 
+def _lattice_holes(rng, each=lambda ring: ring):
+    """2-4 rectangular holes on a 1 m lattice of a 10 m square, touching at corners but not overlapping,
+    each passed through `each` as it is drawn."""
+    holes, taken = [], set()
+    for _ in range(rng.integers(2, 5)):
+        x, y, w, h = rng.integers(1, 8), rng.integers(1, 8), rng.integers(1, 3), rng.integers(1, 3)
+        cells = {(i, j) for i in range(x, x + w) for j in range(y, y + h)}
+        if not cells & taken and x + w <= 9 and y + h <= 9:
+            taken |= cells
+            holes.append(each(_square(x, y, x + w, y + h)))
+    return holes
+
+
 def test_holes_touching_each_other_and_the_outline_triangulate_into_a_closed_surface():
     from collections import Counter
 
@@ -98,13 +111,7 @@ def test_holes_touching_each_other_and_the_outline_triangulate_into_a_closed_sur
     rng = np.random.default_rng(0)
     tested = 0
     for _ in range(600):
-        holes, taken = [], set()
-        for _ in range(rng.integers(2, 5)):
-            x, y, w, h = rng.integers(1, 8), rng.integers(1, 8), rng.integers(1, 3), rng.integers(1, 3)
-            cells = {(i, j) for i in range(x, x + w) for j in range(y, y + h)}
-            if not cells & taken and x + w <= 9 and y + h <= 9:
-                taken |= cells
-                holes.append(_square(x, y, x + w, y + h))
+        holes = _lattice_holes(rng)
         ext = np.array([(0, 0), (10, 0), (10, 4), (rng.integers(6, 9), 5), (10, 6), (10, 10), (0, 10)], float)
         if not holes or not Polygon(ext, holes).is_valid:
             continue
@@ -134,13 +141,7 @@ def test_several_holes_with_collinear_vertices_touching_each_other_and_the_outli
     rng = np.random.default_rng(1)
     tested, polygons, one_by_one = 0, [], []
     for _ in range(400):
-        holes, taken = [], set()
-        for _ in range(rng.integers(2, 5)):
-            x, y, w, h = rng.integers(1, 8), rng.integers(1, 8), rng.integers(1, 3), rng.integers(1, 3)
-            cells = {(i, j) for i in range(x, x + w) for j in range(y, y + h)}
-            if not cells & taken and x + w <= 9 and y + h <= 9:
-                taken |= cells
-                holes.append(_split_edges(_square(x, y, x + w, y + h), rng.integers(1, 4)))
+        holes = _lattice_holes(rng, lambda ring: _split_edges(ring, rng.integers(1, 4)))
         ext = np.array([(0, 0), (10, 0), (10, 4), (rng.integers(6, 9), 5), (10, 6), (10, 10), (0, 10)], float)
         ext = _split_edges(ext, rng.integers(1, 4))
         polygon = Polygon(ext, holes)

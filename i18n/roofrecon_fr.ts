@@ -324,132 +324,132 @@
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/extract_buildings.py" line="37" />
+      <location filename="../processing/extract_buildings.py" line="38" />
       <source>Extract building points</source>
       <translation>Extraire les points des bâtiments</translation>
     </message>
     <message>
-      <location filename="../processing/extract_buildings.py" line="38" />
+      <location filename="../processing/extract_buildings.py" line="39" />
       <source>Point cloud preparation</source>
       <translation>Préparation du nuage de points</translation>
     </message>
     <message>
-      <location filename="../processing/extract_buildings.py" line="40" />
+      <location filename="../processing/extract_buildings.py" line="41" />
       <source>Building points are the points inside the building mask (any cell value &gt; 0) and at least the minimum height above the DTM; they get class 6 and are split into buildings by Euclidean cluster extraction (points closer than the tolerance are linked; clusters outside the size limits get cluster_id -1); smooth, non-green points above the minimum height just outside the mask (a shifted or eroded mask cuts roof edges off) join the nearest building up to the growth distance, unless they lie more than 2 m below the roof beside them (walls, ground smeared up). A given mask is first moved onto the points (the translation, up to the alignment distance, that puts the most high and the fewest low points inside it: map footprints are offset from satellite clouds by their geolocation error), and buildings it misses are added: regions of a mask derived from the points (see below) at least 2 m from every mapped building, at least 20 m2 and smooth as a whole; tree crowns the mask covers are dropped: patches of green points at least 4 m2 and rough as a whole, on buildings not green as a whole. Without a mask, one is derived as Danesfield's height segmentation did: cells above the minimum height whose points are smooth (trees are rough and green), grown from seeds above the seed height, small and thin regions dropped; it can be saved as a GeoTIFF. Optional output: a concave-hull footprint per cluster with its point count and heights above the DTM.</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/extract_buildings.py" line="60" />
+      <location filename="../processing/extract_buildings.py" line="61" />
       <source>Building mask (empty: derive one from the points)</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/extract_buildings.py" line="62" />
+      <location filename="../processing/extract_buildings.py" line="63" />
       <source>Minimum height above the DTM (m)</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/extract_buildings.py" line="64" />
+      <location filename="../processing/extract_buildings.py" line="65" />
       <source>Cluster tolerance (m)</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/extract_buildings.py" line="65" />
+      <location filename="../processing/extract_buildings.py" line="66" />
       <source>Minimum points per cluster</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/extract_buildings.py" line="66" />
+      <location filename="../processing/extract_buildings.py" line="67" />
       <source>Maximum points per cluster</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/extract_buildings.py" line="68" />
+      <location filename="../processing/extract_buildings.py" line="69" />
       <source>Seed height of a derived mask (m)</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/extract_buildings.py" line="70" />
+      <location filename="../processing/extract_buildings.py" line="71" />
       <source>Cell size of a derived mask (m)</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/extract_buildings.py" line="72" />
+      <location filename="../processing/extract_buildings.py" line="73" />
       <source>Grow clusters beyond the mask edge by up to (m; 0: off)</source>
       <translation>Étendre les groupes au-delà du bord du masque jusqu'à (m ; 0 : non)</translation>
     </message>
     <message>
-      <location filename="../processing/extract_buildings.py" line="74" />
+      <location filename="../processing/extract_buildings.py" line="75" />
       <source>Align the mask to the points by up to (m; 0: off)</source>
       <translation>Aligner le masque sur les points jusqu'à (m ; 0 : non)</translation>
     </message>
     <message>
-      <location filename="../processing/extract_buildings.py" line="77" />
+      <location filename="../processing/extract_buildings.py" line="78" />
       <source>Add buildings the mask misses, found from the points</source>
       <translation>Ajouter les bâtiments absents du masque, trouvés dans les points</translation>
     </message>
     <message>
-      <location filename="../processing/extract_buildings.py" line="79" />
+      <location filename="../processing/extract_buildings.py" line="80" />
       <source>Drop tree crowns the mask covers (compact rough green patches)</source>
       <translation>Retirer les houppiers couverts par le masque (taches vertes, compactes et rugueuses)</translation>
     </message>
     <message>
-      <location filename="../processing/extract_buildings.py" line="80" />
+      <location filename="../processing/extract_buildings.py" line="81" />
       <source>Points with building class and cluster_id</source>
       <translation>Points avec classe bâtiment et cluster_id</translation>
     </message>
     <message>
-      <location filename="../processing/extract_buildings.py" line="82" />
+      <location filename="../processing/extract_buildings.py" line="83" />
       <source>Cluster footprints</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/extract_buildings.py" line="84" />
+      <location filename="../processing/extract_buildings.py" line="85" />
       <source>Derived building mask</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/extract_buildings.py" line="90" />
+      <location filename="../processing/extract_buildings.py" line="91" />
       <source>A DTM is required: run 'Ground filter and DTM' first</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/extract_buildings.py" line="115" />
+      <location filename="../processing/extract_buildings.py" line="116" />
       <source>Building mask moved by {:.2f}, {:.2f} m onto the points</source>
       <translation>Masque de bâti déplacé de {:.2f}, {:.2f} m sur les points</translation>
     </message>
     <message>
-      <location filename="../processing/extract_buildings.py" line="117" />
+      <location filename="../processing/extract_buildings.py" line="118" />
       <source>{} points of buildings the mask misses added</source>
       <translation>{} points de bâtiments absents du masque ajoutés</translation>
     </message>
     <message>
-      <location filename="../processing/extract_buildings.py" line="118" />
+      <location filename="../processing/extract_buildings.py" line="119" />
       <source>{} points of tree crowns on mapped buildings dropped</source>
       <translation>{} points de houppiers sur des bâtiments du masque retirés</translation>
     </message>
     <message>
-      <location filename="../processing/extract_buildings.py" line="120" />
+      <location filename="../processing/extract_buildings.py" line="121" />
       <source>{} points beyond the mask edge joined their building</source>
       <translation>{} points au-delà du bord du masque rattachés à leur bâtiment</translation>
     </message>
     <message>
-      <location filename="../processing/extract_buildings.py" line="131" />
+      <location filename="../processing/extract_buildings.py" line="129" />
       <source>{} building points, {} clusters</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/extract_buildings.py" line="157" />
+      <location filename="../processing/extract_buildings.py" line="155" />
       <source>No building found above the DTM: {} of {} points are at least {:.1f} m above it (the highest {:.1f} m)</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/extract_buildings.py" line="160" />
+      <location filename="../processing/extract_buildings.py" line="158" />
       <source>; the mask selects {} of them</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/extract_buildings.py" line="162" />
+      <location filename="../processing/extract_buildings.py" line="160" />
       <source>; the output has no cluster</source>
       <translation type="unfinished" />
     </message>
@@ -589,132 +589,142 @@
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/generate_scene.py" line="20" />
+      <location filename="../processing/generate_scene.py" line="23" />
       <source>Generate synthetic satellite scene</source>
       <translation>Générer une scène satellite synthétique</translation>
     </message>
     <message>
-      <location filename="../processing/generate_scene.py" line="21" />
+      <location filename="../processing/generate_scene.py" line="24" />
       <source>Demo data</source>
       <translation>Données de démonstration</translation>
     </message>
     <message>
-      <location filename="../processing/generate_scene.py" line="23" />
-      <source>Writes a synthetic tile that looks like a point cloud made from multi-view satellite images (correlated height noise, voids, smeared edges, almost no walls, RGB by material) with buildings of every roof kind (flat, shed, gable, hip, multi-plane, barrel vault, dome), trees and sloped terrain; an input building mask with realistic errors; and the ground truth: reference DSM, DTM and building mask rasters, per-point roof shape labels (extra dimension truth_roof_shape) and the true building outlines. Use it to try the plugin without data; the same seed always gives the same scene.</source>
+      <location filename="../processing/generate_scene.py" line="26" />
+      <source>Writes a synthetic tile that looks like a point cloud made from multi-view satellite images (correlated height noise, voids, smeared edges, almost no walls, RGB by material) with buildings of every roof kind (flat, shed, gable, hip, multi-plane, barrel vault, dome), trees and sloped terrain; an input building mask with realistic errors; and the ground truth: reference DSM, DTM and building mask rasters, per-point roof shape labels (extra dimension truth_roof_shape) and the true building outlines. Use it to try the plugin without data; the same seed always gives the same scene. The noise model names how the stereo pipeline behaves: legacy (the default: 0.4 m noise, mostly white), sharp (fine matching window, 7 points/m²), rough (0.25 m white noise, 3.5 points/m²), smooth (wide matching window rounding ridges and eaves, 0.35 m correlated noise, 4.8 points/m², 8 % voids), pleiades (calibrated to a Pleiades stereo cloud, 3.8 points/m²), sparse_shadowed and oblique_walls (facades seen). Density and noise, when set, override the model's. The scene kind restricts the roof kinds: residential, downtown, stadium, domes, or mixed (all).</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/generate_scene.py" line="39" />
+      <location filename="../processing/generate_scene.py" line="50" />
       <source>Tile size (m)</source>
       <translation>Taille de la dalle (m)</translation>
     </message>
     <message>
-      <location filename="../processing/generate_scene.py" line="42" />
-      <source>Point density (points per m²)</source>
-      <translation>Densité de points (points par m²)</translation>
+      <location filename="../processing/generate_scene.py" line="53" />
+      <source>Noise model (stereo pipeline)</source>
+      <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/generate_scene.py" line="45" />
-      <source>Height noise RMS (m)</source>
-      <translation>Bruit altimétrique RMS (m)</translation>
+      <location filename="../processing/generate_scene.py" line="56" />
+      <source>Scene kind</source>
+      <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/generate_scene.py" line="48" />
+      <location filename="../processing/generate_scene.py" line="58" />
+      <source>Point density (points per m²; empty: the noise model's)</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/generate_scene.py" line="61" />
+      <source>Height noise RMS (m; empty: the noise model's)</source>
+      <translation type="unfinished" />
+    </message>
+    <message>
+      <location filename="../processing/generate_scene.py" line="64" />
       <source>Output folder</source>
       <translation>Dossier de sortie</translation>
     </message>
     <message>
-      <location filename="../processing/generate_scene.py" line="49" />
+      <location filename="../processing/generate_scene.py" line="65" />
       <source>Points (LAZ)</source>
       <translation>Points (LAZ)</translation>
     </message>
     <message>
-      <location filename="../processing/generate_scene.py" line="50" />
+      <location filename="../processing/generate_scene.py" line="66" />
       <source>Building mask</source>
       <translation>Masque des bâtiments</translation>
     </message>
     <message>
-      <location filename="../processing/generate_scene.py" line="54" />
+      <location filename="../processing/generate_scene.py" line="70" />
       <source>Reference buildings</source>
       <translation>Bâtiments de référence</translation>
     </message>
     <message>
-      <location filename="../processing/generate_scene.py" line="69" />
+      <location filename="../processing/generate_scene.py" line="87" />
       <source>{} points, {} buildings</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/ground_filter.py" line="28" />
+      <location filename="../processing/ground_filter.py" line="29" />
       <source>Ground filter and DTM</source>
       <translation>Filtre du sol et MNT</translation>
     </message>
     <message>
-      <location filename="../processing/ground_filter.py" line="31" />
+      <location filename="../processing/ground_filter.py" line="32" />
       <source>Separates ground from everything above it with the Cloth Simulation Filter (Zhang et al. 2016): the cloud is turned upside down and a cloth of the given resolution and rigidness settles on it; points within the class threshold of the cloth are ground (class 2). Noisy satellite clouds are thinned to a low point per cell before the cloth is dropped. Writes the classified points and a DTM GeoTIFF (mean ground height per cell, voids under buildings filled by interpolation, same CRS as the points). Rigidness: 1 steep terrain, 2 relief, 3 flat city. With a building mask, ground points inside it (low roofs on a slope that the cloth took for ground) stay out of the DTM, which is interpolated under the buildings from the ground around them; so do the ground points within 2 m of it, where stereo matching smears roof edges into the ground.</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/ground_filter.py" line="44" />
+      <location filename="../processing/ground_filter.py" line="45" />
       <source>Cloth resolution (m)</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/ground_filter.py" line="47" />
+      <location filename="../processing/ground_filter.py" line="48" />
       <source>Cloth rigidness</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/ground_filter.py" line="48" />
+      <location filename="../processing/ground_filter.py" line="49" />
       <source>1: steep slopes</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/ground_filter.py" line="48" />
+      <location filename="../processing/ground_filter.py" line="49" />
       <source>2: relief</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/ground_filter.py" line="48" />
+      <location filename="../processing/ground_filter.py" line="49" />
       <source>3: flat terrain</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/ground_filter.py" line="50" />
+      <location filename="../processing/ground_filter.py" line="51" />
       <source>Class threshold: largest height of a ground point above the cloth (m)</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/ground_filter.py" line="53" />
+      <location filename="../processing/ground_filter.py" line="54" />
       <source>Slope smoothing (post-processing on steep slopes)</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/ground_filter.py" line="55" />
+      <location filename="../processing/ground_filter.py" line="56" />
       <source>Maximum cloth iterations</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/ground_filter.py" line="58" />
+      <location filename="../processing/ground_filter.py" line="59" />
       <source>DTM cell size (m)</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/ground_filter.py" line="60" />
+      <location filename="../processing/ground_filter.py" line="61" />
       <source>Points with ground classified</source>
       <translation>Points avec le sol classé</translation>
     </message>
     <message>
-      <location filename="../processing/ground_filter.py" line="62" />
+      <location filename="../processing/ground_filter.py" line="63" />
       <source>Building mask (optional: no ground inside it for the DTM)</source>
       <translation>Masque du bâti (facultatif : aucun sol à l'intérieur pour le MNT)</translation>
     </message>
     <message>
-      <location filename="../processing/ground_filter.py" line="69" />
+      <location filename="../processing/ground_filter.py" line="70" />
       <source>building mask</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/ground_filter.py" line="93" />
+      <location filename="../processing/ground_filter.py" line="91" />
       <source>{} of {} points are ground</source>
       <translation type="unfinished" />
     </message>
@@ -790,36 +800,36 @@
     </message>
     <message>
       <location filename="../processing/reconstruct.py" line="29" />
-      <source>The whole RoofRecon pipeline in one run: ground filter and DTM (cloth simulation), building points and clusters (from the building mask, or a mask derived from the points when none is given), smoothing and hole filling, per-point roof shape segmentation by the shipped (or given) network, multi-cue hierarchical RANSAC for planar roofs and RANSAC for curved ones, and closed 3D building models. The stages run in memory, one after the other, and the outputs are written at the end, so a failed or canceled run leaves none of them. On a large cloud, primitives and models are computed on several worker processes (Dask), one per CPU core by default (WORKERS, advanced), with the same result as one. Each stage runs with its defaults; run the stage algorithms one by one (or edit the shipped Graphical Modeler model) to tune them.</source>
+      <source>The whole RoofRecon pipeline in one run: ground filter and DTM (cloth simulation), building points and clusters (from the building mask, or a mask derived from the points when none is given), smoothing and hole filling, per-point roof shape segmentation by the shipped (or given) network, multi-cue hierarchical RANSAC for planar roofs and RANSAC for curved ones, and closed 3D building models. The stages run in memory, one after the other, and the outputs are written at the end, so a failed or canceled run leaves none of them. WORKERS (advanced) spreads smoothing, primitives and models of a large cloud over that many Dask worker processes, with the same result as one; on a 2-core machine they cost more than they save, so the default is one process (for many tiles, use 'Reconstruct tiles'). Each stage runs with its defaults; run the stage algorithms one by one (or edit the shipped Graphical Modeler model) to tune them.</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/reconstruct.py" line="44" />
+      <location filename="../processing/reconstruct.py" line="45" />
       <source>Smooth and fill roofs</source>
       <translation>Lisser et combler les toits</translation>
     </message>
     <message>
-      <location filename="../processing/reconstruct.py" line="46" />
+      <location filename="../processing/reconstruct.py" line="47" />
       <source>Roof shape model (.pt; empty: the shipped model)</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/reconstruct.py" line="51" />
-      <source>Worker processes for the per-building stages (0: one per CPU core QGIS may use)</source>
+      <location filename="../processing/reconstruct.py" line="52" />
+      <source>Worker processes for the per-building stages (1: this process; 0: one per CPU core)</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/reconstruct.py" line="56" />
+      <location filename="../processing/reconstruct.py" line="57" />
       <source>Labelled points</source>
       <translation>Points étiquetés</translation>
     </message>
     <message>
-      <location filename="../processing/reconstruct.py" line="83" />
+      <location filename="../processing/reconstruct.py" line="84" />
       <source>No building found: {} of {} points are building points (above the DTM{})</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/reconstruct.py" line="85" />
+      <location filename="../processing/reconstruct.py" line="86" />
       <source> and in the mask</source>
       <translation type="unfinished" />
     </message>
@@ -964,72 +974,72 @@
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/smooth_fill.py" line="43" />
+      <location filename="../processing/smooth_fill.py" line="27" />
       <source>The paper's pre-processing of building points (those with cluster_id &gt;= 0, or class 6 without clusters): moving least squares smoothing (a polynomial z = f(x, y) fitted to the neighbours within the radius), then median filtering of heights. Neighbourhoods stay inside a cluster and a height band, so walls, lower roofs and ground are not smeared into a roof. Hole filling triangulates each building's points and fills triangles larger than the threshold with points on a fixed grid (flagged synthetic in the LAS file); voids open to the outline or wider than the longest edge (courtyards, gaps between buildings) stay open. Other points pass unchanged.</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/smooth_fill.py" line="52" />
+      <location filename="../processing/smooth_fill.py" line="36" />
       <source>Building points (cluster_id or class 6)</source>
       <translation>Points de bâtiments (cluster_id ou classe 6)</translation>
     </message>
     <message>
-      <location filename="../processing/smooth_fill.py" line="54" />
+      <location filename="../processing/smooth_fill.py" line="38" />
       <source>MLS radius (m)</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/smooth_fill.py" line="55" />
+      <location filename="../processing/smooth_fill.py" line="39" />
       <source>MLS polynomial order</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/smooth_fill.py" line="56" />
+      <location filename="../processing/smooth_fill.py" line="40" />
       <source>Median filter radius (m, 0: off)</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/smooth_fill.py" line="58" />
+      <location filename="../processing/smooth_fill.py" line="42" />
       <source>Height band of a neighbourhood (m)</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/smooth_fill.py" line="60" />
+      <location filename="../processing/smooth_fill.py" line="44" />
       <source>Fill holes</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/smooth_fill.py" line="61" />
+      <location filename="../processing/smooth_fill.py" line="45" />
       <source>Fill triangles larger than (m²)</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/smooth_fill.py" line="63" />
+      <location filename="../processing/smooth_fill.py" line="47" />
       <source>Grid step of the filling points (m)</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/smooth_fill.py" line="65" />
+      <location filename="../processing/smooth_fill.py" line="49" />
       <source>Longest triangle edge inside a building (m)</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/smooth_fill.py" line="67" />
+      <location filename="../processing/smooth_fill.py" line="51" />
       <source>Smoothed and filled points</source>
       <translation>Points lissés et complétés</translation>
     </message>
     <message>
-      <location filename="../processing/smooth_fill.py" line="77" />
+      <location filename="../processing/smooth_fill.py" line="61" />
       <source>No building points: all {} points have cluster_id -1 ('Extract building points' found no building in this cloud)</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/smooth_fill.py" line="81" />
+      <location filename="../processing/smooth_fill.py" line="65" />
       <source>No building points: the {} points have no cluster_id dimension and none has class 6 (building); run 'Extract building points' first</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/smooth_fill.py" line="105" />
+      <location filename="../processing/smooth_fill.py" line="89" />
       <source>{} roof points smoothed, {} points added in holes</source>
       <translation type="unfinished" />
     </message>

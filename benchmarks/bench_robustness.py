@@ -2,6 +2,7 @@
 
     PROJ_DATA=/usr/share/proj .venv/bin/python benchmarks/bench_robustness.py [--quick] [--size 180]
         [--seed 20] [--buildings N] [--kinds residential stadium] [--noise-models sharp smooth] [--lidar]
+        [--model path/to/roof_shape.pt]
 
 Each cell is one synthetic scene (core/synthetic/scene.py, the given kind and noise model; the same
 layout for every noise model of a kind) run by benchmarks/stage_runner.py run_pipeline with its
@@ -143,11 +144,12 @@ def primitive_labels(result):
     return None, None, []
 
 
-def synthetic_cell(kind: str, noise: str, size_m: float, seed: int, n_buildings: Optional[int] = None) -> dict:
+def synthetic_cell(kind: str, noise: str, size_m: float, seed: int, n_buildings: Optional[int] = None,
+                   roof_models: Optional[dict] = None) -> dict:
     scene = generate_scene(seed=seed, size_m=size_m, noise_model=noise, kind=kind, n_buildings=n_buildings)
     cloud = scene.cloud
     t0 = time.perf_counter()
-    result = run_pipeline(cloud, scene.building_mask, seed)
+    result = run_pipeline(cloud, scene.building_mask, seed, roof_models)
     row = {"scene": f"{kind}, {noise}", "kind": kind, "noise_model": noise,
            "held_out": noise in HELD_OUT_PRESETS, "points": len(cloud), "buildings": len(scene.buildings),
            "seconds": time.perf_counter() - t0}
@@ -169,7 +171,7 @@ def synthetic_cell(kind: str, noise: str, size_m: float, seed: int, n_buildings:
     return row
 
 
-def lidar_cells(noise_models, seed: int) -> List[dict]:
+def lidar_cells(noise_models, seed: int, roof_models: Optional[dict] = None) -> List[dict]:
     """The real lidar samples degraded with each noise model (reference from the lidar itself)."""
     from lidar_reference import lidar_scenes, shared_data_folder
 
@@ -178,7 +180,7 @@ def lidar_cells(noise_models, seed: int) -> List[dict]:
     for noise in noise_models if folder else ():
         for scene in lidar_scenes(folder, seed, noise_model=noise):
             t0 = time.perf_counter()
-            result = run_pipeline(scene.cloud, scene.input_mask, seed)
+            result = run_pipeline(scene.cloud, scene.input_mask, seed, roof_models)
             row = {"scene": f"{scene.name}, {noise}", "kind": "lidar: " + scene.name, "noise_model": noise,
                    "held_out": noise in HELD_OUT_PRESETS, "points": len(scene.cloud),
                    "seconds": time.perf_counter() - t0, "planes_completeness": None, "planes_correctness": None}
@@ -254,19 +256,24 @@ def markdown(rows: List[dict], summ: dict, command: str) -> str:
 
 
 def run(kinds, noise_models, size_m: float, seed: int, lidar: bool = False,
-        out_dir: Optional[str] = None, command: str = "", n_buildings: Optional[int] = None) -> Dict:
+        out_dir: Optional[str] = None, command: str = "", n_buildings: Optional[int] = None,
+        model_path: Optional[str] = None) -> Dict:
     for name in noise_models:
         if name not in PRESETS:
             raise SystemExit(f"unknown noise model {name!r}; presets: {', '.join(PRESETS)}")
+    roof_models = None
+    if model_path:  # one model for every cell, loaded once
+        from roofrecon.core.roof_shape import load_roof_shape_model
+        roof_models = {os.path.basename(model_path): load_roof_shape_model(model_path)}
     rows = []
     for kind in kinds:
         for noise in noise_models:
-            rows.append(synthetic_cell(kind, noise, size_m, seed, n_buildings))
+            rows.append(synthetic_cell(kind, noise, size_m, seed, n_buildings, roof_models))
             print(" | ".join(table_row(rows[-1])), flush=True)
     if lidar:
-        rows += lidar_cells(noise_models, seed)
+        rows += lidar_cells(noise_models, seed, roof_models)
     summ = summary(rows)
-    report = {"command": command, "size_m": size_m, "seed": seed, "held_out_noise_models": list(HELD_OUT_PRESETS),
+    report = {"command": command, "size_m": size_m, "seed": seed, "model": model_path or "shipped", "held_out_noise_models": list(HELD_OUT_PRESETS),
               "cells": rows, **summ}
     text = markdown(rows, summ, command)
     out_dir = out_dir or os.path.join(REPO, "bench_output")
@@ -289,12 +296,13 @@ def main(argv=None) -> int:
     ap.add_argument("--noise-models", nargs="*", default=None)
     ap.add_argument("--lidar", action="store_true", help="also the degraded lidar of ../shared/data")
     ap.add_argument("--out", default=None, help="output folder (default bench_output/)")
+    ap.add_argument("--model", default=None, help="roof shape model (.pt; default: the shipped one)")
     args = ap.parse_args(argv)
     kinds = args.kinds or (QUICK_KINDS if args.quick else KINDS)
     noise = args.noise_models or (QUICK_NOISE_MODELS if args.quick else NOISE_MODELS)
     size = args.size or (100.0 if args.quick else 180.0)
     command = "benchmarks/bench_robustness.py " + " ".join(argv if argv is not None else sys.argv[1:])
-    run(kinds, noise, size, args.seed, args.lidar, args.out, command.strip(), args.buildings)
+    run(kinds, noise, size, args.seed, args.lidar, args.out, command.strip(), args.buildings, args.model)
     return 0
 
 

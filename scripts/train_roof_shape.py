@@ -26,14 +26,18 @@ def _import_plugin():
     sys.path.insert(0, PLUGINS)
 
 
-def scene_flat_patches(n_scenes: int):
-    """Flat buildings of generated scenes with seeds 1000.. (the benchmark holds out seeds 0-99)."""
-    from roofrecon.core.roof_shape.synthesis import flat_roof_patches
+def scene_flat_patches(n_scenes: int, spec):
+    """Flat buildings of generated scenes with seeds 1000.. (the benchmark holds out seeds 0-99), each
+    scene seen by its own noise model drawn from the spec's domain-randomisation ranges."""
+    import numpy as np
+
+    from roofrecon.core.roof_shape.synthesis import flat_roof_patches, randomised_noise_model
     from roofrecon.core.synthetic.scene import TRUTH_BUILDING_ID, TRUTH_ROOF_SHAPE, generate_scene
 
     patches = []
     for seed in range(1000, 1000 + n_scenes):
-        c = generate_scene(seed=seed, size_m=200.0).cloud
+        noise = randomised_noise_model(np.random.default_rng(seed), spec)
+        c = generate_scene(seed=seed, size_m=200.0, noise_model=noise).cloud
         patches += flat_roof_patches(c.xyz, c.rgb, c.extra[TRUTH_BUILDING_ID], c.extra[TRUTH_ROOF_SHAPE])
     return patches
 
@@ -66,9 +70,9 @@ def main(argv=None) -> int:
 
     torch.set_num_threads(args.threads)
     t0 = time.time()
-    patches = scene_flat_patches(args.scene_patches) if args.source == "realistic" else None
-    # Seeds: training roofs from seed*1000+1000.., validation from a disjoint range.
     spec = RoofSynthesisSpec()
+    patches = scene_flat_patches(args.scene_patches, spec) if args.source == "realistic" else None
+    # Seeds: training roofs from seed*1000+1000.., validation from a disjoint range.
     train = synthesize_training_roofs(args.n_train, 1000 + args.seed * 1000, args.source,
                                       flat_patches=patches, points_per_roof=args.points, spec=spec)
     val = synthesize_training_roofs(args.n_val, 500 + args.seed, args.source, points_per_roof=args.points, spec=spec)
@@ -79,9 +83,13 @@ def main(argv=None) -> int:
             "source": args.source, "n_train_roofs": args.n_train, "n_val_roofs": args.n_val,
             "train_seed": 1000 + args.seed * 1000, "val_seed": 500 + args.seed,
             "scene_patch_seeds": [1000, 1000 + args.scene_patches - 1] if patches else [],
+            "scene_patch_noise_models": ("one per scene, synthesis.randomised_noise_model(default_rng(seed), spec)"
+                                         if patches else None),
             "description": ("complex roofs of 1-3 simple roofs synthesized by core.roof_shape.synthesis: "
                             + ("flat patches (satellite-stereo model, generated scenes) bent into cylinders/"
-                               "spheres, tilted into sloped planes, with HVAC/parapet clutter, trees, smeared edges"
+                               "spheres, tilted into sloped planes, with HVAC/parapet clutter, trees, smeared edges; "
+                               "domain randomisation: most roofs seen by a noise model drawn between the training "
+                               "presets, its matching window and correlated noise applied to the composed roof"
                                if args.source == "realistic" else "ideal shapes plus Gaussian noise"))},
             "command": "scripts/train_roof_shape.py " + " ".join(argv if argv is not None else sys.argv[1:]),
             "history": history, "train_seconds": round(time.time() - t0, 1)}

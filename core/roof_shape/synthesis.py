@@ -7,6 +7,12 @@ the same patch tilted into shed, gable or hip planes. Flat patches come from the
 satellite-like, generated scenes) or are made here by the project's satellite-stereo model
 (core.satellite_noise) on flat buildings with clutter (HVAC boxes, parapets) that must stay "flat".
 1 to 3 simple roofs make a complex one; trees touching the roof and smeared ground are added.
+
+Domain randomisation (issue 20): no single stereo pipeline is the network's world. Most realistic roofs
+are seen by their own noise model, drawn between the training presets of core/synthetic/noise_models.py
+(legacy, sharp, rough, smooth, pleiades; the held-out presets are never drawn from), and its matching
+window and correlated noise act AFTER the roof is composed: a gable ridge rounded by the window is
+still labelled sloped and a vault stays cylindrical, as a real stereo DSM shows them.
 Curved roofs rise at least about 1/6 of their span (half-angle >= 38-40 degrees): a shallower bend
 is within satellite noise of a flat roof, and such labels taught the network to call flat roofs curved.
 
@@ -23,7 +29,9 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from ..errors import RoofReconError
-from ..synthetic.satellite_noise import StereoArtefacts, satellite_artefacts
+from ..synthetic.noise_models import NoiseModel
+from ..synthetic.satellite_noise import (StereoArtefacts, correlated_noise, matching_window_heights,
+                                         satellite_artefacts)
 from .features import THINNING_TRAINING_CELLS_M, thin_to_density
 
 FLAT, SLOPED, CYLINDRICAL, SPHERICAL = 0, 1, 2, 3
@@ -74,7 +82,7 @@ class RoofSynthesisSpec:
     noise_correlation_length_m: Range = (1.5, 6.0)
     noise_white_share: Range = (0.2, 0.7)
     smear_m: Range = (0.0, 1.2)
-    void_fraction: Range = (0.0, 0.06)
+    void_fraction: Range = (0.0, 0.08)            # up to the smooth preset's 8 %
     sun_azimuth_deg: Range = (0.0, 360.0)
     sun_elevation_deg: Range = (35.0, 75.0)
     rim_min_height_share: float = 0.5             # smeared points above this x the roof height stay
@@ -82,6 +90,15 @@ class RoofSynthesisSpec:
     roof_colour: Range = (0.2, 0.8)               # per channel, one colour per roof ...
     colour_noise: float = 0.05                    # ... plus Gaussian noise per point
     shadow_darkening: float = 0.25
+    # Domain randomisation: the stereo model of a whole realistic roof, drawn uniformly between the
+    # training presets (white 0.04 sharp - 0.35 legacy, correlated 0.04 sharp - 0.35 smooth) and, for
+    # the matching window, over the family of issue 20. Held-out presets stay outside: no walls seen,
+    # densities from 3 points per m2, correlation lengths up to 2.5 m, voids up to 8 %.
+    composed_stereo_share: float = 0.8            # realistic roofs seen so (the rest: their patch's noise only)
+    matching_window_m: Range = (0.0, 1.5)         # sigma of the window over the composed roof
+    composed_white_noise_m: Range = (0.04, 0.35)
+    composed_correlated_noise_m: Range = (0.04, 0.35)
+    composed_correlation_length_m: Range = (1.5, 2.5)
     # The "standard shape" baseline: ideal flat rectangles plus white noise.
     standard_noise_m: Range = (0.05, 0.3)
     # Crops of the caller's flat patches.
@@ -139,10 +156,11 @@ def _grid_points(half_w: float, half_l: float, density: float, rng, jitter_spaci
 
 
 def realistic_flat_patch(half_w_m: float, half_l_m: float, rng, clutter: bool = True,
-                         spec: RoofSynthesisSpec = DEFAULT_SPEC) -> FlatPatch:
+                         spec: RoofSynthesisSpec = DEFAULT_SPEC, height_noise: bool = True) -> FlatPatch:
     """A flat building roof (rectangle 2 half_w x 2 half_l, origin centred, z around 0) seen by the
     satellite-stereo model, with its smeared edge, voids, shadows and, optionally, HVAC boxes and a
-    parapet. Points beyond the footprint are dropped except the smeared rim the roof bleeds into."""
+    parapet. Points beyond the footprint are dropped except the smeared rim the roof bleeds into.
+    height_noise False: no height noise (the composed roof gets it, `stereo_on_composed_roof`)."""
     density = rng.uniform(*spec.density_per_m2)
     height = rng.uniform(*spec.building_height_m)
     margin = spec.patch_margin_m
@@ -160,8 +178,9 @@ def realistic_flat_patch(half_w_m: float, half_l_m: float, rng, clutter: bool = 
         rim = inside & ((half_w_m - np.abs(xy[:, 0]) < spec.parapet_width_m)
                         | (half_l_m - np.abs(xy[:, 1]) < spec.parapet_width_m))
         z[rim] += rng.uniform(*spec.parapet_height_m)
+    noise_rms_m = rng.uniform(*spec.noise_rms_m)
     params = StereoArtefacts(
-        noise_rms_m=rng.uniform(*spec.noise_rms_m), correlation_length_m=rng.uniform(*spec.noise_correlation_length_m),
+        noise_rms_m=noise_rms_m if height_noise else 0.0, correlation_length_m=rng.uniform(*spec.noise_correlation_length_m),
         white_share=rng.uniform(*spec.noise_white_share), smear_m=rng.uniform(*spec.smear_m),
         void_fraction=rng.uniform(*spec.void_fraction), sun_azimuth_deg=rng.uniform(*spec.sun_azimuth_deg),
         sun_elevation_deg=rng.uniform(*spec.sun_elevation_deg),
@@ -262,14 +281,14 @@ def _roof_surface(label: int, half_w: float, half_l: float, rng,
 
 def synthesize_simple_roof(label: int, rng, source: str = "realistic",
                            flat_patches: Optional[Sequence[FlatPatch]] = None,
-                           spec: RoofSynthesisSpec = DEFAULT_SPEC) -> SimpleRoof:
-    """One simple roof of the given shape in its own frame (origin at the footprint centre)."""
+                           spec: RoofSynthesisSpec = DEFAULT_SPEC, patch_noise: bool = True) -> SimpleRoof:
+    """One simple roof of the given shape in its own frame (origin at the footprint centre).
+    patch_noise False: a patch made here has no height noise (the composed roof will get it)."""
     if label == SPHERICAL:
         half_w = half_l = rng.uniform(*spec.dome_half_span_m)
     else:
         half_w = rng.uniform(*(spec.vault_half_span_m if label == CYLINDRICAL else spec.plane_half_span_m))
         half_l = half_w * rng.uniform(*spec.length_per_width)
-    make = realistic_flat_patch if source == "realistic" else standard_flat_patch
     patch = None
     if flat_patches and source == "realistic" and rng.random() < spec.given_patch_share:
         patch = _crop_from_given(flat_patches, half_w, half_l, rng, spec)
@@ -280,7 +299,11 @@ def synthesize_simple_roof(label: int, rng, source: str = "realistic",
                 half_w, half_l = patch[2], patch[3]
             patch = patch[:2]
     if patch is None:
-        patch = make(half_w, half_l, rng, clutter=(label == FLAT), spec=spec)
+        if source == "realistic":
+            patch = realistic_flat_patch(half_w, half_l, rng, clutter=(label == FLAT), spec=spec,
+                                         height_noise=patch_noise)
+        else:
+            patch = standard_flat_patch(half_w, half_l, rng, spec=spec)
     xyz, rgb = patch
     if rgb is None:
         rgb = np.full((len(xyz), 3), -1.0, np.float32)  # marks "no colour" through the merge
@@ -346,9 +369,12 @@ def synthesize_complex_roof(rng, source: str = "realistic",
                             spec: RoofSynthesisSpec = DEFAULT_SPEC) -> Roof:
     """spec.simple_roofs (1 to 3) simple roofs of random shapes, adjoining or overlapping (the higher
     surface wins)."""
+    stereo = (randomised_noise_model(rng, spec)
+              if source == "realistic" and rng.random() < spec.composed_stereo_share else None)
     parts: List[SimpleRoof] = []
     for _ in range(int(rng.integers(spec.simple_roofs[0], spec.simple_roofs[1] + 1))):
-        simple = synthesize_simple_roof(int(rng.integers(4)), rng, source, flat_patches, spec)
+        simple = synthesize_simple_roof(int(rng.integers(4)), rng, source, flat_patches, spec,
+                                        patch_noise=stereo is None)
         if len(simple.xyz) < spec.min_simple_roof_points:
             continue
         angle = rng.uniform(0, np.pi) if (not parts or rng.random() < spec.turned_share) else 0.0
@@ -372,6 +398,8 @@ def synthesize_complex_roof(rng, source: str = "realistic",
     xyz = np.concatenate([p.xyz[k] for p, k in zip(parts, kept)])
     rgb = np.concatenate([p.rgb[k] for p, k in zip(parts, kept)])
     labels = np.concatenate([np.full(int(k.sum()), p.label, np.uint8) for p, k in zip(parts, kept)])
+    if stereo is not None:
+        xyz = stereo_on_composed_roof(xyz, stereo, rng)
     if source == "realistic" and rng.random() < spec.tree_share and len(xyz):
         trees = _tree_crowns(xyz, rng, spec)
         _, near = cKDTree(xyz[:, :2]).query(trees[:, :2])
@@ -381,6 +409,30 @@ def synthesize_complex_roof(rng, source: str = "realistic",
         labels = np.concatenate([labels, labels[near]])
     has_rgb = len(rgb) and rgb[:, 0].min() >= 0
     return xyz, (rgb if has_rgb else None), labels
+
+
+def randomised_noise_model(rng, spec: RoofSynthesisSpec = DEFAULT_SPEC) -> NoiseModel:
+    """A stereo pipeline drawn at random from the spec's domain-randomisation ranges (each field
+    uniformly; the rest as in the legacy model): what one training roof or scene is seen by."""
+    return NoiseModel(
+        white_noise_m=rng.uniform(*spec.composed_white_noise_m),
+        correlated_noise_m=rng.uniform(*spec.composed_correlated_noise_m),
+        correlation_length_m=rng.uniform(*spec.composed_correlation_length_m),
+        matching_window_m=rng.uniform(*spec.matching_window_m), edge_smear_m=rng.uniform(*spec.smear_m),
+        density_per_m2=rng.uniform(*spec.density_per_m2), void_fraction=rng.uniform(*spec.void_fraction))
+
+
+def stereo_on_composed_roof(xyz: np.ndarray, model: NoiseModel, rng) -> np.ndarray:
+    """The composed roof as a stereo DSM of `model` shows it: the matching window rounds its ridges,
+    eaves and the joins of its parts (labels stay: a rounded gable is still two planes), then white
+    and correlated height noise bends its planes."""
+    out = np.asarray(xyz, np.float64).copy()
+    if len(out) == 0:
+        return out
+    out[:, 2] = matching_window_heights(out, model.matching_window_m)
+    art = model.artefacts()
+    out[:, 2] += correlated_noise(out[:, :2], art.noise_rms_m, art.correlation_length_m, art.white_share, rng)
+    return out
 
 
 def _window(roof: Roof, n_points: int, rng, spec: RoofSynthesisSpec) -> Roof:

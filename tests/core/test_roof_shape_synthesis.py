@@ -10,8 +10,12 @@ from scipy.spatial import cKDTree
 
 from roofrecon.core.errors import RoofReconError
 from roofrecon.core.roof_shape.synthesis import (
-    CYLINDRICAL, SPHERICAL, RoofSynthesisSpec, bend_flat_roof, flat_roof_patches, realistic_flat_patch, standard_flat_patch,
+    CYLINDRICAL, SLOPED, SPHERICAL, RoofSynthesisSpec, bend_flat_roof, flat_roof_patches, randomised_noise_model,
+    realistic_flat_patch, standard_flat_patch, stereo_on_composed_roof, synthesize_complex_roof,
     synthesize_simple_roof, synthesize_training_roofs)
+from roofrecon.core.synthetic.noise_models import NoiseModel
+
+MIN_RIDGE_ROUNDING_M = 0.1   # a 1.2-1.5 m matching window lowers a ridge by more than this
 
 
 def _noisy_flat(rng, n=3000, half=10.0):
@@ -110,12 +114,14 @@ def _three_kinds_of_roofs(spec=RoofSynthesisSpec()):
             synthesize_training_roofs(4, seed=13, flat_patches=patches, points_per_roof=256, spec=spec))
 
 
-# Checksums of the roofs the synthesis gave before its ranges became RoofSynthesisSpec (commit
-# 9b07c82): the shipped models were trained on these, so the default spec must keep them.
-SHIPPED_TRAINING_DIGESTS = ("cf05f1c1727a3704", "4a4f1544173a62c0", "b29b0367772f7175")
+# Checksums of the roofs of the default spec: a model's JSON records its spec, so a change here must be
+# deliberate. Realistic roofs changed with domain randomisation (issue 20: a noise model per roof, its
+# matching window and correlated noise on the composed roof; voids up to 8 %); the standard baseline
+# (models/roof_shape_standard.pt) is the one of commit 9b07c82 bit for bit.
+SHIPPED_TRAINING_DIGESTS = ("03dc348141489855", "4a4f1544173a62c0", "2cbd36d5096363a8")
 
 
-def test_the_default_spec_synthesizes_the_roofs_the_shipped_models_were_trained_on():
+def test_the_default_spec_synthesizes_the_roofs_the_models_are_trained_on():
     realistic, standard, given = _three_kinds_of_roofs()
     assert [np.bincount(r[2], minlength=4).tolist() for r in standard] == \
         [[0, 256, 0, 0], [0, 123, 133, 0], [0, 256, 0, 0], [241, 0, 0, 15]]
@@ -135,3 +141,61 @@ def test_spec_is_plain_json():
     spec = RoofSynthesisSpec().as_dict()
     assert json.loads(json.dumps(spec)) == spec
     assert spec["steep_pitch_deg"] == [15.0, 50.0] and spec["low_pitch_share"] == 0.4
+
+
+def _noise_free(spec: RoofSynthesisSpec, window_m: float) -> RoofSynthesisSpec:
+    """Every roof seen by a stereo model with only a matching window of `window_m` (no height noise)."""
+    return replace(spec, composed_stereo_share=1.0, matching_window_m=(window_m, window_m),
+                   composed_white_noise_m=(0.0, 0.0), composed_correlated_noise_m=(0.0, 0.0),
+                   smear_m=(0.0, 0.0), tree_share=0.0)
+
+
+def test_matching_window_rounds_the_composed_roof_and_keeps_its_labels():
+    # Issue 20: a gable ridge rounded by a matching window is still two planes. The window acts on the
+    # composed roof (not on the flat patch before bending), and the labels stay those of the shapes.
+    sharp_spec, round_spec = _noise_free(RoofSynthesisSpec(), 0.0), _noise_free(RoofSynthesisSpec(), 1.5)
+    lowered = []
+    for seed in range(12):
+        xs, _, ls = synthesize_complex_roof(np.random.default_rng(seed), spec=sharp_spec)
+        xr, _, lr = synthesize_complex_roof(np.random.default_rng(seed), spec=round_spec)
+        np.testing.assert_array_equal(ls, lr)
+        np.testing.assert_array_equal(xs[:, :2], xr[:, :2])
+        if len(ls) and np.all(ls == SLOPED):
+            lowered.append(xs[:, 2].max() - xr[:, 2].max())
+    assert lowered and np.median(lowered) > MIN_RIDGE_ROUNDING_M
+
+
+def test_stereo_on_composed_roof_rounds_a_ridge_and_keeps_planes_away_from_it():
+    x, y = np.meshgrid(np.arange(-10, 10, 0.3), np.arange(-10, 10, 0.3))
+    xyz = np.column_stack([x.ravel(), y.ravel(), 0.5 * (10 - np.abs(x.ravel()))])
+    rounded = stereo_on_composed_roof(xyz, NoiseModel(white_noise_m=0.0, correlated_noise_m=0.0,
+                                                      matching_window_m=1.2), np.random.default_rng(0))
+    ridge, slope = np.abs(xyz[:, 0]) < 0.3, (np.abs(xyz[:, 0]) > 5) & (np.abs(xyz[:, 0]) < 7) & (np.abs(xyz[:, 1]) < 5)
+    assert (xyz[ridge, 2] - rounded[ridge, 2]).mean() > MIN_RIDGE_ROUNDING_M
+    assert np.abs(xyz[slope, 2] - rounded[slope, 2]).max() < 0.01
+
+
+def test_domain_randomisation_never_draws_from_the_held_out_noise_models():
+    # The held-out presets are how the robustness benchmark sees whether the method generalises: the
+    # synthesis must not name them, and each must lie outside the ranges the spec draws from.
+    import inspect
+
+    from roofrecon.core.roof_shape import synthesis
+    from roofrecon.core.synthetic.noise_models import HELD_OUT_PRESETS, PRESETS
+
+    source = inspect.getsource(synthesis)
+    for name in HELD_OUT_PRESETS + ("HELD_OUT_PRESETS", "PRESETS", "SPARSE_SHADOWED", "OBLIQUE_WALLS"):
+        assert name not in source
+    spec = RoofSynthesisSpec()
+    ranges = {"white_noise_m": spec.composed_white_noise_m, "correlated_noise_m": spec.composed_correlated_noise_m,
+              "correlation_length_m": spec.composed_correlation_length_m, "matching_window_m": spec.matching_window_m,
+              "density_per_m2": spec.density_per_m2, "void_fraction": spec.void_fraction}
+    for name in HELD_OUT_PRESETS:
+        held = PRESETS[name]
+        outside = [f for f, (lo, hi) in ranges.items() if not lo <= getattr(held, f) <= hi]
+        assert held.walls_seen or outside, name   # no drawn model sees walls
+    drawn = [randomised_noise_model(np.random.default_rng(s)) for s in range(200)]
+    assert not any(m.walls_seen for m in drawn)
+    for f, (lo, hi) in ranges.items():
+        values = np.array([getattr(m, f) for m in drawn])
+        assert values.min() >= lo and values.max() <= hi

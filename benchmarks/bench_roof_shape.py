@@ -1,10 +1,12 @@
 """Roof shape segmentation accuracy (the paper's Table "Roof shape segmentation accuracy") and speed.
 
     .venv/bin/python benchmarks/bench_roof_shape.py [--scenes 6] [--size 200] [--threads 2] [--views 1 4]
+        [--model models/roof_shape.pt] [--baseline-model old_roof_shape.pt]
 
 Models: the shipped models/roof_shape.pt (synthesized realistic roofs) and models/roof_shape_standard.pt
 (standard shapes + Gaussian noise; both made by scripts/train_roof_shape.py, same settings but --source);
-the synthesized model also with more views per cluster (--views: the votes of the cluster turned about z).
+the synthesized model also with more views per cluster (--views: the votes of the cluster turned about z);
+--baseline-model adds a column for other weights on the same clusters (a retrained model against today's).
 Test data never seen in training: generated scenes of seeds 0.. (training used none of them), clusters from
 truth_building_id; and the real lidar of ../shared/data made satellite-like (class 6, Euclidean clusters,
 labels from the lidar's own geometry, benchmarks/lidar_reference.lidar_roof_shapes: flat under 5 degrees of
@@ -135,6 +137,7 @@ def main(argv=None) -> int:
     ap.add_argument("--views", type=int, nargs="+", default=[1, 4], help="views per cluster, synthesized model")
     ap.add_argument("--model", default=os.path.join(REPO, "models", "roof_shape.pt"))
     ap.add_argument("--standard-model", default=os.path.join(REPO, "models", "roof_shape_standard.pt"))
+    ap.add_argument("--baseline-model", default=None, help="other weights scored beside --model (1 view)")
     args = ap.parse_args(argv)
     _import_plugin()
     import torch
@@ -148,6 +151,8 @@ def main(argv=None) -> int:
         models["standard"] = (load_roof_shape_model(args.standard_model), 1)
     else:
         print(f"(no {args.standard_model}: standard-shape column skipped)")
+    if args.baseline_model:
+        models["baseline"] = (load_roof_shape_model(args.baseline_model), 1)
     print("held-out generated scenes:", flush=True)
     scene_rows, scene_totals = run(models, held_out_scenes(args.scenes, args.size), torch)
     real_rows, real_totals = [], None

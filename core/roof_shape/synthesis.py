@@ -30,15 +30,12 @@ from scipy.spatial import cKDTree
 
 from ..errors import RoofReconError
 from ..synthetic.noise_models import NoiseModel
-from ..synthetic.satellite_noise import (MIN_MATCHING_WINDOW_M, StereoArtefacts, correlated_noise,
-                                         matching_window_heights, satellite_artefacts)
+from ..synthetic.satellite_noise import (StereoArtefacts, correlated_noise, matching_window_heights,
+                                         satellite_artefacts)
 from .features import THINNING_TRAINING_CELLS_M, thin_to_density
 
 FLAT, SLOPED, CYLINDRICAL, SPHERICAL = 0, 1, 2, 3
 Range = Tuple[float, float]  # (low, high), drawn uniformly; counts (lo, hi) are inclusive
-GROUND_SPACING_M = 0.5       # ground the matching window sees around a composed roof ...
-GROUND_MARGIN_SIGMAS = 3.0   # ... this many window sigmas beyond the roof ...
-EAVE_QUANTILE = 0.02         # ... under the eaves, the roof's lowest heights
 
 
 @dataclass(frozen=True)
@@ -402,8 +399,7 @@ def synthesize_complex_roof(rng, source: str = "realistic",
     rgb = np.concatenate([p.rgb[k] for p, k in zip(parts, kept)])
     labels = np.concatenate([np.full(int(k.sum()), p.label, np.uint8) for p, k in zip(parts, kept)])
     if stereo is not None:
-        footprint = lambda xy: np.any([p.inside(xy) for p in parts], axis=0)
-        xyz = stereo_on_composed_roof(xyz, stereo, rng, footprint, rng.uniform(*spec.building_height_m))
+        xyz = stereo_on_composed_roof(xyz, stereo, rng)
     if source == "realistic" and rng.random() < spec.tree_share and len(xyz):
         trees = _tree_crowns(xyz, rng, spec)
         _, near = cKDTree(xyz[:, :2]).query(trees[:, :2])
@@ -426,30 +422,14 @@ def randomised_noise_model(rng, spec: RoofSynthesisSpec = DEFAULT_SPEC) -> Noise
         density_per_m2=rng.uniform(*spec.density_per_m2), void_fraction=rng.uniform(*spec.void_fraction))
 
 
-def stereo_on_composed_roof(xyz: np.ndarray, model: NoiseModel, rng,
-                            footprint: Optional[Callable[[np.ndarray], np.ndarray]] = None,
-                            ground_drop_m: float = 0.0) -> np.ndarray:
+def stereo_on_composed_roof(xyz: np.ndarray, model: NoiseModel, rng) -> np.ndarray:
     """The composed roof as a stereo DSM of `model` shows it: the matching window rounds its ridges,
     eaves and the joins of its parts (labels stay: a rounded gable is still two planes), then white
-    and correlated height noise bends its planes. `footprint` (xy -> bool) and `ground_drop_m`: the
-    window also sees the ground that far under the roof's eaves around the footprint, so it bends the
-    eaves down as a stereo DSM does (a drooping gable is not a vault)."""
+    and correlated height noise bends its planes."""
     out = np.asarray(xyz, np.float64).copy()
-    n = len(out)
-    if n == 0:
+    if len(out) == 0:
         return out
-    sigma = model.matching_window_m
-    cloud = out
-    if footprint is not None and ground_drop_m > 0 and sigma >= MIN_MATCHING_WINDOW_M:
-        margin = GROUND_MARGIN_SIGMAS * sigma
-        lo, hi = out[:, :2].min(axis=0) - margin, out[:, :2].max(axis=0) + margin
-        gx, gy = np.meshgrid(np.arange(lo[0], hi[0], GROUND_SPACING_M), np.arange(lo[1], hi[1], GROUND_SPACING_M))
-        grid = np.column_stack([gx.ravel(), gy.ravel()])
-        gap, _ = cKDTree(out[:, :2]).query(grid, distance_upper_bound=GROUND_SPACING_M)
-        ground = grid[~footprint(grid) & ~np.isfinite(gap)]   # off the roof and its smeared rim
-        z_ground = np.quantile(out[:, 2], EAVE_QUANTILE) - ground_drop_m
-        cloud = np.concatenate([out, np.column_stack([ground, np.full(len(ground), z_ground)])])
-    out[:, 2] = matching_window_heights(cloud, sigma)[:n]
+    out[:, 2] = matching_window_heights(out, model.matching_window_m)
     art = model.artefacts()
     out[:, 2] += correlated_noise(out[:, :2], art.noise_rms_m, art.correlation_length_m, art.white_share, rng)
     return out

@@ -16,7 +16,6 @@ from roofrecon.core.roof_shape.synthesis import (
 from roofrecon.core.synthetic.noise_models import NoiseModel
 
 MIN_RIDGE_ROUNDING_M = 0.1   # a 1.2-1.5 m matching window lowers a ridge by more than this
-MIN_EAVE_DROOP_M = 0.5       # and, seeing the ground 10 m below, an eave by more than this
 
 
 def _noisy_flat(rng, n=3000, half=10.0):
@@ -117,10 +116,9 @@ def _three_kinds_of_roofs(spec=RoofSynthesisSpec()):
 
 # Checksums of the roofs of the default spec: a model's JSON records its spec, so a change here must be
 # deliberate. Realistic roofs changed with domain randomisation (issue 20: a noise model per roof, its
-# matching window, which sees the ground around the roof, and correlated noise on the composed roof;
-# voids up to 8 %); the standard baseline
+# matching window and correlated noise on the composed roof; voids up to 8 %); the standard baseline
 # (models/roof_shape_standard.pt) is the one of commit 9b07c82 bit for bit.
-SHIPPED_TRAINING_DIGESTS = ("3e14b038a71f9f1a", "4a4f1544173a62c0", "95dd90a9261f9589")
+SHIPPED_TRAINING_DIGESTS = ("03dc348141489855", "4a4f1544173a62c0", "2cbd36d5096363a8")
 
 
 def test_the_default_spec_synthesizes_the_roofs_the_models_are_trained_on():
@@ -201,16 +199,3 @@ def test_domain_randomisation_never_draws_from_the_held_out_noise_models():
     for f, (lo, hi) in ranges.items():
         values = np.array([getattr(m, f) for m in drawn])
         assert values.min() >= lo and values.max() <= hi
-
-
-def test_the_matching_window_bends_a_composed_roofs_eaves_towards_the_ground():
-    # The window of a stereo DSM sees the ground beside the roof: the eaves droop, the middle stays.
-    x, y = np.meshgrid(np.arange(-8, 8, 0.3), np.arange(-8, 8, 0.3))
-    xyz = np.column_stack([x.ravel(), y.ravel(), np.zeros(x.size)])
-    square = lambda xy: (np.abs(xy[:, 0]) <= 8) & (np.abs(xy[:, 1]) <= 8)
-    seen = stereo_on_composed_roof(xyz, NoiseModel(white_noise_m=0.0, correlated_noise_m=0.0, matching_window_m=1.2),
-                                   np.random.default_rng(0), square, ground_drop_m=10.0)
-    eave = (np.abs(xyz[:, 0]) > 7.5) & (np.abs(xyz[:, 1]) < 4)
-    middle = np.abs(xyz[:, :2]).max(axis=1) < 3
-    assert -seen[eave, 2].mean() > MIN_EAVE_DROOP_M
-    assert np.abs(seen[middle, 2]).max() < 0.01

@@ -13,7 +13,7 @@ import warnings
 from contextlib import contextmanager
 from typing import Callable, Iterator, List, Optional, Sequence
 
-from .errors import Canceled, RoofReconError
+from .errors import RoofReconError
 from .progress import NO_PROGRESS, Progress
 
 POLL_S = 0.2          # how often a wait looks at the cancel button
@@ -129,4 +129,4 @@ def _wait_one(pending) -> list:
     return []
 
 
-__all__ = ["Canceled", "cores", "dask_client", "map_in_order", "worker_python"]
+__all__ = ["cores", "dask_client", "map_in_order", "worker_python"]

@@ -23,7 +23,7 @@ from .io.model_records import read_tile_models, write_tile_models
 from .io.point_cloud_io import las_crs_wkt, read_point_cloud
 from .pipeline import STAGES, PipelineConfig, PipelineState, run_stages
 from .preparation.mask_refinement import shifted
-from .point_cloud import CLUSTER_ID, PointCloud
+from .point_cloud import PointCloud
 from .progress import NO_PROGRESS, Progress
 from .raster import Raster
 
@@ -257,8 +257,9 @@ def reconstruct_tile(job: TileJob) -> Dict[str, object]:
     summary = {"tile": job.tile.name, "index": job.index, "status": "done", "reason": "", "buildings": 0,
                "points": 0, "seconds": 0.0}
     key = job.key()
-    if read_tile_models(job.result_path, key) is not None:
-        return dict(summary, status="kept", **read_tile_models(job.result_path, key)[2])
+    kept = read_tile_models(job.result_path, key)
+    if kept is not None:
+        return dict(summary, status="kept", **kept[2])
     try:
         state = tile_state(job)
         summary["points"] = int(state.n_input)

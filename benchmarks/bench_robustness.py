@@ -7,7 +7,9 @@
 Each cell is one synthetic scene (core/synthetic/scene.py, the given kind and noise model; the same
 layout for every noise model of a kind) run by benchmarks/stage_runner.py run_pipeline with its
 imperfect input mask, scored against the scene's truth:
-- per-point roof shape accuracy and recall per class (flat, sloped, cylindrical, spherical);
+- per-point roof shape accuracy and recall per class (flat, sloped, cylindrical, spherical) of the
+  output's labels (a point on a primitive takes its primitive's shape), and in brackets the network's
+  accuracy alone (before primitive fitting's geometric evidence);
 - roof planes completeness / correctness, ISPRS style (core/evaluation/segmentation_quality.py: a true
   plane is found when one primitive holds at least half of its points and at least half of that
   primitive's points are its own), over the buildings of the input mask;
@@ -59,7 +61,7 @@ MIN_PLANE_POINTS = 10        # true planes with fewer points are not scored (a s
 MAJORITY_SHARE = 0.5         # a building is "modelled curved" when more of its points than this are
 CELL_M = 0.5                 # the truth rasters' cell
 # figures in [0, 1] where higher is better; z68 in metres, lower is better
-FRACTIONS = ("shape_accuracy",) + tuple(f"recall_{s}" for s in ROOF_SHAPES) + (
+FRACTIONS = ("shape_accuracy", "network_shape_accuracy") + tuple(f"recall_{s}" for s in ROOF_SHAPES) + (
     "planes_completeness", "planes_correctness", "iou_2d", "iou_2d_lod1_floor", "iou_3d", "iou_3d_lod1_floor")
 TARGETS = {"shape_accuracy": 0.92, **{f"recall_{s}": 0.90 for s in ROOF_SHAPES},
            "planes_completeness": 0.92, "planes_correctness": 0.92}
@@ -128,6 +130,9 @@ def shape_scores(result) -> dict:
     accuracy, recall, _ = roof_shape_accuracy(result.truth_shape, result.roof_shape)
     out["shape_accuracy"] = float(accuracy) if np.isfinite(accuracy) else None
     out.update({f"recall_{s}": (float(r) if np.isfinite(r) else None) for s, r in zip(ROOF_SHAPES, recall)})
+    if getattr(result, "network_roof_shape", None) is not None:  # the network alone, before the fit's evidence
+        net, _, _ = roof_shape_accuracy(result.truth_shape, result.network_roof_shape)
+        out["network_shape_accuracy"] = float(net) if np.isfinite(net) else None
     return out
 
 
@@ -246,7 +251,7 @@ def _f(v, digits=2) -> str:
     return f"{v:.{digits}f}" if _finite(v) else "-"
 
 
-COLUMNS = ("cell", "held out", "shape acc", "recall flat/sloped/cyl/sph", "planes compl/corr",
+COLUMNS = ("cell", "held out", "shape acc (network)", "recall flat/sloped/cyl/sph", "planes compl/corr",
            "IoU 2D (floor)", "IoU 3D (floor)", "z68 m", "pitched->curved", "curved->planar", "s")
 
 
@@ -257,7 +262,8 @@ def table_row(r: dict) -> list:
     if "failed" in r:
         return [r["scene"], "HELD OUT" if r["held_out"] else "", "pipeline failed: " + r["failed"][:80]] + \
             [""] * (len(COLUMNS) - 4) + [_f(r.get("seconds"), 0)]
-    return [r["scene"], "HELD OUT" if r["held_out"] else "", _f(r.get("shape_accuracy")), recall,
+    return [r["scene"], "HELD OUT" if r["held_out"] else "",
+            f"{_f(r.get('shape_accuracy'))} ({_f(r.get('network_shape_accuracy'))})", recall,
             f"{_f(r.get('planes_completeness'))}/{_f(r.get('planes_correctness'))}",
             f"{_f(r.get('iou_2d'))} ({_f(r.get('iou_2d_lod1_floor'))})",
             f"{_f(r.get('iou_3d'))} ({_f(r.get('iou_3d_lod1_floor'))})", _f(r.get("z68_m")), pitched, curved,

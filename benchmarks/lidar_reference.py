@@ -14,7 +14,7 @@ from scipy import ndimage
 from roofrecon.core.point_cloud import CLASS_BUILDING, CLASS_GROUND
 from roofrecon.core.raster import Raster, grid_for_bounds
 
-FLAT_MAX_SLOPE_DEG = 5.0  # lidar roof points flatter than this are "flat", the rest "sloped"
+from roofrecon.core.thresholds import FLAT_ROOF_MAX_SLOPE_DEG as FLAT_MAX_SLOPE_DEG  # noqa: E402  flatter lidar roof points are "flat"
 ROOF_FACE_RADIUS_M = 1.5
 WALL_MIN_SLOPE_DEG = 70.0
 ROBUST_SCALE_M = 0.15    # Cauchy scale of the face fit: lidar noise is a few cm, steps are metres

@@ -94,6 +94,7 @@ class PipelineResult:
     triangles: Dict[int, np.ndarray] = field(default_factory=dict)
     roof_shape: Optional[np.ndarray] = None      # per building point (original points only)
     shapes_by_model: Dict[str, np.ndarray] = field(default_factory=dict)   # the same, per classifier
+    network_roof_shape: Optional[np.ndarray] = None  # the same before primitive fitting had its say
     truth_shape: Optional[np.ndarray] = None     # the same points' true shape, where known
     cluster_id: Optional[np.ndarray] = None
     n_buildings_modelled: int = 0
@@ -116,6 +117,8 @@ def run_pipeline(cloud, mask, seed: int, roof_models: Optional[dict] = None) -> 
     index = np.flatnonzero(ids[:state.n_input] >= 0)       # the input's building points
     out.cluster_id = ids[index]
     out.roof_shape = shaped.extra[ROOF_SHAPE][index]
+    if state.network_roof_shape is not None:
+        out.network_roof_shape = state.network_roof_shape[index]
     if "truth_roof_shape" in cloud.extra:
         out.truth_shape = cloud.extra["truth_roof_shape"][index]
     for k, (training, model) in enumerate(roof_models.items()):

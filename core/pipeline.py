@@ -22,7 +22,7 @@ from .models.building_model import build_building_models
 from .preparation.extraction import extract_building_points
 from .preparation.ground_filter import dtm_from_ground, ground_filter, ground_outside_buildings
 from .preparation.smoothing import fill_holes, median_filter_heights, moving_least_squares
-from .primitives.fitting import fit_roof_primitives
+from .primitives.fitting import fit_roof_primitives, fitted_roof_shape
 from .primitives.noise_level import parameters_for_cloud
 from .primitives.parameters import RansacParameters
 from .roof_shape import load_roof_shape_model, segment_roof_shapes
@@ -71,6 +71,7 @@ class PipelineState:
     roof_noise_m: Optional[float] = None
     ransac_parameters: object = None           # the RansacParameters fitting used
     primitives: List[object] = field(default_factory=list)
+    network_roof_shape: Optional[np.ndarray] = None  # stage 4's labels, before the fit's evidence
     faces: List[object] = field(default_factory=list)
     models: List[object] = field(default_factory=list)
     client: object = None                      # the Dask client of the per-building stages, if any
@@ -187,7 +188,9 @@ def roof_primitives(state: PipelineState, config: PipelineConfig, progress: Prog
             for p in found:
                 p.primitive_id += offset
             state.primitives += found
-    state.cloud = cloud.with_dimension(PRIMITIVE_ID, primitive_id)
+    state.network_roof_shape = cloud.extra[ROOF_SHAPE]
+    state.cloud = cloud.with_dimension(PRIMITIVE_ID, primitive_id).with_dimension(
+        ROOF_SHAPE, fitted_roof_shape(cloud.extra[ROOF_SHAPE], primitive_id, state.primitives))
     progress.info(f"{len(state.primitives)} primitives")
 
 

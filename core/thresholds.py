@@ -7,4 +7,9 @@ from __future__ import annotations
 # the primitives the models stage takes as roofs. The synthesis trains roofs up to 50 degrees.
 WALL_SLOPE_DEG = 58.0
 
-__all__ = ["WALL_SLOPE_DEG"]
+# A roof plane flatter than this is a flat roof (label 0), steeper a sloped one (label 1): the truth of
+# the synthetic scenes and the label a fitted plane gives its points. Built flat roofs drain at 1-3
+# degrees; the gentlest pitched roofs (sheds, low gables) are 8 degrees and more.
+FLAT_ROOF_MAX_SLOPE_DEG = 5.0
+
+__all__ = ["FLAT_ROOF_MAX_SLOPE_DEG", "WALL_SLOPE_DEG"]

@@ -24,7 +24,7 @@ from ..core.point_cloud import CLUSTER_ID, PRIMITIVE_ID, ROOF_SHAPE, ROOF_SHAPES
 from ..core.primitives.records import primitive_record
 from ..core.primitives.parameters import RansacParameters
 from ..core.primitives.noise_level import parameters_for_cloud
-from ..core.primitives.fitting import METHODS, fit_roof_primitives
+from ..core.primitives.fitting import METHODS, fit_roof_primitives, fitted_roof_shape
 from ..qgis_compat import WKB_POLYGON
 
 METHOD = "METHOD"
@@ -53,7 +53,7 @@ PARAM_FIELDS = ["normal_x", "normal_y", "normal_z", "d", "axis_point_x", "axis_p
 FIELDS = ([("primitive_id", int), ("building_id", int), ("shape", str), ("roof_shape", int), ("kind", str)]
           + [(name, float) for name in PARAM_FIELDS]
           + [("slope_deg", float), ("azimuth_deg", float), ("rmse_m", float), ("n_inliers", int),
-             ("level", int), ("params", str)])
+             ("level", int), ("params", str), ("evidence", str)])
 
 
 class FitPrimitivesAlgorithm(common.RoofReconAlgorithm):
@@ -120,7 +120,8 @@ class FitPrimitivesAlgorithm(common.RoofReconAlgorithm):
         feedback.pushInfo(self.tr("{} primitives; {:.1f} % of the labelled points fitted").format(
             len(primitives), 100.0 * np.mean(primitive_id[cloud.extra[ROOF_SHAPE] < 4] >= 0)
             if np.any(cloud.extra[ROOF_SHAPE] < 4) else 0.0))
-        out = common.write_points(cloud.with_dimension(PRIMITIVE_ID, primitive_id),
+        shapes = fitted_roof_shape(cloud.extra[ROOF_SHAPE], primitive_id, primitives)  # the fit's evidence
+        out = common.write_points(cloud.with_dimension(PRIMITIVE_ID, primitive_id).with_dimension(ROOF_SHAPE, shapes),
                                   self.parameterAsFileOutput(parameters, common.OUTPUT_POINTS, context),
                                   self.outputs)
         order = np.argsort(primitive_id, kind="stable")

@@ -11,6 +11,7 @@ from typing import Dict, List, Optional, Tuple
 
 import numpy as np
 
+from .curved_or_planar import DOME_MIN_ROUNDNESS, plan_roundness
 from .curved_ransac import curved_min_points, curved_ransac
 from ..errors import RoofReconError
 from .hierarchical_ransac import PlaneSegmentation, hierarchical_ransac
@@ -21,7 +22,7 @@ from ..progress import NO_PROGRESS, Progress
 from .parameters import RansacParameters
 from .region_growing import LOOSE, STRICT, region_growing
 
-__all__ = ["METHODS", "RansacParameters", "fit_roof_primitives"]
+__all__ = ["METHODS", "RansacParameters", "fit_roof_primitives", "fitted_roof_shape"]
 
 # hierarchical: the paper's method; multicue: the same on level 0 only; plain: W = 1, level 0 only;
 # region_growing (loose thresholds) and region_growing_strict: the PCL-style baseline.
@@ -80,7 +81,9 @@ def fit_building(xyz, roof_shape, rgb, normals, params: RansacParameters, seed: 
     As the paper, each roof shape is fitted on its own points: curved first, then flat points with
     near-horizontal planes and sloped points with tilted ones (with the flat points too when the flat
     pass could not explain most of them); last, what the curved fit rejected, with planes of any slope.
-    A curved primitive whose points planes explain clearly better becomes those planes.
+    A curved primitive whose points planes explain clearly better becomes those planes, and so does a
+    sphere whose points do not cover a disc in plan (a rounded hip or gable); the evidence and the
+    choice are recorded in the primitive's `extra`.
     """
     centre = xyz.mean(axis=0)
     local = xyz - centre  # float32 scoring stays precise at UTM offsets
@@ -100,15 +103,26 @@ def fit_building(xyz, roof_shape, rgb, normals, params: RansacParameters, seed: 
         free[idx[labels < 0]] = True  # rejected by the curved fit: back to the planar path
         for k, p in enumerate(fitted):
             members = idx[labels == k]
-            seg = planes_explain_better(local[members], p["rmse_m"], params, seed + shape + k, method)
+            evidence = {}
+            if kind == SPHERE:
+                evidence["plan_roundness"] = plan_roundness(local[members, :2], p["center"])
+            if evidence.get("plan_roundness", 1.0) < DOME_MIN_ROUNDNESS:
+                seg = segment_planes(local[members], None, None, params, seed + shape + k, method,
+                                     (0.0, params.max_slope_deg))  # a rounded hip or gable: its planes
+                seg = seg if len(seg.normals) else None
+                evidence["choice"] = "planes (not round in plan)" if seg is not None else kind
+            else:
+                seg = planes_explain_better(local[members], p["rmse_m"], params, seed + shape + k, method)
+                evidence["choice"] = kind if seg is None else "planes (fit them better)"
             if seg is None:
-                found.append((members, _curved_primitive(kind, shape, p, centre, len(members))))
+                found.append((members, _curved_primitive(kind, shape, p, centre, len(members), evidence)))
                 continue
             free[members[seg.labels < 0]] = True
             for j in range(len(seg.normals)):
                 part = members[seg.labels == j]
-                replaced.append((part, _plane_primitive(seg, j, local[part], centre,
-                                                        planar_shape(seg.normals[j], params))))
+                plane = _plane_primitive(seg, j, local[part], centre, planar_shape(seg.normals[j], params))
+                plane.extra = {"replaces": kind, **evidence}
+                replaced.append((part, plane))
     curved_rejects = free.copy()
     # planes on what the curved fit rejected need the share a second vault or dome needs: a real
     # planar part taken for curved is large, the smeared eaves of a vault are slivers
@@ -124,7 +138,7 @@ def fit_building(xyz, roof_shape, rgb, normals, params: RansacParameters, seed: 
         flat = roof_shape == FLAT
         retry = shape == SLOPED and np.sum(free & flat) > 0.5 * max(np.sum(flat), 1)
         if retry:
-            found = [(m, p) for m, p in found if not (p.kind == PLANE and p.roof_shape == FLAT)]
+            found = [(m, p) for m, p in found if p.kind != PLANE]  # the planes so far are the flat pass's
             free[flat] = True
         idx = np.flatnonzero(use | (free & flat & retry))
         if len(idx) < max(pass_params.min_points, 3):
@@ -138,13 +152,30 @@ def fit_building(xyz, roof_shape, rgb, normals, params: RansacParameters, seed: 
         for k in range(len(seg.normals)):
             members = idx[seg.labels == k]
             free[members] = False
-            kind = shape if shape is not None else planar_shape(seg.normals[k], params)
-            found.append((members, _plane_primitive(seg, k, local[members], centre, kind)))
+            # the flat pass's refit may tilt a drooping flat roof past its limit: still flat
+            shape_k = FLAT if shape == FLAT else planar_shape(seg.normals[k], params)
+            found.append((members, _plane_primitive(seg, k, local[members], centre, shape_k)))
     return found + replaced
 
 
+def fitted_roof_shape(roof_shape: np.ndarray, primitive_id: np.ndarray, primitives) -> np.ndarray:
+    """Per point, the roof shape of the primitive it belongs to, else the network's label: the fit's
+    geometric evidence has the last word (a rounded hip the network called a dome is sloped planes)."""
+    out = np.asarray(roof_shape).copy()
+    if not primitives:
+        return out
+    ids = np.array([p.primitive_id for p in primitives], np.int64)
+    shape_of = np.zeros(int(ids.max()) + 1, out.dtype)
+    shape_of[ids] = [p.roof_shape for p in primitives]
+    pid = np.asarray(primitive_id)
+    fitted = (pid >= 0) & (pid < len(shape_of))
+    out[fitted] = shape_of[pid[fitted]]
+    return out
+
+
 def planar_shape(normal, params: RansacParameters) -> int:
-    """FLAT or SLOPED by a plane's slope."""
+    """FLAT or SLOPED by a plane's slope, whichever pass found it (the network may call a flat roof
+    sloped); the flat pass's own limit, which allows for the tilt noise gives a flat roof's plane."""
     return FLAT if plane_slope_azimuth(normal)[0] < params.flat_max_slope_deg else SLOPED
 
 
@@ -202,7 +233,7 @@ def _plane_primitive(seg: PlaneSegmentation, k: int, local, centre, shape: int) 
                          len(local), rmse, int(seg.levels[k]), slope, azimuth)
 
 
-def _curved_primitive(kind, shape, p, centre, n_inliers) -> RoofPrimitive:
+def _curved_primitive(kind, shape, p, centre, n_inliers, evidence) -> RoofPrimitive:
     rmse = float(p.pop("rmse_m"))
     if kind == CYLINDER:
         p["axis_point"] = p["axis_point"] + centre
@@ -211,7 +242,7 @@ def _curved_primitive(kind, shape, p, centre, n_inliers) -> RoofPrimitive:
     else:
         p["center"] = p["center"] + centre
         slope, azimuth = 0.0, 0.0
-    return RoofPrimitive(-1, -1, kind, shape, p, n_inliers, rmse, 0, slope, azimuth)
+    return RoofPrimitive(-1, -1, kind, shape, p, n_inliers, rmse, 0, slope, azimuth, dict(evidence))
 
 
 def _checked(xyz, cluster_id, roof_shape, rgb, normals, method):

@@ -41,7 +41,8 @@ class RansacParameters:
     normal_neighbours: int = 16           # k of the k-NN normals when none are given
     component_gap_factor: float = 2.5     # a plane's inliers are connected within this x spacing
     assign_leftovers: bool = True         # unfitted points join the nearest compatible primitive
-    flat_max_slope_deg: float = 6.0       # planes of points labelled flat are at most this steep
+    flat_max_slope_deg: float = 6.0       # planes of points labelled flat are at most this steep, and
+    #                                       flatter planes of any pass label their points flat
     sloped_min_slope_deg: float = 0.0     # planes of points labelled sloped are at least this steep
     max_slope_deg: float = WALL_SLOPE_DEG  # steeper planes are walls or smeared roof edges, not roofs
     min_width_m: float = 2.0              # narrower long strips are rounded ridges or smeared edges, not roofs

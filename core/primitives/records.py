@@ -21,7 +21,9 @@ def primitive_record(p: RoofPrimitive) -> Dict[str, object]:
     rec: Dict[str, object] = {"primitive_id": int(p.primitive_id), "building_id": int(p.building_id),
                               "kind": p.kind, "roof_shape": int(p.roof_shape), "n_inliers": int(p.n_inliers),
                               "rmse_m": float(p.rmse_m), "level": int(p.level), "slope_deg": float(p.slope_deg),
-                              "azimuth_deg": float(p.azimuth_deg), "params": json.dumps(params)}
+                              "azimuth_deg": float(p.azimuth_deg), "params": json.dumps(params),
+                              "evidence": json.dumps({k: (round(float(v), 4) if isinstance(v, (float, np.floating)) else v)
+                                                      for k, v in p.extra.items()})}
     for name, value in params.items():
         if isinstance(value, list):
             rec.update({f"{name}_{axis}": v for axis, v in zip("xyz", value)})

@@ -17,7 +17,7 @@ from shapely.geometry import Point, Polygon, box
 from shapely.ops import unary_union
 
 ROOF_KINDS = ("flat", "shed", "gable", "hip", "multi_plane", "vault", "dome")
-FLAT_MAX_SLOPE_DEG = 5.0
+from ..thresholds import FLAT_ROOF_MAX_SLOPE_DEG as FLAT_MAX_SLOPE_DEG  # the labels of the truth
 _BIG = 1.0e4
 
 

@@ -560,7 +560,7 @@
     </message>
     <message>
       <location filename="../processing/fit_primitives.py" line="88" />
-      <source>Tighten thresholds for clean clouds (measured roof noise)</source>
+      <source>Adapt thresholds to the measured roof noise</source>
       <translation type="unfinished" />
     </message>
     <message>

@@ -85,7 +85,7 @@ class FitPrimitivesAlgorithm(common.RoofReconAlgorithm):
             self.addParameter(QgsProcessingParameterNumber(name, self.tr(label), number,
                                                            getattr(defaults, attr), minValue=lo, maxValue=hi))
         self.addParameter(QgsProcessingParameterBoolean(
-            ADAPT_TO_NOISE, self.tr("Tighten thresholds for clean clouds (measured roof noise)"), True))
+            ADAPT_TO_NOISE, self.tr("Adapt thresholds to the measured roof noise"), True))
         common.add_seed_parameter(self)
         common.add_points_destination(self, "Points with primitive_id")
         self.addParameter(QgsProcessingParameterFeatureSink(common.PRIMITIVES, self.tr("Roof primitives")))

@@ -1,7 +1,8 @@
 """The noise of a cloud's roofs, measured on the points, so that RANSAC thresholds made for
 satellite stereo (0.1-0.35 m left after the paper's smoothing) tighten for cleaner clouds such as
-airborne lidar (0.01-0.05 m). With satellite thresholds a lidar roof's dormers, chimneys and
-mansard bands fall inside one plane's band and are never modelled.
+airborne lidar (0.01-0.05 m) and widen for wavier ones. With satellite thresholds a lidar roof's
+dormers, chimneys and mansard bands fall inside one plane's band and are never modelled; a roof
+bent by correlated noise under a wide matching window falls apart into strips along its bends.
 
 The noise is the spread about the dominant plane of roof patches 12 m across, not the roughness of
 a k-NN neighbourhood: smoothing leaves satellite roofs locally smooth but wavy over metres, and
@@ -17,8 +18,11 @@ from scipy.spatial import cKDTree
 from ..thresholds import WALL_SLOPE_DEG
 from .parameters import RansacParameters
 
-NOMINAL_NOISE_M = 0.06   # the default thresholds hold for roofs at least this noisy (patch estimate)
+NOMINAL_NOISE_M = 0.06   # the default thresholds hold for roofs at least this noisy (patch estimate) ...
+WIDEN_NOISE_M = 0.12     # ... and at most this (Pleiades-like stereo); wavier roofs (a wide matching
+#                          window and correlated noise: 0.18 m) widen them, or RANSAC follows each bend
 MIN_THRESHOLD_FACTOR = 0.3  # a lidar-clean cloud: threshold 0.15 m of 0.5 m
+MAX_THRESHOLD_FACTOR = 2.0  # the widest: threshold 1 m, about a storey's parapet
 PATCH_M = 12.0               # plan patch of one noise estimate: a face or two, wider than smoothing
 MIN_PATCH_POINTS = 10        # fewer points give no noise estimate
 SAMPLE_NEIGHBOURS = 24       # minimal sets: a seed and two of its k nearest in plan
@@ -102,12 +106,14 @@ def roof_noise_m(xyz: np.ndarray, cluster_id: np.ndarray, seed: int = 0, patch_m
 
 
 def thresholds_for_noise(params: RansacParameters, noise_m: float) -> RansacParameters:
-    """params with the distance threshold, sigma_dis and plane MSE limit scaled down for roofs less
-    noisy than NOMINAL_NOISE_M (never up, never below MIN_THRESHOLD_FACTOR); unchanged for NaN."""
+    """params with the distance threshold, sigma_dis and plane MSE limit scaled with the roofs' noise:
+    down for roofs less noisy than NOMINAL_NOISE_M (not below MIN_THRESHOLD_FACTOR), up for roofs
+    noisier than WIDEN_NOISE_M (not above MAX_THRESHOLD_FACTOR); unchanged in between and for NaN."""
     if not np.isfinite(noise_m):
         return params
-    factor = float(np.clip(noise_m / NOMINAL_NOISE_M, MIN_THRESHOLD_FACTOR, 1.0))
-    if factor >= 1.0:
+    factor = float(np.clip(noise_m / NOMINAL_NOISE_M, MIN_THRESHOLD_FACTOR, 1.0)) * \
+        float(np.clip(noise_m / WIDEN_NOISE_M, 1.0, MAX_THRESHOLD_FACTOR))
+    if factor == 1.0:
         return params
     return replace(params, distance_threshold_m=params.distance_threshold_m * factor,
                    sigma_dis_m=params.sigma_dis_m * factor, max_plane_mse_m2=params.max_plane_mse_m2 * factor ** 2)

@@ -4,8 +4,9 @@ from __future__ import annotations
 import numpy as np
 
 from roofrecon.core.primitives.parameters import RansacParameters
-from roofrecon.core.primitives.noise_level import (MIN_THRESHOLD_FACTOR, dominant_plane_noise_m, parameters_for_cloud,
-                                       roof_noise_m, thresholds_for_noise)
+from roofrecon.core.primitives.noise_level import (MAX_THRESHOLD_FACTOR, MIN_THRESHOLD_FACTOR, WIDEN_NOISE_M,
+                                                  dominant_plane_noise_m, parameters_for_cloud, roof_noise_m,
+                                                  thresholds_for_noise)
 from roofrecon.core.primitives.fitting import fit_roof_primitives
 
 
@@ -31,9 +32,14 @@ def test_roof_noise_separates_lidar_from_satellite_noise(known_roofs):
     assert np.isnan(roof_noise_m(lidar, np.full(len(lidar), -1)))  # no building
 
 
-def test_thresholds_tighten_only_for_clean_roofs():
+def test_thresholds_follow_the_noise_both_ways():
     base = RansacParameters()
-    assert thresholds_for_noise(base, 0.3) is base and thresholds_for_noise(base, float("nan")) is base
+    assert thresholds_for_noise(base, 0.1) is base and thresholds_for_noise(base, float("nan")) is base
+    wavy = thresholds_for_noise(base, 1.5 * WIDEN_NOISE_M)  # a wide window and correlated noise
+    assert np.isclose(wavy.distance_threshold_m, 1.5 * base.distance_threshold_m)
+    assert np.isclose(wavy.max_plane_mse_m2, 1.5 ** 2 * base.max_plane_mse_m2)
+    assert np.isclose(thresholds_for_noise(base, 10.0).distance_threshold_m,
+                      MAX_THRESHOLD_FACTOR * base.distance_threshold_m)
     clean = thresholds_for_noise(base, 0.001)
     assert np.isclose(clean.distance_threshold_m, MIN_THRESHOLD_FACTOR * base.distance_threshold_m)
     assert np.isclose(clean.max_plane_mse_m2, MIN_THRESHOLD_FACTOR ** 2 * base.max_plane_mse_m2)

@@ -172,13 +172,14 @@ def roof_primitives(state: PipelineState, config: PipelineConfig, progress: Prog
     ids = cloud.extra[CLUSTER_ID]
     keys = location_keys(cloud.xyz, ids) if config.location_seeds else None
     chunks = building_chunks(ids, state)
+    prob = cloud.extra.get(ROOF_SHAPE_PROB)
     if not chunks:
         primitive_id, state.primitives = fit_roof_primitives(
             cloud.xyz, ids, cloud.extra[ROOF_SHAPE], cloud.rgb, params=params, seed=config.seed, progress=progress,
-            building_keys=keys)
+            building_keys=keys, roof_shape_prob=prob)
     else:
         jobs = [(cloud.xyz[sel], ids[sel], cloud.extra[ROOF_SHAPE][sel], None if cloud.rgb is None else cloud.rgb[sel],
-                 params, config.seed, keys) for sel in chunks]
+                 params, config.seed, keys, None if prob is None else prob[sel]) for sel in chunks]
         primitive_id = np.full(len(cloud), -1, np.int32)
         state.primitives = []
         for sel, (local_id, found) in zip(chunks, map_in_order(state.client, _fit_chunk, jobs, progress)):
@@ -328,9 +329,10 @@ def median_and_holes_run(xyz, cluster_id, origin):
     return xyz, new_xyz, new_ids
 
 
-def _fit_chunk(xyz, cluster_id, roof_shape, rgb, params, seed, keys):
+def _fit_chunk(xyz, cluster_id, roof_shape, rgb, params, seed, keys, prob):
     """fit_roof_primitives of a run of buildings, on a worker (a module-level function: it is pickled)."""
-    return fit_roof_primitives(xyz, cluster_id, roof_shape, rgb, params=params, seed=seed, building_keys=keys)
+    return fit_roof_primitives(xyz, cluster_id, roof_shape, rgb, params=params, seed=seed, building_keys=keys,
+                               roof_shape_prob=prob)
 
 
 def location_keys(xyz: np.ndarray, cluster_id: np.ndarray) -> Dict[int, int]:

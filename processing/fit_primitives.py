@@ -20,7 +20,7 @@ except ImportError:  # scipy < 1.8 names it only here
 
 from . import common
 from .layers import load_labelled_points
-from ..core.point_cloud import CLUSTER_ID, PRIMITIVE_ID, ROOF_SHAPE, ROOF_SHAPES
+from ..core.point_cloud import CLUSTER_ID, PRIMITIVE_ID, ROOF_SHAPE, ROOF_SHAPE_PROB, ROOF_SHAPES
 from ..core.primitives.records import primitive_record
 from ..core.primitives.parameters import RansacParameters
 from ..core.primitives.noise_level import parameters_for_cloud
@@ -115,8 +115,8 @@ class FitPrimitivesAlgorithm(common.RoofReconAlgorithm):
         with common.core_errors():
             primitive_id, primitives = fit_roof_primitives(
                 cloud.xyz, cloud.extra[CLUSTER_ID], cloud.extra[ROOF_SHAPE], cloud.rgb, params=params,
-                seed=seed, method=method,
-                progress=common.core_progress(feedback).part(0.0, 0.9))
+                seed=seed, method=method, progress=common.core_progress(feedback).part(0.0, 0.9),
+                roof_shape_prob=cloud.extra.get(ROOF_SHAPE_PROB))
         feedback.pushInfo(self.tr("{} primitives; {:.1f} % of the labelled points fitted").format(
             len(primitives), 100.0 * np.mean(primitive_id[cloud.extra[ROOF_SHAPE] < 4] >= 0)
             if np.any(cloud.extra[ROOF_SHAPE] < 4) else 0.0))

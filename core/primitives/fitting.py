@@ -11,7 +11,7 @@ from typing import Dict, List, Optional, Tuple
 
 import numpy as np
 
-from .curved_or_planar import DOME_MIN_ROUNDNESS, plan_roundness
+from .curved_or_planar import CURVED_MIN_CONFIDENCE, DOME_MIN_ROUNDNESS, PLANES_MIN_SHARE, plan_roundness
 from .curved_ransac import curved_min_points, curved_ransac
 from ..errors import RoofReconError
 from .hierarchical_ransac import PlaneSegmentation, hierarchical_ransac
@@ -34,13 +34,15 @@ def fit_roof_primitives(xyz: np.ndarray, cluster_id: np.ndarray, roof_shape: np.
                         rgb: Optional[np.ndarray] = None, normals: Optional[np.ndarray] = None,
                         params: RansacParameters = RansacParameters(), seed: int = 0,
                         method: str = "hierarchical", progress: Progress = NO_PROGRESS,
-                        building_keys: Optional[Dict[int, int]] = None) -> Tuple[np.ndarray, List[RoofPrimitive]]:
+                        building_keys: Optional[Dict[int, int]] = None,
+                        roof_shape_prob: Optional[np.ndarray] = None) -> Tuple[np.ndarray, List[RoofPrimitive]]:
     """primitive_id per point (int32, -1 = none) and the primitives of all buildings.
 
     building_id = cluster_id; primitive ids are unique over the scene. Each building is seeded
     from (seed, its key), so results do not depend on which other buildings are present; the key is
     the building id unless `building_keys` gives one that does not depend on how clusters were
-    numbered either (tiles number the same building differently).
+    numbered either (tiles number the same building differently). `roof_shape_prob`, the network's
+    probability of each point's label, is the prior of the curved-or-planar choice.
     """
     xyz, cluster_id, roof_shape, rgb, normals = _checked(xyz, cluster_id, roof_shape, rgb, normals, method)
     primitive_id = np.full(len(xyz), -1, np.int32)
@@ -60,7 +62,8 @@ def fit_roof_primitives(xyz: np.ndarray, cluster_id: np.ndarray, roof_shape: np.
         b_seed = int(np.random.SeedSequence([int(seed), int(key)]).generate_state(1)[0])
         start = time.monotonic()
         found = fit_building(xyz[idx], roof_shape[idx], None if rgb is None else rgb[idx],
-                             None if normals is None else normals[idx], params, b_seed, method)
+                             None if normals is None else normals[idx], params, b_seed, method,
+                             None if roof_shape_prob is None else roof_shape_prob[idx])
         if time.monotonic() - start > params.max_seconds_per_building:
             slow += 1
         for labels_local, prim in found:
@@ -75,15 +78,17 @@ def fit_roof_primitives(xyz: np.ndarray, cluster_id: np.ndarray, roof_shape: np.
     return primitive_id, primitives
 
 
-def fit_building(xyz, roof_shape, rgb, normals, params: RansacParameters, seed: int, method: str):
+def fit_building(xyz, roof_shape, rgb, normals, params: RansacParameters, seed: int, method: str,
+                 prob: Optional[np.ndarray] = None):
     """[(point indices, RoofPrimitive)] of one building (ids filled in by the caller).
 
     As the paper, each roof shape is fitted on its own points: curved first, then flat points with
     near-horizontal planes and sloped points with tilted ones (with the flat points too when the flat
     pass could not explain most of them); last, what the curved fit rejected, with planes of any slope.
     A curved primitive whose points planes explain clearly better becomes those planes, and so does a
-    sphere whose points do not cover a disc in plan (a rounded hip or gable); the evidence and the
-    choice are recorded in the primitive's `extra`.
+    sphere whose points do not cover a disc in plan (a rounded hip or gable), and a cylinder the
+    network doubts (`prob`) whose points planes mostly hold; the evidence and the choice are recorded
+    in the primitive's `extra`.
     """
     centre = xyz.mean(axis=0)
     local = xyz - centre  # float32 scoring stays precise at UTM offsets
@@ -103,14 +108,19 @@ def fit_building(xyz, roof_shape, rgb, normals, params: RansacParameters, seed: 
         free[idx[labels < 0]] = True  # rejected by the curved fit: back to the planar path
         for k, p in enumerate(fitted):
             members = idx[labels == k]
-            evidence = {}
+            evidence = {} if prob is None else {"network_probability": float(np.mean(prob[members]))}
             if kind == SPHERE:
                 evidence["plan_roundness"] = plan_roundness(local[members, :2], p["center"])
-            if evidence.get("plan_roundness", 1.0) < DOME_MIN_ROUNDNESS:
+            doubted = kind == CYLINDER and evidence.get("network_probability", 1.0) < CURVED_MIN_CONFIDENCE
+            if evidence.get("plan_roundness", 1.0) < DOME_MIN_ROUNDNESS or doubted:
                 seg = segment_planes(local[members], None, None, params, seed + shape + k, method,
                                      (0.0, params.max_slope_deg))  # a rounded hip or gable: its planes
-                seg = seg if len(seg.normals) else None
-                evidence["choice"] = "planes (not round in plan)" if seg is not None else kind
+                evidence["planes_share"] = float(np.mean(seg.labels >= 0))
+                if len(seg.normals):
+                    evidence["planes_rmse_ratio"] = segmentation_rmse(local[members], seg) / max(p["rmse_m"], 1e-9)
+                seg = seg if len(seg.normals) and (not doubted or planes_stand(evidence)) else None
+                reason = "the network doubts it" if doubted else "not round in plan"
+                evidence["choice"] = f"planes ({reason})" if seg is not None else kind
             else:
                 seg = planes_explain_better(local[members], p["rmse_m"], params, seed + shape + k, method)
                 evidence["choice"] = kind if seg is None else "planes (fit them better)"
@@ -192,6 +202,13 @@ def planes_explain_better(xyz, curved_rmse_m: float, params: RansacParameters, s
     if len(seg.normals) == 0 or np.mean(seg.labels >= 0) < min_share:
         return None
     return seg if segmentation_rmse(xyz, seg) < rmse_ratio * curved_rmse_m else None
+
+
+def planes_stand(evidence) -> bool:
+    """A doubted cylinder's planes are an alternative when they hold most of its points. Their RMSE is
+    recorded but does not decide: a vault faceted by planes fits 1.0-2.0x worse than its cylinder, a
+    gable rounded by the matching window 0.8-1.7x (robustness scenes, training presets)."""
+    return evidence["planes_share"] >= PLANES_MIN_SHARE
 
 
 def segmentation_rmse(xyz, seg: PlaneSegmentation) -> float:

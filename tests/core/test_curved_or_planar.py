@@ -8,10 +8,10 @@ from scipy import ndimage
 
 from roofrecon.core.primitives.curved_or_planar import DOME_MIN_ROUNDNESS, plan_roundness
 from roofrecon.core.primitives.fitting import fit_roof_primitives, fitted_roof_shape
-from roofrecon.core.primitives.types import PLANE, SPHERE, RoofPrimitive
+from roofrecon.core.primitives.types import CYLINDER, PLANE, SPHERE, RoofPrimitive
 
 OFFSET = np.array([500_000.0, 6_600_000.0, 40.0])
-SPHERICAL, SLOPED = 3, 1
+SPHERICAL, CYLINDRICAL, SLOPED = 3, 2, 1
 
 
 def _uniform(rng, n, shape):
@@ -29,10 +29,10 @@ def test_plan_roundness_tells_a_dome_s_disc_from_a_hip_s_rectangle(shape, low, h
     assert low <= plan_roundness(xy + OFFSET[:2], OFFSET[:2] + [0.3, -0.2]) <= high
 
 
-def rounded_hip(known_roofs, seed, window_m=1.2):
-    """A 14 x 11 m hip roof seen through a stereo matching window of window_m (sigma): ridges, hips
-    and eaves rounded, as the smooth satellite noise models do."""
-    xyz, _, _, _ = known_roofs.gable_wings([(0.0, 0.0, 14.0, 11.0, 6.0, 30.0, True, False)], 6.0, 0.05, seed, False)
+def rounded_hip(known_roofs, seed, window_m=1.2, hip=True):
+    """A 14 x 11 m hip (or gable) roof seen through a stereo matching window of window_m (sigma):
+    ridges, hips and eaves rounded, as the smooth satellite noise models do."""
+    xyz, _, _, _ = known_roofs.gable_wings([(0.0, 0.0, 14.0, 11.0, 6.0, 30.0, hip, False)], 6.0, 0.05, seed, False)
     cell = 0.25
     lo = xyz[:, :2].min(axis=0) - 4.0
     ij = np.floor((xyz[:, :2] - lo) / cell).astype(int)
@@ -57,6 +57,20 @@ def test_a_rounded_hip_the_network_calls_a_dome_becomes_sloped_planes(known_roof
                for p in prims if p.extra)
     labels = fitted_roof_shape(shape, pid, prims)
     assert np.mean(labels[pid >= 0] == SLOPED) == 1.0 and (pid >= 0).mean() > 0.7
+
+
+@pytest.mark.parametrize("prob,planar", [(0.45, True), (0.95, False)])
+def test_a_rounded_gable_taken_for_a_vault_becomes_planes_when_the_network_doubts_it(known_roofs, prob, planar):
+    xyz = rounded_hip(known_roofs, 2, window_m=1.5, hip=False) + OFFSET
+    shape = np.full(len(xyz), CYLINDRICAL)
+    pid, prims = fit_roof_primitives(xyz, np.zeros(len(xyz), int), shape, seed=1,
+                                     roof_shape_prob=np.full(len(xyz), prob, np.float32))
+    kinds = {p.kind for p in prims}
+    assert kinds == ({PLANE} if planar else {CYLINDER}), kinds
+    if planar:
+        assert all(p.extra["replaces"] == CYLINDER and p.extra["network_probability"] == pytest.approx(prob)
+                   for p in prims if p.extra)
+        assert np.mean(fitted_roof_shape(shape, pid, prims)[pid >= 0] == SLOPED) == 1.0
 
 
 def test_a_dome_keeps_its_sphere_and_records_its_roundness(known_roofs):

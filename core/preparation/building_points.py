@@ -35,6 +35,27 @@ ROUGHNESS_LIMIT_M = (0.08, 0.45)
 MIN_ROUGHNESS_POINTS = 10
 ROUGHNESS_TOP_PERCENTILE = 99.0  # the histogram ends here: a few very rough points do not stretch it
 ROUGHNESS_BINS = 256
+# Otsu's split needs two modes: with one building and scarce foliage it falls inside the roof mode
+# (a 40 m one-building scene at 0.3 m noise: split 0.25 m, roof median 0.24 m, 62 % of the roof
+# kept). Raising the split for the whole cloud lets foliage in where it is plentiful (its roofs and
+# crowns overlap: median + 2.5 robust sigmas of the lower mode took 7,700 more tree points on a 200 m
+# legacy scene), so the roof mode is measured per region of dense high cells instead, where a
+# building alone is one population. A region is one roof when its points' roughness is smoother
+# than the split as a whole (median) and its upper half narrow: a roof is one surface at one noise
+# level, and foliage attached to it widens the upper half of its roughness.
+NORMAL_QUARTILE_Z = 0.6745       # a normal population's quartiles lie this many sigmas from its median
+ROOF_MAX_RELATIVE_SPREAD = 0.33  # sigma / median of the upper half of one roof's roughness (sigma from
+                                 # the upper quartile): 0.17-0.32 for the buildings alone of 20
+                                 # one-building synthetic scenes at 0.3 m noise (0.37-0.60 for four
+                                 # with Otsu's split at 0.38 m or more), 0.35-0.94 with crowns
+                                 # attached but 0.27 and 0.32 for two where they are 7 and 15 % of
+                                 # the points: those may come in (benchmarks/bench_derived_mask.py)
+ROOF_TAIL_SIGMAS = 2.0           # a roof's cells may be as rough as its median + 2 sigmas (sigma from the
+                                 # lower quartile, which attached foliage does not widen)
+FOLIAGE_FLOOR_PERCENTILE = 10.0  # ... but no rougher than the smoothest tenth of the cloud's foliage
+                                 # (the points of regions rougher than the split as a whole): where
+                                 # foliage exists the raise stays below it, where none does only
+                                 # ROUGHNESS_LIMIT_M bounds it
 
 
 def height_above_dtm(xyz: np.ndarray, dtm: Raster) -> np.ndarray:
@@ -247,6 +268,54 @@ def auto_roughness_limit_m(roughness: np.ndarray) -> float:
     return float(np.clip(centre[np.argmax(w0 * w1 * (m0 - m1) ** 2)], *ROUGHNESS_LIMIT_M))
 
 
+def group_quantiles(labels: np.ndarray, values: np.ndarray, n: int, fractions) -> tuple:
+    """((len(fractions), n) quantiles of `values` per label 0..n-1, linear between ranks (NaN where
+    a label has none), (n,) counts), by one sort."""
+    count = np.bincount(labels, minlength=n)
+    out = np.full((len(fractions), n), np.nan)
+    has = np.flatnonzero(count > 0)
+    if len(has) == 0:
+        return out, count
+    ordered = values[np.lexsort((values, labels))]
+    first = (np.cumsum(count) - count)[has]
+    for i, fraction in enumerate(fractions):  # a few quantiles, each vectorised over the labels
+        pos = first + fraction * (count[has] - 1)
+        lo = np.floor(pos).astype(np.int64)
+        hi = np.minimum(lo + 1, first + count[has] - 1)
+        out[i, has] = ordered[lo] + (pos - lo) * (ordered[hi] - ordered[lo])
+    return out, count
+
+
+def roof_region_floor(dense: np.ndarray, point_cell: np.ndarray, roughness: np.ndarray, split_m: float) -> np.ndarray:
+    """Per cell, the roughness a roof region allows its cells (0 elsewhere): regions of `dense` cells
+    (8-connected) whose points (`point_cell`: flat cell index of each point of `roughness`) are one
+    roof, smoother than `split_m` as a whole (median) and narrow above it (sigma from the upper
+    quartile at most ROOF_MAX_RELATIVE_SPREAD of the median), allow median + ROOF_TAIL_SIGMAS sigmas
+    (from the lower quartile), below the FOLIAGE_FLOOR_PERCENTILE of the points of regions rougher
+    than `split_m` as a whole and within ROUGHNESS_LIMIT_M."""
+    regions, n = ndimage.label(dense, structure=np.ones((3, 3), bool))
+    floor = np.zeros(dense.shape)
+    ok = np.isfinite(roughness)
+    region, r = regions.ravel()[point_cell[ok]], roughness[ok]  # region 0: outside the dense cells
+    if n == 0 or len(r) == 0:
+        return floor
+    (q25, median, q75), count = group_quantiles(region, r, n + 1, (0.25, 0.5, 0.75))
+    sigma_high = (q75 - median) / NORMAL_QUARTILE_Z  # attached foliage widens the upper half ...
+    sigma_low = (median - q25) / NORMAL_QUARTILE_Z   # ... the lower half is the roof's own
+    enough = count >= MIN_ROUGHNESS_POINTS
+    enough[0] = False
+    with np.errstate(invalid="ignore"):  # NaN for regions without points: neither roof nor foliage
+        roof = enough & (median <= split_m) & (sigma_high <= ROOF_MAX_RELATIVE_SPREAD * median)
+        foliage = r[(enough & (median > split_m))[region]]
+    if not roof.any():
+        return floor
+    cap = ROUGHNESS_LIMIT_M[1]
+    if len(foliage) >= MIN_ROUGHNESS_POINTS:
+        cap = min(cap, float(np.percentile(foliage, FOLIAGE_FLOOR_PERCENTILE)))
+    level = np.where(roof, np.minimum(median + ROOF_TAIL_SIGMAS * sigma_low, cap), 0.0)
+    return level[regions]
+
+
 def derive_building_mask(cloud: PointCloud, dtm: Raster, cell_size_m: float = 0.5,
                          mask_height_m: float = 2.0, seed_height_m: float = 4.0,
                          min_area_m2: float = 20.0, min_width_m: float = 2.0,
@@ -256,9 +325,10 @@ def derive_building_mask(cloud: PointCloud, dtm: Raster, cell_size_m: float = 0.
     """Uint8 building mask (1 building, 0 not) from height above the DTM, roughness and colour:
     cells mostly covered by points mask_height_m above the DTM whose mean roughness (over 3 x 3
     cells) stays below max_roughness_m (None: from the cloud, see auto_roughness_limit_m; with RGB
-    scaled by GREEN_LIMIT_FACTOR where most points are green, OTHER_LIMIT_FACTOR elsewhere),
-    grouped in regions that hold a cell seed_height_m high; small (< min_area_m2) and thin
-    (< min_width_m) parts dropped, holes smaller than min_area_m2 closed."""
+    scaled by GREEN_LIMIT_FACTOR where most points are green, OTHER_LIMIT_FACTOR elsewhere; with the
+    cloud's own split, not green cells of a roof region may be as rough as its roof allows, see
+    roof_region_floor), grouped in regions that hold a cell seed_height_m high; small
+    (< min_area_m2) and thin (< min_width_m) parts dropped, holes smaller than min_area_m2 closed."""
     if len(cloud) == 0:
         raise RoofReconError("The point cloud is empty: cannot derive a building mask")
     xyz = cloud.xyz
@@ -272,6 +342,9 @@ def derive_building_mask(cloud: PointCloud, dtm: Raster, cell_size_m: float = 0.
         progress.info(f"No point is {mask_height_m:g} m above the DTM: the building mask is empty")
         return out
     roughness, green = surface_at(cloud, above, surface)
+    # The cloud's own split may fall inside a roof's mode; a given one (a mosaic's, shared by its
+    # tiles so that a building does not change with the tile) or a given limit stays as it is.
+    own_split = max_roughness_m is None and roughness_split_m is None
     if max_roughness_m is None:
         max_roughness_m = roughness_split(roughness, roughness_split_m)
     progress.update(0.7)
@@ -290,9 +363,14 @@ def derive_building_mask(cloud: PointCloud, dtm: Raster, cell_size_m: float = 0.
     n_box = np.maximum(box[1], 1e-9)
     rough = box[2] / n_box
     limit = np.full(shape, max_roughness_m)
+    green_cell = box[3] / n_box > 0.5 if cloud.rgb is not None else np.zeros(shape, bool)
     if cloud.rgb is not None:  # colour is the surer cue: green lowers the bar (a green roof stays smooth)
-        limit = np.where(box[3] / n_box > 0.5, GREEN_LIMIT_FACTOR, OTHER_LIMIT_FACTOR) * max_roughness_m
-    candidate = (n_above > 0) & (2 * box[1] >= box[0]) & (rough <= limit)
+        limit = np.where(green_cell, GREEN_LIMIT_FACTOR, OTHER_LIMIT_FACTOR) * max_roughness_m
+    dense = (n_above > 0) & (2 * box[1] >= box[0])
+    if own_split:
+        floor = roof_region_floor(dense, key[above], roughness, max_roughness_m)
+        limit = np.maximum(limit, np.where(green_cell, 0.0, floor))
+    candidate = dense & (rough <= limit)
     seed = candidate & (h_sum >= seed_height_m * np.maximum(n_above, 1))
     # Close one-cell voids (matching gaps) before the opening drops thin structures.
     candidate = ndimage.binary_closing(candidate, np.ones((3, 3), bool), border_value=0) | candidate

@@ -133,6 +133,53 @@ def test_derived_mask_keeps_buildings_and_drops_trees():
     assert mask.array.sum() * 0.25 == pytest.approx(400.0, rel=0.15)
 
 
+def _uncoloured_without_mask(scene):
+    """The scene's cloud without colour, its DTM as the pipeline makes it (cloth ground filter), and
+    what extraction without a mask makes of it: (cloud, cluster_id)."""
+    from roofrecon.core.preparation.extraction import extract_building_points
+    from roofrecon.core.preparation.ground_filter import dtm_from_ground, ground_filter
+
+    c = scene.cloud
+    cloud = PointCloud(c.xyz, None, c.classification, c.synthetic, c.extra, c.crs_wkt)
+    bounds = (*cloud.xyz[:, :2].min(axis=0), *cloud.xyz[:, :2].max(axis=0))
+    dtm = dtm_from_ground(cloud.xyz[ground_filter(cloud.xyz)], bounds, 0.5, cloud.crs_wkt)
+    return cloud, extract_building_points(cloud, dtm, None).cluster_id
+
+
+def test_one_noisy_uncoloured_building_without_a_mask_stays_one_cluster():
+    """Issue 23 row 14: one building, 0.3 m noise, no colour, no mask. With no foliage Otsu's roof /
+    foliage split (0.25 m) fell inside the roof's roughness mode (median 0.24 m) and the derived mask
+    kept 62 % of the roof; the roof region's own upper tail keeps it whole."""
+    synthetic_scene = pytest.importorskip("roofrecon.core.synthetic.scene")
+    scene = synthetic_scene.generate_scene(seed=0, size_m=40.0, n_buildings=1, noise_rms_m=0.3)
+    cloud, ids = _uncoloured_without_mask(scene)
+    building = cloud.extra[synthetic_scene.TRUTH_BUILDING_ID] >= 0
+    assert set(np.unique(ids[ids >= 0])) == {0}
+    assert np.count_nonzero(ids[building] == 0) >= 0.95 * np.count_nonzero(building)
+
+
+@pytest.mark.parametrize("scene_args", [
+    dict(seed=2, size_m=80.0),                                          # three buildings among trees
+    dict(seed=10, size_m=40.0, n_buildings=1, noise_rms_m=0.3),         # crowns attached to the roof
+], ids=["foliage-rich", "crowns-attached"])
+def test_roof_regions_admit_no_tree_otsus_split_keeps_out(monkeypatch, scene_args):
+    """Without colour, a roof region raises its limit neither into the foliage the cloud shows (below
+    its smoothest tenth: unbounded, 79 more tree points on the 80 m scene) nor when crowns widen the
+    upper half of its roughness (ungated, 381 more on the 40 m one), and loses no building point."""
+    synthetic_scene = pytest.importorskip("roofrecon.core.synthetic.scene")
+    from roofrecon.core.point_cloud import CLASS_VEGETATION
+
+    scene = synthetic_scene.generate_scene(**scene_args)
+    cloud, ids = _uncoloured_without_mask(scene)
+    monkeypatch.setattr(bp, "roof_region_floor", lambda dense, *_: np.zeros(dense.shape))
+    _, otsu_ids = _uncoloured_without_mask(scene)
+    tree = cloud.classification == CLASS_VEGETATION
+    building = cloud.extra[synthetic_scene.TRUTH_BUILDING_ID] >= 0
+    assert np.count_nonzero(tree) > 0.3 * np.count_nonzero(building)        # foliage enough to let in
+    assert np.count_nonzero(tree & (ids >= 0)) <= np.count_nonzero(tree & (otsu_ids >= 0))
+    assert np.count_nonzero(building & (ids >= 0)) >= np.count_nonzero(building & (otsu_ids >= 0))
+
+
 def test_footprints_follow_an_l_shaped_building():
     part1 = box_points(0, 0, 30, 10, 60.0)
     part2 = box_points(0, 10, 10, 20, 60.0)

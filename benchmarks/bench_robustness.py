@@ -88,12 +88,19 @@ def lod1_floor(cloud_xyz: np.ndarray, input_mask, dtm: np.ndarray):
     return np.where(mask, block, dtm), mask
 
 
+def on_curved_primitive(primitive_id: np.ndarray, primitives) -> np.ndarray:
+    """Per point (primitive ids >= 0), whether its primitive is a cylinder or a sphere."""
+    size = max([p.primitive_id for p in primitives] + [int(primitive_id.max(initial=-1))]) + 1
+    curved_of = np.zeros(size, bool)
+    curved_of[[p.primitive_id for p in primitives]] = [p.kind != PLANE for p in primitives]
+    return curved_of[primitive_id]
+
+
 def curved_vs_planar(truth_bid: np.ndarray, primitive_id: np.ndarray, primitives, buildings) -> dict:
     """Counts of pitched roofs modelled curved and curved roofs modelled planar (most of the
     building's points on primitives of the other family; points without a primitive do not vote)."""
-    kinds = {p.primitive_id: p.kind for p in primitives}
     fitted = primitive_id >= 0
-    curved = np.array([kinds.get(int(i), PLANE) != PLANE for i in primitive_id[fitted]], bool)
+    curved = on_curved_primitive(primitive_id[fitted], primitives)
     bid = truth_bid[fitted]
     n_bld = max([b.building_id for b in buildings], default=-1) + 2
     on_curved = np.bincount(bid + 1, weights=curved, minlength=n_bld)
@@ -198,7 +205,22 @@ def lidar_cells(noise_models, seed: int, roof_models: Optional[dict] = None) -> 
             row.update(shape_scores(result))
             row.update(reconstruction_scores(result, scene.truth_dsm, scene.truth_dtm, scene.truth_mask,
                                              scene.cloud.xyz, scene.input_mask))
+            row.update(lidar_buildings_curved(result))
     return rows
+
+
+def lidar_buildings_curved(result) -> dict:
+    """The lidar samples' roofs are gables, hips, sheds and flat roofs (no vault or dome): how many of
+    the buildings found (clusters) are modelled curved, most of their fitted points on curved primitives."""
+    index, pid, primitives = primitive_labels(result)
+    if index is None:
+        return {}
+    cluster = result.state.cloud.extra[CLUSTER_ID][index].astype(np.int64)
+    fitted = pid >= 0
+    curved = on_curved_primitive(pid[fitted], primitives)
+    ids, inverse = np.unique(cluster[fitted], return_inverse=True)
+    share = np.bincount(inverse, weights=curved, minlength=len(ids)) / np.maximum(np.bincount(inverse), 1)
+    return {"pitched": int(len(np.unique(cluster))), "pitched_as_curved": int(np.sum(share > MAJORITY_SHARE))}
 
 
 def _pipeline_or_failure(row: dict, cloud, mask, seed: int, roof_models: Optional[dict] = None):

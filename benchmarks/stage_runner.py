@@ -93,7 +93,7 @@ class PipelineResult:
     state: Optional[PipelineState] = None
     triangles: Dict[int, np.ndarray] = field(default_factory=dict)
     roof_shape: Optional[np.ndarray] = None      # per building point (original points only)
-    shapes_by_model: Dict[str, np.ndarray] = field(default_factory=dict)   # the same, per classifier
+    shapes_by_model: Dict[str, np.ndarray] = field(default_factory=dict)   # the network alone, per classifier
     network_roof_shape: Optional[np.ndarray] = None  # the same before primitive fitting had its say
     truth_shape: Optional[np.ndarray] = None     # the same points' true shape, where known
     cluster_id: Optional[np.ndarray] = None
@@ -122,8 +122,8 @@ def run_pipeline(cloud, mask, seed: int, roof_models: Optional[dict] = None) -> 
     if "truth_roof_shape" in cloud.extra:
         out.truth_shape = cloud.extra["truth_roof_shape"][index]
     for k, (training, model) in enumerate(roof_models.items()):
-        if k == 0:
-            out.shapes_by_model[training] = out.roof_shape
+        if k == 0:  # the network's labels, as the paper's table compares networks
+            out.shapes_by_model[training] = out.roof_shape if out.network_roof_shape is None else out.network_roof_shape
             continue
         with log.stage(f"roof shapes ({training}), for its accuracy"):
             found, _ = segment_roof_shapes(shaped.xyz, ids, shaped.rgb, model=model, seed=seed)

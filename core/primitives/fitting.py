@@ -169,8 +169,10 @@ def fit_building(xyz, roof_shape, rgb, normals, params: RansacParameters, seed: 
 
 
 def fitted_roof_shape(roof_shape: np.ndarray, primitive_id: np.ndarray, primitives) -> np.ndarray:
-    """Per point, the roof shape of the primitive it belongs to, else the network's label: the fit's
-    geometric evidence has the last word (a rounded hip the network called a dome is sloped planes)."""
+    """Per point, the network's roof shape, but the fitted primitive's where the fit chose the other
+    family (curved against planar): a rounded hip the network called a dome is sloped planes. Flat
+    against sloped stays the network's: relabelling by the fitted plane's slope helped on synthetic
+    scenes and hurt on real lidar (St Barth, low-pitched roofs fitted at 1-3 degrees: 0.75 -> 0.54)."""
     out = np.asarray(roof_shape).copy()
     if not primitives:
         return out
@@ -178,8 +180,11 @@ def fitted_roof_shape(roof_shape: np.ndarray, primitive_id: np.ndarray, primitiv
     shape_of = np.zeros(int(ids.max()) + 1, out.dtype)
     shape_of[ids] = [p.roof_shape for p in primitives]
     pid = np.asarray(primitive_id)
-    fitted = (pid >= 0) & (pid < len(shape_of))
-    out[fitted] = shape_of[pid[fitted]]
+    fitted = np.flatnonzero((pid >= 0) & (pid < len(shape_of)))
+    fit_shape = shape_of[pid[fitted]]
+    curved = np.array([CYLINDRICAL, SPHERICAL])
+    other_family = np.isin(out[fitted], curved) != np.isin(fit_shape, curved)
+    out[fitted[other_family]] = fit_shape[other_family]
     return out
 
 

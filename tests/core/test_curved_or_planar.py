@@ -87,8 +87,9 @@ def test_points_take_their_primitive_s_shape_with_ids_from_0_and_sparse():
     def prim(pid, shape):
         return RoofPrimitive(pid, 0, PLANE, shape, {"normal": np.array([0.0, 0.0, 1.0]), "d": 0.0}, 1, 0.0)
 
-    network = np.array([3, 3, 2, 1, 0, 3], np.uint8)
-    pid = np.array([0, 0, 7, -1, 7, -1])
+    network = np.array([3, 3, 2, 1, 0, 3, 1], np.uint8)
+    pid = np.array([0, 0, 7, -1, 7, -1, 7])
     out = fitted_roof_shape(network, pid, [prim(0, 1), prim(7, 0)])
-    assert out.tolist() == [1, 1, 0, 1, 0, 3] and out.dtype == np.uint8
+    # curved to planar: the plane decides; flat against sloped stays the network's (the last point)
+    assert out.tolist() == [1, 1, 0, 1, 0, 3, 1] and out.dtype == np.uint8
     assert fitted_roof_shape(network, pid, []).tolist() == network.tolist()

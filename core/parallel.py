@@ -28,6 +28,30 @@ def cores() -> int:
         return os.cpu_count() or 1
 
 
+_THREADPOOLS = []   # threadpoolctl's ThreadpoolController, made on first use (it scans the loaded libraries)
+
+
+@contextmanager
+def one_blas_thread() -> Iterator[None]:
+    """BLAS and LAPACK on one thread inside the block (unchanged without threadpoolctl).
+
+    For many tiny factorisations in a row, as scipy's Delaunay.transform (one 2 x 2 LU per triangle):
+    OpenBLAS's threaded LU spends more on handing work to its threads than on the solve (the voids
+    of a 1 km DTM: 2.3 s instead of 0.45 s), and returns the same numbers, bit for bit."""
+    if not _THREADPOOLS:
+        try:
+            from threadpoolctl import ThreadpoolController
+        except ImportError:
+            _THREADPOOLS.append(None)
+        else:
+            _THREADPOOLS.append(ThreadpoolController())
+    if _THREADPOOLS[0] is None:
+        yield
+        return
+    with _THREADPOOLS[0].limit(limits=1, user_api="blas"):
+        yield
+
+
 def worker_python() -> str:
     """The Python that worker processes start with. Inside QGIS, sys.executable is the QGIS binary
     (or qgis_process), which cannot run a worker; the interpreter QGIS embeds can."""
@@ -129,4 +153,4 @@ def _wait_one(pending) -> list:
     return []
 
 
-__all__ = ["cores", "dask_client", "map_in_order", "worker_python"]
+__all__ = ["cores", "dask_client", "map_in_order", "one_blas_thread", "worker_python"]

@@ -19,6 +19,7 @@ from scipy import ndimage
 from scipy.spatial import cKDTree
 
 from ..errors import RoofReconError
+from ..parallel import one_blas_thread
 from ..progress import NO_PROGRESS, Progress
 from ..raster import Raster, grid_for_bounds
 
@@ -285,7 +286,8 @@ def fill_voids(grid: np.ndarray, linear: bool = True) -> np.ndarray:
         from scipy.spatial import QhullError
 
         try:
-            filled = LinearNDInterpolator(src, values)(dst)
+            with one_blas_thread():   # the interpolator's one LU per triangle
+                filled = LinearNDInterpolator(src, values)(dst)
         except QhullError:  # all border cells on one line: nearest only
             pass
     missing = ~np.isfinite(filled)

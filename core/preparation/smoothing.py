@@ -15,6 +15,7 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
 from ..errors import RoofReconError
+from ..parallel import one_blas_thread
 from ..progress import NO_PROGRESS, Progress
 
 CHUNK_POINTS = 50_000
@@ -234,7 +235,8 @@ def _fill_cluster_holes(xyz, max_area, step, max_edge):
     gy = lo[owner, 1] + offset // np.maximum(size[owner, 0], 1)
     node = np.stack([gx, gy], axis=1).astype(np.float64) * step
     simplex = hole[owner]
-    trans = tri.transform[simplex]
+    with one_blas_thread():   # Delaunay.transform: one LU per triangle
+        trans = tri.transform[simplex]
     b = np.einsum("nij,nj->ni", trans[:, :2], node - trans[:, 2])
     bary = np.c_[b, 1.0 - b.sum(axis=1)]
     ok = np.all(bary >= -1e-9, axis=1)

@@ -80,17 +80,20 @@ class Raster:
         fc = inv.a * xy[:, 0] + inv.b * xy[:, 1] + inv.c - 0.5
         fr = inv.d * xy[:, 0] + inv.e * xy[:, 1] + inv.f - 0.5
         rows, cols = self.array.shape
-        fc = np.clip(fc, 0, cols - 1)
-        fr = np.clip(fr, 0, rows - 1)
+        np.clip(fc, 0, cols - 1, out=fc)
+        np.clip(fr, 0, rows - 1, out=fr)
         c0 = np.minimum(np.floor(fc).astype(np.int64), max(cols - 2, 0))
         r0 = np.minimum(np.floor(fr).astype(np.int64), max(rows - 2, 0))
-        c1 = np.minimum(c0 + 1, cols - 1)
-        r1 = np.minimum(r0 + 1, rows - 1)
         tc = fc - c0
         tr = fr - r0
-        a = self.array.astype(np.float64)
-        top = a[r0, c0] * (1 - tc) + a[r0, c1] * tc
-        bottom = a[r1, c0] * (1 - tc) + a[r1, c1] * tc
+        # The four corners by flat index (take is several times quicker than a[r, c] on millions of
+        # points); the next column and row are one step on, none on a grid one cell wide or high.
+        a = self.array.astype(np.float64).ravel()
+        corner = r0 * cols + c0
+        right, down = min(cols - 1, 1), min(rows - 1, 1) * cols
+        left_share = 1 - tc
+        top = a.take(corner) * left_share + a.take(corner + right) * tc
+        bottom = a.take(corner + down) * left_share + a.take(corner + down + right) * tc
         return top * (1 - tr) + bottom * tr
 
     def cell_centers(self) -> Tuple[np.ndarray, np.ndarray]:

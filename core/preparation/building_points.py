@@ -252,20 +252,21 @@ def derive_building_mask(cloud: PointCloud, dtm: Raster, cell_size_m: float = 0.
                          min_area_m2: float = 20.0, min_width_m: float = 2.0,
                          max_roughness_m: Optional[float] = None, min_excess_green: float = 0.15,
                          progress: Progress = NO_PROGRESS, surface: Optional[tuple] = None,
-                         roughness_split_m: Optional[float] = None) -> Raster:
+                         roughness_split_m: Optional[float] = None, height: Optional[np.ndarray] = None) -> Raster:
     """Uint8 building mask (1 building, 0 not) from height above the DTM, roughness and colour:
     cells mostly covered by points mask_height_m above the DTM whose mean roughness (over 3 x 3
     cells) stays below max_roughness_m (None: from the cloud, see auto_roughness_limit_m; with RGB
     scaled by GREEN_LIMIT_FACTOR where most points are green, OTHER_LIMIT_FACTOR elsewhere),
     grouped in regions that hold a cell seed_height_m high; small (< min_area_m2) and thin
-    (< min_width_m) parts dropped, holes smaller than min_area_m2 closed."""
+    (< min_width_m) parts dropped, holes smaller than min_area_m2 closed. `height`: height_above_dtm
+    of the cloud on this DTM, when the caller has it."""
     if len(cloud) == 0:
         raise RoofReconError("The point cloud is empty: cannot derive a building mask")
     xyz = cloud.xyz
     transform, shape = grid_for_bounds(*_xy_bounds(xyz), cell_size_m)
     out = Raster(np.zeros(shape, np.uint8), transform, cloud.crs_wkt or dtm.crs_wkt, None)
     with np.errstate(invalid="ignore"):
-        height = height_above_dtm(xyz, dtm)
+        height = height_above_dtm(xyz, dtm) if height is None else height
         above = np.flatnonzero(height >= mask_height_m)
     progress.update(0.1)
     if len(above) == 0:

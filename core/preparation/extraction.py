@@ -49,7 +49,7 @@ def extract_building_points(cloud: PointCloud, dtm: Raster, mask: Optional[Raste
 
     def derive(part):
         return derive_building_mask(cloud, dtm, mask_cell_m, min_height_m, seed_height_m, progress=part,
-                                    surface=surface, roughness_split_m=roughness_split_m)
+                                    surface=surface, roughness_split_m=roughness_split_m, height=height)
 
     derived = None
     shift = (0.0, 0.0)

@@ -22,6 +22,8 @@ from ..raster import Raster
 GREEN_MIN_EXCESS = 0.15      # excess green 2g - r - b of a green point (derive_building_mask's default)
 OFFSET_SAMPLE_POINTS = 500_000  # points enough to score a shift; more only cost time
 FINE_SHIFT_CELLS = 0.25      # the fine search around the best whole-cell shift steps by this many cells
+SHIFT_STEPS_PER_CELL = 4     # 1 / FINE_SHIFT_CELLS, a power of two (scores by integer steps, see mask_offset_m)
+EDGE_STEPS = 1e-6            # points closer than this many steps to a step edge are scored in floats
 CROWN_MIN_AREA_M2 = 4.0      # the smallest crown patch dropped: a tree about 2 m across
 CROWN_CELL_M = 0.5           # cell of the plan area of a patch
 GREY_MAX_GREEN_SHARE = 0.05  # a region with fewer green points holds no foliage at all ...
@@ -49,12 +51,46 @@ def mask_offset_m(mask: Raster, xy: np.ndarray, high: np.ndarray, max_shift_m: f
     if len(u) == 0 or max_shift_m <= 0:
         return 0.0, 0.0
 
-    def score(du, dv):  # moving the mask by (du, dv) cells puts point p on the cell at p - (du, dv)
+    def plain_score(u, v, weight, du, dv):  # moving the mask by (du, dv) cells puts p on the cell at p - (du, dv)
         r, c = np.floor(v - dv).astype(np.int64), np.floor(u - du).astype(np.int64)
         inside = (r >= 0) & (r < rows) & (c >= 0) & (c < cols)
         return float(weight[inside][on[r[inside], c[inside]]].sum())
 
     cells = max_shift_m / mask.cell_size
+    # The shifts are whole multiples of SHIFT_STEPS_PER_CELL steps, and then the cell at v - dv is
+    # floor((floor(S v) - S dv) / S): integers computed once per point, a shift and a look-up in the
+    # mask padded by the largest shift per step, instead of float arithmetic per point and shift.
+    # The same cell as the float expression unless S v lies within EDGE_STEPS of a whole step (v - dv
+    # may then round onto a cell edge): those few points are scored by the float expression. Weights
+    # are +-1, so the scores are whole numbers, exact in any order of summation.
+    steps = SHIFT_STEPS_PER_CELL
+    pad = int(np.ceil(cells)) + 2
+    padded = np.zeros((rows + 2 * pad, cols + 2 * pad), bool)
+    padded[pad:pad + rows, pad:pad + cols] = on
+    padded = padded.ravel()
+    su, sv = u * steps, v * steps
+    qu, qv = np.floor(su), np.floor(sv)
+    near_edge = np.minimum(np.minimum(su - qu, qu + 1 - su), np.minimum(sv - qv, qv + 1 - sv)) <= EDGE_STEPS
+    edge = np.flatnonzero(near_edge)
+    exact = ~near_edge
+    qu, qv = qu[exact].astype(np.int64), qv[exact].astype(np.int64)
+    is_high = weight[exact] > 0
+    width = cols + 2 * pad
+    shift_bits = steps.bit_length() - 1    # floor division by S, a power of two, of integers
+
+    def score(du, dv):
+        mu, mv = du * steps, dv * steps
+        if mu != np.round(mu) or mv != np.round(mv):   # not on the step grid: the float expression only
+            return plain_score(u, v, weight, du, dv)
+        flat = ((qv - int(np.round(mv))) >> shift_bits) + pad
+        flat *= width
+        flat += ((qu - int(np.round(mu))) >> shift_bits) + pad
+        hits = padded.take(flat)
+        total = 2 * np.count_nonzero(hits & is_high) - np.count_nonzero(hits)
+        if len(edge):
+            total += plain_score(u[edge], v[edge], weight[edge], du, dv)
+        return float(total)
+
     best, best_score = (0.0, 0.0), score(0.0, 0.0)
     for step, span, centre in ((1.0, cells, (0.0, 0.0)), (FINE_SHIFT_CELLS, 1.0, None)):  # coarse, then fine
         centre = best if centre is None else centre

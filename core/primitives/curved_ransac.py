@@ -39,8 +39,25 @@ def _local_samples(xyz, tree, rng, count: int, size: int):
     seeds = rng.integers(0, m, size=count)
     _, nb = tree.query(xyz[seeds], k=k)
     nb = np.asarray(nb).reshape(count, k)
-    pick = np.argsort(rng.random((count, k - 1)), axis=1)[:, :size - 1] + 1
+    pick = _smallest_keys(rng.random((count, k - 1)), size - 1) + 1
     return np.concatenate([seeds[:, None], nb[np.arange(count)[:, None], pick]], axis=1), nb
+
+
+def _smallest_keys(keys: np.ndarray, n: int) -> np.ndarray:
+    """np.argsort(keys, axis=1)[:, :n], without sorting whole rows: the n + 1 smallest keys of each
+    row are partitioned out and sorted. Where two of them are equal the order argsort gives is its
+    own, so such rows (about never, for random floats) are sorted whole as before."""
+    if keys.shape[1] <= n + 1:
+        return np.argsort(keys, axis=1)[:, :n]
+    rows = np.arange(len(keys))[:, None]
+    least = np.argpartition(keys, n, axis=1)[:, :n + 1]
+    least = least[rows, np.argsort(keys[rows, least], axis=1)]
+    ranked = keys[rows, least]
+    out = least[:, :n]
+    tied = np.flatnonzero(np.any(ranked[:, 1:] <= ranked[:, :-1], axis=1))
+    if len(tied):
+        out[tied] = np.argsort(keys[tied], axis=1)[:, :n]
+    return out
 
 
 def _smallest_direction(normals):
@@ -104,16 +121,25 @@ def sphere_hypotheses(xyz, tree, rng, count, params: RansacParameters):
 def cylinder_distance(xyz, axes, points, radius, normals=None):
     """|distance to axis - radius| of points (rows) for cylinders (columns), and the cosine between
     each point's normal and the cylinder's normal at it (None without normals)."""
-    pa = xyz @ axes.T
-    qa = np.einsum("hi,hi->h", points, axes)
-    radial2 = (np.sum(xyz * xyz, axis=1)[:, None] - 2.0 * xyz @ points.T
-               + np.sum(points * points, axis=1)[None, :] - (pa - qa) ** 2)
-    rad = np.sqrt(np.maximum(radial2, 0.0))
+    # |p - q|^2 - ((p - q) . a)^2, evaluated in place on (points x cylinders) blocks: the same
+    # operations in the same order as the plain expression, without its temporaries
+    along = xyz @ axes.T
+    along -= np.einsum("hi,hi->h", points, axes)
+    rad = 2.0 * xyz @ points.T
+    np.subtract(np.sum(xyz * xyz, axis=1)[:, None], rad, out=rad)
+    rad += np.sum(points * points, axis=1)[None, :]
+    rad -= along * along
+    np.maximum(rad, 0.0, out=rad)
+    np.sqrt(rad, out=rad)
     cos = None
     if normals is not None:  # n(p) . (v - (v . a) a) / |...| with v = p - q
-        nv = np.sum(normals * xyz, axis=1)[:, None] - normals @ points.T
-        cos = (nv - (pa - qa) * (normals @ axes.T)) / np.maximum(rad, 1e-9)
-    return np.abs(rad - radius), cos
+        cos = normals @ points.T
+        np.subtract(np.sum(normals * xyz, axis=1)[:, None], cos, out=cos)
+        along *= normals @ axes.T
+        cos -= along
+        cos /= np.maximum(rad, 1e-9)
+    rad -= radius
+    return np.abs(rad, out=rad), cos
 
 
 def sphere_distance(xyz, centres, radius, normals=None):
@@ -139,7 +165,8 @@ def _scores(xyz, normals, distance, params: RansacParameters, weighted: bool, n_
                 inlier &= normal_agrees(cos, params.max_normal_angle_deg)
             expo = multicue_exponent(dist, cos, None, params)
             expo[~inlier] = np.inf  # I(p, a) = 0: a weight of exp(-inf)
-            scores += np.exp(-expo).sum(axis=0)
+            np.negative(expo, out=expo)
+            scores += np.exp(expo, out=expo).sum(axis=0)
         else:
             scores += inlier.sum(axis=0)
     return scores

@@ -11,8 +11,6 @@ from dataclasses import dataclass, field
 from typing import Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
-from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 from shapely.geometry import Point, Polygon
 
@@ -75,18 +73,34 @@ def split_at(a: np.ndarray, cuts: np.ndarray) -> List[np.ndarray]:
     return [a[s:e] for s, e in zip(bounds[:-1], bounds[1:])]
 
 
+def linked_groups(n: int, pairs: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
+    """Groups of n points linked (transitively) by the (P, 2) index pairs: each group's first (lowest)
+    point, ascending, and each point's group, groups numbered in the order of their first point (as
+    scipy's connected_components numbers them). Welding links only the copies of a vertex, a few
+    points each: labels pushed to their lowest neighbour converge in a couple of passes, several
+    times quicker than building a sparse graph per solid."""
+    label = np.arange(n)
+    if len(pairs):
+        a, b = pairs[:, 0], pairs[:, 1]
+        while True:
+            low = np.minimum(label[a], label[b])
+            new = label.copy()
+            np.minimum.at(new, a, low)
+            np.minimum.at(new, b, low)
+            new = new[new]                          # a label's own label: chains shorten by half
+            if np.array_equal(new, label):
+                break
+            label = new
+        # (at rest every point carries its group's lowest point, which carries itself)
+    first, group = np.unique(label, return_inverse=True)
+    return first, group.reshape(-1)
+
+
 def _weld_points(xy: np.ndarray, tolerance_m: float) -> Tuple[np.ndarray, np.ndarray]:
     """Points within tolerance_m of each other (transitively) as one: the first of each group, and
-    each point's group."""
-    close = cKDTree(xy).query_pairs(tolerance_m, output_type="ndarray")
-    graph = coo_matrix((np.ones(len(close)), (close[:, 0], close[:, 1])), shape=(len(xy), len(xy)))
-    _, group = connected_components(graph, directed=False)
-    first = np.full(group.max() + 1, len(xy))
-    np.minimum.at(first, group, np.arange(len(xy)))
-    order = np.argsort(first)                       # groups numbered in the order of their first point
-    rank = np.empty_like(order)
-    rank[order] = np.arange(len(order))
-    return xy[first[order]], rank[group]
+    each point's group (numbered in the order of their first point)."""
+    first, group = linked_groups(len(xy), cKDTree(xy).query_pairs(tolerance_m, output_type="ndarray"))
+    return xy[first], group
 
 
 def _clean_ring(ids: np.ndarray) -> np.ndarray:

@@ -14,11 +14,9 @@ from dataclasses import dataclass
 from typing import List, Sequence, Tuple
 
 import numpy as np
-from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
-from .plan_partition import split_at
+from .plan_partition import linked_groups, split_at
 
 WELD_M = 1e-3   # vertices closer than this are one (the strict check's and CityJSON's millimetre)
 
@@ -64,10 +62,7 @@ def weld_vertices(xyz: np.ndarray, tolerance_m: float = WELD_M) -> Tuple[np.ndar
     grid would keep two points a hair apart across a cell border."""
     n = len(xyz)
     close = cKDTree(xyz).query_pairs(tolerance_m, output_type="ndarray") if n else np.zeros((0, 2), np.int64)
-    graph = coo_matrix((np.ones(len(close)), (close[:, 0], close[:, 1])), shape=(n, n))
-    _, group = connected_components(graph, directed=False)
-    first = np.full(group.max() + 1 if n else 0, n)
-    np.minimum.at(first, group, np.arange(n))
+    first, group = linked_groups(n, close)
     return xyz[first], group
 
 

@@ -205,8 +205,9 @@ def building_models(state: PipelineState, config: PipelineConfig, progress: Prog
         dtm = state.client.scatter(state.dtm, broadcast=True)
         jobs = []
         starts = [-np.inf] + [ids[sel].min() for sel in chunks[1:]] + [np.inf]   # ranges that tile the ids
+        unclaimed = unclaimed_cells(cloud.xyz, ids)
         for sel, lo, hi in zip(chunks, starts[:-1], starts[1:]):
-            with_seen = np.concatenate([sel, seen_from(cloud.xyz, ids, sel)])
+            with_seen = np.concatenate([sel, seen_from(cloud.xyz, ids, sel, unclaimed)])
             jobs.append((cloud.xyz[with_seen], ids[with_seen], pid[with_seen],
                          [p for p in state.primitives if lo <= p.building_id < hi], dtm,
                          {b: f for b, f in (config.footprints or {}).items() if lo <= b < hi} or None, config.alpha_m))
@@ -360,10 +361,24 @@ def building_chunks(cluster_id: np.ndarray, state: PipelineState) -> List[np.nda
     return [part for part in np.split(members[order], np.cumsum(np.bincount(run))[:-1]) if len(part)]
 
 
-def seen_from(xyz: np.ndarray, cluster_id: np.ndarray, building_points: np.ndarray) -> np.ndarray:
-    """Indices of the points of no building in the SEEN_CELL_M cells that the boxes of these building
-    points' buildings touch: all that points_of_no_building can return for them."""
+def unclaimed_cells(xyz: np.ndarray, cluster_id: np.ndarray) -> Tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The points of no building, each one's SEEN_CELL_M cell as a flat index into seen_from's grid,
+    the grid's origin and (columns, rows): the same for every run of buildings, so made once (each
+    run's seen_from would otherwise go over the millions of ground points again)."""
     other = np.flatnonzero(cluster_id < 0)
+    origin = xyz[:, :2].min(axis=0) if len(xyz) else np.zeros(2)
+    shape = (np.floor((xyz[:, :2].max(axis=0) - origin) / SEEN_CELL_M).astype(np.int64) + 1 if len(xyz)
+             else np.ones(2, np.int64))
+    cell = np.floor((xyz[other, :2] - origin) / SEEN_CELL_M).astype(np.int64)
+    return other, cell[:, 1] * (shape[0] + 1) + cell[:, 0], origin, shape
+
+
+def seen_from(xyz: np.ndarray, cluster_id: np.ndarray, building_points: np.ndarray,
+              unclaimed: Optional[Tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = None) -> np.ndarray:
+    """Indices of the points of no building in the SEEN_CELL_M cells that the boxes of these building
+    points' buildings touch: all that points_of_no_building can return for them. `unclaimed`:
+    unclaimed_cells of the cloud, when the caller has it."""
+    other, cell, origin, shape = unclaimed_cells(xyz, cluster_id) if unclaimed is None else unclaimed
     if len(other) == 0 or len(building_points) == 0:
         return other[:0]
     ids = cluster_id[building_points]
@@ -372,17 +387,14 @@ def seen_from(xyz: np.ndarray, cluster_id: np.ndarray, building_points: np.ndarr
     xy = xyz[building_points[order], :2]
     lo = np.minimum.reduceat(xy, starts, axis=0)
     hi = np.maximum.reduceat(xy, starts, axis=0)
-    origin = xyz[:, :2].min(axis=0)
     c0, c1 = np.floor((lo - origin) / SEEN_CELL_M).astype(np.int64), np.floor((hi - origin) / SEEN_CELL_M).astype(np.int64)
-    shape = np.floor((xyz[:, :2].max(axis=0) - origin) / SEEN_CELL_M).astype(np.int64) + 1
     covered = np.zeros((shape[1] + 1, shape[0] + 1), np.int32)    # box corners as a 2D difference array
     np.add.at(covered, (c0[:, 1], c0[:, 0]), 1)
     np.add.at(covered, (c0[:, 1], c1[:, 0] + 1), -1)
     np.add.at(covered, (c1[:, 1] + 1, c0[:, 0]), -1)
     np.add.at(covered, (c1[:, 1] + 1, c1[:, 0] + 1), 1)
     covered = covered.cumsum(axis=0).cumsum(axis=1) > 0
-    cell = np.floor((xyz[other, :2] - origin) / SEEN_CELL_M).astype(np.int64)
-    return other[covered[cell[:, 1], cell[:, 0]]]
+    return other[covered.ravel().take(cell)]
 
 
 def reclassified(classes: np.ndarray, selected: np.ndarray, cls: int) -> np.ndarray:

@@ -11,7 +11,8 @@ pickle under .cache/. The fingerprint holds, after each stage, the SHA-1 of the 
 classes, stage dimensions), of the DTM, of the primitives (kind, ids, parameters, counts) and of the
 faces' and models' coordinates and attributes, each as exact bytes: equal hashes mean results equal
 to the last bit. --compare prints which differ (exit code 1 if any). --snapshots keeps the state
-before each stage, so that --from-snapshot can run one stage alone on the same input.
+before each stage, so that --from-snapshot can run one stage alone on the same input. With --workers,
+the seconds at which each run of buildings came back from the workers (load balance).
 """
 from __future__ import annotations
 
@@ -145,6 +146,22 @@ def main():
         times[stage.key] = (round(time.perf_counter() - t, 2), round(time.process_time() - cpu, 2))
         prints[stage.key] = fingerprint(state)
 
+    finished = {}   # per-building stage: seconds from submission to each run's result (--workers > 1)
+    if args.workers > 1:
+        import roofrecon.core.pipeline as pipeline
+
+        def timed_map(client, function, jobs, progress=None, on_result=None, _map=pipeline.map_in_order):
+            start, times = time.perf_counter(), []
+            finished.setdefault(function.__name__, []).append(times)
+
+            def record(k, result):
+                times.append(round(time.perf_counter() - start, 2))
+                if on_result is not None:
+                    on_result(k, result)
+            return _map(client, function, jobs, progress, record) if progress is not None else \
+                _map(client, function, jobs, on_result=record)
+        pipeline.map_in_order = timed_map
+
     profiler = cProfile.Profile() if args.profile else None
     load = os.getloadavg()
     t, cpu = time.perf_counter(), time.process_time()
@@ -155,10 +172,12 @@ def main():
         profiler.disable()
     times["total"] = (round(time.perf_counter() - t, 2), round(time.process_time() - cpu, 2))
     result = dict(info, load_before=[round(x, 2) for x in load], load_after=[round(x, 2) for x in os.getloadavg()],
-                  seconds_wall_cpu=times, fingerprint=prints)
+                  seconds_wall_cpu=times, run_finish_s=finished, fingerprint=prints)
     for k, (w, c) in times.items():
         print(f"{k:16s} wall {w:7.2f} s  cpu {c:7.2f} s")
     print(f"load before {result['load_before']}, after {result['load_after']}")
+    for name, rounds in finished.items():
+        print(f"{name}: runs of buildings finished at {rounds} s")
     if profiler:
         profiler.dump_stats(args.profile)
         pstats.Stats(args.profile).sort_stats("tottime").print_stats(25)

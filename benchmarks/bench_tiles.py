@@ -1,7 +1,8 @@
 """Tiles per minute: 'Reconstruct tiles' (core/tiles.py) over a synthetic scene cut into N x N tiles,
 one process after the other and on a Dask LocalCluster of one worker per core; each worker's peak
-memory (VmHWM) beside the tile size; and what a 100 km2 city would take on N workers at the measured
-cost per km2.
+memory (VmHWM) beside the tile size; CPU seconds per tile beside the wall times (load by other
+programs stretches wall times, CPU times hardly), and from them the speed-up an idle machine would
+give; and what a 100 km2 city would take on N workers at the measured cost per km2.
 
 Usage: .venv/bin/python benchmarks/bench_tiles.py [--size 1000] [--tiles 4] [--buffer 50] [--quick]
 (--quick: a 400 m scene in 4 x 4 tiles, a 25 m buffer). Writes bench_output/tiles.md and .json.
@@ -60,23 +61,40 @@ def cut_scene(size_m: float, n: int, folder: Path, seed: int = 7):
 
 
 def run(tiles_dir: str, mask: str, buffer_m: float, results: Path, workers: int):
+    """One run, timed in wall and CPU seconds: the whole, and the steps of this process that the
+    workers wait for (the mosaic's constants, the cluster's start, the merge)."""
     tiles = tuple(find_tiles([tiles_dir]))
     results.mkdir(parents=True, exist_ok=True)
-    t0 = time.perf_counter()
+    load = os.getloadavg()[0]
+    t0, c0 = time.perf_counter(), time.process_time()
     mosaic = mosaic_constants(tiles, mask, None)
+    steps = dict(mosaic=(time.perf_counter() - t0, time.process_time() - c0))
     jobs = [TileJob(k, tiles, str(results), mask, buffer_m, mosaic=mosaic) for k in range(len(tiles))]
-    worker_mb = []
+    worker_mb, worker_cpu = [], []
     if workers > 1:
+        t1, c1 = time.perf_counter(), time.process_time()
         with dask_client(workers=workers) as client:
+            steps["cluster start"] = (time.perf_counter() - t1, time.process_time() - c1)
             summaries = reconstruct_tiles(jobs, client)
             worker_mb = sorted(client.run(peak_rss_mb).values())
+            worker_cpu = list(client.run(time.process_time).values())   # start-up, imports and Dask's own threads too
     else:
         summaries = reconstruct_tiles(jobs)
         worker_mb = [peak_rss_mb()]
-    wall = time.perf_counter() - t0
+    t2, c2 = time.perf_counter(), time.process_time()
+    buildings = len(merged_results(jobs)[0])
+    steps["merge"] = (time.perf_counter() - t2, time.process_time() - c2)
+    wall, main_cpu = time.perf_counter() - t0, time.process_time() - c0
     return dict(workers=workers, wall_s=wall, tiles=len(tiles), tiles_per_min=60.0 * len(tiles) / wall,
-                buildings=len(merged_results(jobs)[0]), failed=sum(s["status"] == "failed" for s in summaries),
-                tile_s=[s["seconds"] for s in summaries], worker_peak_mb=worker_mb)
+                buildings=buildings, failed=sum(s["status"] == "failed" for s in summaries),
+                tile_s=[s["seconds"] for s in summaries], tile_cpu_s=[s["cpu_seconds"] for s in summaries],
+                main_cpu_s=main_cpu, worker_cpu_s=worker_cpu, steps=steps, worker_peak_mb=worker_mb,
+                load=(load, os.getloadavg()[0]))
+
+
+def cpu_per_tile(r) -> float:
+    """Every CPU second the run took (this process and the workers'), per tile."""
+    return (r["main_cpu_s"] + sum(r["worker_cpu_s"])) / r["tiles"]
 
 
 def main():
@@ -97,13 +115,25 @@ def main():
         spread = run(tiles_dir, mask, args.buffer, tmp / "cluster", args.workers)
     km2 = (args.size / 1000.0) ** 2
     lines = [f"# Reconstruct tiles: {args.tiles} x {args.tiles} tiles of {args.size / args.tiles:g} m "
-             f"({n_points / 1e6:.1f} M points, {km2:g} km2), buffer {args.buffer:g} m, load {os.getloadavg()[0]:.1f}", "",
-             "| run | wall (s) | tiles/min | speed-up | buildings | failed | peak memory per process (MB) |",
-             "|---|---|---|---|---|---|---|"]
+             f"({n_points / 1e6:.1f} M points, {km2:g} km2), buffer {args.buffer:g} m, on {cores()} cores", "",
+             "| run | wall (s) | tiles/min | speed-up | tile CPU (s/tile) | all CPU (s/tile) | load (1 min, start/end) "
+             "| buildings | failed | peak memory per process (MB) |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     for r in (serial, spread):
         lines.append(f"| {r['workers']} worker(s) | {r['wall_s']:.0f} | {r['tiles_per_min']:.2f} | "
-                     f"{serial['wall_s'] / r['wall_s']:.2f}x | {r['buildings']} | {r['failed']} | "
+                     f"{serial['wall_s'] / r['wall_s']:.2f}x | {np.mean(r['tile_cpu_s']):.2f} | {cpu_per_tile(r):.2f} | "
+                     f"{r['load'][0]:.1f} / {r['load'][1]:.1f} | {r['buildings']} | {r['failed']} | "
                      f"{', '.join(f'{m:.0f}' for m in r['worker_peak_mb'])} |")
+    # Load by others stretches wall times, CPU seconds much less: the speed-up an idle machine would
+    # give, from CPU time, is the serial run's CPU over the cluster run's steps here plus its other
+    # CPU shared by the workers (Amdahl).
+    alone = sum(c for _, c in spread["steps"].values())
+    shared = spread["main_cpu_s"] + sum(spread["worker_cpu_s"]) - alone
+    lines += ["", "Steps of this process the workers wait for, wall / CPU (s): "
+              + "; ".join(f"{k} {w:.1f} / {c:.1f}" for k, (w, c) in spread["steps"].items()),
+              f"CPU efficiency (serial CPU per tile over the cluster's): {cpu_per_tile(serial) / cpu_per_tile(spread):.2f}; "
+              f"speed-up an idle machine would give, from CPU time: "
+              f"{serial['main_cpu_s'] / (alone + shared / spread['workers']):.2f}x"]
     per_km2 = spread["wall_s"] / km2 * spread["workers"]       # worker-seconds per km2
     lines += ["", f"A {CITY_KM2:g} km2 city at {per_km2:.0f} worker-seconds per km2 (this run's tiles and buffer):", "",
               "| workers | hours |", "|---|---|"]

@@ -252,10 +252,10 @@ def tile_state(job: TileJob, stages=STAGES) -> PipelineState:
 def reconstruct_tile(job: TileJob) -> Dict[str, object]:
     """One tile with its buffer through the pipeline; keeps the buildings it owns as JSON in the
     results folder. A summary dict: status "done", "kept" (finished by an earlier run) or "failed"
-    with the reason. Runs on a Dask worker: a module-level function of plain arguments."""
-    t0 = time.perf_counter()
+    with the reason; wall and CPU seconds (CPU: of the whole process, all its threads). Runs on a Dask worker: a module-level function of plain arguments."""
+    t0, c0 = time.perf_counter(), time.process_time()
     summary = {"tile": job.tile.name, "index": job.index, "status": "done", "reason": "", "buildings": 0,
-               "points": 0, "seconds": 0.0}
+               "points": 0, "seconds": 0.0, "cpu_seconds": 0.0}
     key = job.key()
     kept = read_tile_models(job.result_path, key)
     if kept is not None:
@@ -264,14 +264,15 @@ def reconstruct_tile(job: TileJob) -> Dict[str, object]:
         state = tile_state(job)
         summary["points"] = int(state.n_input)
         models, faces = owned_buildings(state, job)
-        summary.update(buildings=len(models), seconds=round(time.perf_counter() - t0, 2))
-        write_tile_models(job.result_path, key, models, faces, {"buildings": len(models), "points": summary["points"],
-                                                                "seconds": summary["seconds"]})
+        summary.update(buildings=len(models), seconds=round(time.perf_counter() - t0, 2),
+                       cpu_seconds=round(time.process_time() - c0, 2))
+        write_tile_models(job.result_path, key, models, faces, {k: summary[k] for k in ("buildings", "points",
+                                                                                        "seconds", "cpu_seconds")})
     except Canceled:
         raise
     except (RoofReconError, MemoryError, ValueError) as exc:  # one bad tile must not stop the others
         summary.update(status="failed", reason=f"{type(exc).__name__}: {exc}",
-                       seconds=round(time.perf_counter() - t0, 2))
+                       seconds=round(time.perf_counter() - t0, 2), cpu_seconds=round(time.process_time() - c0, 2))
     return summary
 
 

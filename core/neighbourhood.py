@@ -6,6 +6,8 @@ from typing import Tuple
 import numpy as np
 from scipy.spatial import cKDTree
 
+from .parallel import knn_workers
+
 
 def local_covariance(xyz: np.ndarray, k: int = 12, chunk: int = 200_000) -> Tuple[np.ndarray, np.ndarray]:
     """Eigenvalues (ascending, (N, 3)) and eigenvectors ((N, 3, 3)) of each point's k-NN covariance."""
@@ -21,7 +23,7 @@ def local_covariance(xyz: np.ndarray, k: int = 12, chunk: int = 200_000) -> Tupl
     tree = cKDTree(local)
     for start in range(0, n, chunk):  # chunks bound memory on multi-million-point tiles
         stop = min(start + chunk, n)
-        _, idx = tree.query(local[start:stop], k=k, workers=-1)
+        _, idx = tree.query(local[start:stop], k=k, workers=knn_workers())
         nb = local[idx]
         nb = nb - nb.mean(axis=1, keepdims=True)
         cov = np.einsum("nki,nkj->nij", nb, nb) / k
@@ -59,7 +61,7 @@ def local_roughness(xyz: np.ndarray, k: int = 24, chunk: int = 200_000) -> np.nd
     tree = cKDTree(local)
     for start in range(0, n, chunk):
         stop = min(start + chunk, n)
-        _, idx = tree.query(local[start:stop], k=k, workers=-1)
+        _, idx = tree.query(local[start:stop], k=k, workers=knn_workers())
         nb = local[idx]
         nb = nb - nb.mean(axis=1, keepdims=True)
         cov = np.matmul(nb.transpose(0, 2, 1), nb) / k  # matmul: several times faster than einsum here

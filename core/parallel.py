@@ -18,6 +18,16 @@ from .progress import NO_PROGRESS, Progress
 
 POLL_S = 0.2          # how often a wait looks at the cancel button
 SCATTER_BYTES = 1_000_000   # arrays above this go to the workers by scatter, not inside the task
+# What Dask's nanny gives the workers it spawns (distributed.nanny.pre-spawn-environ): the threads of
+# the native libraries per task, read as they load...
+THREAD_ENVIRON = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")
+# ...and, dropped here, Dask's MALLOC_TRIM_THRESHOLD_ (64 kB, to hand freed memory back to the OS).
+# Setting it turns off glibc's sliding mmap threshold: every array over 128 kB is then mapped and
+# unmapped afresh, its pages faulted in again each time. Measured on tiles: 1.6 M page faults and
+# 5 s of system time per 3 tiles instead of 40 k and 0.5 s, a third more CPU per tile than in one
+# process. A task frees its arrays when it ends, so memory does not grow without it.
+DROPPED_ENVIRON = ("MALLOC_TRIM_THRESHOLD_",)
+KNN_WORKERS = -1      # threads of a cKDTree query (scipy's `workers`; -1: every core); see thread_budget
 
 
 def cores() -> int:
@@ -41,10 +51,65 @@ def worker_python() -> str:
     raise RoofReconError("No Python interpreter found to start Dask workers with")
 
 
+def knn_workers() -> int:
+    """The `workers` argument of cKDTree queries: every core, or the task's budget in a Dask worker."""
+    return KNN_WORKERS
+
+
+def task_threads() -> Optional[int]:
+    """Threads a task may use in this process: None outside a Dask worker (the libraries' own
+    defaults, every core); in a worker, what its nanny set OMP_NUM_THREADS to (dask_client: the
+    cores over the workers; Dask's own default: 1), so that the workers of a host share its cores
+    instead of each starting a thread per core."""
+    try:
+        from distributed import get_worker
+
+        get_worker()
+    except (ImportError, ValueError):   # ValueError: not in a worker
+        return None
+    try:
+        return max(int(os.environ.get("OMP_NUM_THREADS", "1")), 1)
+    except ValueError:
+        return 1
+
+
+@contextmanager
+def thread_budget(threads: Optional[int]) -> Iterator[None]:
+    """While inside, the BLAS and OpenMP pools (threadpoolctl), torch and the cKDTree queries on at
+    most `threads` threads (None: as they are); restored after. The results do not depend on it."""
+    global KNN_WORKERS
+    if threads is None:
+        yield
+        return
+    from threadpoolctl import threadpool_limits
+
+    # torch only once loaded (a task of building models never needs it); loaded later, it starts on
+    # OMP_NUM_THREADS, which the nanny set to the same share
+    torch = sys.modules.get("torch")
+    before = KNN_WORKERS, torch.get_num_threads() if torch is not None else None
+    KNN_WORKERS = threads
+    if torch is not None:
+        torch.set_num_threads(threads)
+    try:
+        with threadpool_limits(limits=threads):
+            yield
+    finally:
+        KNN_WORKERS = before[0]
+        if torch is not None:
+            torch.set_num_threads(before[1])
+
+
+def _in_budget(function: Callable, *args):
+    """function(*args) on this worker's share of the threads (a Dask task)."""
+    with thread_budget(task_threads()):
+        return function(*args)
+
+
 @contextmanager
 def dask_client(address: Optional[str] = None, workers: Optional[int] = None) -> Iterator[object]:
     """A Dask client: of the scheduler at `address` (tcp://host:8786), or of a LocalCluster of
-    `workers` processes (default: one per core) with one thread each, closed on exit."""
+    `workers` processes (default: one per core) with one thread each and an equal share of the cores
+    for the threads of their libraries, closed on exit."""
     try:
         from distributed import Client, LocalCluster
     except ImportError as exc:
@@ -62,21 +127,36 @@ def dask_client(address: Optional[str] = None, workers: Optional[int] = None) ->
         return
     # workers are spawned processes: they start from the interpreter and sys.path of this one, and
     # keep the log free of the deprecation warnings their libraries give on this Python
+    import dask
+
     multiprocessing.set_executable(worker_python())
-    saved = os.environ.get("PYTHONWARNINGS")
-    os.environ["PYTHONWARNINGS"] = "ignore::DeprecationWarning"
+    workers = workers or cores()
+    share = str(max(cores() // workers, 1))
+    environ = {k: v for k, v in dask.config.get("distributed.nanny.pre-spawn-environ", {}).items()
+               if k not in DROPPED_ENVIRON}
+    environ.update({k: share for k in THREAD_ENVIRON})
+    # the nanny takes these from this process's environment first, and children inherit it
+    override = {k: None for k in DROPPED_ENVIRON}
+    override.update(environ, PYTHONWARNINGS="ignore::DeprecationWarning")
+    saved = {k: os.environ.get(k) for k in override}
+    _set_environ(override)
     try:
-        with warnings.catch_warnings():
+        with warnings.catch_warnings(), dask.config.set({"distributed.nanny.pre-spawn-environ": environ}):
             warnings.simplefilter("ignore", DeprecationWarning)
-            cluster = LocalCluster(n_workers=workers or cores(), threads_per_worker=1, processes=True,
+            cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
                                    dashboard_address=":0", silence_logs=logging.ERROR)
     finally:
-        if saved is None:
-            os.environ.pop("PYTHONWARNINGS", None)
-        else:
-            os.environ["PYTHONWARNINGS"] = saved
+        _set_environ(saved)   # the nanny writes its environ here too
     with cluster, Client(cluster) as client:
         yield client
+
+
+def _set_environ(values: dict) -> None:
+    for k, v in values.items():
+        if v is None:
+            os.environ.pop(k, None)
+        else:
+            os.environ[k] = str(v)
 
 
 def map_in_order(client, function: Callable, jobs: Sequence[tuple], progress: Progress = NO_PROGRESS,
@@ -86,7 +166,8 @@ def map_in_order(client, function: Callable, jobs: Sequence[tuple], progress: Pr
     job is raised here, after the others were cancelled."""
     from distributed import as_completed
 
-    futures = [client.submit(function, *_scattered(client, job), pure=False) for job in jobs]
+    futures = [client.submit(_in_budget, function, *_scattered(client, job), pure=False, key=_key(function))
+               for job in jobs]
     index = {f.key: k for k, f in enumerate(futures)}
     results: List[object] = [None] * len(futures)
     done = 0
@@ -106,6 +187,13 @@ def map_in_order(client, function: Callable, jobs: Sequence[tuple], progress: Pr
         client.cancel(futures)
         raise
     return results
+
+
+def _key(function: Callable) -> str:
+    """A task's key named after the function it runs, not after _in_budget (the dashboard's names)."""
+    import uuid
+
+    return f"{getattr(function, '__name__', 'task')}-{uuid.uuid4().hex}"
 
 
 def _scattered(client, job: tuple) -> list:
@@ -129,4 +217,4 @@ def _wait_one(pending) -> list:
     return []
 
 
-__all__ = ["cores", "dask_client", "map_in_order", "worker_python"]
+__all__ = ["cores", "dask_client", "knn_workers", "map_in_order", "task_threads", "thread_budget", "worker_python"]

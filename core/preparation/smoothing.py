@@ -15,6 +15,7 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
 from ..errors import RoofReconError
+from ..parallel import knn_workers
 from ..progress import NO_PROGRESS, Progress
 
 CHUNK_POINTS = 50_000
@@ -31,7 +32,7 @@ def _neighbours(xyz, radius_m, max_neighbours, cluster_id, height_band_m, start,
     """Neighbour indices (c, k) within radius_m in plan, their distances (inf when invalid) and
     a validity mask (same cluster, inside the height band) for points start:stop."""
     k = int(min(max_neighbours, len(xyz)))
-    dist, idx = tree.query(local[start:stop, :2], k=k, distance_upper_bound=radius_m, workers=-1)
+    dist, idx = tree.query(local[start:stop, :2], k=k, distance_upper_bound=radius_m, workers=knn_workers())
     dist = dist.reshape(stop - start, k)
     idx = idx.reshape(stop - start, k)
     valid = np.isfinite(dist)

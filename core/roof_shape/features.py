@@ -14,6 +14,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from ..neighbourhood import smallest_eigenvalues
+from ..parallel import knn_workers
 
 # Channel order of SampleFeatures.features; stored in the model's JSON.
 FEATURE_NAMES = ("x", "y", "z", "nx", "ny", "nz", "nx_large", "ny_large", "nz_large",
@@ -32,11 +33,12 @@ THINNING_TRAINING_CELLS_M = (0.5, 0.9)  # training roofs drawn at densities arou
 THINNING_CELL_SHARES = (1.0, 0.8, 0.65, 0.5)  # finer cells tried for a cluster short of THINNING_MIN_POINTS
 VARIATION_SCALE = 10.0  # surface variation (0..1/3) times this: 0..~3, like the other channels
 HEIGHT_CLIP_M = 3.0     # height off the coarse plane clipped here: trees and smeared rims lie far off it
+KNN_THREADS_MIN_POINTS = 50_000   # queries of fewer points on one thread: starting threads costs more
 
 
 def _workers(n: int) -> int:
-    """cKDTree threads: starting them costs more than small queries take."""
-    return -1 if n > 50_000 else 1
+    """cKDTree threads of a query of n points (parallel.knn_workers: the task's share of the cores)."""
+    return knn_workers() if n > KNN_THREADS_MIN_POINTS else 1
 
 
 def thinning_cells(xyz: np.ndarray, cell_m: float = THINNING_CELL_M,

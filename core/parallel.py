@@ -160,14 +160,20 @@ def _set_environ(values: dict) -> None:
 
 
 def map_in_order(client, function: Callable, jobs: Sequence[tuple], progress: Progress = NO_PROGRESS,
-                 on_result: Optional[Callable[[int, object], None]] = None) -> List[object]:
+                 on_result: Optional[Callable[[int, object], None]] = None,
+                 priorities: Optional[Sequence[int]] = None) -> List[object]:
     """[function(*job) for job in jobs] computed by the client's workers, in the order of `jobs`;
     progress as they finish, Canceled (the rest cancelled) when the user stops. An exception of a
-    job is raised here, after the others were cancelled."""
+    job is raised here, after the others were cancelled. `priorities`: jobs of higher ones start
+    first (default: in order)."""
     from distributed import as_completed
 
-    futures = [client.submit(_in_budget, function, *_scattered(client, job), pure=False, key=_key(function))
-               for job in jobs]
+    priorities = [0] * len(jobs) if priorities is None else [int(p) for p in priorities]
+    futures: List[object] = [None] * len(jobs)
+    # submitted highest first too: the first few start as soon as they arrive, before the rest are known
+    for k in sorted(range(len(jobs)), key=lambda k: -priorities[k]):
+        futures[k] = client.submit(_in_budget, function, *_scattered(client, jobs[k]), pure=False,
+                                   key=_key(function), priority=priorities[k])
     index = {f.key: k for k, f in enumerate(futures)}
     results: List[object] = [None] * len(futures)
     done = 0

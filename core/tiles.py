@@ -43,22 +43,23 @@ Bounds = Tuple[float, float, float, float]   # xmin, ymin, xmax, ymax
 class Tile:
     path: str
     bounds: Bounds
+    points: int = 0      # in its header (0: not known)
 
     @property
     def name(self) -> str:
         return os.path.basename(self.path)
 
 
-def tile_bounds(path: str) -> Bounds:
-    """The xy extent in a LAS/LAZ/COPC header, without reading the points."""
+def read_tile(path: str) -> Tile:
+    """The tile's xy extent and number of points from its LAS/LAZ/COPC header, without reading the points."""
     import laspy
 
     try:
         with laspy.open(path) as reader:
-            lo, hi = reader.header.mins, reader.header.maxs
+            lo, hi, count = reader.header.mins, reader.header.maxs, reader.header.point_count
     except Exception as exc:  # laspy raises many types for files that are not LAS
         raise RoofReconError(f"Tile {path} is not a readable LAS/LAZ file: {exc}") from exc
-    return float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1])
+    return Tile(path, (float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1])), int(count))
 
 
 def find_tiles(sources: Sequence[str]) -> List[Tile]:
@@ -78,7 +79,7 @@ def find_tiles(sources: Sequence[str]) -> List[Tile]:
     paths = list(dict.fromkeys(os.path.abspath(p) for p in paths))
     if not paths:
         raise RoofReconError(f"No LAS/LAZ tile in {', '.join(sources) or 'the input'}")
-    return [Tile(p, tile_bounds(p)) for p in paths]
+    return [read_tile(p) for p in paths]
 
 
 def tile_crs_wkt(tiles: Sequence[Tile], fallback_wkt: Optional[str] = None) -> Optional[str]:
@@ -216,6 +217,15 @@ class TileJob:
         stem = os.path.splitext(self.tile.name)[0]
         return os.path.join(self.results_folder, f"{self.index:05d}_{stem}{RESULT_SUFFIX}")
 
+    def expected_points(self) -> int:
+        """Points in the tile and its buffer, from the headers (as if spread evenly over each tile):
+        what its run costs, roughly."""
+        lo = np.array(buffered(self.tile.bounds, self.buffer_m))
+        bounds = np.array([t.bounds for t in self.tiles], np.float64)
+        size = np.maximum(bounds[:, 2:] - bounds[:, :2], 1e-9)
+        inside = np.clip(np.minimum(bounds[:, 2:], lo[2:]) - np.maximum(bounds[:, :2], lo[:2]), 0, None)
+        return int(np.array([t.points for t in self.tiles]) @ (inside.prod(axis=1) / size.prod(axis=1)))
+
     def key(self) -> str:
         """What the tile's result was made from: the files it read (size, time), the mask, the buffer
         and the parameters. A result of another key is redone."""
@@ -313,7 +323,9 @@ def merged_results(jobs: Sequence[TileJob]):
 
 def reconstruct_tiles(jobs: Sequence[TileJob], client=None, progress: Progress = NO_PROGRESS) -> List[dict]:
     """Every job, on the Dask client's workers when one is given (else here, one after the other);
-    summaries in job order. A worker that dies has its tile redone by another (Dask's retries)."""
+    summaries in job order. A worker that dies has its tile redone by another (Dask's retries).
+    The workers take the largest tiles first: the last to finish are then small, and a worker does
+    not wait long for the others at the end."""
     if client is None:
         out = []
         for k, job in enumerate(jobs):
@@ -325,7 +337,8 @@ def reconstruct_tiles(jobs: Sequence[TileJob], client=None, progress: Progress =
     from .parallel import map_in_order
 
     return map_in_order(client, reconstruct_tile, [(j,) for j in jobs], progress,
-                        on_result=lambda k, s: progress.info(_line(s)))
+                        on_result=lambda k, s: progress.info(_line(s)),
+                        priorities=[j.expected_points() for j in jobs])
 
 
 def _line(s: dict) -> str:

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import os
 
+import numpy as np
 import pytest
 
 from roofrecon.core.parallel import cores, dask_client, knn_workers, map_in_order, task_threads, thread_budget
@@ -45,3 +46,13 @@ def test_local_cluster_workers_share_the_cores_and_keep_glibc_s_own_memory_trimm
         assert map_in_order(client, knn_workers, [(), ()]) == [share, share]   # a task's kNN queries
         assert map_in_order(client, task_threads, [()]) == [share]
     assert [os.environ.get(k) for k in names] == environ   # the nanny's environ not left in this process
+
+
+@pytest.mark.slow
+def test_jobs_of_higher_priority_start_first_and_results_come_in_job_order():
+    pytest.importorskip("distributed")
+    import time
+
+    with dask_client(workers=1) as client:   # one task at a time: the clock says which ran first
+        started = map_in_order(client, time.monotonic, [()] * 5, priorities=[1, 5, 2, 4, 3])
+    assert list(np.argsort(started)) == [1, 3, 4, 2, 0]

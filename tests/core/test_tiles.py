@@ -124,3 +124,11 @@ def test_a_local_cluster_of_two_workers_gives_the_serial_result_and_survives_a_k
     spread = merged_results(jobs)[0]
     assert [(m.building_id, m.status, m.footprint.wkt) for m in spread] == \
         [(m.building_id, m.status, m.footprint.wkt) for m in serial]
+
+
+def test_a_job_expects_the_points_of_its_tile_and_buffer_from_the_headers():
+    from roofrecon.core.tiles import Tile
+
+    tiles = (Tile("a", (0.0, 0.0, 100.0, 100.0), 1000), Tile("b", (100.0, 0.0, 200.0, 100.0), 3000))
+    assert TileJob(0, tiles, "", buffer_m=10.0).expected_points() == 1000 + 3000 * 0.1
+    assert TileJob(1, tiles, "", buffer_m=0.0).expected_points() == 3000

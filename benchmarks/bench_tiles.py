@@ -26,10 +26,11 @@ _import_roofrecon()
 import numpy as np  # noqa: E402
 
 from roofrecon.core.io.point_cloud_io import write_point_cloud  # noqa: E402
-from roofrecon.core.parallel import cores, dask_client  # noqa: E402
+from roofrecon.core.parallel import cores, dask_client_meanwhile  # noqa: E402
 from roofrecon.core.raster import write_raster  # noqa: E402
 from roofrecon.core.synthetic.scene import generate_scene  # noqa: E402
-from roofrecon.core.tiles import TileJob, find_tiles, merged_results, mosaic_constants, reconstruct_tiles  # noqa: E402
+from roofrecon.core.tiles import (TILE_MODULES, TileJob, find_tiles, merged_results, mosaic_constants,  # noqa: E402
+                                  reconstruct_tiles)
 
 CITY_KM2 = 100.0
 
@@ -62,23 +63,31 @@ def cut_scene(size_m: float, n: int, folder: Path, seed: int = 7):
 
 def run(tiles_dir: str, mask: str, buffer_m: float, results: Path, workers: int):
     """One run, timed in wall and CPU seconds: the whole, and the steps of this process that the
-    workers wait for (the mosaic's constants, the cluster's start, the merge)."""
+    workers wait for: before the tiles (the mosaic's constants, and the cluster's start, which
+    overlaps them) and the merge."""
     tiles = tuple(find_tiles([tiles_dir]))
     results.mkdir(parents=True, exist_ok=True)
     load = os.getloadavg()[0]
     t0, c0 = time.perf_counter(), time.process_time()
-    mosaic = mosaic_constants(tiles, mask, None)
-    steps = dict(mosaic=(time.perf_counter() - t0, time.process_time() - c0))
-    jobs = [TileJob(k, tiles, str(results), mask, buffer_m, mosaic=mosaic) for k in range(len(tiles))]
-    worker_mb, worker_cpu = [], []
+
+    def constants():
+        mosaic = mosaic_constants(tiles, mask, None)
+        mosaic_s.append(time.perf_counter() - t0)
+        return mosaic
+
+    steps, mosaic_s, worker_mb, worker_cpu = {}, [], [], []
     if workers > 1:
-        t1, c1 = time.perf_counter(), time.process_time()
-        with dask_client(workers=workers) as client:
-            steps["cluster start"] = (time.perf_counter() - t1, time.process_time() - c1)
+        # the cluster starts while this process measures the constants, as in 'Reconstruct tiles'
+        with dask_client_meanwhile(constants, workers=workers, preload=TILE_MODULES) as (client, mosaic):
+            steps["before the tiles"] = (time.perf_counter() - t0, time.process_time() - c0)
+            jobs = [TileJob(k, tiles, str(results), mask, buffer_m, mosaic=mosaic) for k in range(len(tiles))]
             summaries = reconstruct_tiles(jobs, client)
             worker_mb = sorted(client.run(peak_rss_mb).values())
             worker_cpu = list(client.run(time.process_time).values())   # start-up, imports and Dask's own threads too
     else:
+        mosaic = constants()
+        steps["before the tiles"] = (time.perf_counter() - t0, time.process_time() - c0)
+        jobs = [TileJob(k, tiles, str(results), mask, buffer_m, mosaic=mosaic) for k in range(len(tiles))]
         summaries = reconstruct_tiles(jobs)
         worker_mb = [peak_rss_mb()]
     t2, c2 = time.perf_counter(), time.process_time()
@@ -88,7 +97,7 @@ def run(tiles_dir: str, mask: str, buffer_m: float, results: Path, workers: int)
     return dict(workers=workers, wall_s=wall, tiles=len(tiles), tiles_per_min=60.0 * len(tiles) / wall,
                 buildings=buildings, failed=sum(s["status"] == "failed" for s in summaries),
                 tile_s=[s["seconds"] for s in summaries], tile_cpu_s=[s["cpu_seconds"] for s in summaries],
-                main_cpu_s=main_cpu, worker_cpu_s=worker_cpu, steps=steps, worker_peak_mb=worker_mb,
+                main_cpu_s=main_cpu, worker_cpu_s=worker_cpu, steps=steps, mosaic_s=mosaic_s[0], worker_peak_mb=worker_mb,
                 load=(load, os.getloadavg()[0]))
 
 
@@ -116,21 +125,24 @@ def main():
     km2 = (args.size / 1000.0) ** 2
     lines = [f"# Reconstruct tiles: {args.tiles} x {args.tiles} tiles of {args.size / args.tiles:g} m "
              f"({n_points / 1e6:.1f} M points, {km2:g} km2), buffer {args.buffer:g} m, on {cores()} cores", "",
-             "| run | wall (s) | tiles/min | speed-up | tile CPU (s/tile) | all CPU (s/tile) | load (1 min, start/end) "
-             "| buildings | failed | peak memory per process (MB) |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
+             "| run | wall (s) | tiles/min | speed-up | tile CPU (s/tile) | all CPU (s/tile) | cores used | "
+             "load (1 min, start/end) | buildings | failed | peak memory per process (MB) |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in (serial, spread):
         lines.append(f"| {r['workers']} worker(s) | {r['wall_s']:.0f} | {r['tiles_per_min']:.2f} | "
                      f"{serial['wall_s'] / r['wall_s']:.2f}x | {np.mean(r['tile_cpu_s']):.2f} | {cpu_per_tile(r):.2f} | "
+                     f"{cpu_per_tile(r) * r['tiles'] / r['wall_s']:.2f} | "
                      f"{r['load'][0]:.1f} / {r['load'][1]:.1f} | {r['buildings']} | {r['failed']} | "
                      f"{', '.join(f'{m:.0f}' for m in r['worker_peak_mb'])} |")
+    # cores used: CPU over wall seconds; below the workers when other programs take the cores.
     # Load by others stretches wall times, CPU seconds much less: the speed-up an idle machine would
     # give, from CPU time, is the serial run's CPU over the cluster run's steps here plus its other
     # CPU shared by the workers (Amdahl).
     alone = sum(c for _, c in spread["steps"].values())
     shared = spread["main_cpu_s"] + sum(spread["worker_cpu_s"]) - alone
     lines += ["", "Steps of this process the workers wait for, wall / CPU (s): "
-              + "; ".join(f"{k} {w:.1f} / {c:.1f}" for k, (w, c) in spread["steps"].items()),
+              + "; ".join(f"{k} {w:.1f} / {c:.1f}" for k, (w, c) in spread["steps"].items())
+              + f" (of which the mosaic's constants {spread['mosaic_s']:.1f} s wall)",
               f"CPU efficiency (serial CPU per tile over the cluster's): {cpu_per_tile(serial) / cpu_per_tile(spread):.2f}; "
               f"speed-up an idle machine would give, from CPU time: "
               f"{serial['main_cpu_s'] / (alone + shared / spread['workers']):.2f}x"]

@@ -10,8 +10,8 @@ import os
 import shutil
 import sys
 import warnings
-from contextlib import contextmanager
-from typing import Callable, Iterator, List, Optional, Sequence
+from contextlib import ExitStack, contextmanager
+from typing import Callable, Iterator, List, Optional, Sequence, Tuple
 
 from .errors import RoofReconError
 from .progress import NO_PROGRESS, Progress
@@ -151,6 +151,39 @@ def dask_client(address: Optional[str] = None, workers: Optional[int] = None) ->
         yield client
 
 
+@contextmanager
+def dask_client_meanwhile(work: Callable[[], object], address: Optional[str] = None, workers: Optional[int] = None,
+                          preload: Sequence[str] = ()) -> Iterator[Tuple[object, object]]:
+    """(client, work()): dask_client(address, workers) started on another thread while `work` runs
+    on this one, then the `preload` modules imported by every worker: the workers start and load
+    their libraries on the cores this process leaves free, instead of after it."""
+    from concurrent.futures import ThreadPoolExecutor, wait
+
+    with ExitStack() as stack:
+        def start():
+            client = stack.enter_context(dask_client(address, workers))
+            client.run(_import_modules, tuple(preload))
+            return client
+
+        with ThreadPoolExecutor(max_workers=1) as starter:   # one thread, only to start the cluster
+            starting = starter.submit(start)
+            try:
+                result = work()
+            finally:
+                wait([starting])    # whatever work() did, the cluster is closed on the way out
+        yield starting.result(), result
+
+
+def _import_modules(names: Tuple[str, ...]) -> None:
+    import importlib
+
+    for name in names:
+        try:
+            importlib.import_module(name)
+        except ImportError:   # not installed here: the task that needs it says so
+            pass
+
+
 def _set_environ(values: dict) -> None:
     for k, v in values.items():
         if v is None:
@@ -223,4 +256,4 @@ def _wait_one(pending) -> list:
     return []
 
 
-__all__ = ["cores", "dask_client", "knn_workers", "map_in_order", "task_threads", "thread_budget", "worker_python"]
+__all__ = ["cores", "dask_client", "dask_client_meanwhile", "knn_workers", "map_in_order", "task_threads", "thread_budget", "worker_python"]

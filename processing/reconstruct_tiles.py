@@ -88,9 +88,10 @@ class ReconstructTilesAlgorithm(common.RoofReconAlgorithm):
         return model_problem(self.parameterAsFile(parameters, MODEL, context))
 
     def process(self, parameters, context, feedback):
-        from ..core.parallel import cores, dask_client
+        from ..core.parallel import cores, dask_client_meanwhile
         from ..core.pipeline import PipelineConfig
-        from ..core.tiles import TileJob, find_tiles, merged_results, mosaic_constants, reconstruct_tiles, tile_crs_wkt
+        from ..core.tiles import (TILE_MODULES, TileJob, find_tiles, merged_results, mosaic_constants,
+                                  reconstruct_tiles, tile_crs_wkt)
 
         tiles = tuple(find_tiles(self.parameterAsFileList(parameters, TILES, context)))
         given = self.parameterAsCrs(parameters, common.CRS, context) if parameters.get(common.CRS) else None
@@ -104,21 +105,27 @@ class ReconstructTilesAlgorithm(common.RoofReconAlgorithm):
         os.makedirs(folder, exist_ok=True)
         progress = common.core_progress(feedback)
         feedback.pushInfo(self.tr("{} tiles; the mosaic's constants from the tiles nearest its centre").format(len(tiles)))
-        mosaic = mosaic_constants(tiles, mask_path, crs_wkt)
-        feedback.pushInfo(self.tr("Mask shift {:.2f}, {:.2f} m; roof/foliage roughness split {:.3f} m").format(
-            *mosaic.mask_shift_m, mosaic.roughness_split_m))
         config = PipelineConfig(seed=self.parameterAsInt(parameters, common.SEED, context),
                                 smooth=self.parameterAsBoolean(parameters, SMOOTH, context),
                                 roof_shape_model=self.parameterAsFile(parameters, MODEL, context) or None)
-        jobs = [TileJob(k, tiles, folder, mask_path, self.parameterAsDouble(parameters, BUFFER, context), crs_wkt,
-                        config, mosaic) for k in range(len(tiles))]
+        buffer_m = self.parameterAsDouble(parameters, BUFFER, context)
+
+        def constants():
+            return mosaic_constants(tiles, mask_path, crs_wkt)
+
+        def run(mosaic, client):
+            feedback.pushInfo(self.tr("Mask shift {:.2f}, {:.2f} m; roof/foliage roughness split {:.3f} m").format(
+                *mosaic.mask_shift_m, mosaic.roughness_split_m))
+            jobs = [TileJob(k, tiles, folder, mask_path, buffer_m, crs_wkt, config, mosaic) for k in range(len(tiles))]
+            return jobs, reconstruct_tiles(jobs, client, progress.part(0.05, 0.9))
+
         address = self.parameterAsString(parameters, SCHEDULER, context).strip()
         workers = self.parameterAsInt(parameters, WORKERS, context) or min(cores(), len(tiles))
-        if address or workers > 1:
-            with dask_client(address or None, workers) as client:
-                summaries = reconstruct_tiles(jobs, client, progress.part(0.05, 0.9))
+        if address or workers > 1:   # the workers start while this process measures the constants
+            with dask_client_meanwhile(constants, address or None, workers, TILE_MODULES) as (client, mosaic):
+                jobs, summaries = run(mosaic, client)
         else:
-            summaries = reconstruct_tiles(jobs, None, progress.part(0.05, 0.9))
+            jobs, summaries = run(constants(), None)
         failed = [s for s in summaries if s["status"] == "failed"]
         if len(failed) == len(summaries):
             raise QgsProcessingException(self.tr("Every tile failed; the first: {}").format(failed[0]["reason"]))

@@ -6,7 +6,8 @@ import os
 import numpy as np
 import pytest
 
-from roofrecon.core.parallel import cores, dask_client, knn_workers, map_in_order, task_threads, thread_budget
+from roofrecon.core.parallel import (cores, dask_client, dask_client_meanwhile, knn_workers, map_in_order, task_threads,
+                                     thread_budget)
 
 
 def _pools():
@@ -56,3 +57,18 @@ def test_jobs_of_higher_priority_start_first_and_results_come_in_job_order():
     with dask_client(workers=1) as client:   # one task at a time: the clock says which ran first
         started = map_in_order(client, time.monotonic, [()] * 5, priorities=[1, 5, 2, 4, 3])
     assert list(np.argsort(started)) == [1, 3, 4, 2, 0]
+
+
+@pytest.mark.slow
+def test_work_runs_while_the_cluster_starts_and_a_failure_closes_the_cluster():
+    pytest.importorskip("distributed")
+    import multiprocessing
+    import sys
+
+    with dask_client_meanwhile(lambda: 42, workers=1, preload=("xml.dom.minidom", "no_such_module")) as (client, got):
+        assert got == 42
+        assert list(client.run(lambda: "xml.dom.minidom" in sys.modules).values()) == [True]
+    with pytest.raises(ZeroDivisionError):
+        with dask_client_meanwhile(lambda: 1 / 0, workers=1):
+            pass
+    assert not multiprocessing.active_children()

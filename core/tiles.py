@@ -35,6 +35,9 @@ MOSAIC_SAMPLE_TILES = 4      # tiles (nearest the mosaic's centre) whose points 
 GROUND_TILES_M = (200.0, 50.0)
 GROUND_READ_EXTRA_M = 10.0
 TILE_SUFFIXES = (".las", ".laz")
+# What a tile's task imports (laspy, rasterio and torch inside the functions that need them): the
+# workers load it while this process measures the mosaic's constants (parallel.dask_client_meanwhile).
+TILE_MODULES = (__name__, "laspy", "rasterio", "torch")
 RESULT_SUFFIX = ".tile.json"
 Bounds = Tuple[float, float, float, float]   # xmin, ymin, xmax, ymax
 
@@ -43,22 +46,23 @@ Bounds = Tuple[float, float, float, float]   # xmin, ymin, xmax, ymax
 class Tile:
     path: str
     bounds: Bounds
+    points: int = 0      # in its header (0: not known)
 
     @property
     def name(self) -> str:
         return os.path.basename(self.path)
 
 
-def tile_bounds(path: str) -> Bounds:
-    """The xy extent in a LAS/LAZ/COPC header, without reading the points."""
+def read_tile(path: str) -> Tile:
+    """The tile's xy extent and number of points from its LAS/LAZ/COPC header, without reading the points."""
     import laspy
 
     try:
         with laspy.open(path) as reader:
-            lo, hi = reader.header.mins, reader.header.maxs
+            lo, hi, count = reader.header.mins, reader.header.maxs, reader.header.point_count
     except Exception as exc:  # laspy raises many types for files that are not LAS
         raise RoofReconError(f"Tile {path} is not a readable LAS/LAZ file: {exc}") from exc
-    return float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1])
+    return Tile(path, (float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1])), int(count))
 
 
 def find_tiles(sources: Sequence[str]) -> List[Tile]:
@@ -78,7 +82,7 @@ def find_tiles(sources: Sequence[str]) -> List[Tile]:
     paths = list(dict.fromkeys(os.path.abspath(p) for p in paths))
     if not paths:
         raise RoofReconError(f"No LAS/LAZ tile in {', '.join(sources) or 'the input'}")
-    return [Tile(p, tile_bounds(p)) for p in paths]
+    return [read_tile(p) for p in paths]
 
 
 def tile_crs_wkt(tiles: Sequence[Tile], fallback_wkt: Optional[str] = None) -> Optional[str]:
@@ -216,6 +220,15 @@ class TileJob:
         stem = os.path.splitext(self.tile.name)[0]
         return os.path.join(self.results_folder, f"{self.index:05d}_{stem}{RESULT_SUFFIX}")
 
+    def expected_points(self) -> int:
+        """Points in the tile and its buffer, from the headers (as if spread evenly over each tile):
+        what its run costs, roughly."""
+        lo = np.array(buffered(self.tile.bounds, self.buffer_m))
+        bounds = np.array([t.bounds for t in self.tiles], np.float64)
+        size = np.maximum(bounds[:, 2:] - bounds[:, :2], 1e-9)
+        inside = np.clip(np.minimum(bounds[:, 2:], lo[2:]) - np.maximum(bounds[:, :2], lo[:2]), 0, None)
+        return int(np.array([t.points for t in self.tiles]) @ (inside.prod(axis=1) / size.prod(axis=1)))
+
     def key(self) -> str:
         """What the tile's result was made from: the files it read (size, time), the mask, the buffer
         and the parameters. A result of another key is redone."""
@@ -252,10 +265,10 @@ def tile_state(job: TileJob, stages=STAGES) -> PipelineState:
 def reconstruct_tile(job: TileJob) -> Dict[str, object]:
     """One tile with its buffer through the pipeline; keeps the buildings it owns as JSON in the
     results folder. A summary dict: status "done", "kept" (finished by an earlier run) or "failed"
-    with the reason. Runs on a Dask worker: a module-level function of plain arguments."""
-    t0 = time.perf_counter()
+    with the reason; wall and CPU seconds (CPU: of the whole process, all its threads). Runs on a Dask worker: a module-level function of plain arguments."""
+    t0, c0 = time.perf_counter(), time.process_time()
     summary = {"tile": job.tile.name, "index": job.index, "status": "done", "reason": "", "buildings": 0,
-               "points": 0, "seconds": 0.0}
+               "points": 0, "seconds": 0.0, "cpu_seconds": 0.0}
     key = job.key()
     kept = read_tile_models(job.result_path, key)
     if kept is not None:
@@ -264,14 +277,15 @@ def reconstruct_tile(job: TileJob) -> Dict[str, object]:
         state = tile_state(job)
         summary["points"] = int(state.n_input)
         models, faces = owned_buildings(state, job)
-        summary.update(buildings=len(models), seconds=round(time.perf_counter() - t0, 2))
-        write_tile_models(job.result_path, key, models, faces, {"buildings": len(models), "points": summary["points"],
-                                                                "seconds": summary["seconds"]})
+        summary.update(buildings=len(models), seconds=round(time.perf_counter() - t0, 2),
+                       cpu_seconds=round(time.process_time() - c0, 2))
+        write_tile_models(job.result_path, key, models, faces, {k: summary[k] for k in ("buildings", "points",
+                                                                                        "seconds", "cpu_seconds")})
     except Canceled:
         raise
     except (RoofReconError, MemoryError, ValueError) as exc:  # one bad tile must not stop the others
         summary.update(status="failed", reason=f"{type(exc).__name__}: {exc}",
-                       seconds=round(time.perf_counter() - t0, 2))
+                       seconds=round(time.perf_counter() - t0, 2), cpu_seconds=round(time.process_time() - c0, 2))
     return summary
 
 
@@ -312,7 +326,9 @@ def merged_results(jobs: Sequence[TileJob]):
 
 def reconstruct_tiles(jobs: Sequence[TileJob], client=None, progress: Progress = NO_PROGRESS) -> List[dict]:
     """Every job, on the Dask client's workers when one is given (else here, one after the other);
-    summaries in job order. A worker that dies has its tile redone by another (Dask's retries)."""
+    summaries in job order. A worker that dies has its tile redone by another (Dask's retries).
+    The workers take the largest tiles first: the last to finish are then small, and a worker does
+    not wait long for the others at the end."""
     if client is None:
         out = []
         for k, job in enumerate(jobs):
@@ -324,7 +340,8 @@ def reconstruct_tiles(jobs: Sequence[TileJob], client=None, progress: Progress =
     from .parallel import map_in_order
 
     return map_in_order(client, reconstruct_tile, [(j,) for j in jobs], progress,
-                        on_result=lambda k, s: progress.info(_line(s)))
+                        on_result=lambda k, s: progress.info(_line(s)),
+                        priorities=[j.expected_points() for j in jobs])
 
 
 def _line(s: dict) -> str:

@@ -460,131 +460,131 @@
     </message>
     <message>
       <location filename="../processing/fit_primitives.py" line="64" />
-      <source>Fits roof primitives per building to points labelled with cluster_id and roof_shape (the paper's section 4): flat and sloped points get planes by multi-cue hierarchical RANSAC (score weighted by point-plane distance, normal and colour agreement, fitted coarse to fine on a median-height point pyramid, each plane checked for connectedness); cylindrical and spherical points get cylinders and spheres by RANSAC, and what those reject is fitted with planes. Outputs the points with primitive_id and one row per primitive (parameters, slope, azimuth, RMSE, inlier count, pyramid level; geometry: convex hull of its points). METHOD also offers the baselines the paper compares with. The defaults suit satellite clouds after 'Smooth and fill roofs'; for unsmoothed clouds use a threshold of about 0.8 m (distance sigma 0.5 m, MSE 0.25 m²). With 'Tighten thresholds for clean clouds' (on by default) the roofs' noise is measured (spread about the dominant plane of 12 m roof patches) and, below 0.06 m, the threshold, distance sigma and MSE are scaled down with it, to 0.3 times at most: airborne lidar gets about 0.15 m, so dormers and chimneys become primitives of their own. Same seed, same result.</source>
+      <source>Fits roof primitives per building to points labelled with cluster_id and roof_shape (the paper's section 4): flat and sloped points get planes by multi-cue hierarchical RANSAC (score weighted by point-plane distance, normal and colour agreement, fitted coarse to fine on a median-height point pyramid, each plane checked for connectedness); cylindrical and spherical points get cylinders and spheres by RANSAC, and what those reject is fitted with planes. Curved against planar is decided on evidence, with the network as the prior: a sphere whose points do not cover a disc in plan (a rounded hip or gable) and a cylinder the network doubts (mean roof_shape_prob under 0.6) whose points planes mostly hold become those planes, and their points' roof_shape becomes sloped or flat; the evidence is in each primitive's 'evidence' field. Outputs the points with primitive_id and one row per primitive (parameters, slope, azimuth, RMSE, inlier count, pyramid level; geometry: convex hull of its points). METHOD also offers the baselines the paper compares with. The defaults suit satellite clouds after 'Smooth and fill roofs'; for unsmoothed clouds use a threshold of about 0.8 m (distance sigma 0.5 m, MSE 0.25 m²). With 'Adapt thresholds to the measured roof noise' (on by default) the roofs' noise is measured (spread about the dominant plane of 12 m roof patches): below 0.06 m the threshold, distance sigma and MSE are scaled down with it, to 0.3 times at most (airborne lidar gets about 0.15 m, so dormers and chimneys become primitives of their own); above 0.12 m (roofs bent by a wide matching window and correlated noise) they are scaled up, to 2 times at most. Same seed, same result.</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/fit_primitives.py" line="79" />
+      <location filename="../processing/fit_primitives.py" line="85" />
       <source>Labelled building points with cluster_id and roof_shape (LAS/LAZ)</source>
       <translation>Points de bâtiments étiquetés avec cluster_id et roof_shape (LAS/LAZ)</translation>
     </message>
     <message>
-      <location filename="../processing/fit_primitives.py" line="80" />
+      <location filename="../processing/fit_primitives.py" line="86" />
       <source>Method</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/fit_primitives.py" line="81" />
+      <location filename="../processing/fit_primitives.py" line="87" />
       <source>Multi-cue hierarchical RANSAC (the paper)</source>
       <translation>RANSAC hiérarchique multi-indices (l'article)</translation>
     </message>
     <message>
-      <location filename="../processing/fit_primitives.py" line="81" />
+      <location filename="../processing/fit_primitives.py" line="87" />
       <source>Multi-cue RANSAC, level 0 only</source>
       <translation>RANSAC multi-indices, niveau 0 seulement</translation>
     </message>
     <message>
-      <location filename="../processing/fit_primitives.py" line="81" />
+      <location filename="../processing/fit_primitives.py" line="87" />
       <source>Plain iterative RANSAC</source>
       <translation>RANSAC itératif simple</translation>
     </message>
     <message>
-      <location filename="../processing/fit_primitives.py" line="81" />
+      <location filename="../processing/fit_primitives.py" line="87" />
       <source>Region growing on normals, loose thresholds</source>
       <translation>Croissance de régions sur les normales, seuils larges</translation>
     </message>
     <message>
-      <location filename="../processing/fit_primitives.py" line="81" />
+      <location filename="../processing/fit_primitives.py" line="87" />
       <source>Region growing on normals, strict thresholds</source>
       <translation>Croissance de régions sur les normales, seuils stricts</translation>
     </message>
     <message>
-      <location filename="../processing/fit_primitives.py" line="85" />
+      <location filename="../processing/fit_primitives.py" line="91" />
       <source>Inlier distance threshold (m)</source>
       <translation>Seuil de distance des inliers (m)</translation>
     </message>
     <message>
-      <location filename="../processing/fit_primitives.py" line="85" />
+      <location filename="../processing/fit_primitives.py" line="91" />
       <source>Distance weight sigma (m)</source>
       <translation>Sigma du poids de distance (m)</translation>
     </message>
     <message>
-      <location filename="../processing/fit_primitives.py" line="85" />
+      <location filename="../processing/fit_primitives.py" line="91" />
       <source>Normal weight sigma</source>
       <translation>Sigma du poids des normales</translation>
     </message>
     <message>
-      <location filename="../processing/fit_primitives.py" line="85" />
+      <location filename="../processing/fit_primitives.py" line="91" />
       <source>Colour weight sigma (colours 0-1)</source>
       <translation>Sigma du poids des couleurs (couleurs 0-1)</translation>
     </message>
     <message>
-      <location filename="../processing/fit_primitives.py" line="85" />
+      <location filename="../processing/fit_primitives.py" line="91" />
       <source>Maximum plane MSE (m²)</source>
       <translation>EQM maximale du plan (m²)</translation>
     </message>
     <message>
-      <location filename="../processing/fit_primitives.py" line="85" />
+      <location filename="../processing/fit_primitives.py" line="91" />
       <source>Hypotheses per primitive (at most)</source>
       <translation>Hypothèses par primitive (au plus)</translation>
     </message>
     <message>
-      <location filename="../processing/fit_primitives.py" line="85" />
+      <location filename="../processing/fit_primitives.py" line="91" />
       <source>Minimum points per roof primitive</source>
       <translation>Points minimum par primitive de toit</translation>
     </message>
     <message>
-      <location filename="../processing/fit_primitives.py" line="85" />
+      <location filename="../processing/fit_primitives.py" line="91" />
       <source>Pyramid levels</source>
       <translation>Niveaux de la pyramide</translation>
     </message>
     <message>
-      <location filename="../processing/fit_primitives.py" line="85" />
+      <location filename="../processing/fit_primitives.py" line="91" />
       <source>Pyramid cell on level 0 (m)</source>
       <translation>Cellule de la pyramide au niveau 0 (m)</translation>
     </message>
     <message>
-      <location filename="../processing/fit_primitives.py" line="85" />
+      <location filename="../processing/fit_primitives.py" line="91" />
       <source>Minimum cylinder/sphere radius (m)</source>
       <translation>Rayon minimal de cylindre/sphère (m)</translation>
     </message>
     <message>
-      <location filename="../processing/fit_primitives.py" line="85" />
+      <location filename="../processing/fit_primitives.py" line="91" />
       <source>Maximum cylinder/sphere radius (m)</source>
       <translation>Rayon maximal de cylindre/sphère (m)</translation>
     </message>
     <message>
-      <location filename="../processing/fit_primitives.py" line="85" />
+      <location filename="../processing/fit_primitives.py" line="91" />
       <source>Time limit per building (s)</source>
       <translation>Limite de temps par bâtiment (s)</translation>
     </message>
     <message>
-      <location filename="../processing/fit_primitives.py" line="88" />
+      <location filename="../processing/fit_primitives.py" line="94" />
       <source>Adapt thresholds to the measured roof noise</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/fit_primitives.py" line="90" />
+      <location filename="../processing/fit_primitives.py" line="96" />
       <source>Points with primitive_id</source>
       <translation>Points avec primitive_id</translation>
     </message>
     <message>
-      <location filename="../processing/fit_primitives.py" line="97" />
+      <location filename="../processing/fit_primitives.py" line="103" />
       <source>The points have no {} dimension: run '{}' first</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/fit_primitives.py" line="104" />
+      <location filename="../processing/fit_primitives.py" line="110" />
       <source>The minimum radius is larger than the maximum radius</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/fit_primitives.py" line="111" />
+      <location filename="../processing/fit_primitives.py" line="117" />
       <source>Roof noise {:.3f} m: inlier threshold {:.2f} m, distance sigma {:.2f} m, plane MSE {:.4f} m²</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/fit_primitives.py" line="120" />
+      <location filename="../processing/fit_primitives.py" line="126" />
       <source>{} primitives; {:.1f} % of the labelled points fitted</source>
       <translation type="unfinished" />
     </message>
@@ -884,32 +884,32 @@
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/reconstruct_tiles.py" line="99" />
+      <location filename="../processing/reconstruct_tiles.py" line="100" />
       <source>The tiles have no CRS in their headers: set 'CRS of the tiles'</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/reconstruct_tiles.py" line="100" />
+      <location filename="../processing/reconstruct_tiles.py" line="101" />
       <source>The tiles</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/reconstruct_tiles.py" line="106" />
+      <location filename="../processing/reconstruct_tiles.py" line="107" />
       <source>{} tiles; the mosaic's constants from the tiles nearest its centre</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/reconstruct_tiles.py" line="108" />
+      <location filename="../processing/reconstruct_tiles.py" line="117" />
       <source>Mask shift {:.2f}, {:.2f} m; roof/foliage roughness split {:.3f} m</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/reconstruct_tiles.py" line="124" />
+      <location filename="../processing/reconstruct_tiles.py" line="131" />
       <source>Every tile failed; the first: {}</source>
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/reconstruct_tiles.py" line="133" />
+      <location filename="../processing/reconstruct_tiles.py" line="140" />
       <source>{} tiles: {} done, {} kept from an earlier run, {} failed; {} buildings; {:.0f} s of tile work</source>
       <translation type="unfinished" />
     </message>

@@ -66,14 +66,20 @@ class FitPrimitivesAlgorithm(common.RoofReconAlgorithm):
             "weighted by point-plane distance, normal and colour agreement, fitted coarse to fine on a "
             "median-height point pyramid, each plane checked for connectedness); cylindrical and spherical "
             "points get cylinders and spheres by RANSAC, and what those reject is fitted with planes. "
+            "Curved against planar is decided on evidence, with the network as the prior: a sphere whose "
+            "points do not cover a disc in plan (a rounded hip or gable) and a cylinder the network doubts "
+            "(mean roof_shape_prob under 0.6) whose points planes mostly hold become those planes, and their "
+            "points' roof_shape becomes sloped or flat; the evidence is in each primitive's 'evidence' field. "
             "Outputs the points with primitive_id and one row per primitive (parameters, slope, azimuth, "
             "RMSE, inlier count, pyramid level; geometry: convex hull of its points). METHOD also offers "
             "the baselines the paper compares with. The defaults suit satellite clouds after 'Smooth and "
             "fill roofs'; for unsmoothed clouds use a threshold of about 0.8 m (distance sigma 0.5 m, MSE "
-            "0.25 m²). With 'Tighten thresholds for clean clouds' (on by default) the roofs' noise is "
-            "measured (spread about the dominant plane of 12 m roof patches) and, below 0.06 m, the threshold, "
-            "distance sigma and MSE are scaled down with it, to 0.3 times at most: airborne lidar gets "
-            "about 0.15 m, so dormers and chimneys become primitives of their own. Same seed, same result.")
+            "0.25 m²). With 'Adapt thresholds to the measured roof noise' (on by default) the roofs' noise is "
+            "measured (spread about the dominant plane of 12 m roof patches): below 0.06 m the threshold, "
+            "distance sigma and MSE are scaled down with it, to 0.3 times at most (airborne lidar gets "
+            "about 0.15 m, so dormers and chimneys become primitives of their own); above 0.12 m (roofs bent "
+            "by a wide matching window and correlated noise) they are scaled up, to 2 times at most. Same "
+            "seed, same result.")
 
     def initAlgorithm(self, config=None):
         common.add_points_parameter(self, "Labelled building points with cluster_id and roof_shape (LAS/LAZ)")

@@ -172,7 +172,19 @@ def dask_client(address: Optional[str] = None, workers: Optional[int] = None) ->
     finally:
         _set_environ(saved)   # the nanny writes its environ here too
     with cluster, Client(cluster) as client:
-        yield client
+        try:
+            yield client
+        finally:
+            _retire_workers(client)
+
+
+def _retire_workers(client) -> None:
+    """Close a LocalCluster's workers before its scheduler: a worker that outlives the scheduler logs
+    a heartbeat traceback (seen under load on Debian 13's distributed), which reads like a failure."""
+    try:
+        client.retire_workers(close_workers=True)
+    except Exception:  # a worker already gone (killed, or closing): the cluster closes the rest
+        pass
 
 
 @contextmanager

@@ -10,7 +10,7 @@ import os
 import shutil
 import sys
 import warnings
-from contextlib import ExitStack, contextmanager
+from contextlib import contextmanager
 from typing import Callable, Iterator, List, Optional, Sequence, Tuple
 
 from .errors import RoofReconError
@@ -190,24 +190,14 @@ def _retire_workers(client) -> None:
 @contextmanager
 def dask_client_meanwhile(work: Callable[[], object], address: Optional[str] = None, workers: Optional[int] = None,
                           preload: Sequence[str] = ()) -> Iterator[Tuple[object, object]]:
-    """(client, work()): dask_client(address, workers) started on another thread while `work` runs
-    on this one, then the `preload` modules imported by every worker: the workers start and load
-    their libraries on the cores this process leaves free, instead of after it."""
-    from concurrent.futures import ThreadPoolExecutor, wait
-
-    with ExitStack() as stack:
-        def start():
-            client = stack.enter_context(dask_client(address, workers))
-            client.run(_import_modules, tuple(preload))
-            return client
-
-        with ThreadPoolExecutor(max_workers=1) as starter:   # one thread, only to start the cluster
-            starting = starter.submit(start)
-            try:
-                result = work()
-            finally:
-                wait([starting])    # whatever work() did, the cluster is closed on the way out
-        yield starting.result(), result
+    """(client, work()): work() first, then dask_client(address, workers) with the `preload` modules
+    imported by every worker. Starting the cluster on another thread while work() ran deadlocked
+    qgis_process now and then (a LocalCluster spawns its workers; the environment is changed for them),
+    so the two run one after the other."""
+    result = work()
+    with dask_client(address, workers) as client:
+        client.run(_import_modules, tuple(preload))
+        yield client, result
 
 
 def _import_modules(names: Tuple[str, ...]) -> None:

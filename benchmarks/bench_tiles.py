@@ -26,7 +26,7 @@ _import_roofrecon()
 import numpy as np  # noqa: E402
 
 from roofrecon.core.io.point_cloud_io import write_point_cloud  # noqa: E402
-from roofrecon.core.parallel import cores, dask_client_meanwhile  # noqa: E402
+from roofrecon.core.parallel import cores, dask_client_after  # noqa: E402
 from roofrecon.core.raster import write_raster  # noqa: E402
 from roofrecon.core.synthetic.scene import generate_scene  # noqa: E402
 from roofrecon.core.tiles import (TILE_MODULES, TileJob, find_tiles, merged_results, mosaic_constants,  # noqa: E402
@@ -78,7 +78,7 @@ def run(tiles_dir: str, mask: str, buffer_m: float, results: Path, workers: int)
     steps, mosaic_s, worker_mb, worker_cpu = {}, [], [], []
     if workers > 1:
         # the cluster starts while this process measures the constants, as in 'Reconstruct tiles'
-        with dask_client_meanwhile(constants, workers=workers, preload=TILE_MODULES) as (client, mosaic):
+        with dask_client_after(constants, workers=workers, preload=TILE_MODULES) as (client, mosaic):
             steps["before the tiles"] = (time.perf_counter() - t0, time.process_time() - c0)
             jobs = [TileJob(k, tiles, str(results), mask, buffer_m, mosaic=mosaic) for k in range(len(tiles))]
             summaries = reconstruct_tiles(jobs, client)

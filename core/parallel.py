@@ -188,12 +188,11 @@ def _retire_workers(client) -> None:
 
 
 @contextmanager
-def dask_client_meanwhile(work: Callable[[], object], address: Optional[str] = None, workers: Optional[int] = None,
-                          preload: Sequence[str] = ()) -> Iterator[Tuple[object, object]]:
+def dask_client_after(work: Callable[[], object], address: Optional[str] = None, workers: Optional[int] = None,
+                      preload: Sequence[str] = ()) -> Iterator[Tuple[object, object]]:
     """(client, work()): work() first, then dask_client(address, workers) with the `preload` modules
-    imported by every worker. Starting the cluster on another thread while work() ran deadlocked
-    qgis_process now and then (a LocalCluster spawns its workers; the environment is changed for them),
-    so the two run one after the other."""
+    imported by every worker. Not on another thread while work() runs: that deadlocked qgis_process
+    now and then (a threadpoolctl library scan against an import on the other thread)."""
     result = work()
     with dask_client(address, workers) as client:
         client.run(_import_modules, tuple(preload))
@@ -282,5 +281,5 @@ def _wait_one(pending) -> list:
     return []
 
 
-__all__ = ["cores", "dask_client", "dask_client_meanwhile", "knn_workers", "map_in_order", "one_blas_thread",
+__all__ = ["cores", "dask_client", "dask_client_after", "knn_workers", "map_in_order", "one_blas_thread",
            "task_threads", "thread_budget", "worker_python"]

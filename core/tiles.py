@@ -36,7 +36,7 @@ GROUND_TILES_M = (200.0, 50.0)
 GROUND_READ_EXTRA_M = 10.0
 TILE_SUFFIXES = (".las", ".laz")
 # What a tile's task imports (laspy, rasterio and torch inside the functions that need them): the
-# workers load it as they start, before the first tile (parallel.dask_client_meanwhile).
+# workers load it as they start, before the first tile (parallel.dask_client_after).
 TILE_MODULES = (__name__, "laspy", "rasterio", "torch")
 RESULT_SUFFIX = ".tile.json"
 Bounds = Tuple[float, float, float, float]   # xmin, ymin, xmax, ymax

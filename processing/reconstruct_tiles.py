@@ -88,7 +88,7 @@ class ReconstructTilesAlgorithm(common.RoofReconAlgorithm):
         return model_problem(self.parameterAsFile(parameters, MODEL, context))
 
     def process(self, parameters, context, feedback):
-        from ..core.parallel import cores, dask_client_meanwhile
+        from ..core.parallel import cores, dask_client_after
         from ..core.pipeline import PipelineConfig
         from ..core.tiles import (TILE_MODULES, TileJob, find_tiles, merged_results, mosaic_constants,
                                   reconstruct_tiles, tile_crs_wkt)
@@ -122,7 +122,7 @@ class ReconstructTilesAlgorithm(common.RoofReconAlgorithm):
         address = self.parameterAsString(parameters, SCHEDULER, context).strip()
         workers = self.parameterAsInt(parameters, WORKERS, context) or min(cores(), len(tiles))
         if address or workers > 1:   # the workers start while this process measures the constants
-            with dask_client_meanwhile(constants, address or None, workers, TILE_MODULES) as (client, mosaic):
+            with dask_client_after(constants, address or None, workers, TILE_MODULES) as (client, mosaic):
                 jobs, summaries = run(mosaic, client)
         else:
             jobs, summaries = run(constants(), None)

@@ -28,6 +28,10 @@ __all__ = ["METHODS", "RansacParameters", "fit_roof_primitives", "fitted_roof_sh
 # region_growing (loose thresholds) and region_growing_strict: the PCL-style baseline.
 METHODS = ("hierarchical", "multicue", "plain", "region_growing", "region_growing_strict")
 FLAT, SLOPED, CYLINDRICAL, SPHERICAL, SHAPE_NONE = 0, 1, 2, 3, 255
+# Planes explain a curved primitive's points clearly better when they fit this share of them at an
+# RMSE under this ratio x the curved fit's.
+PLANES_CLEARLY_BETTER_SHARE = 0.8
+PLANES_CLEARLY_BETTER_RATIO = 0.5
 
 
 def fit_roof_primitives(xyz: np.ndarray, cluster_id: np.ndarray, roof_shape: np.ndarray,
@@ -108,22 +112,8 @@ def fit_building(xyz, roof_shape, rgb, normals, params: RansacParameters, seed: 
         free[idx[labels < 0]] = True  # rejected by the curved fit: back to the planar path
         for k, p in enumerate(fitted):
             members = idx[labels == k]
-            evidence = {} if prob is None else {"network_probability": float(np.mean(prob[members]))}
-            if kind == SPHERE:
-                evidence["plan_roundness"] = plan_roundness(local[members, :2], p["center"])
-            doubted = kind == CYLINDER and evidence.get("network_probability", 1.0) < CURVED_MIN_CONFIDENCE
-            if evidence.get("plan_roundness", 1.0) < DOME_MIN_ROUNDNESS or doubted:
-                seg = segment_planes(local[members], None, None, params, seed + shape + k, method,
-                                     (0.0, params.max_slope_deg))  # a rounded hip or gable: its planes
-                evidence["planes_share"] = float(np.mean(seg.labels >= 0))
-                if len(seg.normals):
-                    evidence["planes_rmse_ratio"] = segmentation_rmse(local[members], seg) / max(p["rmse_m"], 1e-9)
-                seg = seg if len(seg.normals) and (not doubted or planes_stand(evidence)) else None
-                reason = "the network doubts it" if doubted else "not round in plan"
-                evidence["choice"] = f"planes ({reason})" if seg is not None else kind
-            else:
-                seg = planes_explain_better(local[members], p["rmse_m"], params, seed + shape + k, method)
-                evidence["choice"] = kind if seg is None else "planes (fit them better)"
+            seg, evidence = planar_alternative(local[members], kind, p, None if prob is None else prob[members],
+                                               params, seed + shape + k, method)
             if seg is None:
                 found.append((members, _curved_primitive(kind, shape, p, centre, len(members), evidence)))
                 continue
@@ -194,26 +184,51 @@ def planar_shape(normal, params: RansacParameters) -> int:
     return FLAT if plane_slope_azimuth(normal)[0] < params.flat_max_slope_deg else SLOPED
 
 
-def planes_explain_better(xyz, curved_rmse_m: float, params: RansacParameters, seed: int, method: str,
-                          min_share: float = 0.8, rmse_ratio: float = 0.5) -> Optional[PlaneSegmentation]:
-    """The plane segmentation of a curved primitive's points when planes explain them clearly better
-    (min_share of them fitted, at an RMSE under rmse_ratio x the curved fit's), else None.
+def planar_alternative(xyz, kind: Optional[str], curved: Dict[str, object], prob: Optional[np.ndarray],
+                       params: RansacParameters, seed: int, method: str):
+    """(the planes that replace a curved primitive, or None; the evidence and the choice, for its
+    `extra`). The planes RANSAC finds on its points replace it when planes explain them clearly
+    better, when a sphere's points do not cover a disc in plan, or when the network doubts a
+    cylinder (`prob`: its points' probabilities) and planes hold most of its points."""
+    evidence = {} if prob is None else {"network_probability": float(np.mean(prob))}
+    if kind == SPHERE:
+        evidence["plan_roundness"] = plan_roundness(xyz[:, :2], curved["center"])
+    seg = segment_planes(xyz, None, None, params, seed, method, (0.0, params.max_slope_deg))
+    evidence["planes_share"] = float(np.mean(seg.labels >= 0)) if len(xyz) else 0.0
+    if len(seg.normals):
+        evidence["planes_rmse_ratio"] = segmentation_rmse(xyz, seg) / max(float(curved["rmse_m"]), 1e-9)
+    reason = planar_reason(kind, evidence)
+    evidence["choice"] = kind if reason is None else f"planes ({reason})"
+    return (None if reason is None else seg), evidence
+
+
+def planar_reason(kind: Optional[str], evidence: Dict[str, float]) -> Optional[str]:
+    """Why planes replace the curved primitive, None if they do not.
 
     Under satellite noise a sphere fits a hip roof about as well as its planes do, and a dome is
     faceted by planes no better than the sphere fits it; lidar sees a hip's faces to a few
-    centimetres, which no sphere matches.
-    """
-    seg = segment_planes(xyz, None, None, params, seed, method, (0.0, params.max_slope_deg))
-    if len(seg.normals) == 0 or np.mean(seg.labels >= 0) < min_share:
-        return None
-    return seg if segmentation_rmse(xyz, seg) < rmse_ratio * curved_rmse_m else None
+    centimetres, which no sphere matches (clearly better). A doubted cylinder's planes stand when they
+    hold most of its points; their RMSE is recorded but does not decide: a vault faceted by planes
+    fits 1.0-2.0x worse than its cylinder, a gable rounded by the matching window 0.8-1.7x
+    (robustness scenes, training presets)."""
+    if "planes_rmse_ratio" not in evidence:
+        return None  # no plane found
+    if evidence.get("plan_roundness", 1.0) < DOME_MIN_ROUNDNESS:
+        return "not round in plan"
+    if kind == CYLINDER and evidence.get("network_probability", 1.0) < CURVED_MIN_CONFIDENCE \
+            and evidence["planes_share"] >= PLANES_MIN_SHARE:
+        return "the network doubts it"
+    if evidence["planes_share"] >= PLANES_CLEARLY_BETTER_SHARE and \
+            evidence["planes_rmse_ratio"] < PLANES_CLEARLY_BETTER_RATIO:
+        return "they fit it better"
+    return None
 
 
-def planes_stand(evidence) -> bool:
-    """A doubted cylinder's planes are an alternative when they hold most of its points. Their RMSE is
-    recorded but does not decide: a vault faceted by planes fits 1.0-2.0x worse than its cylinder, a
-    gable rounded by the matching window 0.8-1.7x (robustness scenes, training presets)."""
-    return evidence["planes_share"] >= PLANES_MIN_SHARE
+def planes_explain_better(xyz, curved_rmse_m: float, params: RansacParameters, seed: int,
+                          method: str) -> Optional[PlaneSegmentation]:
+    """The plane segmentation of a curved primitive's points when planes explain them clearly better,
+    else None (planar_alternative without the prior and the plan test)."""
+    return planar_alternative(xyz, None, {"rmse_m": curved_rmse_m}, None, params, seed, method)[0]
 
 
 def segmentation_rmse(xyz, seg: PlaneSegmentation) -> float:

@@ -6,7 +6,7 @@ import os
 import numpy as np
 import pytest
 
-from roofrecon.core.parallel import (cores, dask_client, dask_client_meanwhile, knn_workers, map_in_order, task_threads,
+from roofrecon.core.parallel import (cores, dask_client, dask_client_after, knn_workers, map_in_order, task_threads,
                                      thread_budget)
 
 
@@ -65,10 +65,10 @@ def test_work_runs_while_the_cluster_starts_and_a_failure_closes_the_cluster():
     import multiprocessing
     import sys
 
-    with dask_client_meanwhile(lambda: 42, workers=1, preload=("xml.dom.minidom", "no_such_module")) as (client, got):
+    with dask_client_after(lambda: 42, workers=1, preload=("xml.dom.minidom", "no_such_module")) as (client, got):
         assert got == 42
         assert list(client.run(lambda: "xml.dom.minidom" in sys.modules).values()) == [True]
     with pytest.raises(ZeroDivisionError):
-        with dask_client_meanwhile(lambda: 1 / 0, workers=1):
+        with dask_client_after(lambda: 1 / 0, workers=1):
             pass
     assert not multiprocessing.active_children()

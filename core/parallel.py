@@ -20,7 +20,8 @@ POLL_S = 0.2          # how often a wait looks at the cancel button
 SCATTER_BYTES = 1_000_000   # arrays above this go to the workers by scatter, not inside the task
 # What Dask's nanny gives the workers it spawns (distributed.nanny.pre-spawn-environ): the threads of
 # the native libraries per task, read as they load...
-THREAD_ENVIRON = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")
+THREAD_ENVIRON = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS",
+                  "RAYON_NUM_THREADS")   # rayon: lazrs's LAZ decompression, which threadpoolctl does not reach
 # ...and, dropped here, Dask's MALLOC_TRIM_THRESHOLD_ (64 kB, to hand freed memory back to the OS).
 # Setting it turns off glibc's sliding mmap threshold: every array over 128 kB is then mapped and
 # unmapped afresh, its pages faulted in again each time. Measured on tiles: 1.6 M page faults and

@@ -13,6 +13,7 @@ import hashlib
 import json
 import os
 import time
+from collections import OrderedDict
 from dataclasses import asdict, dataclass, replace
 from typing import Dict, List, Optional, Sequence, Tuple
 
@@ -34,6 +35,10 @@ MOSAIC_SAMPLE_TILES = 4      # tiles (nearest the mosaic's centre) whose points 
 # so it is the ground an uncut run gives.
 GROUND_TILES_M = (200.0, 50.0)
 GROUND_READ_EXTRA_M = 10.0
+# Decompressed tiles a process keeps, least recently used dropped first: a tile's run reads every
+# tile its ground area meets (9 of 16 for the 250 m tiles of bench_tiles: 100 reads of 16 files), and
+# decompressing one (lazrs, on every core) is 0.27 s of CPU per 370 k points.
+TILE_CACHE_MB = 512.0
 TILE_SUFFIXES = (".las", ".laz")
 # What a tile's task imports (laspy, rasterio and torch inside the functions that need them): the
 # workers load it as they start, before the first tile (parallel.dask_client_after).
@@ -126,15 +131,44 @@ def overlaps(a: Bounds, b: Bounds) -> bool:
     return a[0] <= b[2] and b[0] <= a[2] and a[1] <= b[3] and b[1] <= a[3]
 
 
+_READ: "OrderedDict[tuple, PointCloud]" = OrderedDict()   # see read_tile_points
+
+
+def read_tile_points(tile: Tile, crs_wkt: Optional[str]) -> PointCloud:
+    """Every point of a tile, decompressed once per process while it stays among the TILE_CACHE_MB
+    most recently read (its arrays read-only: callers take subsets, which are copies)."""
+    key = (tile.path, os.path.getsize(tile.path), os.stat(tile.path).st_mtime_ns, crs_wkt)
+    cloud = _READ.pop(key, None)
+    if cloud is None:
+        cloud = read_point_cloud(tile.path, crs_wkt=crs_wkt)
+        for a in _cloud_arrays(cloud):
+            a.flags.writeable = False
+    _READ[key] = cloud
+    while len(_READ) > 1 and sum(a.nbytes for c in _READ.values() for a in _cloud_arrays(c)) > TILE_CACHE_MB * 2 ** 20:
+        _READ.popitem(last=False)
+    return cloud
+
+
+def forget_tile_points() -> None:
+    """Drop the tiles read_tile_points keeps (at the end of a run here; a worker keeps them for its
+    next tiles until it ends)."""
+    _READ.clear()
+
+
+def _cloud_arrays(cloud: PointCloud) -> List[np.ndarray]:
+    return [a for a in (cloud.xyz, cloud.rgb, cloud.classification, cloud.synthetic, *cloud.extra.values())
+            if a is not None]
+
+
 def points_in(tiles: Sequence[Tile], area: Bounds, crs_wkt: Optional[str]) -> PointCloud:
-    """The points of the tiles that fall in `area`, read one file at a time (memory stays at one
-    tile plus what is kept), in a canonical order (by x, y, z) so that a building's points come in
-    the same order whichever tiles they were read from."""
+    """The points of the tiles that fall in `area`, a file at a time (memory stays at the tiles
+    read_tile_points keeps plus what is kept), in a canonical order (by x, y, z) so that a
+    building's points come in the same order whichever tiles they were read from."""
     parts = []
     for tile in tiles:
         if not overlaps(tile.bounds, area):
             continue
-        cloud = read_point_cloud(tile.path, crs_wkt=crs_wkt)
+        cloud = read_tile_points(tile, crs_wkt)
         x, y = cloud.xyz[:, 0], cloud.xyz[:, 1]
         keep = (x >= area[0]) & (x <= area[2]) & (y >= area[1]) & (y <= area[3])
         parts.append(cloud.subset(np.flatnonzero(keep)))
@@ -329,19 +363,23 @@ def reconstruct_tiles(jobs: Sequence[TileJob], client=None, progress: Progress =
     summaries in job order. A worker that dies has its tile redone by another (Dask's retries).
     The workers take the largest tiles first: the last to finish are then small, and a worker does
     not wait long for the others at the end."""
-    if client is None:
-        out = []
-        for k, job in enumerate(jobs):
-            progress.update(k / max(len(jobs), 1))
-            out.append(reconstruct_tile(job))
-            progress.info(_line(out[-1]))
-        progress.update(1.0)
-        return out
-    from .parallel import map_in_order
+    try:
+        if client is None:
+            out = []
+            for k, job in enumerate(jobs):
+                progress.update(k / max(len(jobs), 1))
+                out.append(reconstruct_tile(job))
+                progress.info(_line(out[-1]))
+            progress.update(1.0)
+            return out
+        from .parallel import map_in_order
 
-    return map_in_order(client, reconstruct_tile, [(j,) for j in jobs], progress,
-                        on_result=lambda k, s: progress.info(_line(s)),
-                        priorities=[j.expected_points() for j in jobs])
+        forget_tile_points()    # the mosaic's, read here
+        return map_in_order(client, reconstruct_tile, [(j,) for j in jobs], progress,
+                            on_result=lambda k, s: progress.info(_line(s)),
+                            priorities=[j.expected_points() for j in jobs])
+    finally:
+        forget_tile_points()
 
 
 def _line(s: dict) -> str:

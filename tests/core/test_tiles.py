@@ -132,3 +132,20 @@ def test_a_job_expects_the_points_of_its_tile_and_buffer_from_the_headers():
     tiles = (Tile("a", (0.0, 0.0, 100.0, 100.0), 1000), Tile("b", (100.0, 0.0, 200.0, 100.0), 3000))
     assert TileJob(0, tiles, "", buffer_m=10.0).expected_points() == 1000 + 3000 * 0.1
     assert TileJob(1, tiles, "", buffer_m=0.0).expected_points() == 3000
+
+
+def test_a_tile_is_decompressed_once_while_it_is_unchanged_and_among_the_latest(tiled_scene, monkeypatch):
+    from roofrecon.core import tiles as T
+
+    tiles = find_tiles([tiled_scene["tiles"]])
+    T.forget_tile_points()
+    first = T.read_tile_points(tiles[0], None)
+    assert T.read_tile_points(tiles[0], None) is first and not first.xyz.flags.writeable
+    stat = os.stat(tiles[0].path)
+    os.utime(tiles[0].path, ns=(stat.st_atime_ns, stat.st_mtime_ns + 1))     # the file changed
+    again = T.read_tile_points(tiles[0], None)
+    assert again is not first and np.array_equal(again.xyz, first.xyz)
+    monkeypatch.setattr(T, "TILE_CACHE_MB", 0.0)                             # room for the last read only
+    T.read_tile_points(tiles[1], None)
+    assert T.read_tile_points(tiles[0], None) is not again
+    T.forget_tile_points()

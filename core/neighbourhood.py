@@ -1,7 +1,7 @@
 """Local neighbourhoods of points: normals and scatter from the k nearest neighbours."""
 from __future__ import annotations
 
-from typing import Tuple
+from typing import Optional, Tuple
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -9,21 +9,24 @@ from scipy.spatial import cKDTree
 from .parallel import knn_workers
 
 
-def local_covariance(xyz: np.ndarray, k: int = 12, chunk: int = 200_000) -> Tuple[np.ndarray, np.ndarray]:
-    """Eigenvalues (ascending, (N, 3)) and eigenvectors ((N, 3, 3)) of each point's k-NN covariance."""
+def local_covariance(xyz: np.ndarray, k: int = 12, chunk: int = 200_000,
+                     rows: Optional[np.ndarray] = None) -> Tuple[np.ndarray, np.ndarray]:
+    """Eigenvalues (ascending, (N, 3)) and eigenvectors ((N, 3, 3)) of each point's k-NN covariance;
+    with `rows` (indices), of those points only (neighbours still among all points)."""
     xyz = np.asarray(xyz, dtype=np.float64)
     n = len(xyz)
     k = int(min(max(k, 3), n))
-    evals = np.zeros((n, 3))
-    evecs = np.tile(np.eye(3), (n, 1, 1))
+    rows = np.arange(n) if rows is None else np.asarray(rows)
+    evals = np.zeros((len(rows), 3))
+    evecs = np.tile(np.eye(3), (len(rows), 1, 1))
     if n < 3:
         return evals, evecs
     centre = xyz.mean(axis=0)
     local = xyz - centre  # keep eigen problems well conditioned at UTM offsets
     tree = cKDTree(local)
-    for start in range(0, n, chunk):  # chunks bound memory on multi-million-point tiles
-        stop = min(start + chunk, n)
-        _, idx = tree.query(local[start:stop], k=k, workers=knn_workers())
+    for start in range(0, len(rows), chunk):  # chunks bound memory on multi-million-point tiles
+        stop = min(start + chunk, len(rows))
+        _, idx = tree.query(local[rows[start:stop]], k=k, workers=knn_workers())
         nb = local[idx]
         nb = nb - nb.mean(axis=1, keepdims=True)
         cov = np.einsum("nki,nkj->nij", nb, nb) / k
@@ -69,9 +72,10 @@ def local_roughness(xyz: np.ndarray, k: int = 24, chunk: int = 200_000) -> np.nd
     return out
 
 
-def estimate_normals(xyz: np.ndarray, k: int = 12) -> np.ndarray:
-    """Unit normals from the k-NN covariance (smallest eigenvector), oriented upwards (z >= 0)."""
-    _, evecs = local_covariance(xyz, k)
+def estimate_normals(xyz: np.ndarray, k: int = 12, rows: Optional[np.ndarray] = None) -> np.ndarray:
+    """Unit normals from the k-NN covariance (smallest eigenvector), oriented upwards (z >= 0); with
+    `rows`, of those points only ((len(rows), 3))."""
+    _, evecs = local_covariance(xyz, k, rows=rows)
     normals = evecs[:, :, 0]
     normals = normals * np.where(normals[:, 2:3] < 0, -1.0, 1.0)
     return normals

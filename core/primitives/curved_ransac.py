@@ -68,15 +68,23 @@ def _smallest_direction(normals):
     return vec[..., :, 0]
 
 
-def cylinder_hypotheses(xyz, normals, tree, rng, count, params: RansacParameters):
-    """Axis from the normals (global or around the seed) or the plan's principal axes; circle through 3 points."""
-    sample, nb = _local_samples(xyz, tree, rng, count, 3)
+def global_axes(xyz, normals) -> np.ndarray:
+    """Candidate axes of a cylinder over all its points: the plan's principal axes and, with normals,
+    the direction most orthogonal to them (the same for every batch of one search)."""
     centred = xyz[:, :2] - xyz[:, :2].mean(axis=0)
     _, plan_axes = np.linalg.eigh(centred.T @ centred)
     candidates = [np.r_[plan_axes[:, 1], 0.0], np.r_[plan_axes[:, 0], 0.0]]
     if normals is not None:
         candidates.append(_smallest_direction(normals))
-    axes = np.array(candidates)[rng.integers(0, len(candidates), size=count)]
+    return np.array(candidates)
+
+
+def cylinder_hypotheses(xyz, normals, tree, rng, count, params: RansacParameters, candidates=None):
+    """Axis from the normals (global or around the seed) or the plan's principal axes; circle through 3 points.
+    candidates: global_axes(xyz, normals), when known."""
+    sample, nb = _local_samples(xyz, tree, rng, count, 3)
+    candidates = global_axes(xyz, normals) if candidates is None else candidates
+    axes = candidates[rng.integers(0, len(candidates), size=count)]
     if normals is not None:
         local = _smallest_direction(normals[nb[:, :LOCAL_AXIS_NEIGHBOURS]])
         use_local = rng.random(count) < LOCAL_AXIS_SHARE
@@ -285,11 +293,12 @@ def same_roof(kind, model, models, max_axis_angle_deg: float = 20.0) -> int:
 def _best_curved_hypothesis(pts, nrm, normals, remaining, kind, params, rng, weighted, deadline):
     tree = cKDTree(pts)
     axis_normals = None if normals is None else normals[remaining]
+    candidates = global_axes(pts, axis_normals) if kind == "cylinder" else None
     best, best_score = None, 0.0
     for _ in range(max(1, params.iterations // params.batch_size)):
         if kind == "cylinder":
             axes, points, radius, valid = cylinder_hypotheses(pts, axis_normals, tree, rng, params.batch_size,
-                                                              params)
+                                                              params, candidates)
             axes, points, radius = axes[valid], points[valid], radius[valid]
             dist = lambda q, n: cylinder_distance(q, axes, points, radius, n)  # noqa: E731
         else:

@@ -100,8 +100,10 @@ def fit_building(xyz, roof_shape, rgb, normals, params: RansacParameters, seed: 
     replaced = []  # planes of the points a curved fit claimed but planes explain better
     free = np.zeros(len(xyz), bool)  # points rejected by an earlier fit
     curved_normals = normals
-    if curved_normals is None and np.any((roof_shape == CYLINDRICAL) | (roof_shape == SPHERICAL)):
-        curved_normals = estimate_normals(local, params.normal_neighbours)
+    curved_rows = np.flatnonzero((roof_shape == CYLINDRICAL) | (roof_shape == SPHERICAL))
+    if curved_normals is None and len(curved_rows):  # only the curved points' normals are used
+        curved_normals = np.full((len(xyz), 3), np.nan)
+        curved_normals[curved_rows] = estimate_normals(local, params.normal_neighbours, rows=curved_rows)
     for shape, kind in ((CYLINDRICAL, CYLINDER), (SPHERICAL, SPHERE)):
         idx = np.flatnonzero(roof_shape == shape)
         if len(idx) < params.min_points:

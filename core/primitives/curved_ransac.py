@@ -26,6 +26,7 @@ ROBUST_LOSS_SCALE_M = 0.3        # refits: residuals beyond this weigh less (sof
 CURVED_PARAMETERS = 5            # a cylinder's: fewer points fit no curved primitive
 LEFTOVER_JOIN_THRESHOLDS = 1.5   # leftovers closer than this x distance_threshold_m join a fitted roof
 ARC_KEPT_PERCENT = 95.0          # the arc a primitive's points span leaves out the outer 5 %
+FORWARD_STEP = np.finfo(float).eps ** 0.5  # relative step of the refits' Jacobian (least_squares' own)
 
 
 def _unit(v):
@@ -180,31 +181,60 @@ def _scores(xyz, normals, distance, params: RansacParameters, weighted: bool, n_
     return scores
 
 
+def forward_difference_jacobian(residuals, x: np.ndarray, f: np.ndarray) -> np.ndarray:
+    """(m, n) Jacobian of residuals at x by forward differences, exactly as least_squares' default
+    '2-point' scheme (same steps, same arithmetic), from one call of `residuals` on the n stepped
+    parameter vectors ((n, n) -> (n, m)) instead of n calls: the refit's cost was Python, not points.
+    f: the residuals at x."""
+    sign = (x >= 0).astype(float) * 2 - 1
+    h = FORWARD_STEP * sign * np.maximum(1.0, np.abs(x))
+    stepped = x + np.diag(h)
+    dx = np.diag(stepped) - x  # the step as represented
+    return ((residuals(stepped) - f) / dx[:, None]).T
+
+
+def least_squares_refit(residuals, x0: np.ndarray) -> np.ndarray:
+    """Robust (soft L1) least squares of batched residuals ((P, n) parameter vectors -> (P, m));
+    the same solution as least_squares with its default Jacobian, evaluated in batches."""
+    last = {}
+
+    def fun(x):
+        last["x"], last["f"] = x.copy(), residuals(x[None])[0]
+        return last["f"]
+
+    def jac(x):  # least_squares asks for it right after the residuals at the same x
+        f = last["f"] if "x" in last and np.array_equal(last["x"], x) else residuals(x[None])[0]
+        return forward_difference_jacobian(residuals, x, f)
+
+    return least_squares(fun, x0, jac=jac, loss="soft_l1", f_scale=ROBUST_LOSS_SCALE_M).x
+
+
 def refit_cylinder(xyz, axis, point, radius):
     """Geometric least squares: axis angles, axis position across the axis, radius."""
     helper = np.array([0.0, 0.0, 1.0]) if abs(axis[2]) < 0.9 else np.array([1.0, 0.0, 0.0])
     e1 = _unit(np.cross(axis, helper))
     e2 = np.cross(axis, e1)
 
-    def model(x):
-        a = _unit(axis + x[0] * e1 + x[1] * e2)
-        return a, point + x[2] * e1 + x[3] * e2, x[4]
+    def model(x):  # x: (P, 5) parameter vectors
+        a = _unit(axis + x[:, 0:1] * e1 + x[:, 1:2] * e2)
+        return a, point + x[:, 2:3] * e1 + x[:, 3:4] * e2, x[:, 4]
 
-    def residual(x):
+    def residuals(x):
         a, q, r = model(x)
-        v = xyz - q
-        return np.linalg.norm(v - np.outer(v @ a, a), axis=1) - r
+        v = xyz[None] - q[:, None, :]
+        along = np.matmul(v, a[:, :, None])  # one matrix-vector product per model, as v @ a
+        return np.linalg.norm(v - along * a[:, None, :], axis=2) - r[:, None]
 
-    sol = least_squares(residual, np.array([0.0, 0.0, 0.0, 0.0, radius]), loss="soft_l1", f_scale=ROBUST_LOSS_SCALE_M)
-    return model(sol.x)
+    a, q, r = model(least_squares_refit(residuals, np.array([0.0, 0.0, 0.0, 0.0, radius]))[None])
+    return a[0], q[0], r[0]
 
 
 def refit_sphere(xyz, centre, radius):
-    def residual(x):
-        return np.linalg.norm(xyz - x[:3], axis=1) - x[3]
+    def residuals(x):  # x: (P, 4) parameter vectors
+        return np.linalg.norm(xyz[None] - x[:, None, :3], axis=2) - x[:, 3:4]
 
-    sol = least_squares(residual, np.r_[centre, radius], loss="soft_l1", f_scale=ROBUST_LOSS_SCALE_M)
-    return sol.x[:3], float(sol.x[3])
+    x = least_squares_refit(residuals, np.r_[centre, radius])
+    return x[:3], float(x[3])
 
 
 def curved_ransac(xyz: np.ndarray, normals, kind: str, params: RansacParameters, seed: int = 0,

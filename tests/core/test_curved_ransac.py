@@ -193,3 +193,22 @@ def test_a_dome_stays_a_sphere_however_clean(known_roofs, noise):
     params = RansacParameters(**LIDAR) if noise < 0.1 else RansacParameters()
     pid, prims = fit_roof_primitives(xyz + OFFSET, np.zeros(len(xyz)), np.full(len(xyz), 3), params=params)
     assert [p.kind for p in prims] == ["sphere"] and (pid == 0).mean() > 0.9
+
+
+def test_refit_jacobian_is_least_squares_own():
+    """The batched forward differences of the curved refits are least_squares' default '2-point'
+    Jacobian to the last bit (the refits' results must not change when their cost does)."""
+    from scipy.optimize._numdiff import approx_derivative
+
+    from roofrecon.core.primitives.curved_ransac import forward_difference_jacobian
+
+    rng = np.random.default_rng(3)
+    xyz = rng.normal(size=(500, 3)) * 5.0
+
+    def residuals(x):  # (P, 4) spheres -> (P, 500)
+        return np.linalg.norm(xyz[None] - x[:, None, :3], axis=2) - x[:, 3:4]
+
+    for x in (np.array([0.3, -2.0, 1e-9, 7.0]), np.array([0.0, 0.0, -0.0, 1.5])):
+        f = residuals(x[None])[0]
+        expected = approx_derivative(lambda y: residuals(y[None])[0], x, method="2-point", f0=f)
+        assert np.array_equal(forward_difference_jacobian(residuals, x, f), expected)

@@ -83,6 +83,16 @@ def dominant_plane_noise_m(xyz: np.ndarray, rng: np.random.Generator, hypotheses
     return sigma
 
 
+def lexicographic_keys(rows: np.ndarray) -> np.ndarray:
+    """One int64 per row of small non-negative-offset ints, ordered as the rows are lexicographically
+    (np.unique of the keys numbers the rows as np.unique(rows, axis=0) does, many times faster)."""
+    rows = rows - rows.min(axis=0)
+    key = np.zeros(len(rows), np.int64)
+    for column, size in zip(rows.T, rows.max(axis=0) + 1):
+        key = key * size + column
+    return key
+
+
 def roof_noise_m(xyz: np.ndarray, cluster_id: np.ndarray, seed: int = 0, patch_m: float = PATCH_M,
                  patches: int = 64, min_points: int = 50) -> float:
     """Median dominant-plane noise over the `patches` fullest patch_m x patch_m plan cells of the
@@ -95,7 +105,8 @@ def roof_noise_m(xyz: np.ndarray, cluster_id: np.ndarray, seed: int = 0, patch_m
     if len(keep) == 0:
         return float("nan")
     cell = np.floor(xyz[keep, :2] / patch_m).astype(np.int64)
-    _, patch, counts = np.unique(np.c_[cluster_id[keep], cell], axis=0, return_inverse=True, return_counts=True)
+    _, patch, counts = np.unique(lexicographic_keys(np.c_[cluster_id[keep], cell]), return_inverse=True,
+                                 return_counts=True)
     order = np.argsort(patch.reshape(-1), kind="stable")
     groups = np.split(keep[order], np.cumsum(counts)[:-1])
     rng = np.random.default_rng(seed)

@@ -65,3 +65,15 @@ def test_tightened_thresholds_model_a_raised_slab_a_lidar_roof_holds():
     assert np.mean(pid[slab] == slab_prim) > 0.8 and np.mean(pid[~slab] == slab_prim) < 0.02
     pid_default, _ = fit_roof_primitives(xyz, ids, shape, seed=0)
     assert np.mean(pid_default[slab] == np.bincount(pid_default[~slab & (pid_default >= 0)]).argmax()) > 0.5
+
+
+def test_patch_keys_number_patches_as_unique_rows():
+    """The patches' numbering (which decides the fullest patches' order, hence the random draws)
+    is np.unique's of the (building, cell) rows, negative cells and ids included."""
+    from roofrecon.core.primitives.noise_level import lexicographic_keys
+
+    rng = np.random.default_rng(5)
+    rows = np.c_[rng.integers(-1, 40, 5000), rng.integers(-30, 30, (5000, 2))]
+    _, expected, expected_counts = np.unique(rows, axis=0, return_inverse=True, return_counts=True)
+    _, inverse, counts = np.unique(lexicographic_keys(rows), return_inverse=True, return_counts=True)
+    assert np.array_equal(inverse.reshape(-1), expected.reshape(-1)) and np.array_equal(counts, expected_counts)

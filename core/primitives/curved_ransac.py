@@ -172,10 +172,12 @@ def _scores(xyz, normals, distance, params: RansacParameters, weighted: bool, n_
         if weighted:
             if cos is not None:
                 inlier &= normal_agrees(cos, params.max_normal_angle_deg)
-            expo = multicue_exponent(dist, cos, None, params)
-            expo[~inlier] = np.inf  # I(p, a) = 0: a weight of exp(-inf)
+            # W of the inliers only (about a quarter of the matrix; I(p, a) = 0 elsewhere), summed per
+            # hypothesis in point order as the column sums of the full matrix were: the same scores
+            flat = np.flatnonzero(inlier)
+            expo = multicue_exponent(dist.ravel()[flat], None if cos is None else cos.ravel()[flat], None, params)
             np.negative(expo, out=expo)
-            scores += np.exp(expo, out=expo).sum(axis=0)
+            scores += np.bincount(flat % n_hyp, np.exp(expo, out=expo), minlength=n_hyp)
         else:
             scores += inlier.sum(axis=0)
     return scores

@@ -129,27 +129,30 @@ def score_hypotheses(xyz32, normals32, rgb32, hyp_normals, hyp_d, hyp_rgb, param
         counts += len(dist) - np.count_nonzero(outlier, axis=0)
         if not weighted:
             continue
-        expo = dist
+        # W of the inliers only, summed per hypothesis in point order as the column sums of the
+        # full matrix were (the same scores); the products stay whole-matrix BLAS calls
+        flat = np.flatnonzero(~outlier)
+        row, col = np.divmod(flat, len(hn))
+        expo = dist.ravel()[flat]
         expo *= expo
         expo *= dis_scale
         if use_nv:  # ||n(p) - n(a)||^2 / sigma^2 = (2 - 2 |cos|) / sigma^2 for unit normals
-            cos = np.abs(normals32[sl] @ hn.T)
+            cos = np.abs((normals32[sl] @ hn.T).ravel()[flat])
             np.minimum(cos, 1.0, out=cos)
             cos *= -nv_scale
-            cos += nv_const[sl]
+            cos += nv_const[sl][row, 0]
             expo += cos
         if hc is not None:
-            c2 = rgb32[sl] @ hc.T
+            c2 = (rgb32[sl] @ hc.T).ravel()[flat]
             c2 *= -2.0
-            c2 += point_c2[sl]
-            c2 += hyp_c2
+            c2 += point_c2[sl][row, 0]
+            c2 += hyp_c2[0, col]
             np.maximum(c2, 0.0, out=c2)
             c2 *= rgb_scale
             expo += c2
-        expo[outlier] = np.inf
         np.negative(expo, out=expo)
         np.exp(expo, out=expo)
-        scores += expo.sum(axis=0, dtype=np.float64)
+        scores += np.bincount(col, expo.astype(np.float64), minlength=len(hn))
     return (scores if weighted else counts.copy()), counts
 
 

@@ -376,3 +376,33 @@ def test_minimal_sets_are_a_seed_and_two_of_its_unfitted_neighbours():
     assert all(set(row[1:]) <= set(table[row[0]]) for row in s)
     lonely = (table[:, 1:] >= 0).sum(axis=1) < 2  # seeds left with fewer than two neighbours draw none
     assert not lonely[s[:, 0]].any() and lonely[sample[~valid, 0]].any()
+
+
+def test_scores_are_the_full_matrix_column_sums_to_the_last_bit():
+    """score_hypotheses weighs only the inliers; its scores must be the column sums of the whole
+    (points x hypotheses) matrix of I * W, exactly (RANSAC picks the argmax: a last-bit change can
+    change the plane), with normals (some missing) and colours."""
+    rng = np.random.default_rng(4)
+    n, params = 3000, RansacParameters()
+    xyz = np.c_[rng.uniform(-15, 15, (n, 2)), rng.normal(0, 0.3, n)].astype(np.float32)
+    nrm = rng.normal(0, 0.2, (n, 3))
+    nrm[:, 2] = 1.0
+    nrm = (nrm / np.linalg.norm(nrm, axis=1)[:, None]).astype(np.float32)
+    nrm[::7] = np.nan
+    rgb = rng.random((n, 3)).astype(np.float32)
+    hn = rng.normal(0, 0.3, (40, 3))
+    hn[:, 2] = 1.0
+    hn /= np.linalg.norm(hn, axis=1)[:, None]
+    hd, hc = rng.normal(0, 0.5, 40), rng.random((40, 3))
+    dist = np.abs(xyz @ hn.T.astype(np.float32) + hd.astype(np.float32))
+    cos = np.abs(np.where(np.isnan(nrm), np.float32(0), nrm) @ hn.T.astype(np.float32))
+    nv = np.where(np.isnan(nrm).any(axis=1), np.float32(0), np.float32(2.0 / params.sigma_nv ** 2))[:, None]
+    c2 = np.maximum(-2.0 * (rgb @ hc.T.astype(np.float32)) + np.sum(rgb * rgb, axis=1)[:, None]
+                    + np.sum(hc.astype(np.float32) ** 2, axis=1)[None, :], 0.0)
+    expo = (dist * dist * np.float32(1.0 / params.sigma_dis_m ** 2)
+            + (np.minimum(cos, 1.0) * -np.float32(2.0 / params.sigma_nv ** 2) + nv)
+            + c2 * np.float32(1.0 / params.sigma_rgb ** 2))
+    expected = np.where(dist < params.distance_threshold_m, np.exp(-expo), np.float32(0)).sum(axis=0, dtype=np.float64)
+    scores, counts = score_hypotheses(xyz, nrm, rgb, hn, hd, hc, params, True, params.distance_threshold_m)
+    assert np.array_equal(counts, (dist < params.distance_threshold_m).sum(axis=0))
+    assert np.array_equal(scores, expected)

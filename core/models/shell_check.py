@@ -11,6 +11,7 @@ every solid, so the OBJ, CityJSON and GeoPackage written from its surfaces pass 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from itertools import chain
 from typing import List, Sequence, Tuple
 
 import numpy as np
@@ -86,9 +87,9 @@ def _points_on_segments(xyz: np.ndarray, a: np.ndarray, b: np.ndarray, ends: np.
     d = b - a
     length = np.linalg.norm(d, axis=1)
     near = cKDTree(xyz).query_ball_point((a + b) / 2.0, length / 2.0 + tolerance_m)
-    counts = np.array([len(c) for c in near])
+    counts = np.fromiter(map(len, near), np.int64, len(near))   # (the lists read in C, not one array each)
     seg = np.repeat(np.arange(len(a)), counts)
-    pt = np.concatenate([np.asarray(c, np.int64) for c in near] + [np.zeros(0, np.int64)])
+    pt = np.fromiter(chain.from_iterable(near), np.int64, int(counts.sum()))
     t = np.einsum("ij,ij->i", xyz[pt] - a[seg], d[seg]) / np.maximum(length[seg] ** 2, 1e-300)
     off = np.linalg.norm(xyz[pt] - (a[seg] + t[:, None] * d[seg]), axis=1)
     along = t * length[seg]

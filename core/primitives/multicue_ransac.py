@@ -96,25 +96,37 @@ def normal_agrees(cos_nv, max_angle_deg: float):
     return np.isnan(cos_nv) | (np.abs(cos_nv) >= np.cos(np.radians(max_angle_deg)))
 
 
+def point_terms(normals32, rgb32, params: RansacParameters, weighted: bool):
+    """The per-point terms of score_hypotheses (normals with NaN zeroed, the normal exponent's constant
+    per row, the colours' squared norms), computed once for all batches scored on the same points."""
+    if not weighted:
+        return None, None, None
+    nv_const = point_c2 = None
+    if normals32 is not None:  # a NaN normal adds nothing to the exponent: zeroed, with no constant term on its row
+        missing = np.isnan(normals32).any(axis=1)
+        normals32 = np.where(missing[:, None], np.float32(0.0), normals32)
+        nv_const = np.where(missing, np.float32(0.0), np.float32(2.0 / params.sigma_nv ** 2))[:, None]
+    if rgb32 is not None:
+        point_c2 = np.sum(rgb32 * rgb32, axis=1)[:, None]
+    return normals32, nv_const, point_c2
+
+
 def score_hypotheses(xyz32, normals32, rgb32, hyp_normals, hyp_d, hyp_rgb, params: RansacParameters,
-                     weighted: bool, threshold_m: float):
+                     weighted: bool, threshold_m: float, terms=None):
     """Scores S (H,) and inlier counts (H,) of plane hypotheses, in blocks of points.
 
     W is taken as one exponential of the summed exponents of multicue_weights (one exp per matrix
-    element instead of three), and outliers get an infinite exponent so that I(p, a) costs no select.
+    element instead of three), taken only where I(p, a) = 1. terms: point_terms(normals32, rgb32, ...)
+    when already known.
     """
     hn = hyp_normals.astype(np.float32)
     hd = hyp_d.astype(np.float32)
     hc = None if (hyp_rgb is None or rgb32 is None or not weighted) else hyp_rgb.astype(np.float32)
     use_nv = weighted and normals32 is not None
-    if use_nv:  # a NaN normal adds nothing to the exponent: zeroed, with no constant term on its row
-        missing = np.isnan(normals32).any(axis=1)
-        normals32 = np.where(missing[:, None], np.float32(0.0), normals32)
-        nv_scale = np.float32(2.0 / params.sigma_nv ** 2)
-        nv_const = np.where(missing, np.float32(0.0), nv_scale)[:, None]
+    normals32, nv_const, point_c2 = point_terms(normals32, rgb32, params, weighted) if terms is None else terms
+    nv_scale = np.float32(2.0 / params.sigma_nv ** 2)
     if hc is not None:
         rgb_scale = np.float32(1.0 / params.sigma_rgb ** 2)
-        point_c2 = np.sum(rgb32 * rgb32, axis=1)[:, None]
         hyp_c2 = np.sum(hc * hc, axis=1)[None, :]
     dis_scale = np.float32(1.0 / params.sigma_dis_m ** 2)
     scores = np.zeros(len(hn))
@@ -125,14 +137,13 @@ def score_hypotheses(xyz32, normals32, rgb32, hyp_normals, hyp_d, hyp_rgb, param
         dist = xyz32[sl] @ hn.T
         dist += hd
         np.abs(dist, out=dist)
-        outlier = dist >= threshold_m
-        counts += len(dist) - np.count_nonzero(outlier, axis=0)
-        if not weighted:
-            continue
         # W of the inliers only, summed per hypothesis in point order as the column sums of the
         # full matrix were (the same scores); the products stay whole-matrix BLAS calls
-        flat = np.flatnonzero(~outlier)
+        flat = np.flatnonzero(~(dist >= threshold_m))  # (a NaN distance counted as before)
         row, col = np.divmod(flat, len(hn))
+        counts += np.bincount(col, minlength=len(hn))
+        if not weighted:
+            continue
         expo = dist.ravel()[flat]
         expo *= expo
         expo *= dis_scale
@@ -193,6 +204,7 @@ def best_plane_hypothesis(xyz, normals, rgb, rng: np.random.Generator, params: R
     xyz32 = xyz[score_idx].astype(np.float32)
     n32 = None if (normals is None or not weighted) else normals[score_idx].astype(np.float32)
     c32 = None if (rgb is None or not weighted) else rgb[score_idx].astype(np.float32)
+    terms = point_terms(n32, c32, params, weighted)
     best, best_score, best_count, drawn = None, -1.0, 0.0, 0
     needed = params.iterations
     while drawn < min(needed, params.iterations):
@@ -203,7 +215,7 @@ def best_plane_hypothesis(xyz, normals, rgb, rng: np.random.Generator, params: R
         if valid.any():
             hn, hd, sample = hn[valid], hd[valid], sample[valid]
             hc = None if c32 is None else rgb[sample].mean(axis=1)  # c(a): mean colour of the seeds
-            s, c = score_hypotheses(xyz32, n32, c32, hn, hd, hc, params, weighted, threshold_m)
+            s, c = score_hypotheses(xyz32, n32, c32, hn, hd, hc, params, weighted, threshold_m, terms)
             j = int(np.argmax(s))
             if s[j] > best_score:
                 best, best_score, best_count = (hn[j], float(hd[j])), float(s[j]), float(c[j])
@@ -238,8 +250,9 @@ def refine_plane(xyz, normals, plane, params: RansacParameters, weighted: bool, 
     x32 = xyz.astype(np.float32)
     n32 = None if normals is None else normals.astype(np.float32)
     best = plane
+    terms = point_terms(n32, None, params, weighted)
     best_s = score_hypotheses(x32, n32, None, plane[0][None], np.array([plane[1]]), None, params,
-                              weighted, threshold_m)[0][0]
+                              weighted, threshold_m, terms)[0][0]
     for _ in range(rounds):
         inl = plane_inliers(xyz, normals, best, threshold_m, max_angle_deg)
         if inl.sum() < 3:
@@ -249,7 +262,7 @@ def refine_plane(xyz, normals, plane, params: RansacParameters, weighted: bool, 
         w = multicue_weights(dist, cos, None, params) if weighted else np.ones(int(inl.sum()))
         cand = fit_plane_weighted(xyz[inl], w)
         s = score_hypotheses(x32, n32, None, cand[0][None], np.array([cand[1]]), None, params,
-                             weighted, threshold_m)[0][0]
+                             weighted, threshold_m, terms)[0][0]
         if s <= best_s or not slope_ok(cand[0][2], slope_range_deg):
             break
         best, best_s = cand, s

@@ -1,8 +1,8 @@
 """Tiles per minute: 'Reconstruct tiles' (core/tiles.py) over a synthetic scene cut into N x N tiles,
 one process after the other and on a Dask LocalCluster of one worker per core; each worker's peak
 memory (VmHWM) beside the tile size; CPU seconds per tile beside the wall times (load by other
-programs stretches wall times, CPU times hardly), and from them the speed-up an idle machine would
-give; and what a 100 km2 city would take on N workers at the measured cost per km2.
+programs stretches wall times, CPU times hardly), and from them the bound on the speed-up (the serial
+run's libraries already use more than one core); and what a 100 km2 city would take on N workers at the measured cost per km2.
 
 Usage: .venv/bin/python benchmarks/bench_tiles.py [--size 1000] [--tiles 4] [--buffer 50] [--quick]
 (--quick: a 400 m scene in 4 x 4 tiles, a 25 m buffer). Writes bench_output/tiles.md and .json.
@@ -135,17 +135,18 @@ def main():
                      f"{r['load'][0]:.1f} / {r['load'][1]:.1f} | {r['buildings']} | {r['failed']} | "
                      f"{', '.join(f'{m:.0f}' for m in r['worker_peak_mb'])} |")
     # cores used: CPU over wall seconds; below the workers when other programs take the cores.
-    # Load by others stretches wall times, CPU seconds much less: the speed-up an idle machine would
-    # give, from CPU time, is the serial run's CPU over the cluster run's steps here plus its other
-    # CPU shared by the workers (Amdahl).
+    # The serial run's libraries (BLAS, torch, kNN, LAZ decompression) already use more than one core
+    # at times, so N workers that take no less CPU than it cannot beat N / (cores it used): the bound.
     alone = sum(c for _, c in spread["steps"].values())
-    shared = spread["main_cpu_s"] + sum(spread["worker_cpu_s"]) - alone
+    serial_cores = cpu_per_tile(serial) * serial["tiles"] / serial["wall_s"]
     lines += ["", "Steps of this process the workers wait for, wall / CPU (s): "
               + "; ".join(f"{k} {w:.1f} / {c:.1f}" for k, (w, c) in spread["steps"].items())
               + f" (of which the mosaic's constants {spread['mosaic_s']:.1f} s wall)",
               f"CPU efficiency (serial CPU per tile over the cluster's): {cpu_per_tile(serial) / cpu_per_tile(spread):.2f}; "
-              f"speed-up an idle machine would give, from CPU time: "
-              f"{serial['main_cpu_s'] / (alone + shared / spread['workers']):.2f}x"]
+              f"bound on the speed-up ({spread['workers']} workers taking the serial run's CPU, which used "
+              f"{serial_cores:.2f} cores): {spread['workers'] / serial_cores:.2f}x; with this run's CPU and its "
+              f"{alone:.1f} s alone in this process: "
+              f"{serial['wall_s'] / (alone + (cpu_per_tile(spread) * spread['tiles'] - alone) / spread['workers']):.2f}x"]
     per_km2 = spread["wall_s"] / km2 * spread["workers"]       # worker-seconds per km2
     lines += ["", f"A {CITY_KM2:g} km2 city at {per_km2:.0f} worker-seconds per km2 (this run's tiles and buffer):", "",
               "| workers | hours |", "|---|---|"]

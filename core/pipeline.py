@@ -50,7 +50,9 @@ class PipelineConfig:
     roof_shape_model: object = None           # a RoofShapeModel or a .pt path; None: the shipped model
     views: int = 1                            # roof shape votes of the cluster turned about z
     threads: Optional[int] = None             # CPU threads of the network (None: torch's setting)
-    adapt_to_noise: bool = True               # RANSAC thresholds tightened for clean clouds
+    adapt_to_noise: bool = True               # RANSAC thresholds follow the measured roof noise
+    ransac_parameters: Optional[RansacParameters] = None   # stage 5's thresholds (None: the defaults)
+    ransac_method: str = "hierarchical"       # stage 5's method (fitting.METHODS: the paper's, or a baseline)
     footprints: Optional[Dict[int, object]] = None   # outlines by building id (shapely), replacing traced ones
     alpha_m: Optional[float] = None           # alpha-shape radius (None: from the point spacing)
     workers: int = 1                          # processes for the per-building stages (Dask LocalCluster)
@@ -163,11 +165,12 @@ def roof_shapes(state: PipelineState, config: PipelineConfig, progress: Progress
 def roof_primitives(state: PipelineState, config: PipelineConfig, progress: Progress) -> None:
     """Stage 5: multi-cue hierarchical RANSAC (planes), RANSAC (cylinders, spheres); primitive_id."""
     cloud = state.cloud
-    params = RansacParameters()
+    params = config.ransac_parameters or RansacParameters()
     if config.adapt_to_noise:
         params, state.roof_noise_m = parameters_for_cloud(params, cloud.xyz, cloud.extra[CLUSTER_ID],
                                                           cloud.extra[ROOF_SHAPE], config.seed)
-        progress.info(f"Roof noise {state.roof_noise_m:.3f} m: inlier threshold {params.distance_threshold_m:.2f} m")
+        progress.info(f"Roof noise {state.roof_noise_m:.3f} m: inlier threshold {params.distance_threshold_m:.2f} m, "
+                      f"distance sigma {params.sigma_dis_m:.2f} m, plane MSE {params.max_plane_mse_m2:.4f} m²")
     state.ransac_parameters = params
     ids = cloud.extra[CLUSTER_ID]
     keys = location_keys(cloud.xyz, ids) if config.location_seeds else None
@@ -175,11 +178,11 @@ def roof_primitives(state: PipelineState, config: PipelineConfig, progress: Prog
     prob = cloud.extra.get(ROOF_SHAPE_PROB)
     if not chunks:
         primitive_id, state.primitives = fit_roof_primitives(
-            cloud.xyz, ids, cloud.extra[ROOF_SHAPE], cloud.rgb, params=params, seed=config.seed, progress=progress,
-            building_keys=keys, roof_shape_prob=prob)
+            cloud.xyz, ids, cloud.extra[ROOF_SHAPE], cloud.rgb, params=params, seed=config.seed,
+            method=config.ransac_method, progress=progress, building_keys=keys, roof_shape_prob=prob)
     else:
         jobs = [(cloud.xyz[sel], ids[sel], cloud.extra[ROOF_SHAPE][sel], None if cloud.rgb is None else cloud.rgb[sel],
-                 params, config.seed, keys, None if prob is None else prob[sel]) for sel in chunks]
+                 params, config.seed, config.ransac_method, keys, None if prob is None else prob[sel]) for sel in chunks]
         primitive_id = np.full(len(cloud), -1, np.int32)
         state.primitives = []
         for sel, (local_id, found) in zip(chunks, map_in_order(state.client, _fit_chunk, jobs, progress)):
@@ -330,10 +333,10 @@ def median_and_holes_run(xyz, cluster_id, origin):
     return xyz, new_xyz, new_ids
 
 
-def _fit_chunk(xyz, cluster_id, roof_shape, rgb, params, seed, keys, prob):
+def _fit_chunk(xyz, cluster_id, roof_shape, rgb, params, seed, method, keys, prob):
     """fit_roof_primitives of a run of buildings, on a worker (a module-level function: it is pickled)."""
-    return fit_roof_primitives(xyz, cluster_id, roof_shape, rgb, params=params, seed=seed, building_keys=keys,
-                               roof_shape_prob=prob)
+    return fit_roof_primitives(xyz, cluster_id, roof_shape, rgb, params=params, seed=seed, method=method,
+                               building_keys=keys, roof_shape_prob=prob)
 
 
 def location_keys(xyz: np.ndarray, cluster_id: np.ndarray) -> Dict[int, int]:

@@ -579,13 +579,8 @@
       <translation type="unfinished" />
     </message>
     <message>
-      <location filename="../processing/fit_primitives.py" line="117" />
-      <source>Roof noise {:.3f} m: inlier threshold {:.2f} m, distance sigma {:.2f} m, plane MSE {:.4f} m²</source>
-      <translation type="unfinished" />
-    </message>
-    <message>
-      <location filename="../processing/fit_primitives.py" line="126" />
-      <source>{} primitives; {:.1f} % of the labelled points fitted</source>
+      <location filename="../processing/fit_primitives.py" line="119" />
+      <source>{:.1f} % of the labelled points fitted</source>
       <translation type="unfinished" />
     </message>
     <message>

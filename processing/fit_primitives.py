@@ -20,11 +20,11 @@ except ImportError:  # scipy < 1.8 names it only here
 
 from . import common
 from .layers import load_labelled_points
-from ..core.point_cloud import CLUSTER_ID, PRIMITIVE_ID, ROOF_SHAPE, ROOF_SHAPE_PROB, ROOF_SHAPES
+from ..core.point_cloud import CLUSTER_ID, PRIMITIVE_ID, ROOF_SHAPE, ROOF_SHAPES
 from ..core.primitives.records import primitive_record
 from ..core.primitives.parameters import RansacParameters
-from ..core.primitives.noise_level import parameters_for_cloud
-from ..core.primitives.fitting import METHODS, fit_roof_primitives, fitted_roof_shape
+from ..core.primitives.fitting import METHODS
+from ..core.pipeline import PipelineConfig, PipelineState, roof_primitives
 from ..qgis_compat import WKB_POLYGON
 
 METHOD = "METHOD"
@@ -108,27 +108,17 @@ class FitPrimitivesAlgorithm(common.RoofReconAlgorithm):
             setattr(params, attr, kind(value))
         if params.min_radius_m > params.max_radius_m:
             raise QgsProcessingException(self.tr("The minimum radius is larger than the maximum radius"))
-        method = METHODS[self.parameterAsEnum(parameters, METHOD, context)]
-        seed = self.parameterAsInt(parameters, common.SEED, context)
-        if self.parameterAsBoolean(parameters, ADAPT_TO_NOISE, context):
-            adapted, noise = parameters_for_cloud(params, cloud.xyz, cloud.extra[CLUSTER_ID], cloud.extra[ROOF_SHAPE],
-                                                  seed)
-            if adapted is not params:
-                feedback.pushInfo(self.tr("Roof noise {:.3f} m: inlier threshold {:.2f} m, distance sigma {:.2f} m, "
-                                          "plane MSE {:.4f} m²").format(noise, adapted.distance_threshold_m,
-                                                                        adapted.sigma_dis_m, adapted.max_plane_mse_m2))
-            params = adapted
+        config = PipelineConfig(seed=self.parameterAsInt(parameters, common.SEED, context),
+                                adapt_to_noise=self.parameterAsBoolean(parameters, ADAPT_TO_NOISE, context),
+                                ransac_parameters=params, ransac_method=METHODS[self.parameterAsEnum(parameters, METHOD, context)])
+        state = PipelineState(cloud=cloud)
         with common.core_errors():
-            primitive_id, primitives = fit_roof_primitives(
-                cloud.xyz, cloud.extra[CLUSTER_ID], cloud.extra[ROOF_SHAPE], cloud.rgb, params=params,
-                seed=seed, method=method, progress=common.core_progress(feedback).part(0.0, 0.9),
-                roof_shape_prob=cloud.extra.get(ROOF_SHAPE_PROB))
-        feedback.pushInfo(self.tr("{} primitives; {:.1f} % of the labelled points fitted").format(
-            len(primitives), 100.0 * np.mean(primitive_id[cloud.extra[ROOF_SHAPE] < 4] >= 0)
-            if np.any(cloud.extra[ROOF_SHAPE] < 4) else 0.0))
-        shapes = fitted_roof_shape(cloud.extra[ROOF_SHAPE], primitive_id, primitives)  # the fit's evidence
-        out = common.write_points(cloud.with_dimension(PRIMITIVE_ID, primitive_id).with_dimension(ROOF_SHAPE, shapes),
-                                  self.parameterAsFileOutput(parameters, common.OUTPUT_POINTS, context),
+            roof_primitives(state, config, common.core_progress(feedback).part(0.0, 0.9))   # the pipeline's stage 5
+        primitive_id, primitives = state.cloud.extra[PRIMITIVE_ID], state.primitives
+        labelled = state.network_roof_shape < 4
+        feedback.pushInfo(self.tr("{:.1f} % of the labelled points fitted").format(
+            100.0 * np.mean(primitive_id[labelled] >= 0) if np.any(labelled) else 0.0))
+        out = common.write_points(state.cloud, self.parameterAsFileOutput(parameters, common.OUTPUT_POINTS, context),
                                   self.outputs)
         order = np.argsort(primitive_id, kind="stable")
         starts = np.searchsorted(primitive_id[order], np.arange(len(primitives) + 1))

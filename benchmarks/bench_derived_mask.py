@@ -66,7 +66,9 @@ def limits(cloud: PointCloud, dtm) -> tuple:
     count = [ndimage.uniform_filter(np.bincount(k, minlength=shape[0] * shape[1]).reshape(shape).astype(float),
                                     3, mode="nearest") for k in (key, key[above])]
     n_above = np.bincount(key[above], minlength=shape[0] * shape[1]).reshape(shape)
-    floor = bp.roof_region_floor((n_above > 0) & (2 * count[1] >= count[0]), key[above], roughness, split)
+    scatter = bp.height_scatter(cloud.xyz[above], bp.SCATTER_NEIGHBOURS)
+    floor = bp.roof_region_floor((n_above > 0) & (2 * count[1] >= count[0]), key[above], roughness, split,
+                                 scatter)
     return split, float(floor.max()) if floor.max() > split else None
 
 

@@ -69,6 +69,35 @@ def local_roughness(xyz: np.ndarray, k: int = 24, chunk: int = 200_000) -> np.nd
     return out
 
 
+def height_scatter(xyz: np.ndarray, k: int = 24, chunk: int = 200_000) -> np.ndarray:
+    """RMS height (N,) of each point's k nearest neighbours in plan about their least-squares plane
+    z = a x + b y + c. Stereo matching fails on foliage in height: a 3D neighbourhood hides that (its
+    nearest points are the ones at similar heights, and a plane fit turns towards the vertical), a
+    neighbourhood in plan measured in z does not."""
+    xyz = np.asarray(xyz, dtype=np.float64)
+    n = len(xyz)
+    k = int(min(max(k, 3), n))
+    out = np.zeros(n)
+    if n < 3:
+        return out
+    local = xyz - xyz.mean(axis=0)
+    tree = cKDTree(local[:, :2])
+    for start in range(0, n, chunk):
+        stop = min(start + chunk, n)
+        _, idx = tree.query(local[start:stop, :2], k=k, workers=knn_workers())
+        nb = local[idx]
+        nb = nb - nb.mean(axis=1, keepdims=True)
+        cov = np.matmul(nb.transpose(0, 2, 1), nb) / k
+        sxx, syy, sxy = cov[:, 0, 0], cov[:, 1, 1], cov[:, 0, 1]
+        sxz, syz, szz = cov[:, 0, 2], cov[:, 1, 2], cov[:, 2, 2]
+        det = sxx * syy - sxy ** 2
+        # variance of z the plane explains, c' C^-1 c with C the plan covariance (0 where degenerate)
+        explained = np.divide(syy * sxz ** 2 - 2.0 * sxy * sxz * syz + sxx * syz ** 2, det,
+                              out=np.zeros(stop - start), where=det > 1e-12 * (sxx + syy) ** 2)
+        out[start:stop] = np.sqrt(np.maximum(szz - explained, 0.0))
+    return out
+
+
 def estimate_normals(xyz: np.ndarray, k: int = 12) -> np.ndarray:
     """Unit normals from the k-NN covariance (smallest eigenvector), oriented upwards (z >= 0)."""
     _, evecs = local_covariance(xyz, k)

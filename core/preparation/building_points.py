@@ -16,7 +16,7 @@ from shapely.geometry import MultiPoint
 
 from ..alpha_shape import alpha_shape, default_alpha_m, point_spacing_m
 from ..errors import RoofReconError
-from ..neighbourhood import local_roughness
+from ..neighbourhood import height_scatter, local_roughness
 from ..point_cloud import PointCloud
 from ..progress import NO_PROGRESS, Progress
 from ..raster import Raster, grid_for_bounds
@@ -53,9 +53,20 @@ ROOF_MAX_RELATIVE_SPREAD = 0.33  # sigma / median of the upper half of one roof'
 ROOF_TAIL_SIGMAS = 2.0           # a roof's cells may be as rough as its median + 2 sigmas (sigma from the
                                  # lower quartile, which attached foliage does not widen)
 FOLIAGE_FLOOR_PERCENTILE = 10.0  # ... but no rougher than the smoothest tenth of the cloud's foliage
-                                 # (the points of regions rougher than the split as a whole): where
-                                 # foliage exists the raise stays below it, where none does only
-                                 # ROUGHNESS_LIMIT_M bounds it
+                                 # (the points of regions rougher than the split as a whole and not
+                                 # roofs): where foliage exists the raise stays below it, where none
+                                 # does only ROUGHNESS_LIMIT_M bounds it
+# Without colour, a second cue tells crowns from a rough roof: height_scatter, which a 3D
+# neighbourhood hides (at 0.3 m roof noise, regions' median 3D roughness 0.34-0.44 m for crowns,
+# 0.19-0.34 m for roofs; height scatter 0.74-0.87 m against 0.28-0.44 m). Otsu's split of it marks
+# foliage-like points; a region mostly without them is judged on its other points (crowns attached
+# no longer widen its roughness), and is a roof even where Otsu's roughness split falls below its
+# median (one building and no trees: the split halves the roof's own mode).
+ROOF_MAX_FOLIAGE_SHARE = 0.5     # share of foliage-like points (by height scatter) below which a region
+                                 # is mostly roof: roofs alone 0.11-0.38 (noisier patches, edges,
+                                 # ridges) but one rough roof 0.61, crowns 0.64-0.92, roof and
+                                 # crowns 0.37-0.55 (benchmarks/bench_derived_mask.py scenes)
+SCATTER_NEIGHBOURS = 24          # neighbours in plan of height_scatter: the roughness's k
 
 
 def height_above_dtm(xyz: np.ndarray, dtm: Raster) -> np.ndarray:
@@ -257,6 +268,13 @@ def auto_roughness_limit_m(roughness: np.ndarray) -> float:
     r = roughness[np.isfinite(roughness)]
     if len(r) < MIN_ROUGHNESS_POINTS:
         return ROUGHNESS_LIMIT_M[1]
+    return float(np.clip(otsu_threshold(r), *ROUGHNESS_LIMIT_M))
+
+
+def otsu_threshold(values: np.ndarray) -> float:
+    """Otsu's threshold between two modes of finite `values` (the histogram ends at their
+    ROUGHNESS_TOP_PERCENTILE: a few far values do not stretch it)."""
+    r = values[np.isfinite(values)]
     top = max(float(np.percentile(r, ROUGHNESS_TOP_PERCENTILE)), 1e-6)
     counts, edges = np.histogram(np.clip(r, 0.0, top), ROUGHNESS_BINS, (0.0, top))
     centre = 0.5 * (edges[:-1] + edges[1:])
@@ -265,7 +283,7 @@ def auto_roughness_limit_m(roughness: np.ndarray) -> float:
     s0 = np.cumsum(counts * centre)
     m0 = s0 / np.maximum(w0, 1)
     m1 = (s0[-1] - s0) / np.maximum(w1, 1)
-    return float(np.clip(centre[np.argmax(w0 * w1 * (m0 - m1) ** 2)], *ROUGHNESS_LIMIT_M))
+    return float(centre[np.argmax(w0 * w1 * (m0 - m1) ** 2)])
 
 
 def group_quantiles(labels: np.ndarray, values: np.ndarray, n: int, fractions) -> tuple:
@@ -286,27 +304,34 @@ def group_quantiles(labels: np.ndarray, values: np.ndarray, n: int, fractions) -
     return out, count
 
 
-def roof_region_floor(dense: np.ndarray, point_cell: np.ndarray, roughness: np.ndarray, split_m: float) -> np.ndarray:
+def roof_region_floor(dense: np.ndarray, point_cell: np.ndarray, roughness: np.ndarray, split_m: float,
+                      scatter: Optional[np.ndarray] = None) -> np.ndarray:
     """Per cell, the roughness a roof region allows its cells (0 elsewhere): regions of `dense` cells
     (8-connected) whose points (`point_cell`: flat cell index of each point of `roughness`) are one
     roof, smoother than `split_m` as a whole (median) and narrow above it (sigma from the upper
     quartile at most ROOF_MAX_RELATIVE_SPREAD of the median), allow median + ROOF_TAIL_SIGMAS sigmas
     (from the lower quartile), below the FOLIAGE_FLOOR_PERCENTILE of the points of regions rougher
-    than `split_m` as a whole and within ROUGHNESS_LIMIT_M."""
+    than `split_m` as a whole and within ROUGHNESS_LIMIT_M. With `scatter` (height_scatter of the
+    same points), a region of which fewer than ROOF_MAX_FOLIAGE_SHARE of the points are
+    foliage_like is judged on its other points alone, and is smooth whatever its median."""
     regions, n = ndimage.label(dense, structure=np.ones((3, 3), bool))
     floor = np.zeros(dense.shape)
     ok = np.isfinite(roughness)
     region, r = regions.ravel()[point_cell[ok]], roughness[ok]  # region 0: outside the dense cells
     if n == 0 or len(r) == 0:
         return floor
-    (q25, median, q75), count = group_quantiles(region, r, n + 1, (0.25, 0.5, 0.75))
+    leafy = foliage_like(scatter[ok]) if scatter is not None else np.zeros(len(r), bool)
+    leafy_share = np.bincount(region, leafy, minlength=n + 1) / np.maximum(np.bincount(region, minlength=n + 1), 1)
+    mostly_roof = leafy_share < ROOF_MAX_FOLIAGE_SHARE if scatter is not None else np.zeros(n + 1, bool)
+    judged = ~(leafy & mostly_roof[region])  # a mostly roof-like region without its foliage-like points
+    (q25, median, q75), count = group_quantiles(region[judged], r[judged], n + 1, (0.25, 0.5, 0.75))
     sigma_high = (q75 - median) / NORMAL_QUARTILE_Z  # attached foliage widens the upper half ...
     sigma_low = (median - q25) / NORMAL_QUARTILE_Z   # ... the lower half is the roof's own
     enough = count >= MIN_ROUGHNESS_POINTS
     enough[0] = False
     with np.errstate(invalid="ignore"):  # NaN for regions without points: neither roof nor foliage
-        roof = enough & (median <= split_m) & (sigma_high <= ROOF_MAX_RELATIVE_SPREAD * median)
-        foliage = r[(enough & (median > split_m))[region]]
+        roof = enough & ((median <= split_m) | mostly_roof) & (sigma_high <= ROOF_MAX_RELATIVE_SPREAD * median)
+        foliage = r[(enough & ~roof & (median > split_m))[region]]
     if not roof.any():
         return floor
     cap = ROUGHNESS_LIMIT_M[1]
@@ -314,6 +339,16 @@ def roof_region_floor(dense: np.ndarray, point_cell: np.ndarray, roughness: np.n
         cap = min(cap, float(np.percentile(foliage, FOLIAGE_FLOOR_PERCENTILE)))
     level = np.where(roof, np.minimum(median + ROOF_TAIL_SIGMAS * sigma_low, cap), 0.0)
     return level[regions]
+
+
+def foliage_like(scatter: np.ndarray) -> np.ndarray:
+    """Bool per point: rougher in height_scatter than Otsu's split of the cloud's (none when too
+    few points to split)."""
+    finite = np.isfinite(scatter)
+    if np.count_nonzero(finite) < MIN_ROUGHNESS_POINTS:
+        return np.zeros(len(scatter), bool)
+    with np.errstate(invalid="ignore"):
+        return scatter > otsu_threshold(scatter)
 
 
 def derive_building_mask(cloud: PointCloud, dtm: Raster, cell_size_m: float = 0.5,
@@ -369,7 +404,8 @@ def derive_building_mask(cloud: PointCloud, dtm: Raster, cell_size_m: float = 0.
         limit = np.where(green_cell, GREEN_LIMIT_FACTOR, OTHER_LIMIT_FACTOR) * max_roughness_m
     dense = (n_above > 0) & (2 * box[1] >= box[0])
     if own_split:
-        floor = roof_region_floor(dense, key[above], roughness, max_roughness_m)
+        scatter = height_scatter(xyz[above], SCATTER_NEIGHBOURS)
+        floor = roof_region_floor(dense, key[above], roughness, max_roughness_m, scatter)
         limit = np.maximum(limit, np.where(green_cell, 0.0, floor))
     candidate = dense & (rough <= limit)
     seed = candidate & (h_sum >= seed_height_m * np.maximum(n_above, 1))

@@ -146,12 +146,16 @@ def _uncoloured_without_mask(scene):
     return cloud, extract_building_points(cloud, dtm, None).cluster_id
 
 
-def test_one_noisy_uncoloured_building_without_a_mask_stays_one_cluster():
+@pytest.mark.parametrize("seed", [0, 4, 18], ids=["split-in-roof-mode", "crowns-attached", "split-below-median"])
+def test_one_noisy_uncoloured_building_without_a_mask_stays_one_cluster(seed):
     """Issue 23 row 14: one building, 0.3 m noise, no colour, no mask. With no foliage Otsu's roof /
     foliage split (0.25 m) fell inside the roof's roughness mode (median 0.24 m) and the derived mask
-    kept 62 % of the roof; the roof region's own upper tail keeps it whole."""
+    kept 62 % of the roof; the roof region's own upper tail keeps it whole. Seed 4: crowns attached
+    (12 % of the region) widened the upper half of its roughness, 74.5 % kept; seed 18: the split
+    (0.243 m) fell below the roof's median (0.251 m), 33.8 % kept. Height scatter tells their
+    foliage-like points (seed 4: 95 % of the tree points, 24 % of the roof's) from the rest."""
     synthetic_scene = pytest.importorskip("roofrecon.core.synthetic.scene")
-    scene = synthetic_scene.generate_scene(seed=0, size_m=40.0, n_buildings=1, noise_rms_m=0.3)
+    scene = synthetic_scene.generate_scene(seed=seed, size_m=40.0, n_buildings=1, noise_rms_m=0.3)
     cloud, ids = _uncoloured_without_mask(scene)
     building = cloud.extra[synthetic_scene.TRUTH_BUILDING_ID] >= 0
     assert set(np.unique(ids[ids >= 0])) == {0}
@@ -353,3 +357,23 @@ def test_local_roughness_is_the_root_of_the_smallest_covariance_eigenvalue():
     rough = local_roughness(xyz, 24)
     assert np.allclose(rough, np.sqrt(np.maximum(evals[:, 0], 0.0)), rtol=1e-9, atol=1e-9)
     assert np.median(rough[:1000]) > 3 * np.median(rough[1000:])
+
+
+def test_height_scatter_sees_the_vertical_noise_a_3d_neighbourhood_hides():
+    """Foliage's 0.7 m of matching noise reads about half in 3D roughness (its nearest points in 3D
+    are those at similar heights); in plan, about a sloped plane, it reads whole."""
+    from roofrecon.core.neighbourhood import height_scatter, local_roughness
+
+    rng = np.random.default_rng(3)
+    xy = rng.random((6000, 2)) * [40, 25]                                   # 6 points per m2
+    sigma = np.where(xy[:, 0] < 20, 0.25, 0.75)                               # a roof, then foliage
+    xyz = np.c_[xy + [X0, Y0], 60.0 + 0.5 * xy[:, 1] + rng.normal(0, 1, len(xy)) * sigma]
+    inner = (np.abs(xy[:, 0] - 20) > 3) & (xy[:, 1] > 3) & (xy[:, 1] < 22)
+    roof, leaves = inner & (xy[:, 0] < 20), inner & (xy[:, 0] > 20)
+    scatter, rough = height_scatter(xyz, 24), local_roughness(xyz, 24)
+    assert np.median(scatter[roof]) == pytest.approx(0.25, rel=0.15)
+    assert np.median(scatter[leaves]) == pytest.approx(0.75, rel=0.15)
+    assert np.median(rough[leaves]) < 0.6 * 0.75                                  # what 3D neighbours hide
+    contrast = [np.median(v[leaves]) / np.median(v[roof]) for v in (scatter, rough)]
+    assert contrast[0] > 1.3 * contrast[1]
+    assert np.all(height_scatter(xyz[:2], 24) == 0.0)

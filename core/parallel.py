@@ -168,8 +168,12 @@ def dask_client(address: Optional[str] = None, workers: Optional[int] = None) ->
     try:
         with warnings.catch_warnings(), dask.config.set({"distributed.nanny.pre-spawn-environ": environ}):
             warnings.simplefilter("ignore", DeprecationWarning)
+            # workers log only what is critical: a task's error comes back through its future (and
+            # is reported with the tile or building), while Debian 12's distributed logs a worker's
+            # close cancelled by the cluster's end as a traceback (seen after 16 big tiles), which
+            # reads like a failure
             cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                                   dashboard_address=":0", silence_logs=logging.ERROR)
+                                   dashboard_address=":0", silence_logs=logging.CRITICAL)
     finally:
         _set_environ(saved)   # the nanny writes its environ here too
     with cluster, Client(cluster) as client:

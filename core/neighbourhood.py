@@ -48,23 +48,30 @@ def smallest_eigenvalues(cov: np.ndarray, return_scale: bool = False):
     return (lam, p) if return_scale else lam
 
 
+def neighbour_covariances(xyz: np.ndarray, k: int, chunk: int = 200_000, in_plan: bool = False):
+    """(start, stop, covariances (m, 3, 3)) of each point's k nearest neighbours (in 3D, or in plan
+    with in_plan), a chunk of points at a time so that memory stays at chunk x k x 3; none for fewer
+    than 3 points."""
+    xyz = np.asarray(xyz, dtype=np.float64)
+    k = int(min(max(k, 3), len(xyz)))
+    if len(xyz) < 3:
+        return
+    local = xyz - xyz.mean(axis=0)
+    search = local[:, :2] if in_plan else local
+    tree = cKDTree(search)
+    for start in range(0, len(xyz), chunk):
+        stop = min(start + chunk, len(xyz))
+        _, idx = tree.query(search[start:stop], k=k, workers=knn_workers())
+        nb = local[idx]
+        nb = nb - nb.mean(axis=1, keepdims=True)
+        yield start, stop, np.matmul(nb.transpose(0, 2, 1), nb) / k  # matmul: several times faster than einsum
+
+
 def local_roughness(xyz: np.ndarray, k: int = 24, chunk: int = 200_000) -> np.ndarray:
     """RMS distance (N,) of each point's k nearest neighbours from their best-fit plane: the square
     root of the smallest eigenvalue of local_covariance, without the eigenvectors."""
-    xyz = np.asarray(xyz, dtype=np.float64)
-    n = len(xyz)
-    k = int(min(max(k, 3), n))
-    out = np.zeros(n)
-    if n < 3:
-        return out
-    local = xyz - xyz.mean(axis=0)
-    tree = cKDTree(local)
-    for start in range(0, n, chunk):
-        stop = min(start + chunk, n)
-        _, idx = tree.query(local[start:stop], k=k, workers=knn_workers())
-        nb = local[idx]
-        nb = nb - nb.mean(axis=1, keepdims=True)
-        cov = np.matmul(nb.transpose(0, 2, 1), nb) / k  # matmul: several times faster than einsum here
+    out = np.zeros(len(xyz))
+    for start, stop, cov in neighbour_covariances(xyz, k, chunk):
         out[start:stop] = np.sqrt(np.maximum(smallest_eigenvalues(cov), 0.0))
     return out
 
@@ -74,20 +81,8 @@ def height_scatter(xyz: np.ndarray, k: int = 24, chunk: int = 200_000) -> np.nda
     z = a x + b y + c. Stereo matching fails on foliage in height: a 3D neighbourhood hides that (its
     nearest points are the ones at similar heights, and a plane fit turns towards the vertical), a
     neighbourhood in plan measured in z does not."""
-    xyz = np.asarray(xyz, dtype=np.float64)
-    n = len(xyz)
-    k = int(min(max(k, 3), n))
-    out = np.zeros(n)
-    if n < 3:
-        return out
-    local = xyz - xyz.mean(axis=0)
-    tree = cKDTree(local[:, :2])
-    for start in range(0, n, chunk):
-        stop = min(start + chunk, n)
-        _, idx = tree.query(local[start:stop, :2], k=k, workers=knn_workers())
-        nb = local[idx]
-        nb = nb - nb.mean(axis=1, keepdims=True)
-        cov = np.matmul(nb.transpose(0, 2, 1), nb) / k
+    out = np.zeros(len(xyz))
+    for start, stop, cov in neighbour_covariances(xyz, k, chunk, in_plan=True):
         sxx, syy, sxy = cov[:, 0, 0], cov[:, 1, 1], cov[:, 0, 1]
         sxz, syz, szz = cov[:, 0, 2], cov[:, 1, 2], cov[:, 2, 2]
         det = sxx * syy - sxy ** 2

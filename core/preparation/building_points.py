@@ -356,7 +356,8 @@ def derive_building_mask(cloud: PointCloud, dtm: Raster, cell_size_m: float = 0.
                          min_area_m2: float = 20.0, min_width_m: float = 2.0,
                          max_roughness_m: Optional[float] = None, min_excess_green: float = 0.15,
                          progress: Progress = NO_PROGRESS, surface: Optional[tuple] = None,
-                         roughness_split_m: Optional[float] = None, height: Optional[np.ndarray] = None) -> Raster:
+                         roughness_split_m: Optional[float] = None, height: Optional[np.ndarray] = None,
+                         height_scatter_cue: bool = True) -> Raster:
     """Uint8 building mask (1 building, 0 not) from height above the DTM, roughness and colour:
     cells mostly covered by points mask_height_m above the DTM whose mean roughness (over 3 x 3
     cells) stays below max_roughness_m (None: from the cloud, see auto_roughness_limit_m; with RGB
@@ -364,7 +365,8 @@ def derive_building_mask(cloud: PointCloud, dtm: Raster, cell_size_m: float = 0.
     cloud's own split, not green cells of a roof region may be as rough as its roof allows, see
     roof_region_floor), grouped in regions that hold a cell seed_height_m high; small
     (< min_area_m2) and thin (< min_width_m) parts dropped, holes smaller than min_area_m2 closed.
-    `height`: height_above_dtm of the cloud on this DTM, when the caller has it."""
+    `height`: height_above_dtm of the cloud on this DTM, when the caller has it. `height_scatter_cue`:
+    judge roof regions with height_scatter too (see roof_region_floor)."""
     if len(cloud) == 0:
         raise RoofReconError("The point cloud is empty: cannot derive a building mask")
     xyz = cloud.xyz
@@ -404,7 +406,7 @@ def derive_building_mask(cloud: PointCloud, dtm: Raster, cell_size_m: float = 0.
         limit = np.where(green_cell, GREEN_LIMIT_FACTOR, OTHER_LIMIT_FACTOR) * max_roughness_m
     dense = (n_above > 0) & (2 * box[1] >= box[0])
     if own_split:
-        scatter = height_scatter(xyz[above], SCATTER_NEIGHBOURS)
+        scatter = height_scatter(xyz[above], SCATTER_NEIGHBOURS) if height_scatter_cue else None
         floor = roof_region_floor(dense, key[above], roughness, max_roughness_m, scatter)
         limit = np.maximum(limit, np.where(green_cell, 0.0, floor))
     candidate = dense & (rough <= limit)

@@ -47,9 +47,10 @@ def extract_building_points(cloud: PointCloud, dtm: Raster, mask: Optional[Raste
         # roughness and colour once, among all high points, for every test below
         surface = high_points_surface(cloud, height >= min_height_m)
 
-    def derive(part):
+    def derive(part, height_scatter_cue=True):
         return derive_building_mask(cloud, dtm, mask_cell_m, min_height_m, seed_height_m, progress=part,
-                                    surface=surface, roughness_split_m=roughness_split_m, height=height)
+                                    surface=surface, roughness_split_m=roughness_split_m, height=height,
+                                    height_scatter_cue=height_scatter_cue)
 
     derived = None
     shift = (0.0, 0.0)
@@ -62,7 +63,9 @@ def extract_building_points(cloud: PointCloud, dtm: Raster, mask: Optional[Raste
     selected = building_points(cloud.xyz, dtm, mask, min_height_m, cloud.crs_wkt, progress, height)
     added = 0
     if given and add_missed and selected.any():
-        extra = missed_buildings(cloud, height, selected, derive(progress.part(0.0, 0.4)), min_height_m,
+        # the buildings a given mask missed are found by roughness alone: the height-scatter cue of a
+        # derived mask cost 4 s on a 1 km tile here and changed one lidar cell for the worse
+        extra = missed_buildings(cloud, height, selected, derive(progress.part(0.0, 0.4), False), min_height_m,
                                  surface=surface, roughness_split_m=roughness_split_m)
         added = int(np.count_nonzero(extra & ~selected))
         selected |= extra

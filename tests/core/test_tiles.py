@@ -120,7 +120,8 @@ def test_a_local_cluster_of_two_workers_gives_the_serial_result_and_survives_a_k
 
         summaries = reconstruct_tiles(jobs, client, Progress(log=kill_one))
     assert killed and sorted(s["index"] for s in summaries) == [0, 1, 2, 3]
-    assert all(s["status"] == "done" for s in summaries)
+    # a tile the killed worker had finished and written is redone elsewhere and found kept
+    assert all(s["status"] in ("done", "kept") for s in summaries), [s["status"] for s in summaries]
     spread = merged_results(jobs)[0]
     assert [(m.building_id, m.status, m.footprint.wkt) for m in spread] == \
         [(m.building_id, m.status, m.footprint.wkt) for m in serial]

@@ -137,7 +137,8 @@ _READ: "OrderedDict[tuple, PointCloud]" = OrderedDict()   # see read_tile_points
 def read_tile_points(tile: Tile, crs_wkt: Optional[str]) -> PointCloud:
     """Every point of a tile, decompressed once per process while it stays among the TILE_CACHE_MB
     most recently read (its arrays read-only: callers take subsets, which are copies)."""
-    key = (tile.path, os.path.getsize(tile.path), os.stat(tile.path).st_mtime_ns, crs_wkt)
+    stat = os.stat(tile.path)   # a file rewritten since is read again
+    key = (tile.path, stat.st_size, stat.st_mtime_ns, crs_wkt)
     cloud = _READ.pop(key, None)
     if cloud is None:
         cloud = read_point_cloud(tile.path, crs_wkt=crs_wkt)

@@ -121,7 +121,7 @@ class ReconstructTilesAlgorithm(common.RoofReconAlgorithm):
 
         address = self.parameterAsString(parameters, SCHEDULER, context).strip()
         workers = self.parameterAsInt(parameters, WORKERS, context) or min(cores(), len(tiles))
-        if address or workers > 1:   # the workers start while this process measures the constants
+        if address or workers > 1:   # the workers start once this process has measured the constants
             with dask_client_after(constants, address or None, workers, TILE_MODULES) as (client, mosaic):
                 jobs, summaries = run(mosaic, client)
         else:
